@@ -1,0 +1,36 @@
+# The two commands of the README: `make demo` and `make test`.
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+PIP    := $(VENV)/bin/pip
+STAMP  := $(VENV)/.installed
+TSTAMP := $(VENV)/.installed-test
+
+.PHONY: demo test lint bench clean
+
+$(PY):
+	python3 -m venv $(VENV)
+	$(PIP) install --upgrade pip
+
+# torch first, pinned, so that no CUDA build is pulled in (see DEVELOPERS.md).
+$(STAMP): pyproject.toml | $(PY)
+	$(PIP) install torch==2.13.0
+	$(PIP) install -e .
+	touch $@
+
+$(TSTAMP): $(STAMP) pyproject.toml
+	$(PIP) install -e '.[test]'
+	touch $@
+
+demo: $(STAMP)
+	$(PY) -m examples.demo --out out
+
+test: $(TSTAMP)
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest -q
+
+bench: $(TSTAMP)
+	$(PY) bench/activations.py
+	$(PY) bench/sos.py
+
+clean:
+	rm -rf $(VENV) out build *.egg-info

@@ -1,0 +1,5 @@
+"""Sum-of-Squares certificates for (rational) neural-network feedback loops."""
+
+from certify import errors
+
+__all__ = ["errors"]

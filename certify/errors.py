@@ -1,0 +1,47 @@
+"""Exceptions of ``certify``: each names the offending piece (DESIGN.md, "Errors name the
+offending piece"). Add a new class here rather than raising a bare ValueError."""
+
+from __future__ import annotations
+
+
+class CertifyError(Exception):
+    """Base class of every error raised by ``certify``."""
+
+
+class NotPolynomialError(CertifyError, TypeError):
+    """An expression that must be polynomial is not (e.g. ``sin(x)``, ``1/x``, ``x**0.5``)."""
+
+
+class UndeclaredVariableError(CertifyError, KeyError):
+    """An expression uses a variable that was not declared to the program or set."""
+
+    def __str__(self) -> str:  # KeyError would otherwise quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class DegreeError(CertifyError, ValueError):
+    """A degree or monomial basis cannot match the expression it must represent."""
+
+
+class DimensionError(CertifyError, ValueError):
+    """Shapes, variable counts or dimensions do not agree."""
+
+
+class NonlinearInDecisionVariablesError(CertifyError, TypeError):
+    """A product of two unknown polynomials: SOS programs are linear in their unknowns."""
+
+
+class SolverError(CertifyError, RuntimeError):
+    """A solver failed to run or returned a status that cannot be used."""
+
+
+class UnsupportedModuleError(CertifyError, TypeError):
+    """``certify.export`` met a module it has no encoding for."""
+
+
+class InvalidParameterError(CertifyError, ValueError):
+    """A network or plant parameter is NaN, infinite or otherwise unusable."""
+
+
+class EmptySetError(CertifyError, ValueError):
+    """A region or box is empty or unbounded where a bounded one is needed."""
