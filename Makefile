@@ -9,7 +9,6 @@ TSTAMP := $(VENV)/.installed-test
 
 $(PY):
 	python3 -m venv $(VENV)
-	$(PIP) install --upgrade pip
 
 # torch first, pinned, so that no CUDA build is pulled in (see DEVELOPERS.md).
 $(STAMP): pyproject.toml | $(PY)
