@@ -1,5 +1,12 @@
 """Sum-of-Squares certificates for (rational) neural-network feedback loops."""
 
-from certify import errors
+from certify import bounds, encode, errors
+from certify.encode import export, register_encoding
+from certify.poly import PolyExpr, Polynomial, jacobian, variables
+from certify.semialgebraic import SemialgebraicSet
+from certify.sos import Solution, SOSProgram
 
 __all__ = ["errors"]
+__all__ += ["Polynomial", "PolyExpr", "variables", "jacobian"]
+__all__ += ["SOSProgram", "Solution"]
+__all__ += ["SemialgebraicSet", "bounds", "encode", "export", "register_encoding"]

@@ -64,17 +64,24 @@ def exponent_tensor(n_vars: int, degree: int, min_degree: int = 0) -> torch.Tens
     return torch.tensor(exps, dtype=torch.int64).reshape(len(exps), n_vars)
 
 
-def evaluate_monomials(x: torch.Tensor, exponents: torch.Tensor) -> torch.Tensor:
+def evaluate_monomials(
+    x: torch.Tensor, exponents: torch.Tensor, max_degree: int | None = None
+) -> torch.Tensor:
     """Evaluate the monomials ``x^β`` for each row β of ``exponents``.
 
     ``x`` has shape ``(..., n)``; ``exponents`` is an integer tensor ``(M, n)``.
     Returns shape ``(..., M)``. Powers are built once by repeated multiplication
     (no ``pow``), so gradients are exact polynomials, also at ``x = 0``.
+    ``max_degree``, if given, bounds every entry of ``exponents``; it saves reading the
+    tensor, which ``torch.export`` and ``torch.compile(fullgraph=True)`` need.
     """
     n = exponents.shape[-1]
     if x.shape[-1] != n:
         raise ValueError(f"input has {x.shape[-1]} features, the monomial basis expects {n}")
-    max_deg = int(exponents.max()) if exponents.numel() else 0
+    if max_degree is not None:
+        max_deg = max_degree
+    else:
+        max_deg = int(exponents.max()) if exponents.numel() else 0
     powers = [torch.ones_like(x)]
     for _ in range(max_deg):
         powers.append(powers[-1] * x)

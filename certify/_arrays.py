@@ -1,0 +1,199 @@
+"""Array kernels behind :mod:`certify.poly`: exponent rows, their order, their reduction.
+
+Polynomials are arrays (DESIGN.md): an int64 exponent matrix ``(T, n)`` plus coefficients,
+either a float vector ``(T,)`` (data) or a sparse matrix ``(T, K)`` onto decision variables
+(unknowns). Every kernel here is vectorised: rows are hashed into int64 keys by a mixed
+radix when the radix fits, and handled by ``np.unique(axis=0)`` otherwise.
+"""
+
+from __future__ import annotations
+
+from math import comb
+
+import numpy as np
+import scipy.sparse as sp
+
+_KEY_LIMIT = 2**62
+
+
+def grlex_perm(exps: np.ndarray) -> np.ndarray:
+    """Permutation sorting rows into the shared graded-lex order (``torch_ratnn.monomials``):
+    total degree ascending, then lexicographically descending."""
+    n = exps.shape[1]
+    keys = tuple(-exps[:, k] for k in reversed(range(n))) + (exps.sum(axis=1),)
+    return np.lexsort(keys) if len(exps) else np.zeros(0, dtype=np.int64)
+
+
+def radix_weights(max_exps: np.ndarray) -> np.ndarray | None:
+    """Mixed-radix weights ``w`` with ``key = exps @ w`` injective for rows ``<= max_exps``,
+    or ``None`` when the key would not fit in int64."""
+    w = np.ones(len(max_exps), dtype=np.int64)
+    total = 1
+    for k, m in enumerate(max_exps.tolist()):
+        w[k] = total
+        total *= int(m) + 1
+        if total > _KEY_LIMIT:
+            return None
+    return w
+
+
+def decode(keys: np.ndarray, w: np.ndarray, max_exps: np.ndarray) -> np.ndarray:
+    """Inverse of the mixed-radix key of :func:`radix_weights`."""
+    return (keys[:, None] // w[None, :]) % (max_exps.astype(np.int64)[None, :] + 1)
+
+
+def grlex_rank(exps: np.ndarray) -> np.ndarray | None:
+    """Position of each row in the graded-lex enumeration of all monomials (an injective,
+    order-preserving int64 key), or ``None`` when the count would overflow."""
+    t, n = exps.shape
+    deg = exps.sum(axis=1)
+    top = int(deg.max()) if t else 0
+    if comb(n + top, top) > _KEY_LIMIT:
+        return None
+    table = np.array([[comb(a + b, b) if b >= 0 else 0 for b in range(-1, top + 1)]
+                      for a in range(n + 1)], dtype=np.int64)  # table[m, t+1] = C(m+t, t)
+    rank = table[n, deg]  # monomials of degree < d: C(n + d − 1, d − 1) (0 for d = 0)
+    rest = deg.copy()
+    for k in range(n - 1):
+        tk = rest - exps[:, k] - 1
+        rank += table[n - k - 1, tk + 1]
+        rest -= exps[:, k]
+    return rank
+
+
+def _keys(exps: np.ndarray) -> np.ndarray | None:
+    """Injective int64 keys of exponent rows (mixed radix, else graded-lex rank)."""
+    if exps.shape[1] == 0:
+        return np.zeros(len(exps), dtype=np.int64)
+    w = radix_weights(exps.max(axis=0))
+    return exps @ w if w is not None else grlex_rank(exps)
+
+
+def unique_rows(exps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unique rows in graded-lex order and the inverse map ``exps = uniq[inv]``."""
+    if exps.shape[0] == 0:
+        return exps.copy(), np.zeros(0, dtype=np.int64)
+    keys = _keys(exps)
+    if keys is not None:
+        _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+        uniq = exps[first]
+    else:
+        uniq, inv = np.unique(exps, axis=0, return_inverse=True)
+    perm = grlex_perm(uniq)
+    rank = np.empty_like(perm)
+    rank[perm] = np.arange(len(perm))
+    return uniq[perm], rank[inv.reshape(-1)]
+
+
+def reduce_rows(inv: np.ndarray, coeffs, n_out: int):
+    """Sum coefficient rows that share an exponent (``inv`` from :func:`unique_rows`)."""
+    if isinstance(coeffs, np.ndarray):
+        return np.bincount(inv, weights=coeffs, minlength=n_out).astype(np.float64)
+    s = sp.csr_matrix(
+        (np.ones(len(inv)), (inv, np.arange(len(inv)))), shape=(n_out, len(inv))
+    )
+    return (s @ coeffs).tocsr()
+
+
+def canonical(exps: np.ndarray, coeffs) -> tuple[np.ndarray, object]:
+    """Merge duplicate rows, sort graded-lex, drop exact zeros."""
+    uniq, inv = unique_rows(exps)
+    c = reduce_rows(inv, coeffs, len(uniq))
+    if isinstance(c, np.ndarray):
+        keep = c != 0
+    else:
+        c.eliminate_zeros()
+        keep = np.diff(c.indptr) > 0
+    if keep.all():
+        return uniq, c
+    return uniq[keep], c[keep] if isinstance(c, np.ndarray) else c[np.flatnonzero(keep)]
+
+
+def outer_coeffs(ca, cb):
+    """Coefficients of all term pairs, row ``i·len(b) + j`` = ``ca[i]·cb[j]``. At most one of
+    ``ca``, ``cb`` is sparse (a product of two unknowns is rejected upstream)."""
+    if isinstance(ca, np.ndarray) and isinstance(cb, np.ndarray):
+        return np.multiply.outer(ca, cb).reshape(-1)
+    if isinstance(ca, np.ndarray):
+        return sp.kron(sp.csr_matrix(ca[:, None]), cb, format="csr")
+    return sp.kron(ca, sp.csr_matrix(cb[:, None]), format="csr")
+
+
+def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]:
+    """Canonical product of two polynomials over the same variables. When the mixed-radix
+    key of the sums fits, pair keys are an outer *sum* of row keys (the key is linear), so the
+    ``(Ta·Tb, n)`` exponent array is never formed."""
+    if len(ea) == 0 or len(eb) == 0:
+        n = ea.shape[1]
+        zero = np.zeros(0) if isinstance(ca, np.ndarray) and isinstance(cb, np.ndarray) else None
+        if zero is None:
+            k = (cb if isinstance(ca, np.ndarray) else ca).shape[1]
+            zero = sp.csr_matrix((0, k))
+        return np.zeros((0, n), dtype=np.int64), zero
+    mx = ea.max(axis=0) + eb.max(axis=0) if ea.shape[1] else np.zeros(0, dtype=np.int64)
+    w = radix_weights(mx)
+    if w is None:
+        e = (ea[:, None, :] + eb[None, :, :]).reshape(-1, ea.shape[1])
+        return canonical(e, outer_coeffs(ca, cb))
+    keys = (np.add.outer(ea @ w, eb @ w)).reshape(-1)
+    ukeys, inv = np.unique(keys, return_inverse=True)
+    uniq = decode(ukeys, w, mx)
+    perm = grlex_perm(uniq)
+    rank = np.empty_like(perm)
+    rank[perm] = np.arange(len(perm))
+    c = reduce_rows(rank[inv], outer_coeffs(ca, cb), len(uniq))
+    return canonical(uniq[perm], c)
+
+
+def lift(exps: np.ndarray, src: tuple[str, ...], dst: tuple[str, ...]) -> np.ndarray:
+    """Re-express exponent rows over ``src`` as rows over the superset ``dst``."""
+    if src == dst:
+        return exps
+    pos = {v: i for i, v in enumerate(dst)}
+    out = np.zeros((exps.shape[0], len(dst)), dtype=np.int64)
+    out[:, [pos[v] for v in src]] = exps
+    return out
+
+
+def merged_vars(a: tuple[str, ...], b: tuple[str, ...]) -> tuple[str, ...]:
+    """``a`` followed by the names of ``b`` not in ``a``."""
+    if a == b:
+        return a
+    return tuple(dict.fromkeys(a + b))
+
+
+def vstack(ca, cb):
+    """Stack two coefficient containers (dense vectors or sparse matrices of any width)."""
+    if isinstance(ca, np.ndarray) and isinstance(cb, np.ndarray):
+        return np.concatenate([ca, cb])
+    a, b = as_sparse(ca), as_sparse(cb)
+    k = max(a.shape[1], b.shape[1])
+    return sp.vstack([pad(a, k), pad(b, k)], format="csr")
+
+
+def as_sparse(c, width: int = 1) -> sp.csr_matrix:
+    """A data coefficient vector as the constant column of a sparse matrix."""
+    if isinstance(c, np.ndarray):
+        m = sp.csr_matrix((c, (np.arange(len(c)), np.zeros(len(c), dtype=np.int64))),
+                          shape=(len(c), max(width, 1)))
+        return m
+    return pad(c, width)
+
+
+def pad(m: sp.csr_matrix, k: int) -> sp.csr_matrix:
+    """Widen a sparse coefficient matrix to ``k`` columns (new decision variables)."""
+    if m.shape[1] >= k:
+        return m
+    return sp.csr_matrix((m.data, m.indices, m.indptr), shape=(m.shape[0], k))
+
+
+def row_ids(*arrays: np.ndarray) -> list[np.ndarray]:
+    """Consistent integer ids for the rows of several exponent arrays (equal rows, equal ids)."""
+    stacked = np.vstack(arrays)
+    keys = _keys(stacked) if len(stacked) else np.zeros(0, dtype=np.int64)
+    if keys is not None:
+        _, ids = np.unique(keys, return_inverse=True)
+    else:
+        _, ids = np.unique(stacked, axis=0, return_inverse=True)
+    cuts = np.cumsum([len(a) for a in arrays])[:-1]
+    return np.split(ids.reshape(-1), cuts)

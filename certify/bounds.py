@@ -1,0 +1,549 @@
+"""Interval bound propagation (IBP) through the modules that ``certify.export`` encodes.
+
+``interval_bounds(model, input_box)`` returns, for every module of the flattened
+``nn.Sequential``, the interval of each neuron before (``pre``) and after (``post``)
+the module, plus the intervals of the module's auxiliary variables (``internal``).
+They become the boxes of the exported set, which tighten every certificate built
+on it (DESIGN.md, "Semi-algebraic encodings").
+
+Soundness: every forward value of the network on the input box lies in the
+returned intervals. Monotone activations are evaluated at the endpoints; Rtanh,
+Rsig and the IReLU auxiliary at the endpoints and their closed-form critical
+points (±2, ±4, 0); Padé and rational activations at the endpoints and the real
+roots of the derivative's numerator (and of Q, where |Q| kinks), found by
+``numpy.polynomial.polynomial.polyroots``; rational layers and the refined
+controller by interval arithmetic on monomials, denominators bounded below by
+``max(ε, interval lower bound)``. All work is in float64 and every interval is
+widened outward by ``1e-12·scale`` (closed forms, interval arithmetic) or
+``1e-10·scale`` (root-based bounds) plus the smallest normal float, ``scale``
+being the magnitude of the values involved, to absorb rounding.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+from numpy.polynomial import polynomial as npoly
+from torch import nn
+
+from certify.errors import (
+    DimensionError,
+    EmptySetError,
+    InvalidParameterError,
+    UnsupportedModuleError,
+)
+from torch_ratnn import (
+    IReLU,
+    PadeActivation,
+    RationalActivation,
+    RationalLayer,
+    RefinedRationalController,
+    Rsig,
+    Rtanh,
+)
+from torch_ratnn.monomials import monomial_exponents
+
+if TYPE_CHECKING:
+    from certify.semialgebraic import SemialgebraicSet
+
+__all__ = [
+    "BUILTIN_BOUNDERS",
+    "Bounder",
+    "Box",
+    "LayerBounds",
+    "affine_bounds",
+    "as_numpy",
+    "batchnorm_affine",
+    "check_finite",
+    "denominator_bounds",
+    "describe",
+    "flatten",
+    "in_features",
+    "input_box",
+    "interval_bounds",
+    "monomial_bounds",
+    "per_feature",
+    "polynomial_bounds",
+    "register_bounder",
+    "unsupported",
+    "widen",
+]
+
+Box = tuple[np.ndarray, np.ndarray]
+"""A box ``(lo, hi)``: two float64 arrays of one shape, ``lo <= hi`` elementwise."""
+
+Bounder = Callable[[nn.Module, np.ndarray, np.ndarray], Box | tuple[Box, dict[str, Box]]]
+"""``bounder(module, lo, hi)`` → post box, or ``(post box, {aux name: box})``."""
+
+_TINY = np.finfo(np.float64).tiny
+_RTOL = 1e-12
+_ROOT_RTOL = 1e-10
+_BOUNDERS: dict[type, Bounder] = {}
+
+
+@dataclass(frozen=True)
+class LayerBounds:
+    """Intervals of one module: ``pre`` (its inputs), ``post`` (its outputs), ``internal``
+    (auxiliary quantities, e.g. IReLU's ``aux`` = √(v²+1), keyed by variable suffix)."""
+
+    index: int
+    position: str
+    module: str
+    pre: Box
+    post: Box
+    internal: dict[str, Box] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- plumbing
+
+
+def widen(lo: np.ndarray, hi: np.ndarray, scale: Any = None, rtol: float = _RTOL) -> Box:
+    """Widen ``[lo, hi]`` outward by ``rtol·scale + tiny`` (``scale``: max(|lo|, |hi|))."""
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    s = np.maximum(np.abs(lo), np.abs(hi)) if scale is None else np.asarray(scale, np.float64)
+    margin = rtol * s + _TINY
+    return lo - margin, hi + margin
+
+
+def describe(position: str, module: nn.Module) -> str:
+    """``"model[3] (nn.GELU)"``: a module's place and class, as error messages show it."""
+    cls = type(module)
+    owner = "nn." if cls.__module__.startswith("torch.nn") else ""
+    return f"{position} ({owner}{cls.__qualname__})"
+
+
+def flatten(model: nn.Module, root: str = "model") -> list[tuple[str, nn.Module]]:
+    """The modules of ``model`` in order, nested ``nn.Sequential`` flattened, with positions
+    such as ``"model[1][0]"``. A module that is not an ``nn.Sequential`` is a list of one."""
+    if type(model) is not nn.Sequential:
+        return [(root, model)]
+    out: list[tuple[str, nn.Module]] = []
+    for i, child in enumerate(model):
+        out.extend(flatten(child, f"{root}[{i}]"))
+    return out
+
+
+def check_finite(position: str, module: nn.Module) -> None:
+    """Raise :class:`InvalidParameterError` if a parameter or buffer holds NaN or inf."""
+    named = list(module.named_parameters()) + list(module.named_buffers())
+    for name, tensor in named:
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            bad = int((~torch.isfinite(tensor)).sum())
+            raise InvalidParameterError(
+                f"{describe(position, module)}: parameter {name!r} has {bad} NaN/inf "
+                f"entr{'y' if bad == 1 else 'ies'}; a network with non-finite parameters "
+                "has no semi-algebraic encoding"
+            )
+
+
+def register_bounder(module_type: type, bounder: Bounder) -> None:
+    """Make :func:`interval_bounds` propagate through ``module_type`` with ``bounder``.
+    Users normally call :func:`certify.register_encoding`, which calls this."""
+    if not isinstance(module_type, type):
+        raise TypeError(f"module_type must be a class, got {module_type!r}")
+    _BOUNDERS[module_type] = bounder
+
+
+def unsupported(position: str, module: nn.Module) -> UnsupportedModuleError:
+    """The error for a module with no encoding (shared with :mod:`certify.export`)."""
+    return UnsupportedModuleError(
+        f"{describe(position, module)} has no semi-algebraic encoding; supported are "
+        f"{', '.join(sorted(_type_name(t) for t in _BOUNDERS))}. "
+        "For a module of your own, register an encoding with "
+        "certify.register_encoding(module_type, encoder, bounder)"
+    )
+
+
+def _type_name(cls: type) -> str:
+    return ("nn." if cls.__module__.startswith("torch.nn") else "") + cls.__qualname__
+
+
+def input_box(spec: SemialgebraicSet | Mapping[str, Sequence[float]] | Any) -> tuple[
+    tuple[str, ...], np.ndarray, np.ndarray
+]:
+    """Names and finite bounds of the inputs described by ``spec``.
+
+    ``spec`` is a :class:`~certify.semialgebraic.SemialgebraicSet` (its ``input_vars``, or
+    all its variables, with their boxes), a mapping ``name → (lo, hi)``, or a sequence of
+    ``(lo, hi)`` pairs (inputs named ``x0, x1, …``). Raises :class:`EmptySetError` naming
+    the variable whose interval is empty, non-finite or NaN."""
+    from certify.semialgebraic import SemialgebraicSet
+
+    if isinstance(spec, SemialgebraicSet):
+        names = spec.input_vars or spec.variables
+        pairs = [spec.boxes.get(n, (-np.inf, np.inf)) for n in names]
+    elif isinstance(spec, Mapping):
+        names, pairs = tuple(spec), list(spec.values())
+    else:
+        arr = np.asarray(spec, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != 2:
+            raise DimensionError(
+                f"an input box is a sequence of (lo, hi) pairs, got an array of shape {arr.shape}"
+            )
+        names, pairs = tuple(f"x{i}" for i in range(arr.shape[0])), list(arr)
+    lo = np.array([float(p[0]) for p in pairs], dtype=np.float64)
+    hi = np.array([float(p[1]) for p in pairs], dtype=np.float64)
+    for name, a, b in zip(names, lo, hi, strict=True):
+        if not (np.isfinite(a) and np.isfinite(b)):
+            raise EmptySetError(
+                f"input variable {name!r} has the interval [{a}, {b}]; interval bounds and "
+                "export need a finite box on every input"
+            )
+        if a > b:
+            raise EmptySetError(f"input variable {name!r} has the empty interval [{a}, {b}]")
+    return tuple(names), lo, hi
+
+
+# --------------------------------------------------------------------------- propagation
+
+
+def interval_bounds(model: nn.Module, input_box_spec: Any) -> list[LayerBounds]:
+    """Propagate the input box through ``model`` (an ``nn.Sequential``, possibly nested, or
+    one supported module); one :class:`LayerBounds` per flattened module, in order.
+
+    ``input_box_spec`` is anything :func:`input_box` accepts. Raises
+    :class:`UnsupportedModuleError`, :class:`InvalidParameterError` (NaN/inf parameters) or
+    :class:`DimensionError` (feature counts that do not chain), each naming the module."""
+    _, lo, hi = input_box(input_box_spec)
+    records = []
+    for index, (position, module) in enumerate(flatten(model)):
+        bounder = _BOUNDERS.get(type(module))
+        if bounder is None:
+            raise unsupported(position, module)
+        check_finite(position, module)
+        _check_features(position, module, lo.size)
+        try:
+            result = bounder(module, lo, hi)
+        except (InvalidParameterError, UnsupportedModuleError) as err:
+            raise type(err)(f"{describe(position, module)}: {err}") from None
+        post, internal = result if isinstance(result[1], dict) else (result, {})
+        post = (np.asarray(post[0], np.float64), np.asarray(post[1], np.float64))
+        records.append(
+            LayerBounds(index, position, describe(position, module), (lo, hi), post, internal)
+        )
+        lo, hi = post
+    return records
+
+
+def in_features(module: nn.Module) -> int | None:
+    """The number of inputs ``module`` requires, or ``None`` if it takes any number."""
+    if isinstance(module, nn.Linear):
+        return module.in_features
+    if isinstance(module, nn.BatchNorm1d):
+        return module.num_features
+    if isinstance(module, RationalLayer):
+        return module.in_features
+    if isinstance(module, RefinedRationalController):
+        return module.layer_sizes[0]
+    channels = getattr(module, "num_channels", None)
+    return channels if isinstance(channels, int) else None
+
+
+def _check_features(position: str, module: nn.Module, n: int) -> None:
+    need = in_features(module)
+    if need is not None and need != n:
+        raise DimensionError(
+            f"{describe(position, module)} expects {need} input features but receives {n}"
+        )
+
+
+# --------------------------------------------------------------------------- arithmetic
+
+
+def as_numpy(t: torch.Tensor) -> np.ndarray:
+    """A tensor as a float64 numpy array (detached, on the CPU)."""
+    return t.detach().to(torch.float64).cpu().numpy()
+
+
+def affine_bounds(
+    weight: np.ndarray, bias: np.ndarray | None, lo: np.ndarray, hi: np.ndarray
+) -> Box:
+    """Exact interval image of the box under ``x ↦ W x + b`` (center–radius form), widened."""
+    c, r = (lo + hi) / 2, (hi - lo) / 2
+    mid = weight @ c + (0.0 if bias is None else bias)
+    rad = np.abs(weight) @ r
+    scale = np.abs(weight) @ np.maximum(np.abs(lo), np.abs(hi))
+    if bias is not None:
+        scale = scale + np.abs(bias)
+    return widen(mid - rad, mid + rad, scale * (weight.shape[1] + 1))
+
+
+def _power_bounds(lo: np.ndarray, hi: np.ndarray, e: np.ndarray) -> Box:
+    """Exact interval of ``x**e`` (broadcast), ``e`` non-negative integers."""
+    plo, phi = lo**e, hi**e
+    even = (e % 2 == 0) & (e > 0)
+    low = np.where(even, np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(plo, phi)), plo)
+    high = np.where(even, np.maximum(plo, phi), phi)
+    return low, high
+
+
+def _mul(a: Box, b: Box) -> Box:
+    """Interval product (unwidened)."""
+    p = np.stack([a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]])
+    return p.min(axis=0), p.max(axis=0)
+
+
+def monomial_bounds(exponents: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Box:
+    """Intervals of the monomials ``x^β`` (rows β of ``exponents``) over the box."""
+    exponents = np.asarray(exponents, dtype=np.int64).reshape(-1, lo.size)
+    out_lo = np.ones(exponents.shape[0])
+    out_hi = np.ones(exponents.shape[0])
+    for j in range(lo.size):
+        out_lo, out_hi = _mul((out_lo, out_hi), _power_bounds(lo[j], hi[j], exponents[:, j]))
+    return out_lo, out_hi
+
+
+def polynomial_bounds(
+    coeffs: np.ndarray, exponents: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> Box:
+    """Sound intervals of ``Σ_β c[..., β] x^β`` over the box (interval arithmetic on
+    monomials, loose but sound); ``coeffs`` has the monomials on its last axis."""
+    mlo, mhi = monomial_bounds(exponents, lo, hi)
+    c = np.asarray(coeffs, dtype=np.float64)
+    low = np.where(c >= 0, c * mlo, c * mhi).sum(axis=-1)
+    high = np.where(c >= 0, c * mhi, c * mlo).sum(axis=-1)
+    scale = (np.abs(c) * np.maximum(np.abs(mlo), np.abs(mhi))).sum(axis=-1) * (c.shape[-1] + 1)
+    return widen(low, high, scale)
+
+
+def _divide(num: Box, den: Box) -> Box:
+    """Interval quotient for denominators of one strict sign, widened."""
+    q = np.stack([num[0] / den[0], num[0] / den[1], num[1] / den[0], num[1] / den[1]])
+    return widen(q.min(axis=0), q.max(axis=0))
+
+
+def _elementwise(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray,
+                 critical: Sequence[float] = ()) -> Box:
+    """Bounds of ``f`` on each ``[lo_i, hi_i]`` from the endpoints and the critical points
+    (clipped into the interval, so a point outside just repeats an endpoint). The widening
+    scale 1 + |f| + |v| covers the absolute rounding error of formulas that cancel, e.g.
+    √(v² + 1) + v for very negative v."""
+    points = [lo, hi] + [np.clip(c, lo, hi) for c in critical]
+    values = np.stack([f(p) for p in points])
+    scale = 1 + np.abs(values).max(axis=0) + np.maximum(np.abs(lo), np.abs(hi))
+    return widen(values.min(axis=0), values.max(axis=0), scale)
+
+
+def _real_roots(coeffs: np.ndarray) -> np.ndarray:
+    """Real (and nearly real) roots of the ascending-coefficient polynomial ``coeffs``."""
+    c = np.trim_zeros(np.asarray(coeffs, dtype=np.float64), "b")
+    if c.size <= 1:
+        return np.empty(0)
+    roots = npoly.polyroots(c)
+    near = np.abs(roots.imag) <= 1e-7 * (1 + np.abs(roots.real))
+    return roots.real[near]
+
+
+def _univariate_rational_bounds(
+    p: np.ndarray, q: np.ndarray, lo: float, hi: float, absolute: bool
+) -> tuple[float, float]:
+    """Bounds of ``P/Q`` (``absolute=False``, Q without roots on [lo, hi]) or of
+    ``P/(1+|Q|)`` (``absolute=True``) on ``[lo, hi]``: endpoints and real critical points."""
+    dp, dq = npoly.polyder(p), npoly.polyder(q)
+    candidates = [np.array([lo, hi])]
+    if absolute:
+        one = np.array([1.0])
+        for s in (1.0, -1.0):  # on a piece where sign Q = s: φ = P/(1 + sQ)
+            den = npoly.polyadd(one, s * q)
+            candidates.append(_real_roots(npoly.polysub(npoly.polymul(dp, den),
+                                                        s * npoly.polymul(p, dq))))
+        candidates.append(_real_roots(q))  # kinks of |Q|
+    else:
+        candidates.append(_real_roots(npoly.polysub(npoly.polymul(dp, q), npoly.polymul(p, dq))))
+    v = np.clip(np.concatenate(candidates), lo, hi)
+    qv = npoly.polyval(v, q)
+    values = npoly.polyval(v, p) / (1.0 + np.abs(qv) if absolute else qv)
+    low, high = widen(values.min(), values.max(), np.abs(values).max(), rtol=_ROOT_RTOL)
+    return float(low), float(high)
+
+
+def _abs_poly_bounds(q: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
+    """Bounds of ``|Q|`` on ``[lo, hi]``: endpoints, roots of Q' and of Q."""
+    v = np.concatenate([[lo, hi], _real_roots(npoly.polyder(q)), _real_roots(q)])
+    values = np.abs(npoly.polyval(np.clip(v, lo, hi), q))
+    low, high = widen(values.min(), values.max(), values.max(), rtol=_ROOT_RTOL)
+    return max(float(low), 0.0), float(high)
+
+
+def per_feature(coeffs: torch.Tensor, n: int) -> np.ndarray:
+    """Coefficients ``(m+1,)`` or ``(C, m+1)`` as one row per feature, shape ``(n, m+1)``."""
+    c = as_numpy(coeffs)
+    return np.broadcast_to(c, (n, c.shape[-1])) if c.ndim == 1 else c
+
+
+# --------------------------------------------------------------------------- bounders
+
+
+def _linear(m: nn.Linear, lo: np.ndarray, hi: np.ndarray) -> Box:
+    return affine_bounds(as_numpy(m.weight), None if m.bias is None else as_numpy(m.bias), lo, hi)
+
+
+def batchnorm_affine(m: nn.BatchNorm1d) -> tuple[np.ndarray, np.ndarray]:
+    """BatchNorm1d in eval mode as ``x ↦ s ⊙ x + t`` (float64). Raises for training mode or
+    missing running statistics, where the map depends on the batch."""
+    if m.training or m.running_mean is None or m.running_var is None:
+        reason = "is in training mode (call model.eval())" if m.training else (
+            "has no running statistics (track_running_stats=False)")
+        raise UnsupportedModuleError(
+            f"nn.BatchNorm1d {reason}: only a BatchNorm1d that uses running statistics is an "
+            "affine map with an encoding"
+        )
+    s = 1.0 / np.sqrt(as_numpy(m.running_var) + m.eps)
+    if m.weight is not None:
+        s = s * as_numpy(m.weight)
+    t = -as_numpy(m.running_mean) * s
+    if m.bias is not None:
+        t = t + as_numpy(m.bias)
+    return s, t
+
+
+def _batchnorm(m: nn.BatchNorm1d, lo: np.ndarray, hi: np.ndarray) -> Box:
+    s, t = batchnorm_affine(m)
+    return affine_bounds(np.diag(s), t, lo, hi)
+
+
+def _identity(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
+    return lo.copy(), hi.copy()
+
+
+def _relu(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
+    return np.maximum(lo, 0.0), np.maximum(hi, 0.0)
+
+
+def _hardtanh(m: nn.Hardtanh, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, Box]]:
+    a, b = float(m.min_val), float(m.max_val)
+    post = widen(np.clip(lo, a, b), np.clip(hi, a, b))
+    aux0 = widen(np.maximum(lo - a, 0.0), np.maximum(hi - a, 0.0), np.abs(lo) + np.abs(hi) + abs(a))
+    aux1 = widen(np.maximum(lo - b, 0.0), np.maximum(hi - b, 0.0), np.abs(lo) + np.abs(hi) + abs(b))
+    return post, {"aux0": aux0, "aux1": aux1}
+
+
+def _tanh(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
+    return _elementwise(np.tanh, lo, hi)
+
+
+def _logistic(v: np.ndarray) -> np.ndarray:
+    """1/(1 + e^{−v}), accurate to a few ulps relative and without overflow."""
+    e = np.exp(-np.abs(v))
+    return np.where(v >= 0, 1 / (1 + e), e / (1 + e))
+
+
+def _sigmoid(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
+    return _elementwise(_logistic, lo, hi)
+
+
+def _rtanh(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
+    return _elementwise(lambda v: 4 * v / (v * v + 4), lo, hi, critical=(-2.0, 2.0))
+
+
+def _rsig(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
+    return _elementwise(lambda v: (v + 4) ** 2 / (2 * (v * v + 16)), lo, hi, critical=(-4.0, 4.0))
+
+
+def _irelu(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, Box]]:
+    post = _elementwise(lambda v: np.sqrt(v * v + 1) + v - 1, lo, hi)
+    aux = _elementwise(lambda v: np.sqrt(v * v + 1), lo, hi, critical=(0.0,))
+    return post, {"aux": aux}
+
+
+def _pade(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, Box]]:
+    p = per_feature(m.numerator_coefficients(), lo.size)
+    q = per_feature(m.denominator_coefficients(), lo.size)
+    post = np.array([_univariate_rational_bounds(p[i], q[i], lo[i], hi[i], absolute=True)
+                     for i in range(lo.size)]).reshape(-1, 2)
+    aux = np.array([_abs_poly_bounds(q[i], lo[i], hi[i]) for i in range(lo.size)]).reshape(-1, 2)
+    return (post[:, 0], post[:, 1]), {"aux": (aux[:, 0], aux[:, 1])}
+
+
+def _rational_activation(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
+    p = per_feature(m.numerator_coefficients(), lo.size)
+    q = per_feature(m.denominator_coefficients(), lo.size)
+    post = np.array([_univariate_rational_bounds(p[i], q[i], lo[i], hi[i], absolute=False)
+                     for i in range(lo.size)]).reshape(-1, 2)
+    return post[:, 0], post[:, 1]
+
+
+def denominator_bounds(
+    coeffs: np.ndarray, exponents: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+    lower: float | None, where: str = "",
+) -> Box:
+    """Intervals of denominators ``q_i`` over the box, the lower end raised to the known
+    lower bound ``lower`` (ε) where given. Raises :class:`InvalidParameterError` when an
+    interval contains 0 and no ε is known: the denominator may vanish on the input set."""
+    qlo, qhi = polynomial_bounds(coeffs, exponents, lo, hi)
+    if lower is not None:
+        return np.maximum(qlo, lower), np.maximum(qhi, lower)
+    bad = np.flatnonzero((qlo <= 0) & (qhi >= 0))
+    if bad.size:
+        i = int(bad[0])
+        raise InvalidParameterError(
+            f"denominator {i}{where} has the interval bound [{qlo[i]:.6g}, {qhi[i]:.6g}] on the "
+            "input set and may vanish there; shrink the input set or use a denominator that is "
+            "positive by construction (denominator='sos')"
+        )
+    return qlo, qhi
+
+
+def _rational_layer(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
+    pc, qc = as_numpy(m.numerator_coefficients()), as_numpy(m.denominator_coefficients())
+    num = polynomial_bounds(pc, monomial_exponents(lo.size, m.num_degree), lo, hi)
+    den = denominator_bounds(qc, monomial_exponents(lo.size, m.den_degree), lo, hi,
+                             m.denominator_lower_bound)
+    return _divide(num, den)
+
+
+def _refined_controller(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, Box]]:
+    """Eq. (modifitedrationalNNcont) by interval arithmetic, layer by layer: the numerators
+    Σ_j p_ij(y) y_j over the box of y^k, the denominators q_i(z) over the input box."""
+    blocks = m.coefficients()
+    q_exp = monomial_exponents(lo.size, m.den_degree)
+
+    def layer(k: int, y: Box) -> tuple[Box, Box]:
+        p = polynomial_bounds(as_numpy(blocks[k]["numerator"]),
+                              monomial_exponents(y[0].size, m.num_degree), *y)
+        terms = _mul(p, (y[0][None, :], y[1][None, :]))  # p_ij(y) y_j, (n_{k+1}, n_k)
+        num = widen(terms[0].sum(axis=1), terms[1].sum(axis=1),
+                    np.maximum(np.abs(terms[0]), np.abs(terms[1])).sum(axis=1))
+        den = denominator_bounds(as_numpy(blocks[k]["denominator"]), q_exp, lo, hi,
+                                 m.denominator_lower_bound, f" of layer {k}")
+        return num, den
+
+    y: Box = (lo, hi)
+    internal: dict[str, Box] = {}
+    for k in range(len(blocks) - 1):
+        x = _divide(*layer(k, y))
+        y = widen(x[0] + 1.0, x[1] + 1.0)
+        internal[f"hidden{k + 1}.x"] = x
+        internal[f"hidden{k + 1}.y"] = y
+    num, den = layer(len(blocks) - 1, y)
+    sq = _power_bounds(lo, hi, np.full(lo.size, 2))
+    num = widen(*_mul(num, widen(sq[0].sum(), sq[1].sum())))  # times Σ_m z_m²
+    return _divide(num, den), internal
+
+
+BUILTIN_BOUNDERS: dict[type, Bounder] = {
+    nn.Linear: _linear,
+    nn.Identity: _identity,
+    nn.BatchNorm1d: _batchnorm,
+    nn.ReLU: _relu,
+    nn.Hardtanh: _hardtanh,
+    nn.ReLU6: _hardtanh,
+    nn.Tanh: _tanh,
+    nn.Sigmoid: _sigmoid,
+    Rtanh: _rtanh,
+    Rsig: _rsig,
+    IReLU: _irelu,
+    PadeActivation: _pade,
+    RationalActivation: _rational_activation,
+    RationalLayer: _rational_layer,
+    RefinedRationalController: _refined_controller,
+}
+"""The bounders of the modules ``certify.export`` encodes out of the box."""
+
+for _type, _fn in BUILTIN_BOUNDERS.items():
+    register_bounder(_type, _fn)

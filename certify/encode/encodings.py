@@ -1,0 +1,253 @@
+"""The built-in encodings, one function per module kind (DESIGN.md, "Semi-algebraic
+encodings"; paper, section "Rational Approximations" and eqs. (newrationalnn),
+(modifitedrationalNNcont)). Each takes ``(module, ctx)``, adds its variables and
+constraints through the :class:`~certify.encode.context.EncodingContext` and returns its
+outputs. ``v`` is a pre-activation, ``φ`` the neuron's output.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from torch import nn
+
+from certify.bounds import (
+    BUILTIN_BOUNDERS,
+    as_numpy,
+    batchnorm_affine,
+    denominator_bounds,
+    per_feature,
+)
+from certify.encode.algebra import affine_map, compose, univariate
+from certify.encode.context import EncodingContext
+from certify.encode.registry import register_encoding
+from certify.encode.relaxations import SShapeRelaxation, sigmoid_relaxation, tanh_relaxation
+from certify.poly import Polynomial
+from torch_ratnn import (
+    IReLU,
+    PadeActivation,
+    RationalActivation,
+    RationalLayer,
+    RefinedRationalController,
+    Rsig,
+    Rtanh,
+)
+from torch_ratnn.monomials import monomial_exponents
+
+Polys = list[Polynomial]
+
+
+def encode_linear(m: nn.Linear, ctx: EncodingContext) -> Polys:
+    """v = W x + b, carried as affine expressions (never new variables; with
+    ``linear="equality"`` the consumer binds them to ``.pre`` variables)."""
+    return affine_map(as_numpy(m.weight), None if m.bias is None else as_numpy(m.bias),
+                      ctx.inputs)
+
+
+def encode_identity(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """The inputs, unchanged."""
+    return ctx.inputs
+
+
+def encode_batchnorm(m: nn.BatchNorm1d, ctx: EncodingContext) -> Polys:
+    """Eval-mode BatchNorm1d, x ↦ s ⊙ x + t, folded into the surrounding affine map."""
+    s, t = batchnorm_affine(m)
+    return affine_map(np.diag(s), t, ctx.inputs)
+
+
+def _relu(ctx: EncodingContext, v: Polynomial, phi: Polynomial, label: str) -> None:
+    """φ = max(v, 0) exactly: φ ≥ 0, φ − v ≥ 0, φ(φ − v) = 0."""
+    ctx.inequality(phi, f"{label}: ReLU φ ≥ 0")
+    ctx.inequality(phi - v, f"{label}: ReLU φ − v ≥ 0")
+    ctx.equality(phi * (phi - v), f"{label}: ReLU φ(φ − v) = 0")
+
+
+def encode_relu(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """ReLU: φ ≥ 0, φ − v ≥ 0, φ(φ − v) = 0."""
+    vs = ctx.pre()
+    phis = ctx.neuron_variables("post", ctx.bounds.post)
+    for i, (v, phi) in enumerate(zip(vs, phis, strict=True)):
+        _relu(ctx, v, phi, f"neuron{i}")
+    return phis
+
+
+def encode_hardtanh(m: nn.Hardtanh, ctx: EncodingContext) -> Polys:
+    """Saturation through two ReLUs: sat(v) = a + relu(v − a) − relu(v − b) on [a, b], with
+    ``aux0`` = relu(v − a), ``aux1`` = relu(v − b)."""
+    a, b = float(m.min_val), float(m.max_val)
+    vs = ctx.pre()
+    internal = ctx.bounds.internal
+    r0 = ctx.neuron_variables("aux0", internal["aux0"])
+    r1 = ctx.neuron_variables("aux1", internal["aux1"])
+    phis = ctx.neuron_variables("post", ctx.bounds.post)
+    for i, v in enumerate(vs):
+        _relu(ctx, v - a, r0[i], f"neuron{i}.aux0")
+        _relu(ctx, v - b, r1[i], f"neuron{i}.aux1")
+        ctx.equality(phis[i] - a - r0[i] + r1[i], f"neuron{i}: saturation φ = a + aux0 − aux1")
+    return phis
+
+
+def encode_rtanh(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """Rtanh, eq. (rtanheq): (v² + 4)φ − 4v = 0."""
+    vs = ctx.pre()
+    phis = ctx.neuron_variables("post", ctx.bounds.post)
+    for i, (v, phi) in enumerate(zip(vs, phis, strict=True)):
+        ctx.equality((v * v + 4) * phi - 4 * v, f"neuron{i}: Rtanh")
+    return phis
+
+
+def encode_rsig(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """Rsig: 2(v² + 16)φ − (v + 4)² = 0."""
+    vs = ctx.pre()
+    phis = ctx.neuron_variables("post", ctx.bounds.post)
+    for i, (v, phi) in enumerate(zip(vs, phis, strict=True)):
+        ctx.equality(2 * (v * v + 16) * phi - (v + 4) ** 2, f"neuron{i}: Rsig")
+    return phis
+
+
+def encode_irelu(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """IReLU with y = √(v² + 1) (``aux``): φ − y − v + 1 = 0, y² − v² − 1 = 0, y ≥ 0."""
+    vs = ctx.pre()
+    ys = ctx.neuron_variables("aux", ctx.bounds.internal["aux"])
+    phis = ctx.neuron_variables("post", ctx.bounds.post)
+    for i, (v, y, phi) in enumerate(zip(vs, ys, phis, strict=True)):
+        ctx.equality(phi - y - v + 1, f"neuron{i}: IReLU φ − y − v + 1 = 0")
+        ctx.equality(y * y - v * v - 1, f"neuron{i}: IReLU y² − v² − 1 = 0")
+        ctx.inequality(y, f"neuron{i}: IReLU y ≥ 0")
+    return phis
+
+
+def encode_pade(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """Padé unit φ = P(v)/(1 + |Q(v)|) with a = |Q(v)| (``aux``): φ(1 + a) − P(v) = 0,
+    a² − Q(v)² = 0, a ≥ 0."""
+    v_all = ctx.pre()
+    p = per_feature(m.numerator_coefficients(), len(v_all))
+    q = per_feature(m.denominator_coefficients(), len(v_all))
+    auxes = ctx.neuron_variables("aux", ctx.bounds.internal["aux"])
+    phis = ctx.neuron_variables("post", ctx.bounds.post)
+    for i, (v, a, phi) in enumerate(zip(v_all, auxes, phis, strict=True)):
+        qv = univariate(q[i], v)
+        ctx.equality(phi * (1 + a) - univariate(p[i], v), f"neuron{i}: Padé φ(1 + a) − P(v) = 0")
+        ctx.equality(a * a - qv * qv, f"neuron{i}: Padé a² − Q(v)² = 0")
+        ctx.inequality(a, f"neuron{i}: Padé a ≥ 0")
+    return phis
+
+
+def encode_rational_activation(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """φ = P(v)/Q(v) with Q ≥ ε > 0: φ Q(v) − P(v) = 0 and Q(v) − ε ≥ 0 (implied, but it
+    helps certificates)."""
+    v_all = ctx.pre()
+    p = per_feature(m.numerator_coefficients(), len(v_all))
+    q = per_feature(m.denominator_coefficients(), len(v_all))
+    eps = m.denominator_lower_bound
+    phis = ctx.neuron_variables("post", ctx.bounds.post)
+    for i, (v, phi) in enumerate(zip(v_all, phis, strict=True)):
+        qv = univariate(q[i], v)
+        ctx.equality(phi * qv - univariate(p[i], v), f"neuron{i}: rational φ Q(v) − P(v) = 0")
+        if eps:
+            ctx.inequality(qv - float(eps), f"neuron{i}: rational Q(v) − ε ≥ 0")
+    return phis
+
+
+def _denominator_inequality(ctx: EncodingContext, q: Polynomial, qlo: float, qhi: float,
+                            label: str) -> None:
+    """q − δ ≥ 0 (or −q − δ ≥ 0 for a negative denominator), δ > 0 the interval bound of
+    |q| on the box."""
+    if qlo > 0:
+        ctx.inequality(q - qlo, f"{label}: denominator q − δ ≥ 0")
+    else:
+        ctx.inequality(qhi - q, f"{label}: denominator −q − δ ≥ 0")
+
+
+def encode_rational_layer(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """Eq. (newrationalnn), x_i = p_i(x)/q_i(x): x_i q_i(x) − p_i(x) = 0 and q_i(x) ≥ δ_i,
+    δ_i = max(ε, interval lower bound) > 0 (for ``denominator="free"`` the interval bound
+    must exclude 0, else :class:`InvalidParameterError`)."""
+    x = ctx.pre()
+    pc, qc = as_numpy(m.numerator_coefficients()), as_numpy(m.denominator_coefficients())
+    pe, qe = monomial_exponents(len(x), m.num_degree), monomial_exponents(len(x), m.den_degree)
+    qlo, qhi = denominator_bounds(qc, qe, *ctx.bounds.pre, m.denominator_lower_bound)
+    outs = ctx.neuron_variables("post", ctx.bounds.post)
+    for i, out in enumerate(outs):
+        q = compose(qe, qc[i], x)
+        ctx.equality(out * q - compose(pe, pc[i], x), f"neuron{i}: rational x q(x) − p(x) = 0")
+        _denominator_inequality(ctx, q, float(qlo[i]), float(qhi[i]), f"neuron{i}")
+    return outs
+
+
+def encode_refined_controller(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """Eq. (modifitedrationalNNcont) with variables x^{k+1} (``hidden{k+1}.neuron{i}.x``),
+    y^{k+1} (``….y``) and u (``neuron{i}.post``):
+    q_i^k(z) x_i^{k+1} − Σ_j p_ij^k(y^k) y_j^k = 0, y^{k+1} − x^{k+1} − 1 = 0,
+    q_i^ℓ(z) u_i − (Σ_j p_ij^ℓ(y^ℓ) y_j^ℓ) Σ_m z_m² = 0, and q_i^k(z) ≥ δ > 0."""
+    z = ctx.pre()
+    blocks = m.coefficients()
+    q_exp = monomial_exponents(len(z), m.den_degree)
+    z_norm2 = sum((zi * zi for zi in z), Polynomial.zero())
+    y = z
+    for k, block in enumerate(blocks):
+        last = k == len(blocks) - 1
+        p_exp = monomial_exponents(len(y), m.num_degree)
+        pc, qc = as_numpy(block["numerator"]), as_numpy(block["denominator"])
+        qlo, qhi = denominator_bounds(qc, q_exp, *ctx.bounds.pre, m.denominator_lower_bound)
+        group = "" if last else f"hidden{k + 1}."
+        if last:
+            xs = ctx.neuron_variables("post", ctx.bounds.post)
+        else:
+            xs = ctx.neuron_variables("x", ctx.bounds.internal[f"hidden{k + 1}.x"], group)
+        for i, x in enumerate(xs):
+            num = sum((compose(p_exp, pc[i, j], y) * y[j] for j in range(len(y))),
+                      Polynomial.zero())
+            q = compose(q_exp, qc[i], z)
+            label = f"{group}neuron{i}"
+            ctx.equality(q * x - (num * z_norm2 if last else num), f"{label}: rational q x − Σ p y")
+            _denominator_inequality(ctx, q, float(qlo[i]), float(qhi[i]), label)
+        if not last:
+            ys = ctx.neuron_variables("y", ctx.bounds.internal[f"hidden{k + 1}.y"], group)
+            for i, (x, yi) in enumerate(zip(xs, ys, strict=True)):
+                ctx.equality(yi - x - 1, f"{group}neuron{i}: y − x − 1 = 0")
+            y = ys
+    return xs
+
+
+def _sshape(ctx: EncodingContext, r: SShapeRelaxation, kind: str) -> Polys:
+    """Band and sector inequalities of :mod:`certify.encode.relaxations`."""
+    vs = ctx.pre()
+    phis = ctx.neuron_variables("post", ctx.bounds.post)
+    for i, (v, phi) in enumerate(zip(vs, phis, strict=True)):
+        s, c = float(r.slope[i]), r.offset
+        ctx.inequality(phi - s * v - float(r.lower[i]), f"neuron{i}: {kind} band, lower")
+        ctx.inequality(s * v + float(r.upper[i]) - phi, f"neuron{i}: {kind} band, upper")
+        a, b = float(r.sector_lo[i]), float(r.sector_hi[i])
+        ctx.inequality((phi - c - a * v) * (b * v - phi + c), f"neuron{i}: {kind} sector")
+    return phis
+
+
+def encode_tanh(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """tanh (not semi-algebraic): the sound band and sector of
+    :func:`~certify.encode.relaxations.tanh_relaxation` on each pre-activation interval."""
+    return _sshape(ctx, tanh_relaxation(*ctx.bounds.pre), "tanh")
+
+
+def encode_sigmoid(m: nn.Module, ctx: EncodingContext) -> Polys:
+    """Sigmoid (not semi-algebraic): :func:`~certify.encode.relaxations.sigmoid_relaxation`."""
+    return _sshape(ctx, sigmoid_relaxation(*ctx.bounds.pre), "sigmoid")
+
+
+for _type, _encoder in {
+    nn.Linear: encode_linear,
+    nn.Identity: encode_identity,
+    nn.BatchNorm1d: encode_batchnorm,
+    nn.ReLU: encode_relu,
+    nn.Hardtanh: encode_hardtanh,
+    nn.ReLU6: encode_hardtanh,
+    nn.Tanh: encode_tanh,
+    nn.Sigmoid: encode_sigmoid,
+    Rtanh: encode_rtanh,
+    Rsig: encode_rsig,
+    IReLU: encode_irelu,
+    PadeActivation: encode_pade,
+    RationalActivation: encode_rational_activation,
+    RationalLayer: encode_rational_layer,
+    RefinedRationalController: encode_refined_controller,
+}.items():
+    register_encoding(_type, _encoder, bounder=BUILTIN_BOUNDERS[_type])

@@ -1,0 +1,61 @@
+"""Which encoding and which interval bounder ``certify.export`` uses for a module type.
+
+The built-in encodings register themselves here (:mod:`certify.encode.encodings`), and so
+can a user's: ``register_encoding(MyModule, encoder, bounder)``, or as a decorator::
+
+    @register_encoding(MyModule, bounder=my_bounds)
+    def encode_my_module(module, ctx):
+        ...
+
+Lookup is by exact type, so a subclass that changes ``forward`` is never encoded as its
+parent silently; register it explicitly (reusing the parent's functions if they apply).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
+from torch import nn
+
+from certify.bounds import Bounder, register_bounder, unsupported
+from certify.poly import Polynomial
+
+if TYPE_CHECKING:
+    from certify.encode.context import EncodingContext
+
+__all__ = ["Encoder", "register_encoding", "encoder_for"]
+
+Encoder = Callable[[nn.Module, "EncodingContext"], Sequence[Polynomial]]
+"""``encoder(module, ctx)`` adds the module's variables and constraints through ``ctx`` and
+returns the module's outputs, one polynomial per output feature."""
+
+_ENCODERS: dict[type, Encoder] = {}
+
+
+def register_encoding(
+    module_type: type, encoder: Encoder | None = None, *, bounder: Bounder
+) -> Callable[[Encoder], Encoder] | Encoder:
+    """Register ``encoder`` and ``bounder`` (see :data:`Encoder`,
+    :data:`certify.bounds.Bounder`) for modules of exactly ``module_type``; replaces an
+    earlier registration. Without ``encoder``, returns a decorator."""
+    if not isinstance(module_type, type):
+        raise TypeError(f"module_type must be a class, got {module_type!r}")
+    if not callable(bounder):
+        raise TypeError(f"bounder must be callable, got {bounder!r}")
+
+    def add(fn: Encoder) -> Encoder:
+        register_bounder(module_type, bounder)
+        _ENCODERS[module_type] = fn
+        return fn
+
+    return add if encoder is None else add(encoder)
+
+
+def encoder_for(position: str, module: nn.Module) -> Encoder:
+    """The encoder registered for ``type(module)``, else :class:`UnsupportedModuleError`
+    naming the module, its position and :func:`register_encoding`."""
+    try:
+        return _ENCODERS[type(module)]
+    except KeyError:
+        raise unsupported(position, module) from None

@@ -1,0 +1,139 @@
+"""Gram bases and the Gram-to-coefficient map (paper, Theorem 1: ``p = (x^𝔹)ᵀ Q x^𝔹``).
+
+Basis selection for an SOS constraint on ``p`` (DESIGN.md, "SOS to SDP"):
+
+* **Newton polytope** — every square ``q_i²`` of an SOS decomposition of ``p`` has
+  ``New(q_i) ⊆ ½ New(p)`` (Reznick), so 𝔹 can be limited to ``β`` with ``2β ∈ conv(supp p)``.
+  For a ``p`` with unknown coefficients the support is every monomial that *may* be nonzero,
+  whose hull contains the hull of every actual support: the reduction stays sound.
+* **Diagonal consistency** — if ``x^{2β}`` is not in the support of ``p`` and ``2β`` is not
+  ``β' + β''`` for two *distinct* basis elements of one block, the diagonal entries ``Q_ββ``
+  must sum to zero, so (being ``≥ 0``) they vanish with their rows: drop ``β`` and repeat.
+* **Cliques** (correlative sparsity) — one Gram block per clique of variables, each over the
+  monomials of that clique only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from certify import _arrays as A
+from certify._hull import in_hull
+from certify.errors import DegreeError, UndeclaredVariableError
+from torch_ratnn.monomials import monomial_exponents
+
+
+def all_monomials(n_vars: int, max_deg: int, min_deg: int = 0) -> np.ndarray:
+    """Exponents ``min_deg <= |β| <= max_deg`` in graded-lex order, shape ``(M, n_vars)``."""
+    if max_deg < min_deg:
+        return np.zeros((0, n_vars), dtype=np.int64)
+    e = monomial_exponents(n_vars, max_deg, min_deg)
+    return np.asarray(e, dtype=np.int64).reshape(len(e), n_vars)
+
+
+def candidate_blocks(vars: tuple[str, ...], support: np.ndarray,
+                     cliques: Sequence[Sequence[str]] | None) -> list[np.ndarray]:
+    """Full bases ``|β| <= ⌊deg/2⌋`` (per clique when given), lifted to ``vars``."""
+    degs = support.sum(axis=1)
+    hi, lo = int(degs.max()) // 2, (int(degs.min()) + 1) // 2
+    if cliques is None:
+        return [all_monomials(len(vars), hi, lo)]
+    blocks = []
+    for clique in cliques:
+        clique = tuple(clique)
+        unknown = [v for v in clique if v not in vars]
+        if unknown:
+            raise UndeclaredVariableError(
+                f"clique {list(clique)} names {unknown}, which the expression does not use "
+                f"(its variables are {vars})")
+        blocks.append(A.lift(all_monomials(len(clique), hi, lo), clique, vars))
+    return blocks
+
+
+def newton_filter(blocks: list[np.ndarray], support: np.ndarray) -> list[np.ndarray]:
+    """Keep ``β`` with ``2β`` in the convex hull of the support."""
+    return [b[in_hull(2 * b, support)] if len(b) else b for b in blocks]
+
+
+def diagonal_filter(blocks: list[np.ndarray], support: np.ndarray) -> list[np.ndarray]:
+    """Iteratively drop ``β`` whose ``2β`` is neither in the support nor a cross term."""
+    while True:
+        sums = []
+        for b in blocks:
+            i, j = np.triu_indices(len(b), k=1)
+            sums.append(b[i] + b[j])
+        cross = np.vstack(sums) if sums else np.zeros((0, support.shape[1]), dtype=np.int64)
+        doubles = [2 * b for b in blocks]
+        ids = A.row_ids(support, cross, *doubles)
+        ok = np.zeros(int(max(x.max(initial=-1) for x in ids)) + 1, dtype=bool)
+        ok[ids[0]] = True
+        ok[ids[1]] = True
+        keep = [ok[d] for d in ids[2:]]
+        if all(k.all() for k in keep):
+            return blocks
+        blocks = [b[k] for b, k in zip(blocks, keep, strict=False)]
+
+
+def select_blocks(vars: tuple[str, ...], support: np.ndarray, basis, cliques,
+                  newton: bool = True, diagonal: bool = True) -> list[np.ndarray]:
+    """Gram bases for an SOS constraint on a polynomial with the given (possible) support."""
+    if len(support) == 0:
+        return []
+    if basis is not None and not isinstance(basis, str):
+        blocks = [_explicit(basis, vars)]
+        newton = diagonal = False
+    else:
+        if isinstance(basis, str) and basis not in ("newton", "full"):
+            raise DegreeError(f"basis must be None, 'newton', 'full' or monomials, got {basis!r}")
+        if basis == "full":
+            newton = diagonal = False
+        blocks = candidate_blocks(vars, support, cliques)
+    if newton:
+        blocks = newton_filter(blocks, support)
+    if diagonal:
+        blocks = diagonal_filter(blocks, support)
+    return [b for b in blocks if len(b)]
+
+
+def _explicit(basis, vars: tuple[str, ...]) -> np.ndarray:
+    from certify.poly import Polynomial
+
+    if isinstance(basis, np.ndarray) or (isinstance(basis, Sequence) and basis
+                                         and not isinstance(basis[0], Polynomial)):
+        e = np.asarray(basis, dtype=np.int64)
+        if e.ndim != 2 or e.shape[1] != len(vars):
+            raise DegreeError(
+                f"an explicit basis of exponents needs shape (m, {len(vars)}) over {vars}, "
+                f"got {e.shape}")
+        return A.unique_rows(e)[0]
+    rows = []
+    for m in basis:
+        if not isinstance(m, Polynomial) or m.n_terms != 1:
+            raise DegreeError(f"basis element {m!r} is not a monomial")
+        rows.append(m.with_vars(vars).exponents[0])
+    return A.unique_rows(np.asarray(rows, dtype=np.int64).reshape(-1, len(vars)))[0]
+
+
+def triangle(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column of the upper-triangle entries, column by column (Clarabel's svec
+    order): ``(0,0), (0,1), (1,1), (0,2), ...``."""
+    c, r = np.tril_indices(n)
+    return r, c
+
+
+def gram_map(basis: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
+    """The map ``svec-free triangle entries q → coefficients of (x^𝔹)ᵀ Q x^𝔹``.
+
+    Returns the exponents ``𝔹 + 𝔹`` (graded-lex) and a sparse ``(|𝔹+𝔹|, n(n+1)/2)`` matrix
+    ``G``: ``coeff_α = Σ G[α, t] q_t`` with weight 1 on the diagonal and 2 off it (the
+    paper's ``⟨Q, A_α⟩``). Built by index arithmetic, no loop over entries.
+    """
+    i, j = triangle(len(basis))
+    exps = basis[i] + basis[j]
+    uniq, inv = A.unique_rows(exps)
+    w = np.where(i == j, 1.0, 2.0)
+    g = sp.csr_matrix((w, (inv, np.arange(len(i)))), shape=(len(uniq), len(i)))
+    return uniq, g

@@ -1,0 +1,180 @@
+"""Solver back ends: Clarabel and SCS through their own Python APIs (no modelling layer),
+MOSEK through cvxpy when installed; then the independent check and, for a certificate on
+the boundary of the PSD cone, one strictly feasible re-solve (docs/sos.md)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from certify.errors import SolverError
+from certify.sos.compile import Conic, compile_program
+from certify.sos.solution import Solution
+from certify.sos.validate import validate
+
+_CLARABEL = {"Solved": "optimal", "PrimalInfeasible": "infeasible",
+             "DualInfeasible": "unbounded", "AlmostSolved": "inaccurate",
+             "AlmostPrimalInfeasible": "inaccurate", "AlmostDualInfeasible": "inaccurate"}
+_SCS = {"solved": "optimal", "infeasible": "infeasible", "unbounded": "unbounded",
+        "solved/inaccurate": "inaccurate", "infeasible/inaccurate": "inaccurate",
+        "unbounded/inaccurate": "inaccurate"}
+BACKOFF = (1e-7, 1e-5, 1e-4, 1e-3)  # relative objective back-offs tried for a strict certificate
+
+
+@dataclass
+class Raw:
+    status: str
+    solver_status: str
+    x: np.ndarray | None
+    seconds: float
+
+
+def run_clarabel(conic: Conic, verbose: bool, **options: Any) -> Raw:
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    settings.verbose = verbose
+    for k, v in options.items():
+        if not hasattr(settings, k):
+            raise SolverError(f"Clarabel has no setting {k!r}")
+        setattr(settings, k, v)
+    cones = []
+    if conic.n_zero:
+        cones.append(clarabel.ZeroConeT(conic.n_zero))
+    if conic.n_nonneg:
+        cones.append(clarabel.NonnegativeConeT(conic.n_nonneg))
+    cones += [clarabel.PSDTriangleConeT(k) for k in conic.psd]
+    p = sp.csc_matrix((conic.n, conic.n))
+    t0 = time.perf_counter()
+    sol = clarabel.DefaultSolver(p, conic.c, conic.A, conic.b, cones, settings).solve()
+    secs = time.perf_counter() - t0
+    word = str(sol.status).split(".")[-1]
+    status = _CLARABEL.get(word, "failed")
+    x = np.asarray(sol.x, dtype=np.float64) if status == "optimal" or len(sol.x) else None
+    return Raw(status, word, x, secs)
+
+
+def run_scs(conic: Conic, verbose: bool, **options: Any) -> Raw:
+    import scs
+
+    opts = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200_000, "verbose": verbose}
+    opts.update(options)
+    data = {"A": conic.A, "b": conic.b, "c": conic.c}
+    cone = {"z": conic.n_zero, "l": conic.n_nonneg, "s": list(conic.psd)}
+    t0 = time.perf_counter()
+    sol = scs.SCS(data, cone, **opts).solve()
+    secs = time.perf_counter() - t0
+    word = str(sol["info"]["status"])
+    return Raw(_SCS.get(word, "failed"), word, np.asarray(sol["x"], dtype=np.float64), secs)
+
+
+def run(conic: Conic, solver: str, verbose: bool, **options: Any) -> Raw:
+    if solver == "clarabel":
+        return run_clarabel(conic, verbose, **options)
+    if solver == "scs":
+        return run_scs(conic, verbose, **options)
+    raise SolverError(f"unknown solver {solver!r}; use 'clarabel', 'scs' or 'mosek'")
+
+
+def _objective(prog, y: np.ndarray | None) -> float | None:
+    if prog.objective is None or y is None:
+        return None
+    row = prog.objective.toarray().ravel()
+    return float(row[0] + row[1:] @ y[: len(row) - 1])
+
+
+def solve_program(prog, solver: str = "clarabel", verbose: bool = False,
+                  validate: bool = True, **options: Any) -> Solution:
+    """Compile, solve, check (see :meth:`SOSProgram.solve`)."""
+    if solver == "mosek":
+        return prog.to_cvxpy().solve(solver="MOSEK", verbose=verbose, **options)
+    order = "scs" if solver == "scs" else "clarabel"
+    t0 = time.perf_counter()
+    conic = compile_program(prog, order=order)
+    t_compile = time.perf_counter() - t0
+    raw = run(conic, solver, verbose, **options)
+    y = raw.x[: prog.space.n] if raw.x is not None else None
+    sol = Solution(prog, raw.status, solver, raw.solver_status, y, _objective(prog, y),
+                   {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds})
+    if validate:
+        t1 = time.perf_counter()
+        certify_solution(sol, order, verbose, options)
+        sol.timings["validate"] = time.perf_counter() - t1 - sol.timings.get("resolve", 0.0)
+    return sol
+
+
+def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = False,
+                     options: dict | None = None, facial: bool = True) -> None:
+    """Validate ``sol``; if its Gram matrices sit on the PSD boundary (or the solver was only
+    ``inaccurate`` on a program with an objective), re-solve for a strictly feasible
+    certificate — objective backed off by ``δ``, smallest Gram eigenvalue maximised — and
+    validate that. If that fails too, and ``facial`` is set, look for a kernel forced on
+    every Gram matrix and re-solve on that face (:mod:`certify.sos.facial`). An inaccurate
+    solve itself is never validated."""
+    prog = sol.program
+    if sol.y is None or sol.status not in ("optimal", "inaccurate"):
+        return
+    if sol.status == "optimal":
+        sol.validation = validate(prog, sol.y)
+        sol.certificate_y, sol.certificate_status = sol.y, sol.status
+        sol.attempts.append(f"solver optimum: {sol.validation.reason}")
+        if sol.validation.ok:
+            sol.validated_bound = sol.objective
+            return
+        if not _margin_failure(sol.validation):
+            return
+    elif prog.objective is None:
+        return
+    resolve = 0.0
+    targets = [None] if prog.objective is None else [
+        d * (1.0 + abs(sol.objective)) for d in BACKOFF]
+    for delta in targets:
+        cut = None if delta is None else objective_cut(prog, sol.objective, delta)
+        for margin in (False, True):  # an interior feasible point, else the widest margin
+            conic = compile_program(prog, order=order, margin=margin, extra_ineq=cut,
+                                    sense="feasibility")
+            raw = run(conic, sol.solver, verbose, **(options or {}))
+            resolve += raw.seconds
+            what = f"back-off δ={delta:.3g}" if delta is not None else "re-solve"
+            what += " (max margin)" if margin else " (feasibility)"
+            if raw.status != "optimal" or raw.x is None:
+                sol.attempts.append(f"{what}: solver {raw.solver_status}")
+                continue
+            y = raw.x[: prog.space.n]
+            check = validate(prog, y)
+            sol.attempts.append(f"{what}: {check.reason}")
+            if check.ok:
+                sol.validation, sol.certificate_y, sol.certificate_status = \
+                    check, y, raw.status
+                sol.validated_bound = _objective(prog, y)
+                sol.timings["resolve"] = resolve
+                return
+    sol.timings["resolve"] = resolve
+    if facial:  # a kernel forced on every Gram matrix? re-solve on that face
+        from certify.sos.facial import facial_certify
+
+        t0 = time.perf_counter()
+        facial_certify(sol, targets[-1], order, verbose, options or {})
+        sol.timings["facial"] = time.perf_counter() - t0
+
+
+def objective_cut(prog, value: float, delta: float) -> sp.csr_matrix:
+    """The row ``objective >= value − δ`` (maximise) or ``objective <= value + δ``
+    (minimise), as ``r·[1, y] >= 0``."""
+    row = prog.objective.copy().tolil()
+    if prog.sense == "max":
+        row[0, 0] = row[0, 0] - (value - delta)
+    else:
+        row = -row
+        row[0, 0] = row[0, 0] + (value + delta)
+    return sp.csr_matrix(row)
+
+
+def _margin_failure(v) -> bool:
+    """Only Gram eigenvalue margins failed (not residual support, not linear constraints)."""
+    return all(c.ok or (c.outside_max == 0.0 and c.blocks) for c in v.sos) and \
+        v.linear_violation <= v.linear_tol

@@ -1,0 +1,1 @@
+"""Scripts that reproduce the paper's results; ``python -m examples.demo`` runs them all."""
