@@ -57,7 +57,7 @@ import scipy.sparse as sp
 
 from certify import _arrays as A
 from certify.sos.compile import compile_program
-from certify.sos.exact import MAX_SIZE, _nullspace, _rref, _simplest
+from certify.sos.exact import MAX_SIZE, _nullspace, _rref
 from certify.sos.gram import triangle
 from certify.sos.solve import BACKOFF, _objective, objective_cut, run
 from certify.sos.validate import validate
@@ -85,29 +85,46 @@ def _gap_dims(w: np.ndarray) -> list[int]:
     return dims[::-1]
 
 
-def _round_kernel(q: np.ndarray, d: int) -> list[list[Fraction]] | None:
-    """A rational reduced-echelon basis of the ``d`` smallest eigenvectors of ``q``, or None.
+def _nearest(x: float, tol: float, max_den: int) -> Fraction | None:
+    """The rational with the smallest denominator ``<= max_den`` within ``tol`` of ``x``."""
+    for d in range(1, max_den + 1):
+        n = round(x * d)
+        if abs(n / d - x) <= tol:
+            return Fraction(n, d)
+    return None
 
-    Each entry must lie within ``tol`` of the float echelon basis. With ``ρ`` the ratio of
-    the kernel's largest eigenvalue to the next one, ``tol`` is first ``10ρ`` (a perturbation
-    inside the kernel) and then ``2√ρ`` (a PSD matrix can couple its kernel to the rest by up
-    to ``√(λ_small λ_big)``). Denominators are capped at ``√(0.1/tol)``: with more, any real
-    number would lie that close to some rational by chance."""
+
+def _round_kernel(q: np.ndarray, d: int) -> list[list[Fraction]] | None:
+    """A rational basis of the span of the ``d`` smallest eigenvectors of ``q``, or None.
+
+    The float basis is put in reduced echelon form, pivoting on the columns in their order
+    and then in reverse order (which of the two gives smaller denominators depends on the
+    kernel). Each entry ``x`` must then lie within ``tol·max(1, |x|)`` of a rational. With
+    ``ρ`` the ratio of the kernel's largest eigenvalue to the next one, ``tol`` is first
+    ``10ρ`` (a perturbation inside the kernel) and then ``2√ρ`` (a PSD matrix can couple its
+    kernel to the rest by up to ``√(λ_small λ_big)``). Denominators are capped at
+    ``√(0.1/tol)``: with more, any real number would lie that close to some rational by
+    chance."""
     w, v = np.linalg.eigh(q)
     rho = max(1e-16, float(np.abs(w[:d]).max()) / float(w[d]))
+    n = len(q)
     for tol in (10.0 * rho, 2.0 * np.sqrt(rho)):
         max_den = int(min(1000, np.sqrt(0.1 / tol)))
         if max_den < 1:
             continue
-        rows = []
-        for r in _float_rref(v[:, :d].T, min(0.1, 1e3 * tol)):
-            fr = [_simplest(x, tol, max_den) for x in r]
-            if any(f is None for f in fr):
-                break
-            rows.append(fr)
-        else:
-            if len(rows) == d:
-                return rows
+        for order in (np.arange(n), np.arange(n)[::-1]):
+            rows = []
+            for r in _float_rref(v[order, :d].T, min(0.1, 1e3 * tol)):
+                fr = [_nearest(x, tol * max(1.0, abs(x)), max_den) for x in r]
+                if any(f is None for f in fr):
+                    break
+                row = [Fraction(0)] * n
+                for i, f in zip(order.tolist(), fr, strict=True):
+                    row[i] = f
+                rows.append(row)
+            else:
+                if len(rows) == d:
+                    return rows
     return None
 
 
@@ -191,14 +208,14 @@ class _Fixed:
 
 
 class Reduced:
-    """``prog`` with block ``k`` replaced by ``W_k G_k W_kᵀ`` (``faces[k] = W_k``, float
+    """``prog`` with block ``k`` replaced by ``W_k G_k W_kᵀ`` (``bases[k] = W_k``, float
     ``(n, r)``), in the duck type :func:`certify.sos.compile.compile_program` reads.
     ``T`` maps ``[1, z]`` (new decision values) to ``[1, y]`` (the program's)."""
 
-    def __init__(self, prog, faces: dict[int, np.ndarray]) -> None:
+    def __init__(self, prog, bases: dict[int, np.ndarray]) -> None:
         n_y = prog.space.n
         keep = np.ones(n_y, dtype=bool)
-        for k in faces:
+        for k in bases:
             keep[prog.blocks[k].index] = False
         kept = np.flatnonzero(keep)
         pos = np.full(n_y, -1, dtype=np.int64)
@@ -209,7 +226,7 @@ class Reduced:
         vals += [1.0] * len(kept)
         n_z = len(kept)
         gidx = {}
-        for k, w in faces.items():
+        for k, w in bases.items():
             b = prog.blocks[k]
             i, j = triangle(b.size)
             a, c = triangle(w.shape[1])
@@ -230,7 +247,7 @@ class Reduced:
         self.eq_rows = _Fixed(sp.csr_matrix(eq[np.flatnonzero(~empty)]))
         self.ineq_rows = _Fixed(sp.csr_matrix(prog.ineq_rows.stack(1 + n_y) @ self.T))
         self.nonneg = [pos[idx] for idx in prog.nonneg]
-        self.blocks = [_Block(faces[k].shape[1], gidx[k]) if k in faces else
+        self.blocks = [_Block(bases[k].shape[1], gidx[k]) if k in bases else
                        _Block(b.size, pos[b.index]) for k, b in enumerate(prog.blocks)]
         self.objective = None if prog.objective is None else \
             sp.csr_matrix(A.pad(prog.objective, 1 + n_y) @ self.T)
@@ -248,22 +265,22 @@ class Reduced:
 # -- the driver --------------------------------------------------------------------------
 @dataclass
 class Face:
-    """Exact face bases ``walls[k]`` (columns of ``W_k``, coprime integers) of some blocks,
+    """Exact face bases ``bases[k]`` (columns of ``W_k``, coprime integers) of some blocks,
     and the program reduced onto them."""
 
-    walls: dict[int, list[list[Fraction]]]
+    bases: dict[int, list[list[Fraction]]]
     program: Reduced
 
 
 def make_face(prog, kernels: dict[int, list[list[Fraction]]]) -> Face | None:
     """The face ``Q_k V_k = 0`` for the rational kernels ``V_k`` (rows), or None when it
     leaves an identity that cannot hold."""
-    walls = {k: integer_columns(v, prog.blocks[k].size) for k, v in kernels.items() if v}
-    if not walls or not all(_exact_floats(w) for w in walls.values()):
+    bases = {k: integer_columns(v, prog.blocks[k].size) for k, v in kernels.items() if v}
+    if not bases or not all(_exact_floats(w) for w in bases.values()):
         return None
     red = Reduced(prog, {k: np.array([[float(x) for x in c] for c in w]).T
-                         for k, w in walls.items()})
-    return Face(walls, red) if red.consistent else None
+                         for k, w in bases.items()})
+    return Face(bases, red) if red.consistent else None
 
 
 def _failing_blocks(prog, y: np.ndarray) -> list[int] | None:
@@ -384,11 +401,11 @@ def facial_certify(sol, delta: float | None, order: str, verbose: bool,
 def _accept(sol, face: Face, raw, what: str) -> bool:
     """Validate the certificate of the face solve ``raw``; keep it if it passes."""
     y = face.program.lift(raw.x)
-    check = validate(sol.program, y, faces=face.walls)
+    check = validate(sol.program, y, faces=face.bases)
     sol.attempts.append(f"{what}: {check.reason}")
     if not check.ok:
         return False
     sol.validation, sol.certificate_y, sol.certificate_status = check, y, raw.status
-    sol.faces = face.walls
+    sol.faces = face.bases
     sol.validated_bound = _objective(sol.program, y)
     return True
