@@ -107,7 +107,8 @@ def widen(lo: np.ndarray, hi: np.ndarray, scale: Any = None, rtol: float = _RTOL
     hi = np.asarray(hi, dtype=np.float64)
     s = np.maximum(np.abs(lo), np.abs(hi)) if scale is None else np.asarray(scale, np.float64)
     margin = rtol * s + _TINY
-    return lo - margin, hi + margin
+    # Overflow to inf and inf·0 leave NaN: nothing is known then, and the whole line is sound.
+    return np.nan_to_num(lo - margin, nan=-np.inf), np.nan_to_num(hi + margin, nan=np.inf)
 
 
 def describe(position: str, module: nn.Module) -> str:
@@ -218,11 +219,13 @@ def interval_bounds(model: nn.Module, input_box_spec: Any) -> list[LayerBounds]:
         check_finite(position, module)
         _check_features(position, module, lo.size)
         try:
-            result = bounder(module, lo, hi)
+            with np.errstate(over="ignore", invalid="ignore"):  # widen() maps NaN to ±inf
+                result = bounder(module, lo, hi)
         except (InvalidParameterError, UnsupportedModuleError) as err:
             raise type(err)(f"{describe(position, module)}: {err}") from None
         post, internal = result if isinstance(result[1], dict) else (result, {})
-        post = (np.asarray(post[0], np.float64), np.asarray(post[1], np.float64))
+        post = (np.nan_to_num(np.asarray(post[0], np.float64), nan=-np.inf),
+                np.nan_to_num(np.asarray(post[1], np.float64), nan=np.inf))
         records.append(
             LayerBounds(index, position, describe(position, module), (lo, hi), post, internal)
         )

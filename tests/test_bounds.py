@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from test_export_helpers import make_module, make_stack, sample_box, trace
 from torch import nn
 
+import certify
 from certify.bounds import affine_bounds, flatten, input_box, interval_bounds, polynomial_bounds
 from certify.encode.relaxations import sigmoid_relaxation, tanh_relaxation
 from certify.errors import (
@@ -202,3 +203,16 @@ def test_propagation_errors_name_the_module():
         interval_bounds(nn.Sequential(nn.Linear(1, 2), nn.ReLU(), nn.Linear(3, 1)), [(0, 1)])
     with pytest.raises(UnsupportedModuleError, match="training mode"):
         interval_bounds(nn.BatchNorm1d(1), [(0, 1)])
+
+
+def test_overflowing_bounds_become_infinite_never_nan():
+    """Interval arithmetic through a deep stack of high-degree layers overflows; the
+    bounds must then widen to ±inf (sound), never become NaN (found by hypothesis)."""
+    model = make_stack(["rational_activation", "rational_layer", "refined", "refined",
+                        "linear"], n_in=1, seed=3)
+    records = interval_bounds(model, [(0.0, 1.0)])
+    for rec in records:
+        for side in (*rec.pre, *rec.post):
+            assert not np.isnan(side).any(), rec.position
+    assert records[-1].post[0].max() < -1e300 and records[-1].post[1].min() > 1e300
+    certify.export(model, [(0.0, 1.0)])  # no EmptySetError for a NaN box
