@@ -8,6 +8,10 @@ V = Σ_{2<=|β|<=4} c_β x^β with V − ε‖x‖² SOS and −∇V·f − ε�
 compile and solve. (c) runs the same Lyapunov programs in ``sumofsquares`` from the side
 venv ``.venv-peers`` (``python3 -m venv .venv-peers && .venv-peers/bin/pip install
 sumofsquares``) as a subprocess, and is skipped with a message when that is missing.
+(d) A structured program with tens of indeterminates: the smallest validated upper bound of
+the published 2×32-neuron tanh controller of Yin et al. (``certify.benchmarks``) on a box,
+as a quadratic S-procedure (``add_nonneg(..., degree=2)``) over the 69 variables of its
+exported set; target: build + compile under 2 s.
 """
 
 from __future__ import annotations
@@ -22,7 +26,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import certify  # noqa: E402
 from certify import SOSProgram, variables  # noqa: E402
+from certify.benchmarks import load_controller  # noqa: E402
 
 EPS = 1e-2
 
@@ -77,6 +83,33 @@ def demos() -> list[dict]:
     return rows
 
 
+def network_bound() -> dict:
+    import torch
+
+    model = load_controller("yin2021-pendulum")
+    box = [(-0.1, 0.1), (-0.2, 0.2)]  # inside it the saturation is not reached everywhere
+    t0 = time.perf_counter()
+    S = certify.export(model, box)
+    t1 = time.perf_counter()
+    prog = SOSProgram()
+    gamma = prog.scalar("gamma")
+    prog.add_nonneg(gamma - certify.Polynomial.variable(S.output_vars[0]), on=S, degree=2)
+    prog.minimize(gamma)
+    t2 = time.perf_counter()
+    sol = prog.solve()
+    lo = torch.tensor([b[0] for b in box], dtype=torch.float64)
+    hi = torch.tensor([b[1] for b in box], dtype=torch.float64)
+    x = lo + (hi - lo) * torch.rand(200_000, 2, dtype=torch.float64,
+                                    generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        sampled = float(model(x).max())
+    return {"variables": len(S.variables), "export": t1 - t0, "build": t2 - t1,
+            "compile": sol.timings["compile"], "solve": sol.timings["solve"],
+            "resolve": sol.timings.get("resolve", 0.0), "blocks": prog.block_sizes,
+            "status": sol.status, "validated": sol.validated, "bound": sol.validated_bound,
+            "sampled_max": sampled}
+
+
 PEER = r'''
 import json, sys, time
 import picos, SumOfSquares as sos, sympy
@@ -92,20 +125,24 @@ prob.add_sos_constraint(sympy.expand(V - 0.01 * norm), list(xs))
 vdot = sum(sympy.diff(V, x) * fi for x, fi in zip(xs, f))
 prob.add_sos_constraint(sympy.expand(-vdot - 0.01 * norm), list(xs))
 build = time.perf_counter() - t0
-t1 = time.perf_counter()
-prob.solve(solver="cvxopt" if "cvxopt" in picos.available_solvers() else None)
-print(json.dumps({"n": n, "build": build, "solve": time.perf_counter() - t1}))
+solve = None
+if sys.argv[2] == "solve":
+    t1 = time.perf_counter()
+    prob.solve(solver="cvxopt" if "cvxopt" in picos.available_solvers() else None)
+    solve = time.perf_counter() - t1
+print(json.dumps({"n": n, "build": build, "solve": solve}))
 '''
 
 
-def peer(n: int) -> dict | str:
+def peer(n: int, solve: bool) -> dict | str:
     py = ROOT / ".venv-peers" / "bin" / "python"
     if not py.exists():
         return "skipped: .venv-peers missing (python3 -m venv .venv-peers && " \
                ".venv-peers/bin/pip install sumofsquares)"
     try:
-        res = subprocess.run([str(py), "-c", PEER, str(n)], capture_output=True, text=True,
-                             timeout=1800)
+        mode = "solve" if solve else "build"
+        res = subprocess.run([str(py), "-c", PEER, str(n), mode], capture_output=True,
+                             text=True, timeout=1800)
     except subprocess.TimeoutExpired:
         return "skipped: sumofsquares took more than 30 min"
     if res.returncode != 0:
@@ -118,6 +155,8 @@ def main() -> None:
     ap.add_argument("--max-n", type=int, default=8)
     ap.add_argument("--no-peer", action="store_true")
     ap.add_argument("--peer-max-n", type=int, default=None, help="largest n for the peer")
+    ap.add_argument("--peer-solve-max-n", type=int, default=5,
+                    help="largest n at which the peer also solves (beyond: build only)")
     args = ap.parse_args()
     lyapunov(2)  # warm up imports
     print("(a) SOSTOOLS demos")
@@ -137,20 +176,34 @@ def main() -> None:
     ratio = (big["build"] + big["compile"]) / big["solve"]
     verdict = "meets" if ratio <= 0.10 else "misses"
     print(f"  largest (n={big['n']}): build+compile = {ratio:.1%} of solve ({verdict} <= 10%)")
+    print("(d) upper bound of the Yin et al. 2x32 tanh controller (quadratic S-procedure)")
+    r = network_bound()
+    bc = r["build"] + r["compile"]
+    print(f"  {r['variables']} indeterminates, {len(r['blocks'])} Gram blocks (largest "
+          f"{max(r['blocks'])}); export {r['export']:.3f}s build {r['build']:.3f}s compile "
+          f"{r['compile']:.3f}s solve {r['solve']:.2f}s (+ re-solves {r['resolve']:.2f}s)")
+    print(f"  {r['status']}, validated={r['validated']}: u <= {r['bound']} "
+          f"(sampled max {r['sampled_max']:.6f})")
+    print(f"  build+compile {bc:.2f}s ({'meets' if bc < 2.0 else 'misses'} < 2 s)")
     if args.no_peer:
         return
     print("(c) sumofsquares (picos) on the same Lyapunov programs")
     print("   n  ours b+c[s]  peer build[s]  peer solve[s]  speed-up (build+compile)")
+    speed = None
     for r in rows:
         if args.peer_max_n is not None and r["n"] > args.peer_max_n:
             break
-        p = peer(r["n"])
+        p = peer(r["n"], solve=r["n"] <= args.peer_solve_max_n)
         if isinstance(p, str):
             print(f"  {r['n']:2d} {p}")
             break
         ours = r["build"] + r["compile"]
-        print(f"  {r['n']:2d} {ours:11.4f} {p['build']:14.3f} {p['solve']:14.3f} "
-              f"{p['build'] / ours:10.0f}x")
+        their_solve = "not run" if p["solve"] is None else f"{p['solve']:.3f}"
+        speed = p["build"] / ours
+        print(f"  {r['n']:2d} {ours:11.4f} {p['build']:14.3f} {their_solve:>14s} {speed:10.0f}x")
+    if speed is not None and r is rows[-1]:
+        print(f"  largest (n={r['n']}): {speed:.0f}x faster than the peer's build "
+              f"({'meets' if speed >= 10 else 'misses'} >= 10x)")
 
 
 if __name__ == "__main__":

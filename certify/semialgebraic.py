@@ -22,7 +22,7 @@ import numpy as np
 from certify.errors import DimensionError, EmptySetError, UndeclaredVariableError
 from certify.poly import Polynomial
 
-__all__ = ["SemialgebraicSet"]
+__all__ = ["SemialgebraicSet", "box_inequalities"]
 
 _FORMAT = "certify.SemialgebraicSet"
 _VERSION = 1
@@ -63,6 +63,22 @@ def _interval(name: str, box: Sequence[float]) -> Interval:
     if lo > hi:
         raise EmptySetError(f"variable {name!r} has the empty box [{lo}, {hi}]")
     return lo, hi
+
+
+def box_inequalities(boxes: Mapping[str, tuple[float, float]]) -> list[Polynomial]:
+    """Boxes as inequalities ``g ≥ 0``: ``(x − lo)(hi − x)`` for a finite box, ``x − lo`` or
+    ``hi − x`` for a half-bounded one, nothing for ``(−inf, inf)``."""
+    out = []
+    for v, (lo, hi) in boxes.items():
+        x = Polynomial.variable(v)
+        lo, hi = float(lo), float(hi)
+        if math.isfinite(lo) and math.isfinite(hi):
+            out.append((x - lo) * (hi - x))
+        elif math.isfinite(lo):
+            out.append(x - lo)
+        elif math.isfinite(hi):
+            out.append(hi - x)
+    return out
 
 
 class SemialgebraicSet:
@@ -226,18 +242,8 @@ class SemialgebraicSet:
         return f"{s['variables']} variables ({s['boxed_variables']} boxed), {eq}, {ineq}"
 
     def box_polynomials(self) -> list[Polynomial]:
-        """The boxes as inequalities ``g ≥ 0``: ``(x − lo)(hi − x)`` for a finite box,
-        ``x − lo`` or ``hi − x`` for a half-bounded one."""
-        out = []
-        for v, (lo, hi) in self.boxes.items():
-            x = Polynomial.variable(v)
-            if math.isfinite(lo) and math.isfinite(hi):
-                out.append((x - lo) * (hi - x))
-            elif math.isfinite(lo):
-                out.append(x - lo)
-            elif math.isfinite(hi):
-                out.append(hi - x)
-        return out
+        """The boxes as inequalities ``g ≥ 0`` (:func:`box_inequalities`)."""
+        return box_inequalities(self.boxes)
 
     def _columns(self, points: Any) -> dict[str, np.ndarray]:
         if isinstance(points, Mapping):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cvxpy
 import numpy as np
 import pytest
 
@@ -148,9 +149,15 @@ def test_to_cvxpy_with_extra_constraints():
     assert free.validated and capped.validated
     assert capped.value(g) <= 0.25 + 1e-6 < free.value(g)
     assert abs(free.value(g) - prog.solve().value(g)) < 1e-5
-    with pytest.raises(SolverError):
-        prog.solve(solver="mosek") if "MOSEK" not in __import__("cvxpy").installed_solvers() \
-            else (_ for _ in ()).throw(SolverError("skip"))
+
+
+@pytest.mark.skipif("MOSEK" in cvxpy.installed_solvers(), reason="MOSEK is installed here")
+def test_mosek_without_installation_is_a_clear_solver_error():
+    (x,) = variables("x")
+    prog = SOSProgram()
+    prog.add_sos(x**2 + 1)
+    with pytest.raises(SolverError, match="(?i)mosek"):
+        prog.solve(solver="mosek")
 
 
 def test_timings_and_block_sizes_reported():
@@ -160,3 +167,18 @@ def test_timings_and_block_sizes_reported():
     sol = prog.solve()
     assert {"build", "compile", "solve", "validate"} <= set(sol.timings)
     assert sol.block_sizes == prog.block_sizes
+
+
+def test_add_nonneg_uses_half_infinite_boxes_as_one_sided_inequalities():
+    from certify import SemialgebraicSet
+
+    (x,) = variables("x")
+    half_line = SemialgebraicSet(["x"], boxes={"x": (1.0, float("inf"))})
+    prog = SOSProgram()
+    m = prog.add_nonneg(x**2 - 0.5, on=half_line, degree=2)  # = (x−1)² + 2(x−1) + 1/2
+    assert [g.degree for g in m.inequalities] == [1]  # x − 1 >= 0, finite coefficients
+    sol = prog.solve()
+    assert sol.validated, sol.validation
+    prog = SOSProgram()
+    prog.add_nonneg(x**2 - 1.5, on=half_line, degree=2)  # false at x = 1
+    assert not prog.solve().validated

@@ -28,6 +28,7 @@ from certify.poly import (
     _is_scalar,
     _names,
 )
+from certify.semialgebraic import box_inequalities
 from certify.sos.gram import all_monomials, gram_map, select_blocks, triangle
 
 
@@ -237,7 +238,8 @@ class SOSProgram:
         ``expr − Σ_i s_i g_i + Σ_j t_j h_j`` SOS with ``s_i`` SOS and ``t_j`` free.
 
         ``on`` has ``.variables``, ``.inequalities`` (``g >= 0``), ``.equalities`` (``h = 0``)
-        and ``.boxes`` (name → (lo, hi), used as ``(x − lo)(hi − x) >= 0``). Multiplier degrees
+        and ``.boxes`` (name → (lo, hi), used as ``(x − lo)(hi − x) >= 0``, or one side when half
+        infinite). Multiplier degrees
         make every product of degree ``<= degree`` (default: the largest degree, rounded up
         to even). With ``cliques`` each multiplier lives on the first clique containing its
         constraint's variables.
@@ -245,9 +247,7 @@ class SOSProgram:
         e = self._expr(expr)
         set_vars = _names(getattr(on, "variables", ()))
         gs = [self._data(g, "inequality") for g in getattr(on, "inequalities", [])]
-        for name, (lo, hi) in dict(getattr(on, "boxes", {}) or {}).items():
-            v = Polynomial.variable(name)
-            gs.append((v - float(lo)) * (float(hi) - v))
+        gs += box_inequalities(dict(getattr(on, "boxes", {}) or {}))
         hs = [self._data(h, "equality") for h in getattr(on, "equalities", [])]
         all_vars = self._declared(A.merged_vars(set_vars, e.vars))
         d = max([e.degree] + [g.degree for g in gs] + [h.degree for h in hs])

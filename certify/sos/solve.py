@@ -165,13 +165,9 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
 def objective_cut(prog, value: float, delta: float) -> sp.csr_matrix:
     """The row ``objective >= value − δ`` (maximise) or ``objective <= value + δ``
     (minimise), as ``r·[1, y] >= 0``."""
-    row = prog.objective.copy().tolil()
-    if prog.sense == "max":
-        row[0, 0] = row[0, 0] - (value - delta)
-    else:
-        row = -row
-        row[0, 0] = row[0, 0] + (value + delta)
-    return sp.csr_matrix(row)
+    obj = sp.csr_matrix(prog.objective)
+    sign, shift = (1.0, delta - value) if prog.sense == "max" else (-1.0, value + delta)
+    return sp.csr_matrix(sign * obj + sp.csr_matrix(([shift], ([0], [0])), shape=obj.shape))
 
 
 def _margin_failure(v) -> bool:
