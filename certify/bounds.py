@@ -21,6 +21,7 @@ being the magnitude of the values involved, to absorb rounding.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -263,6 +264,19 @@ def as_numpy(t: torch.Tensor) -> np.ndarray:
     return t.detach().to(torch.float64).cpu().numpy()
 
 
+def _overflow_to_inf(fn: Callable) -> Callable:
+    """Interval arithmetic may overflow: ±inf is a sound bound, and :func:`widen` turns the
+    NaN of inf − inf or inf·0 into ±inf, so numpy's warnings carry no news."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with np.errstate(over="ignore", invalid="ignore"):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+@_overflow_to_inf
 def affine_bounds(
     weight: np.ndarray, bias: np.ndarray | None, lo: np.ndarray, hi: np.ndarray
 ) -> Box:
@@ -291,6 +305,7 @@ def _mul(a: Box, b: Box) -> Box:
     return p.min(axis=0), p.max(axis=0)
 
 
+@_overflow_to_inf
 def monomial_bounds(exponents: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Box:
     """Intervals of the monomials ``x^β`` (rows β of ``exponents``) over the box."""
     exponents = np.asarray(exponents, dtype=np.int64).reshape(-1, lo.size)
@@ -301,6 +316,7 @@ def monomial_bounds(exponents: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Bo
     return out_lo, out_hi
 
 
+@_overflow_to_inf
 def polynomial_bounds(
     coeffs: np.ndarray, exponents: np.ndarray, lo: np.ndarray, hi: np.ndarray
 ) -> Box:
@@ -308,12 +324,14 @@ def polynomial_bounds(
     monomials, loose but sound); ``coeffs`` has the monomials on its last axis."""
     mlo, mhi = monomial_bounds(exponents, lo, hi)
     c = np.asarray(coeffs, dtype=np.float64)
-    low = np.where(c >= 0, c * mlo, c * mhi).sum(axis=-1)
-    high = np.where(c >= 0, c * mhi, c * mlo).sum(axis=-1)
-    scale = (np.abs(c) * np.maximum(np.abs(mlo), np.abs(mhi))).sum(axis=-1) * (c.shape[-1] + 1)
+    low = np.where(c > 0, c * mlo, np.where(c < 0, c * mhi, 0.0)).sum(axis=-1)
+    high = np.where(c > 0, c * mhi, np.where(c < 0, c * mlo, 0.0)).sum(axis=-1)
+    size = np.where(c != 0, np.abs(c) * np.maximum(np.abs(mlo), np.abs(mhi)), 0.0)
+    scale = size.sum(axis=-1) * (c.shape[-1] + 1)
     return widen(low, high, scale)
 
 
+@_overflow_to_inf
 def _divide(num: Box, den: Box) -> Box:
     """Interval quotient for denominators of one strict sign, widened."""
     q = np.stack([num[0] / den[0], num[0] / den[1], num[1] / den[0], num[1] / den[1]])

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from examples import activations
+from examples import activations, output_bound
 
 
 @dataclass(frozen=True)
@@ -27,6 +27,8 @@ class Step:
 
 STEPS: tuple[Step, ...] = (
     Step("activations", "Rtanh, Rsig, IReLU against tanh, sigmoid, ReLU", activations.run),
+    Step("output-bound", "certified output range of an Rtanh network (export + SOS)",
+         output_bound.run),
 )
 
 

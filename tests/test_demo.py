@@ -51,3 +51,19 @@ def test_printed_max_errors(demo_run: tuple[Path, str], label: str) -> None:
 def test_progress_lines(demo_run: tuple[Path, str]) -> None:
     _, printed = demo_run
     assert "[1/1] activations:" in printed and "[1/1] activations done in" in printed
+
+
+def test_output_bound_step_encloses_samples_and_beats_interval_propagation(
+    tmp_path: Path,
+) -> None:
+    import json
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        demo.main(["--out", str(tmp_path), "--only", "output-bound"])
+    r = json.loads((tmp_path / "output_bound.json").read_text())
+    (c_lo, c_hi), (s_lo, s_hi), (i_lo, i_hi) = (
+        r["certified"], r["sampled"], r["interval_bound_propagation"])
+    assert c_lo <= s_lo and s_hi <= c_hi  # a proof may never exclude a real output
+    assert i_lo < c_lo and c_hi < i_hi  # and it is tighter than interval propagation
+    assert c_hi - c_lo < 1.01 * (s_hi - s_lo)  # nearly exact (Rtanh is encoded exactly)
+    assert (tmp_path / "output_bound.png").stat().st_size > 10_000
