@@ -201,14 +201,18 @@ def fibre(s: SemialgebraicSet, known: dict[str, float], tol: float = 1e-7) -> li
     with a single unknown for its real roots and pruning by every constraint whose
     variables are all known."""
     def violated() -> bool:
+        """Some constraint fails by more than ``tol`` relative to the size of its terms."""
         for polys, sign in ((s.equalities, 0), (s.inequalities, 1)):
             for p in polys:
                 if all(v in known for v in p.vars):
-                    val = float(p.evaluate({v: np.array([known[v]]) for v in p.vars})[0]) \
-                        if p.vars else float(p.coeffs.sum())
-                    if (abs(val) > tol) if sign == 0 else (val < -tol):
+                    at = {v: np.array([known[v]]) for v in p.vars}
+                    val = float(p.evaluate(at)[0]) if p.vars else float(p.coeffs.sum())
+                    size = Polynomial.from_terms(p.vars, p.exponents, np.abs(p.coeffs))
+                    err = tol * (1 + (float(size.evaluate({v: abs(a) for v, a in at.items()})[0])
+                                      if p.vars else abs(val)))
+                    if (abs(val) > err) if sign == 0 else (val < -err):
                         return True
-        return any(not lo - tol <= known[v] <= hi + tol
+        return any(not lo - tol * (1 + abs(lo)) <= known[v] <= hi + tol * (1 + abs(hi))
                    for v, (lo, hi) in s.boxes.items() if v in known)
 
     if violated():

@@ -101,7 +101,7 @@ def _rational_kernel(q: np.ndarray, d: int) -> list[list[Fraction]] | None:
     w, v = np.linalg.eigh(q)
     tol = max(1e-4, 10 * float(np.abs(w[:d]).max()) / float(w[d])) if d < len(w) else 1e-4
     rows = []
-    for r in _float_rref(v[:, :d].T):
+    for r in float_rref(v[:, :d].T):
         fr = [_simplest(x, tol) for x in r]
         if any(f is None for f in fr):
             return None
@@ -109,14 +109,17 @@ def _rational_kernel(q: np.ndarray, d: int) -> list[list[Fraction]] | None:
     return rows
 
 
-def _float_rref(m: np.ndarray) -> np.ndarray:
+def float_rref(m: np.ndarray, pivot_tol: float = 1e-9) -> np.ndarray:
+    """Reduced row echelon form with partial pivoting; a column whose best pivot is below
+    ``pivot_tol`` is noise, zeroed and skipped."""
     m = m.astype(np.float64).copy()
     r = 0
     for c in range(m.shape[1]):
         if r == m.shape[0]:
             break
         piv = r + int(np.argmax(np.abs(m[r:, c])))
-        if abs(m[piv, c]) < 1e-9:
+        if abs(m[piv, c]) < pivot_tol:
+            m[r:, c] = 0.0
             continue
         m[[r, piv]] = m[[piv, r]]
         m[r] /= m[r, c]

@@ -57,7 +57,7 @@ import scipy.sparse as sp
 
 from certify import _arrays as A
 from certify.sos.compile import compile_program
-from certify.sos.exact import MAX_SIZE, _nullspace, _rref
+from certify.sos.exact import MAX_SIZE, _nullspace, _rref, float_rref
 from certify.sos.gram import triangle
 from certify.sos.solve import BACKOFF, _objective, objective_cut, run
 from certify.sos.validate import validate
@@ -114,7 +114,7 @@ def _round_kernel(q: np.ndarray, d: int) -> list[list[Fraction]] | None:
             continue
         for order in (np.arange(n), np.arange(n)[::-1]):
             rows = []
-            for r in _float_rref(v[order, :d].T, min(0.1, 1e3 * tol)):
+            for r in float_rref(v[order, :d].T, min(0.1, 1e3 * tol)):
                 fr = [_nearest(x, tol * max(1.0, abs(x)), max_den) for x in r]
                 if any(f is None for f in fr):
                     break
@@ -164,27 +164,6 @@ def integer_columns(ker: list[list[Fraction]], n: int) -> list[list[Fraction]]:
 
 def _exact_floats(cols: list[list[Fraction]]) -> bool:
     return all(abs(x) < 2**53 for c in cols for x in c)
-
-
-def _float_rref(m: np.ndarray, pivot_tol: float) -> np.ndarray:
-    """Reduced row echelon form with partial pivoting; a column whose best pivot is below
-    ``pivot_tol`` is noise and is skipped."""
-    m = m.astype(np.float64).copy()
-    r = 0
-    for c in range(m.shape[1]):
-        if r == m.shape[0]:
-            break
-        piv = r + int(np.argmax(np.abs(m[r:, c])))
-        if abs(m[piv, c]) < pivot_tol:
-            m[r:, c] = 0.0
-            continue
-        m[[r, piv]] = m[[piv, r]]
-        m[r] /= m[r, c]
-        for i in range(m.shape[0]):
-            if i != r:
-                m[i] -= m[i, c] * m[r]
-        r += 1
-    return m[:r]
 
 
 # -- the reduced program -----------------------------------------------------------------
