@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from certify import SOSProgram, variables
-from certify.sos import check_sos
+from certify.sos import check_sos, validate
 from certify.sos.validate import EIG_C, EPS
 
 
@@ -64,3 +64,72 @@ def test_residual_outside_gram_basis_fails():
     y_bad[0] = 1e-6  # a ≠ 0: the x³ term lies outside 𝔹 + 𝔹
     chk = check_sos(con, prog.blocks, y_bad)
     assert not chk.ok and chk.outside_max > 0
+
+
+def _halfline(c: float):
+    from certify import SemialgebraicSet
+
+    (x,) = variables("x")
+    s = SemialgebraicSet(["x"], boxes={"x": (1.0, float("inf"))})
+    prog = SOSProgram()
+    prog.add_nonneg(x - c, on=s, degree=2)  # x − c − s·(x − 1) SOS: needs s = 1 exactly
+    return prog
+
+
+def test_exact_support_repair_validates():
+    prog = _halfline(0.5)
+    sol = prog.solve()
+    assert sol.validated, sol.validation
+    methods = [c.method for c in sol.validation.sos]
+    assert "exact-support" in methods
+    assert sol.validation.y is sol.certificate_y
+    assert np.abs(sol.certificate_y - sol.y).max() < 1e-12
+    assert sol.validated_bound is None  # no objective
+    assert not validate(prog, sol.y, support=False).ok  # the solver's own y needs the repair
+    # the repaired certificate checks as it stands, without another repair
+    again = validate(prog, sol.certificate_y, support=False)
+    assert again.ok and again.y is None
+
+
+def test_exact_support_false_claim_never_validates():
+    prog = _halfline(1.5)  # x − 1.5 ≥ 0 on x ≥ 1 is false
+    sol = prog.solve()
+    assert not sol.validated
+    for y in ([1.0, 0.5], [1.0 + 2**-50, 0.0], [1.0, 0.0], [0.5, 0.25]):
+        v = validate(prog, np.array(y))
+        assert not v.ok, v
+
+
+def test_exact_support_tampered_repair_fails(monkeypatch):
+    import certify.sos.support as support
+
+    prog = _halfline(0.5)
+    sol = prog.solve()
+    y2 = sol.certificate_y.copy()
+    y2[0] = np.nextafter(y2[0], 2.0)  # one ulp off: the x coefficient is no longer 0
+    assert not validate(prog, y2, support=False).ok
+    psatz = prog.sos[-1]
+    chk = check_sos(psatz, prog.blocks, y2)
+    assert not chk.ok and not chk.support_ok
+    real = support.repair
+    monkeypatch.setattr(support, "repair", lambda p, y: y2)  # a repair that lies
+    v = validate(prog, sol.y)
+    assert not v.ok and "exact-support" in v.reason
+    monkeypatch.setattr(support, "repair", real)
+    assert validate(prog, sol.y).ok
+
+
+def test_outside_term_rounding_to_zero_is_not_accepted():
+    x, y = variables("x y")
+    prog = SOSProgram("x y")
+    a, b = prog.scalar("a"), prog.scalar("b")
+    con = prog.add_sos(x**2 + y**2 + (1 + a + b) * x**3)
+    sol = prog.solve()
+    assert sol.validated
+    y_bad = sol.y.copy()
+    y_bad[0], y_bad[1] = 1e-20, -1.0  # 1 + 1e-20 − 1 is 0 in float64, 1e-20 exactly
+    chk = check_sos(con, prog.blocks, y_bad)
+    assert not chk.ok and not chk.support_ok
+    assert not validate(prog, y_bad, support=False).ok
+    y_bad[0] = np.nan  # non-finite values fail, they do not raise
+    assert not check_sos(con, prog.blocks, y_bad).ok and not validate(prog, y_bad).ok

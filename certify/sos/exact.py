@@ -167,6 +167,8 @@ def exact_check(con, blocks, y: np.ndarray, chk: SOSCheck,
         return chk
 
     m = con.expr.matrix.tocsr()
+    if not np.all(np.isfinite(y[: m.shape[1] - 1])):
+        return fail("non-finite decision values")
     yy = [Fraction(1)] + [_rat(v) for v in y[: m.shape[1] - 1]]
     p = [sum((_rat(d) * yy[j] for d, j in zip(m.data[m.indptr[t]:m.indptr[t + 1]],
                                                 m.indices[m.indptr[t]:m.indptr[t + 1]],

@@ -379,8 +379,8 @@ def facial_certify(sol, delta: float | None, order: str, verbose: bool,
 
 def _accept(sol, face: Face, raw, what: str) -> bool:
     """Validate the certificate of the face solve ``raw``; keep it if it passes."""
-    y = face.program.lift(raw.x)
-    check = validate(sol.program, y, faces=face.bases)
+    check = validate(sol.program, face.program.lift(raw.x), faces=face.bases)
+    y = check.y if check.y is not None else face.program.lift(raw.x)
     sol.attempts.append(f"{what}: {check.reason}")
     if not check.ok:
         return False

@@ -120,10 +120,10 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         return
     if sol.status == "optimal":
         sol.validation = validate(prog, sol.y)
-        sol.certificate_y, sol.certificate_status = sol.y, sol.status
+        sol.certificate_y, sol.certificate_status = _checked_y(sol.validation, sol.y), sol.status
         sol.attempts.append(f"solver optimum: {sol.validation.reason}")
         if sol.validation.ok:
-            sol.validated_bound = sol.objective
+            sol.validated_bound = _objective(prog, sol.certificate_y)
             return
         if not _margin_failure(sol.validation):
             return
@@ -144,8 +144,8 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
             if raw.status != "optimal" or raw.x is None:
                 sol.attempts.append(f"{what}: solver {raw.solver_status}")
                 continue
-            y = raw.x[: prog.space.n]
-            check = validate(prog, y)
+            check = validate(prog, raw.x[: prog.space.n])
+            y = _checked_y(check, raw.x[: prog.space.n])
             sol.attempts.append(f"{what}: {check.reason}")
             if check.ok:
                 sol.validation, sol.certificate_y, sol.certificate_status = \
@@ -174,3 +174,8 @@ def _margin_failure(v) -> bool:
     """Only Gram eigenvalue margins failed (not residual support, not linear constraints)."""
     return all(c.ok or (c.outside_max == 0.0 and c.blocks) for c in v.sos) and \
         v.linear_violation <= v.linear_tol
+
+
+def _checked_y(v, y: np.ndarray) -> np.ndarray:
+    """The decision values a validation checked: ``y``, or its exact-support repair."""
+    return v.y if v.y is not None else y

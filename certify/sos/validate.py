@@ -17,7 +17,10 @@ where ``λ̂_min`` is LAPACK's ``eigvalsh`` (backward stable: the computed eigen
 for a perturbation of norm ``<= p(n) ε ‖Q‖₂``; ``C·n`` is our stated bound for ``p(n)``).
 The rounding of the residual itself is covered by replacing ``|r_α|`` with
 ``|r̂_α| + δ_α``, ``δ_α = 2 (k_α + 2) ε (Σ|C_α||[1,y]| + Σ w|Q_ij|)`` (``k_α`` terms in the
-two dot products). A residual term outside ``∪_k (𝔹_k + 𝔹_k)`` fails the check.
+two dot products). A residual term outside ``∪_k (𝔹_k + 𝔹_k)`` fails the check unless it
+is exactly zero: ``|r̂_α| > δ_α`` fails at once, the others are recomputed in exact
+rationals from the float64 data and ``y`` (a computed zero proves nothing). Such terms
+left by the solver are repaired by :mod:`certify.sos.support` (``validate(support=True)``).
 
 The certified object is the polynomial whose float64 coefficients the program holds, at the
 float64 decision values ``y``. Scalar linear constraints and plain identities (``add_eq``)
@@ -55,7 +58,9 @@ class SOSCheck:
     residual_max: float  # max |r_α| (computed)
     outside_max: float  # max |r_α| over monomials outside ∪(𝔹+𝔹)
     blocks: list[BlockCheck] = field(default_factory=list)
-    method: str = "float"  # "float" (Weyl bound above) or "exact" (rational, see exact.py)
+    method: str = "float"  # "float" (Weyl bound above) or "exact" (rational, see exact.py);
+    # prefixed "exact-support" when checked at the repaired y' of certify/sos/support.py
+    support_ok: bool = True  # False: a coefficient outside ∪(𝔹+𝔹) is not exactly zero
 
     @property
     def min_margin(self) -> float:
@@ -72,6 +77,7 @@ class Validation:
     sos: list[SOSCheck]
     linear_violation: float = 0.0
     linear_tol: float = 0.0
+    y: np.ndarray | None = None  # the decision values checked, when the support repair moved them
 
     def __repr__(self) -> str:
         lines = [f"Validation(ok={self.ok}, reason={self.reason!r})"]
@@ -96,10 +102,16 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
     bl = [blocks[k] for k in con.blocks]
     qs = grams if grams is not None else [b.matrix(y) for b in bl]
     if not bl:
+        from certify.sos.support import exact_coefficient
+
         bad = float(np.abs(p).max(initial=0.0))
-        ok = bad == 0.0
+        mc = m.tocsr()
+        try:
+            ok = all(exact_coefficient(mc, [t], y) == 0 for t in range(mc.shape[0]))
+        except (ValueError, OverflowError):  # a non-finite value
+            ok = False
         return SOSCheck(con.label, ok, "zero polynomial" if ok else "no Gram basis, nonzero "
-                        "polynomial", bad, bad)
+                        "polynomial", bad, bad, support_ok=ok)
     # residual over the union of supports: ids shared by p's monomials and every 𝔹_k + 𝔹_k
     maps = [gram_map(b.basis) for b in bl]
     tri = [triangle(b.size) for b in bl]
@@ -137,9 +149,10 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
         lam = float(np.linalg.eigvalsh(q)[0]) if len(q) else 0.0
         err = EIG_C * len(q) * EPS * float(np.linalg.norm(q))
         checks.append(BlockCheck(len(q), lam, err, rn, lam - err - rn))
-    if outside.any() and np.any(r[outside] != 0):
+    if outside.any() and not _outside_zero(con, blocks, y, r, delta, outside):
         return SOSCheck(con.label, False, "residual has monomials outside the Gram basis "
-                        f"𝔹+𝔹 (max {outside_max:.3g})", residual_max, outside_max, checks)
+                        f"𝔹+𝔹 (max {outside_max:.3g}, not exactly zero)", residual_max,
+                        outside_max, checks, support_ok=False)
     worst = min(checks, key=lambda b: b.margin)
     if worst.margin < 0:
         return SOSCheck(con.label, False,
@@ -150,14 +163,54 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
                     outside_max, checks)
 
 
+def _outside_zero(con, blocks, y, r, delta, outside) -> bool:
+    """Every coefficient of ``p`` outside ``∪(𝔹+𝔹)`` is exactly zero. A computed ``|r̂_α| >
+    δ_α`` is certainly nonzero; the others are recomputed in exact rationals."""
+    ro = r[outside]
+    if not np.all(np.isfinite(ro)) or np.any(np.abs(ro) > delta[outside]):
+        return False
+    from certify.sos.support import exact_coefficient, outside_rows
+
+    m = con.expr.matrix.tocsr()
+    try:
+        return all(exact_coefficient(m, rows, y) == 0 for rows in outside_rows(con, blocks))
+    except (ValueError, OverflowError):  # a non-finite value: nothing exact to compare
+        return False
+
+
 def validate(prog, y: np.ndarray, linear_tol: float = 1e-7, exact: bool = True,
-             faces: dict | None = None) -> Validation:
+             faces: dict | None = None, support: bool = True) -> Validation:
     """Check every SOS constraint of ``prog`` and its linear constraints at ``y``.
 
     ``exact=True`` retries a failing small constraint with the exact rational check of
     :mod:`certify.sos.exact` (Gram matrices forced onto the boundary of the PSD cone).
     ``faces`` (block number → exact rational face basis ``W``, from
-    :mod:`certify.sos.facial`) tells that check which face a block lies on."""
+    :mod:`certify.sos.facial`) tells that check which face a block lies on.
+    ``support=True``: if a coefficient outside ``∪(𝔹+𝔹)`` is not exactly zero, repair ``y``
+    (:func:`certify.sos.support.repair`) and check everything again at the repaired values;
+    on success the result records them as ``y`` and the method as ``"exact-support"``."""
+    v = _validate(prog, y, linear_tol, exact, faces)
+    if v.ok or not support or all(c.support_ok for c in v.sos):
+        return v
+    from certify.sos.support import repair
+
+    y2 = repair(prog, y)
+    if y2 is None:
+        v.reason += "; exact-support: no exact repair of the outside coefficients"
+        return v
+    v2 = _validate(prog, y2, linear_tol, exact, faces)
+    if not v2.ok:
+        v.reason += f"; exact-support: at the repaired values, {v2.reason}"
+        return v
+    for c_old, c in zip(v.sos, v2.sos, strict=True):
+        if not c_old.support_ok:
+            c.method = "exact-support" if c.method == "float" else f"exact-support+{c.method}"
+    v2.reason += " (exact-support repair)"
+    v2.y = y2
+    return v2
+
+
+def _validate(prog, y, linear_tol, exact, faces) -> Validation:
     sos = []
     for con in prog.sos:
         chk = check_sos(con, prog.blocks, y)

@@ -1,0 +1,159 @@
+"""Exact support repair: outside coefficients forced to zero (docs/sos.md, "Exact support").
+
+For "``p`` is SOS" with Gram blocks ``𝔹_k``, a monomial ``α`` of ``p`` outside
+``∪_k (𝔹_k + 𝔹_k)`` gets no Gram contribution, so its coefficient ``p_α = C_α · [1, y]``
+must be *exactly* zero. A solver leaves ``~1e-15`` there, and no margin can absorb it
+(:mod:`certify.sos.validate`). :func:`repair` proposes decision values ``y'`` close to ``y``
+on which those affine equations hold exactly for every SOS constraint at once:
+
+1. stack the equations ``C_α · [1, y] = 0`` in exact rationals (``Fraction`` of the float64
+   data), restricted to the decision variables they involve;
+2. a floating-point least-squares (minimum-norm) correction puts ``y`` onto them up to
+   rounding; the involved values are rounded to a dyadic grid ``2^(e−50)`` (``2^e`` above
+   their magnitude), so that short dyadic combinations of them stay float64 numbers;
+3. an exact reduced echelon form with complete pivoting (largest pivot first) solves the
+   pivot variables from the others, exactly; the pivots are rounded to float64.
+
+This only *chooses* ``y'``. The proof is the ordinary check at ``y'``
+(:func:`certify.sos.validate.check_sos`), which verifies every outside coefficient that is
+not obviously nonzero exactly in rationals from the float64 values, and bounds the inside
+residual by the Weyl margin. If rounding the pivots to float64 breaks an equation, that
+check fails: a failure, never a wrong claim.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+
+from certify import _arrays as A
+
+MAX_WORK = 2_000_000  # (equations)² × (variables involved) for the exact elimination
+GRID_BITS = 50
+
+
+def outside_rows(con, blocks) -> list[np.ndarray]:
+    """For each monomial of ``con.expr`` outside every ``𝔹_k + 𝔹_k``: the row numbers of
+    ``con.expr`` carrying it (one group per monomial)."""
+    from certify.sos.gram import gram_map
+
+    e = con.expr
+    bl = [blocks[k] for k in con.blocks]
+    if not bl:
+        return [np.array([t]) for t in range(e.matrix.shape[0])]
+    ids = A.row_ids(e.exponents, *[gram_map(b.basis)[0] for b in bl])
+    inside = np.zeros(int(max(x.max(initial=-1) for x in ids)) + 1, dtype=bool)
+    for gid in ids[1:]:
+        inside[gid] = True
+    pid = ids[0]
+    out = np.flatnonzero(~inside[pid])
+    groups: dict[int, list[int]] = {}
+    for t in out.tolist():
+        groups.setdefault(int(pid[t]), []).append(t)
+    return [np.array(g) for g in groups.values()]
+
+
+def exact_coefficient(m, rows, y: np.ndarray) -> Fraction:
+    """``Σ_{t ∈ rows} C_t · [1, y]`` in exact rationals (``m`` a CSR matrix over ``[1, y]``,
+    its float64 entries and ``y`` taken as the rationals they are)."""
+    total = Fraction(0)
+    for t in rows:
+        lo, hi = m.indptr[t], m.indptr[t + 1]
+        for d, j in zip(m.data[lo:hi].tolist(), m.indices[lo:hi].tolist(), strict=True):
+            total += Fraction(d) * (1 if j == 0 else Fraction(float(y[j - 1])))
+    return total
+
+
+def _equations(prog) -> list[dict[int, Fraction]]:
+    """The outside equations of every SOS constraint: column of ``[1, y]`` → coefficient."""
+    eqs = []
+    for con in prog.sos:
+        m = con.expr.matrix.tocsr()
+        for rows in outside_rows(con, prog.blocks):
+            eq: dict[int, Fraction] = {}
+            for t in rows.tolist():
+                lo, hi = m.indptr[t], m.indptr[t + 1]
+                for d, j in zip(m.data[lo:hi].tolist(), m.indices[lo:hi].tolist(),
+                                strict=True):
+                    eq[j] = eq.get(j, Fraction(0)) + Fraction(d)
+            eq = {j: v for j, v in eq.items() if v != 0}
+            if eq:
+                eqs.append(eq)
+    return eqs
+
+
+def _grid(v: np.ndarray) -> list[Fraction]:
+    scale = float(np.abs(v).max(initial=0.0))
+    if scale == 0.0:
+        return [Fraction(0)] * len(v)
+    h = Fraction(2) ** (int(np.ceil(np.log2(scale))) - GRID_BITS)
+    return [Fraction(round(Fraction(float(x)) / h)) * h for x in v]
+
+
+def repair(prog, y: np.ndarray) -> np.ndarray | None:
+    """Float64 decision values ``y'`` near ``y`` meant to zero every outside coefficient
+    exactly (module docstring), or None when there is nothing to repair, the system is too
+    large, or it has no solution (then no Gram certificate with these bases exists)."""
+    if not np.all(np.isfinite(y)):
+        return None
+    eqs = _equations(prog)
+    cols = sorted({j for eq in eqs for j in eq if j > 0})
+    if not eqs or not cols or len(eqs) ** 2 * len(cols) > MAX_WORK:
+        return None
+    pos = {j: k for k, j in enumerate(cols)}
+    n = len(cols)
+    rows = []  # [a_1 .. a_n | b] with a · y_J = b
+    for eq in eqs:
+        r = [Fraction(0)] * (n + 1)
+        for j, v in eq.items():
+            if j == 0:
+                r[n] = -v
+            else:
+                r[pos[j]] = v
+        rows.append(r)
+    yj = np.array([y[j - 1] for j in cols], dtype=np.float64)
+    af = np.array([[float(v) for v in r[:n]] for r in rows])
+    bf = np.array([float(r[n]) for r in rows])
+    y1 = yj - np.linalg.lstsq(af, af @ yj - bf, rcond=None)[0]
+    x = _grid(y1)
+    red, piv = _rref_complete(rows, n)
+    if red is None:
+        return None
+    pivots = set(piv)
+    free = [c for c in range(n) if c not in pivots]
+    for row, pc in zip(red, piv, strict=True):
+        x[pc] = row[n] - sum((row[f] * x[f] for f in free if row[f]), Fraction(0))
+    out = np.array(y, dtype=np.float64, copy=True)
+    for j, v in zip(cols, x, strict=True):
+        out[j - 1] = float(v)
+    return out
+
+
+def _rref_complete(rows: list[list[Fraction]], n: int
+                   ) -> tuple[list[list[Fraction]] | None, list[int]]:
+    """Exact reduced echelon form of ``[A | b]`` (``n`` columns of ``A``), the pivot taken
+    as the largest remaining entry; None when a row reads ``0 = b ≠ 0``."""
+    m = [r[:] for r in rows]
+    piv: list[int] = []
+    r = 0
+    while r < len(m):
+        best, bi, bc = Fraction(0), -1, -1
+        for i in range(r, len(m)):
+            for c in range(n):
+                if abs(m[i][c]) > best:
+                    best, bi, bc = abs(m[i][c]), i, c
+        if bi < 0:
+            break
+        m[r], m[bi] = m[bi], m[r]
+        inv = 1 / m[r][bc]
+        m[r] = [v * inv for v in m[r]]
+        for i in range(len(m)):
+            if i != r and m[i][bc] != 0:
+                f = m[i][bc]
+                m[i] = [a - f * b for a, b in zip(m[i], m[r], strict=True)]
+        piv.append(bc)
+        r += 1
+    if any(row[n] != 0 for row in m[r:]):
+        return None, piv
+    return m[:r], piv
