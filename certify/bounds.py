@@ -66,6 +66,8 @@ __all__ = [
     "in_features",
     "input_box",
     "interval_bounds",
+    "interval_step",
+    "linear_bounds",
     "monomial_bounds",
     "per_feature",
     "polynomial_bounds",
@@ -214,24 +216,40 @@ def interval_bounds(model: nn.Module, input_box_spec: Any) -> list[LayerBounds]:
     _, lo, hi = input_box(input_box_spec)
     records = []
     for index, (position, module) in enumerate(flatten(model)):
-        bounder = _BOUNDERS.get(type(module))
-        if bounder is None:
-            raise unsupported(position, module)
-        check_finite(position, module)
-        _check_features(position, module, lo.size)
-        try:
-            with np.errstate(over="ignore", invalid="ignore"):  # widen() maps NaN to ±inf
-                result = bounder(module, lo, hi)
-        except (InvalidParameterError, UnsupportedModuleError) as err:
-            raise type(err)(f"{describe(position, module)}: {err}") from None
-        post, internal = result if isinstance(result[1], dict) else (result, {})
-        post = (np.nan_to_num(np.asarray(post[0], np.float64), nan=-np.inf),
-                np.nan_to_num(np.asarray(post[1], np.float64), nan=np.inf))
-        records.append(
-            LayerBounds(index, position, describe(position, module), (lo, hi), post, internal)
-        )
-        lo, hi = post
+        records.append(interval_step(index, position, module, lo, hi))
+        lo, hi = records[-1].post
     return records
+
+
+def interval_step(index: int, position: str, module: nn.Module, lo: np.ndarray,
+                  hi: np.ndarray) -> LayerBounds:
+    """The :class:`LayerBounds` of one module (flattened ``index`` at ``position``) whose
+    inputs lie in ``[lo, hi]``, by its registered bounder; raises as
+    :func:`interval_bounds` does."""
+    bounder = _BOUNDERS.get(type(module))
+    if bounder is None:
+        raise unsupported(position, module)
+    check_finite(position, module)
+    _check_features(position, module, lo.size)
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):  # widen() maps NaN to ±inf
+            result = bounder(module, lo, hi)
+    except (InvalidParameterError, UnsupportedModuleError) as err:
+        raise type(err)(f"{describe(position, module)}: {err}") from None
+    post, internal = result if isinstance(result[1], dict) else (result, {})
+    post = (np.nan_to_num(np.asarray(post[0], np.float64), nan=-np.inf),
+            np.nan_to_num(np.asarray(post[1], np.float64), nan=np.inf))
+    return LayerBounds(index, position, describe(position, module), (lo, hi), post, internal)
+
+
+def linear_bounds(model: nn.Module, input_box_spec: Any) -> list[LayerBounds]:
+    """CROWN-style linear bounds (:mod:`certify.linear_bounds`): the records of
+    :func:`interval_bounds`, each interval intersected with the bound found by substituting
+    linear relaxations of the activations backward to the input box. Never looser than
+    :func:`interval_bounds`; same arguments and errors."""
+    from certify.linear_bounds import linear_bounds as _linear_bounds
+
+    return _linear_bounds(model, input_box_spec)
 
 
 def in_features(module: nn.Module) -> int | None:

@@ -8,7 +8,14 @@ from typing import Any
 
 from torch import nn
 
-from certify.bounds import describe, flatten, in_features, input_box, interval_bounds
+from certify.bounds import (
+    describe,
+    flatten,
+    in_features,
+    input_box,
+    interval_bounds,
+    linear_bounds,
+)
 from certify.encode.context import EncodingContext, SetBuilder, variable_name
 from certify.encode.registry import encoder_for
 from certify.errors import DimensionError
@@ -18,6 +25,7 @@ from certify.semialgebraic import SemialgebraicSet
 __all__ = ["export"]
 
 _LINEAR_MODES = ("substitute", "equality")
+_BOUNDS_MODES = ("interval", "linear")
 
 
 def _as_set(input_set: Any) -> SemialgebraicSet:
@@ -31,7 +39,7 @@ def export(
     input_set: SemialgebraicSet | Any,
     *,
     linear: str = "substitute",
-    bounds: bool = True,
+    bounds: bool | str = True,
     name_prefix: str = "layer",
 ) -> SemialgebraicSet:
     """The semi-algebraic set of ``model``'s forward passes over ``input_set``.
@@ -52,7 +60,10 @@ def export(
     (``nn.Linear``, eval ``nn.BatchNorm1d``, ``nn.Identity``) compose, so a BatchNorm is
     folded into the adjacent linear map. Outputs that are not already variables get
     ``….post`` variables of the last module; ``output_vars`` lists them. With
-    ``bounds=True`` every new variable gets its interval box (:mod:`certify.bounds`).
+    ``bounds=True`` or ``"interval"`` every new variable gets its interval box from interval
+    bound propagation (:func:`certify.bounds.interval_bounds`), with ``"linear"`` from the
+    tighter CROWN-style linear bounds (:func:`certify.bounds.linear_bounds`); with
+    ``False`` no boxes are added (interval bounds still feed the relaxations).
 
     The set is exact (its fibre over an input is the forward pass) for every built-in
     encoding except ``nn.Tanh`` and ``nn.Sigmoid``, whose graphs are over-approximated
@@ -62,6 +73,9 @@ def export(
     """
     if linear not in _LINEAR_MODES:
         raise ValueError(f"linear must be one of {_LINEAR_MODES}, got {linear!r}")
+    if isinstance(bounds, str) and bounds not in _BOUNDS_MODES:
+        raise ValueError(f"bounds must be True, False or one of {_BOUNDS_MODES}, got {bounds!r}")
+    add_boxes = isinstance(bounds, str) or bool(bounds)
     base = _as_set(input_set)
     names, _, _ = input_box(base)
     modules = flatten(model)
@@ -72,19 +86,19 @@ def export(
             f"{describe(*modules[0])} expects {need} input features")
     for position, module in modules:
         encoder_for(position, module)  # unsupported modules fail before any work
-    records = interval_bounds(model, base)
+    records = (linear_bounds if bounds == "linear" else interval_bounds)(model, base)
 
     builder = SetBuilder()
     signals = [Polynomial.variable(n) for n in names]
     for rec, (position, module) in zip(records, modules, strict=True):
-        ctx = EncodingContext(builder, rec, signals, f"{name_prefix}{rec.index}", linear, bounds)
+        ctx = EncodingContext(builder, rec, signals, f"{name_prefix}{rec.index}", linear, add_boxes)
         signals = list(encoder_for(position, module)(module, ctx))
         if len(signals) != rec.post[0].size:
             raise DimensionError(
                 f"the encoding of {describe(position, module)} returned {len(signals)} outputs, "
                 f"its interval bounds have {rec.post[0].size}")
 
-    outputs = _bind_outputs(builder, signals, records, names, name_prefix, bounds)
+    outputs = _bind_outputs(builder, signals, records, names, name_prefix, add_boxes)
     network = SemialgebraicSet(
         names + tuple(builder.variables), builder.equalities, builder.inequalities,
         builder.boxes, input_vars=names, output_vars=outputs,
