@@ -37,6 +37,18 @@ def _rat(x: float, den: int | None = None) -> Fraction:
     return f.limit_denominator(den) if den else f
 
 
+def pivot_step(m: list[list[Fraction]], r: int, row: int, c: int) -> None:
+    """One exact Gauss–Jordan step in place: move ``row`` to ``r``, scale its entry in
+    column ``c`` to 1 and clear column ``c`` in every other row."""
+    m[r], m[row] = m[row], m[r]
+    inv = 1 / m[r][c]
+    m[r] = [v * inv for v in m[r]]
+    for i in range(len(m)):
+        if i != r and m[i][c] != 0:
+            f = m[i][c]
+            m[i] = [a - f * b for a, b in zip(m[i], m[r], strict=True)]
+
+
 def _rref(rows: list[list[Fraction]]) -> tuple[list[list[Fraction]], list[int]]:
     m = [r[:] for r in rows]
     pivots, r = [], 0
@@ -45,13 +57,7 @@ def _rref(rows: list[list[Fraction]]) -> tuple[list[list[Fraction]], list[int]]:
         piv = next((i for i in range(r, len(m)) if m[i][c] != 0), None)
         if piv is None:
             continue
-        m[r], m[piv] = m[piv], m[r]
-        inv = 1 / m[r][c]
-        m[r] = [v * inv for v in m[r]]
-        for i in range(len(m)):
-            if i != r and m[i][c] != 0:
-                f = m[i][c]
-                m[i] = [a - f * b for a, b in zip(m[i], m[r], strict=False)]
+        pivot_step(m, r, piv, c)
         pivots.append(c)
         r += 1
         if r == len(m):

@@ -28,6 +28,7 @@ from fractions import Fraction
 import numpy as np
 
 from certify import _arrays as A
+from certify.sos.exact import pivot_step
 
 MAX_WORK = 2_000_000  # (equations)² × (variables involved) for the exact elimination
 GRID_BITS = 50
@@ -145,13 +146,7 @@ def _rref_complete(rows: list[list[Fraction]], n: int
                     best, bi, bc = abs(m[i][c]), i, c
         if bi < 0:
             break
-        m[r], m[bi] = m[bi], m[r]
-        inv = 1 / m[r][bc]
-        m[r] = [v * inv for v in m[r]]
-        for i in range(len(m)):
-            if i != r and m[i][bc] != 0:
-                f = m[i][bc]
-                m[i] = [a - f * b for a, b in zip(m[i], m[r], strict=True)]
+        pivot_step(m, r, bi, bc)
         piv.append(bc)
         r += 1
     if any(row[n] != 0 for row in m[r:]):
