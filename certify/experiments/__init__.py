@@ -1,0 +1,18 @@
+"""The paper's experiments, each reproducible on its own (``ratnn reproduce NAME``).
+
+Every experiment is a module of this package with a ``run(out: Path, quick: bool) ->
+list[Row]`` function: it writes its figures into ``out`` and returns one
+:class:`~certify.experiments.report.Row` per number or figure of the paper it reproduces.
+``quick=True`` is the setting of ``make demo`` (minutes on two cores); the full setting is
+what the docs' results table reports.
+"""
+
+from __future__ import annotations
+
+from certify.experiments.report import Row
+
+__all__ = ["EXPERIMENTS", "Row"]
+
+# name -> (module, one-line description); one line per experiment, in the paper's order.
+EXPERIMENTS: dict[str, tuple[str, str]] = {
+}
