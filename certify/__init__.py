@@ -1,7 +1,8 @@
 """Sum-of-Squares certificates for (rational) neural-network feedback loops."""
 
-from certify import bounds, encode, errors
+from certify import bounds, encode, errors, plants
 from certify.encode import export, register_encoding
+from certify.plant import Plant, PolynomialModel
 from certify.poly import PolyExpr, Polynomial, jacobian, variables
 from certify.semialgebraic import SemialgebraicSet
 from certify.sos import Solution, SOSProgram
@@ -10,3 +11,4 @@ __all__ = ["errors"]
 __all__ += ["Polynomial", "PolyExpr", "variables", "jacobian"]
 __all__ += ["SOSProgram", "Solution"]
 __all__ += ["SemialgebraicSet", "bounds", "encode", "export", "register_encoding"]
+__all__ += ["Plant", "PolynomialModel", "plants"]

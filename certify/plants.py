@@ -1,0 +1,101 @@
+"""Ready-made plants of the paper and of the published controllers it is compared with.
+
+Physical constants are read as exact decimals (``"0.15"`` → 3/20), so 1/(m l²) = 80/3 is
+the number the paper means; :meth:`certify.Plant.polynomial_model` brackets such
+coefficients rigorously.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from certify.plant import Plant
+from certify.semialgebraic import SemialgebraicSet
+
+__all__ = ["pendulum", "pendulum_synthesis", "yin_pendulum", "one_dimensional",
+           "three_dimensional"]
+
+
+def _q(x: Any):
+    import sympy
+
+    return sympy.Rational(str(x)) if isinstance(x, float) else sympy.sympify(x)
+
+
+def _pendulum(m, l, mu, g, u_max, dt, time, name) -> Plant:  # noqa: E741
+    import sympy
+
+    th, om, u = sympy.symbols("theta omega u")
+    m, l, mu, g = (_q(v) for v in (m, l, mu, g))  # noqa: E741
+    acc = (m * g * l * sympy.sin(th) - mu * om + u) / (m * l**2)
+    plant = Plant((th, om), (u,), [om, sympy.expand(acc)], time="continuous",
+                  input_saturation=(-float(u_max), float(u_max)), name=name)
+    if time == "continuous":
+        return plant
+    disc = plant.euler(_q(dt))
+    disc.name = name
+    return disc
+
+
+def pendulum(m: float = 0.15, l: float = 0.5, mu: float = 0.5, g: float = 10,  # noqa: E741
+             u_max: float = 1.0, dt: float = 0.2, time: str = "discrete") -> Plant:
+    """The inverted pendulum of the paper's section "Rational Approximation of Tanh"
+    (eq. (ipreachrational)): θ̈ = (m g l sin θ − μ θ̇ + sat(u))/(m l²), states (θ, ω = θ̇),
+    Euler-discretised with Δt (``time="continuous"`` for the ODE)."""
+    return _pendulum(m, l, mu, g, u_max, dt, time, "paper pendulum (analysis)")
+
+
+def pendulum_synthesis(m: float = 0.15, l: float = 0.5, mu: float = 0.5,  # noqa: E741
+                       g: float = 9.81, length_uncertainty: float = 0.1, w_max: float = 0.1,
+                       u_max: float = 1.0) -> Plant:
+    """The pendulum of the paper's section "Non-linear Inverted Pendulum" (continuous time):
+    θ̇ = ω, ω̇ = g δ sin θ − (μ δ²/m) ω + (δ²/m) sat(u) + w with δ = 1/l uncertain,
+    l ∈ [l − Δl, l + Δl] (the paper's constraint (1/0.4 − δ)(δ − 1/0.6) ≥ 0 for Δl = 0.1),
+    and the disturbance |w| ≤ ``w_max``. ``polynomial_model()`` recasts sin θ, cos θ into
+    states with sin² + cos² = 1, as the paper does."""
+    import sympy
+
+    th, om, u, d, w = sympy.symbols("theta omega u delta w")
+    m, l, mu, g, dl = (_q(v) for v in (m, l, mu, g, length_uncertainty))  # noqa: E741
+    acc = g * d * sympy.sin(th) - mu * d**2 / m * om + d**2 / m * u + w
+    lo, hi = 1 / (l + dl), 1 / (l - dl)
+    return Plant((th, om), (u,), [om, acc], time="continuous",
+                 parameters={"delta": (float(lo), float(hi))},
+                 disturbances={"w": (-float(w_max), float(w_max))},
+                 input_saturation=(-float(u_max), float(u_max)),
+                 name="paper pendulum (synthesis)")
+
+
+def yin_pendulum(m: float = 0.15, l: float = 0.5, mu: float = 0.05, g: float = 10,  # noqa: E741
+                 u_max: float = 0.7, dt: float = 0.02) -> Plant:
+    """The pendulum of Yin, Seiler & Arcak (IEEE TAC 2022) that goes with
+    ``certify.benchmarks.load_controller("yin2021-pendulum")``: Euler, Δt = 0.02,
+    u saturated at ±0.7."""
+    return _pendulum(m, l, mu, g, u_max, dt, "discrete", "Yin et al. pendulum")
+
+
+def one_dimensional(u_max: float = 10.0, z_max: float = 10.0) -> Plant:
+    """ż = z + u with |u| ≤ 10 on |z| ≤ 10 (paper, section "One Dimensional System")."""
+    import sympy
+
+    z, u = sympy.symbols("z u")
+    return Plant((z,), (u,), [z + u], region={"z": (-z_max, z_max)},
+                 input_saturation=(-float(u_max), float(u_max)), name="paper 1-D system")
+
+
+def three_dimensional(u_max: float = 10.0, radius: float = 1.0) -> Plant:
+    """ż₁ = −z₁ + z₂ − z₃, ż₂ = −z₁(z₃ + 1) − z₂, ż₃ = −z₁ + u with |u| ≤ 10 on the ball
+    1 − |z|² ≥ 0 (paper, section "Three Dimensional Non-linear System")."""
+    import sympy
+
+    z1, z2, z3, u = sympy.symbols("z1 z2 z3 u")
+    from certify.poly import variables
+
+    p1, p2, p3 = variables("z1 z2 z3")
+    r = float(radius)
+    region = SemialgebraicSet(("z1", "z2", "z3"), inequalities=[r * r - p1**2 - p2**2 - p3**2],
+                              boxes={v: (-r, r) for v in ("z1", "z2", "z3")},
+                              inequality_labels=["region: ball"])
+    return Plant((z1, z2, z3), (u,), [-z1 + z2 - z3, -z1 * (z3 + 1) - z2, -z1 + u],
+                 region=region, input_saturation=(-float(u_max), float(u_max)),
+                 name="paper 3-D system")
