@@ -15,7 +15,8 @@ from torch import nn
 
 __all__ = ["CONTROLLERS", "load_controller"]
 
-CONTROLLERS = ("yin2021-pendulum", "nfl-veripy-double-integrator")
+CONTROLLERS = ("yin2021-pendulum", "nfl-veripy-double-integrator", "paper-pendulum-tanh",
+               "paper-pendulum-rtanh", "paper-pendulum-rtanh-swap")
 _DATA = Path(__file__).parent / "data"
 
 
@@ -39,6 +40,11 @@ def load_controller(name: str) -> nn.Sequential:
     - ``"yin2021-pendulum"``: u = sat₀.₇(W3 tanh(W2 tanh(W1 x))), no biases (Yin et al. 2022).
     - ``"nfl-veripy-double-integrator"``: u = clip(W3 relu(W2 relu(W1 x + b1) + b2) + b3, −1, 1)
       (Everett et al. 2021).
+    - ``"paper-pendulum-tanh"`` / ``"paper-pendulum-rtanh"``: the 5-layer × 5-neuron tanh
+      controller of the paper's pendulum and its Rtanh twin, trained the same way by
+      ``examples/train_pendulum.py``; ``"paper-pendulum-rtanh-swap"``: the tanh weights with
+      tanh replaced by Rtanh. No biases; the plant saturates u at ±1
+      (``certify.plants.pendulum()``).
     """
     if name == "yin2021-pendulum":
         w = [_csv(name, f"W{i}.csv") for i in (1, 2, 3)]
@@ -53,4 +59,23 @@ def load_controller(name: str) -> nn.Sequential:
             _linear(w[0], b[0]), nn.ReLU(), _linear(w[1], b[1]), nn.ReLU(),
             _linear(w[2], b[2]), nn.Hardtanh(-1.0, 1.0),
         )
+    if name.startswith("paper-pendulum-"):
+        return _paper_pendulum(name.removeprefix("paper-pendulum-"))
     raise KeyError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
+
+
+def _paper_pendulum(kind: str) -> nn.Sequential:
+    from torch_ratnn import Rtanh
+
+    if kind not in ("tanh", "rtanh", "rtanh-swap"):
+        raise KeyError(f"unknown controller 'paper-pendulum-{kind}'; available: "
+                       f"{', '.join(CONTROLLERS)}")
+    act = nn.Tanh if kind == "tanh" else Rtanh
+    mods: list[nn.Module] = []
+    for i in range(5):
+        mods += [nn.Linear(2 if i == 0 else 5, 5, bias=False, dtype=torch.float64), act()]
+    mods.append(nn.Linear(5, 1, bias=False, dtype=torch.float64))
+    net = nn.Sequential(*mods)
+    file = "tanh.pt" if kind != "rtanh" else "rtanh.pt"
+    net.load_state_dict(torch.load(_DATA / "paper-pendulum" / file, weights_only=True))
+    return net.eval()

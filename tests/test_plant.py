@@ -142,3 +142,15 @@ def test_errors_name_the_offending_piece():
         Plant((x,), (u,), [x + u + 1])
     with pytest.raises(DimensionError, match="columns"):
         plants.one_dimensional().simulate(lambda z: z, torch.zeros(2, 3), 1)
+
+
+@pytest.mark.parametrize("kind", ["tanh", "rtanh", "rtanh-swap"])
+def test_paper_pendulum_controllers_stabilise(kind):
+    from certify.benchmarks import load_controller
+
+    net = load_controller(f"paper-pendulum-{kind}")
+    assert all(p.dtype == torch.float64 for p in net.parameters())
+    assert net(torch.zeros(1, 2, dtype=torch.float64)).item() == 0.0
+    z0 = torch.tensor(np.random.default_rng(0).uniform(-1, 1, (64, 2)))
+    tr = plants.pendulum().simulate(net, z0, 200)
+    assert tr[:, -1].abs().max() < 1e-6
