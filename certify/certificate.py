@@ -1,0 +1,155 @@
+"""``Certificate``: what :func:`certify.certify` proves about a neural feedback loop — a
+Lyapunov function V (Prop. nflstability) and, for ``task="roa"``, the level set
+{V ≤ γ} proved inside the region of attraction (eq. (sosroa)) — with the solves behind it,
+a simulation check and a plot."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from certify.poly import Polynomial
+from certify.semialgebraic import SemialgebraicSet
+
+__all__ = ["Certificate"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Certificate:
+    """``certified`` is True only when every SOS constraint behind the claim was validated
+    (``solutions[k].validated``); ``reason`` says why not otherwise. ``V`` is over the
+    model's ``states`` (user states, plus sin/cos states when the plant was recast);
+    :meth:`lyapunov` evaluates it at user states. ``box`` is the box of user states on which
+    the network was exported and the decrease was proved; ``gamma`` (``task="roa"``) is the
+    certified level: {V ≤ γ} lies in ``box`` and in ``region`` and is a region of attraction.
+    """
+
+    certified: bool
+    reason: str
+    task: str
+    V: Polynomial | None
+    gamma: float | None
+    states: tuple[str, ...]
+    region: SemialgebraicSet | None
+    solutions: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    plant: Any = None
+    controller: nn.Module | None = None
+    area: float | None = None
+    volume: float | None = None
+    box: dict[str, tuple[float, float]] = field(default_factory=dict)
+    model: Any = None
+    details: dict[str, Any] = field(default_factory=dict)
+
+    # ------------------------------------------------------------ the certified set
+    def lyapunov(self, z: Any) -> np.ndarray:
+        """V at user states ``z`` (N, n) (lifted to sin/cos states where recast)."""
+        if self.V is None:
+            raise ValueError(f"no Lyapunov function: {self.reason}")
+        zs = self.model.lift(z)
+        cols = {v: zs[:, i] for i, v in enumerate(self.model.states)}
+        return np.asarray(self.V.evaluate({v: cols[v] for v in self.V.vars}), dtype=float) \
+            if self.V.vars else np.full(len(zs), float(self.V.coeffs.sum()))
+
+    def contains(self, z: Any) -> np.ndarray:
+        """Boolean (N,): the user states ``z`` lie in the certified set {V ≤ γ} ∩ box."""
+        if self.gamma is None:
+            raise ValueError("no certified level set (task='stability' or not certified): "
+                             f"{self.reason}")
+        z = np.atleast_2d(np.asarray(z, dtype=np.float64))
+        lo = np.array([self.box[s][0] for s in self.plant.states])
+        hi = np.array([self.box[s][1] for s in self.plant.states])
+        inside = np.all((z >= lo) & (z <= hi), axis=1)
+        return inside & (self.lyapunov(z) <= self.gamma)
+
+    def sample(self, n: int, seed: int = 0, max_tries: int = 200) -> np.ndarray:
+        """``n`` states drawn uniformly from the certified set (rejection from the box)."""
+        rng = np.random.default_rng(seed)
+        lo = np.array([self.box[s][0] for s in self.plant.states])
+        hi = np.array([self.box[s][1] for s in self.plant.states])
+        out: list[np.ndarray] = []
+        got = 0
+        for _ in range(max_tries):
+            z = rng.uniform(lo, hi, (max(4 * n, 1000), len(lo)))
+            z = z[self.contains(z)]
+            out.append(z)
+            got += len(z)
+            if got >= n:
+                break
+        return np.concatenate(out)[:n]
+
+    def check(self, n: int = 10_000, steps: int | None = None, seed: int = 0,
+              tol: float = 1e-3) -> np.ndarray:
+        """Simulate the closed loop from ``n`` samples of the certified set and return the
+        initial states whose trajectories do not end within ``tol`` of the equilibrium or
+        leave the certified set's box (an empty array when none)."""
+        z0 = self.sample(n, seed)
+        if len(z0) == 0:
+            return z0
+        steps = steps or (2000 if self.plant.time == "continuous" else 1000)
+        tr = self.plant.simulate(self.controller, torch.as_tensor(z0), steps)
+        eq = torch.tensor([self.plant.equilibrium[s] for s in self.plant.states],
+                          dtype=torch.float64)
+        lo = torch.tensor([self.box[s][0] for s in self.plant.states], dtype=torch.float64)
+        hi = torch.tensor([self.box[s][1] for s in self.plant.states], dtype=torch.float64)
+        left = ((tr < lo) | (tr > hi)).any(dim=2).any(dim=1)
+        far = (tr[:, -1] - eq).abs().max(dim=1).values > tol
+        bad = (left | far | ~torch.isfinite(tr).all(dim=2).all(dim=1)).numpy()
+        return z0[bad]
+
+    def estimate_size(self, n: int = 200_000, seed: int = 0) -> float:
+        """Monte Carlo estimate of the area (2 states) or volume of the certified set."""
+        rng = np.random.default_rng(seed)
+        lo = np.array([self.box[s][0] for s in self.plant.states])
+        hi = np.array([self.box[s][1] for s in self.plant.states])
+        z = rng.uniform(lo, hi, (n, len(lo)))
+        return float(np.prod(hi - lo) * self.contains(z).mean())
+
+    # ------------------------------------------------------------ pictures
+    def plot(self, ax: Any = None, trajectories: int = 20, steps: int | None = None,
+             grid: int = 300, seed: int = 0, label: str | None = None) -> Any:
+        """The certified set {V ≤ γ} (black) over simulated trajectories (blue) in the plane
+        of the first two user states; returns the axes."""
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            _, ax = plt.subplots(figsize=(5, 4))
+        s = self.plant.states
+        lo = np.array([self.box[v][0] for v in s])
+        hi = np.array([self.box[v][1] for v in s])
+        if trajectories and self.controller is not None:
+            rng = np.random.default_rng(seed)
+            z0 = rng.uniform(lo, hi, (trajectories, len(s)))
+            steps = steps or (300 if self.plant.time == "continuous" else 200)
+            tr = self.plant.simulate(self.controller, torch.as_tensor(z0), steps).numpy()
+            for t in tr:
+                ax.plot(t[:, 0], t[:, 1], color="tab:blue", lw=0.7, alpha=0.6)
+        if self.gamma is not None and len(s) == 2:
+            a = np.linspace(lo[0], hi[0], grid)
+            b = np.linspace(lo[1], hi[1], grid)
+            aa, bb = np.meshgrid(a, b)
+            vals = self.lyapunov(np.column_stack([aa.ravel(), bb.ravel()])).reshape(aa.shape)
+            ax.contour(aa, bb, vals, levels=[self.gamma], colors="black", linewidths=1.5)
+            ax.plot([], [], color="black", label=label or f"{{V ≤ γ}}, area {self.area:.3g}")
+            ax.legend(loc="upper right", fontsize=8)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_xlabel(s[0])
+        ax.set_ylabel(s[1] if len(s) > 1 else "")
+        ax.set_title(f"{self.task}: {'certified' if self.certified else 'not certified'}")
+        return ax
+
+    def __repr__(self) -> str:
+        size = f", area={self.area:.4g}" if self.area is not None else (
+            f", volume={self.volume:.4g}" if self.volume is not None else "")
+        g = f", gamma={self.gamma:.4g}" if self.gamma is not None else ""
+        t = sum(self.timings.values())
+        return (f"Certificate({self.task}, certified={self.certified}{g}{size}, "
+                f"{t:.2f} s: {self.reason})")
