@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from certify import SOSProgram, variables
 from certify.sos import check_sos, validate
+from certify.errors import InvalidParameterError
 from certify.sos.validate import EIG_C, EPS
 
 
@@ -85,7 +87,7 @@ def test_exact_support_repair_validates():
     assert sol.validation.y is sol.certificate_y
     assert np.abs(sol.certificate_y - sol.y).max() < 1e-12
     assert sol.validated_bound is None  # no objective
-    assert not validate(prog, sol.y, support=False).ok  # the solver's own y needs the repair
+    assert not validate(prog, sol.y, support=False, exact=False).ok  # the solver's own y needs the repair
     # the repaired certificate checks as it stands, without another repair
     again = validate(prog, sol.certificate_y, support=False)
     assert again.ok and again.y is None
@@ -107,13 +109,13 @@ def test_exact_support_tampered_repair_fails(monkeypatch):
     sol = prog.solve()
     y2 = sol.certificate_y.copy()
     y2[0] = np.nextafter(y2[0], 2.0)  # one ulp off: the x coefficient is no longer 0
-    assert not validate(prog, y2, support=False).ok
+    assert not validate(prog, y2, support=False, exact=False).ok
     psatz = prog.sos[-1]
     chk = check_sos(psatz, prog.blocks, y2)
     assert not chk.ok and not chk.support_ok
     real = support.repair
     monkeypatch.setattr(support, "repair", lambda p, y: y2)  # a repair that lies
-    v = validate(prog, sol.y)
+    v = validate(prog, sol.y, exact=False)  # (the whole-program exact check is another proof)
     assert not v.ok and "exact-support" in v.reason
     monkeypatch.setattr(support, "repair", real)
     assert validate(prog, sol.y).ok
@@ -130,6 +132,8 @@ def test_outside_term_rounding_to_zero_is_not_accepted():
     y_bad[0], y_bad[1] = 1e-20, -1.0  # 1 + 1e-20 − 1 is 0 in float64, 1e-20 exactly
     chk = check_sos(con, prog.blocks, y_bad)
     assert not chk.ok and not chk.support_ok
-    assert not validate(prog, y_bad, support=False).ok
-    y_bad[0] = np.nan  # non-finite values fail, they do not raise
-    assert not check_sos(con, prog.blocks, y_bad).ok and not validate(prog, y_bad).ok
+    assert not validate(prog, y_bad, support=False, exact=False).ok
+    y_bad[0] = np.nan  # non-finite values: the check fails, validate refuses them
+    assert not check_sos(con, prog.blocks, y_bad).ok
+    with pytest.raises(InvalidParameterError, match=r"y\[0\]"):
+        validate(prog, y_bad)

@@ -85,8 +85,11 @@ class CvxpyModel:
         sol = Solution(self.program, status, f"cvxpy/{solver or 'default'}", str(prob.status),
                        y, _objective(self.program, y),
                        {"build": self.program.build_time, "solve": secs})
-        if status == "optimal" and y is not None:
-            sol.validation = validate(self.program, y)
-            sol.certificate_y, sol.certificate_status = y, status
-            sol.validated_bound = sol.objective if sol.validation.ok else None
+        if status == "optimal" and y is not None and np.all(np.isfinite(y)):
+            from certify.sos.solve import set_certificate
+
+            v = validate(self.program, y)
+            sol.validation, sol.certificate_y, sol.certificate_status = v, y, status
+            if v.ok:
+                set_certificate(sol, v, y, status)
         return sol

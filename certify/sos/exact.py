@@ -25,7 +25,9 @@ from __future__ import annotations
 from fractions import Fraction
 
 import numpy as np
+import scipy.sparse as sp
 
+from certify.sos.gram import triangle
 from certify.sos.validate import SOSCheck
 
 MAX_SIZE = 20  # total Gram dimension handled exactly (pure-Python rationals)
@@ -269,3 +271,140 @@ def _project(cols: list[list[Fraction]], rhs: list[Fraction], g0: np.ndarray
         g[pc] = row[n] - sum((row[f] * g[f] for f in free if row[f]), Fraction(0))
     return g
 
+
+
+MAX_PROGRAM = 300  # decision values of a program handled by the whole-program check
+
+
+def _face(q: np.ndarray, given) -> list[list[Fraction]] | None:
+    """Columns of an exact rational basis ``W`` of the face ``Q = W G Wᵀ`` of one block:
+    the given face, ``[]`` for a zero block, the identity for a clearly definite one, else
+    the complement of a rounded kernel (as in :func:`exact_check`)."""
+    n = len(q)
+    if given is not None:
+        return given
+    w = np.linalg.eigvalsh(q)
+    tol = KERNEL_TOL * max(1.0, float(np.abs(w).max(initial=0.0)))
+    if w[-1] <= tol:
+        return []
+    if w[0] > tol:
+        return [[Fraction(int(i == j)) for i in range(n)] for j in range(n)]
+    ker = next((k for k in (_rational_kernel(q, d) for d in _kernel_sizes(w))
+                if k is not None), None)
+    return None if ker is None else _nullspace(ker, n)
+
+
+def exact_program(prog, y: np.ndarray, faces: dict | None = None
+                  ) -> tuple[list[Fraction] | None, str]:
+    """An exact rational certificate of the whole (small) program near ``y``, or
+    ``(None, why)``.
+
+    Unlike :func:`exact_check`, which keeps every polynomial ``p`` fixed at ``y``, this moves
+    the scalars and free coefficients too, so that constraints coupled through them (a
+    multiplier ``s`` of ``x + 1 − s(1 − x²)`` SOS that must be exactly ½) can all hold at
+    once: every block is put on a face ``Q_k = W_k G_k W_kᵀ``, every equality row of the
+    program is solved exactly for ``(z, G)`` (``z`` the other decision values), as in
+    :func:`_project`. The proof is the final check, independent of how the point was
+    chosen: each SOS constraint's coefficients ``p(y*) = Σ_k coeff(m_kᵀ Q_k m_k)`` exactly,
+    ``G_k ≻ 0`` by exact LDLᵀ, every linear row and ``nonneg`` scalar exactly. The objective
+    is held at its value at ``y`` (rounded to float64 first), so the bound is not moved."""
+    from certify import _arrays as A
+    from certify.sos.gram import gram_map
+    from certify.sos.rational import row_values
+    from certify.sos.validate import linear_rows
+
+    n_y = prog.space.n
+    total = sum(b.size for b in prog.blocks)
+    if not prog.blocks or total > MAX_SIZE or n_y > MAX_PROGRAM:
+        return None, ""
+    in_gram = np.zeros(n_y, dtype=bool)
+    for b in prog.blocks:
+        in_gram[b.index] = True
+    free = np.flatnonzero(~in_gram)
+    unk = {int(j): u for u, j in enumerate(free)}  # y column → unknown number
+    expand: dict[int, list[tuple[int, Fraction]]] = {}  # Gram y column → Σ coef · G unknown
+    g0 = [float(y[j]) for j in free]
+    meta = []
+    for k, b in enumerate(prog.blocks):
+        q = b.matrix(y)
+        w = _face(q, None if faces is None else faces.get(k))
+        if w is None:
+            return None, f"no rational kernel found for block {k} of size {b.size}"
+        r = len(w)
+        start = len(g0)
+        if r:
+            wm = np.array([[float(x) for x in col] for col in w]).T
+            g_num = np.linalg.lstsq(wm, np.linalg.lstsq(wm, q, rcond=None)[0].T, rcond=None)[0]
+            ga, gb = triangle(r)
+            g0 += [float(v) for v in ((g_num + g_num.T) / 2)[ga, gb]]
+        ti, tj = triangle(b.size)
+        for t, (i, j) in enumerate(zip(ti.tolist(), tj.tolist(), strict=True)):
+            terms = []
+            if r:
+                for u, (a_, c_) in enumerate(zip(ga.tolist(), gb.tolist(), strict=True)):
+                    c = w[a_][i] * w[c_][j] + (w[c_][i] * w[a_][j] if a_ != c_ else 0)
+                    if c:
+                        terms.append((start + u, c))
+            expand[int(b.index[t])] = terms
+        meta.append((start, r, w))
+    eq = sp.csr_matrix(prog.eq_rows.stack(1 + n_y))
+    if prog.objective is not None:  # keep the objective value: the bound is that of y
+        from certify.sos.rational import objective_value
+
+        o = sp.csr_matrix(A.pad(sp.csr_matrix(prog.objective), 1 + n_y))
+        shift = sp.csr_matrix(([-float(objective_value(prog, y))], ([0], [0])), shape=o.shape)
+        eq = sp.vstack([eq, o + shift], format="csr")
+    n_u = len(g0)
+    cols = [[Fraction(0)] * eq.shape[0] for _ in range(n_u)]
+    rhs = [Fraction(0)] * eq.shape[0]
+    for a in range(eq.shape[0]):
+        for d, j in zip(eq.data[eq.indptr[a]:eq.indptr[a + 1]].tolist(),
+                        eq.indices[eq.indptr[a]:eq.indptr[a + 1]].tolist(), strict=True):
+            d = Fraction(d)
+            if j == 0:
+                rhs[a] -= d
+            elif j - 1 in unk:
+                cols[unk[j - 1]][a] += d
+            else:
+                for u, c in expand[j - 1]:
+                    cols[u][a] += d * c
+    sol = _project(cols, rhs, np.array(g0)) if n_u else []
+    if sol is None:
+        return None, "the equality rows have no exact solution on these faces"
+    ystar: list[Fraction] = [Fraction(0)] * n_y
+    for j, u in unk.items():
+        ystar[j] = sol[u]
+    for j, terms in expand.items():
+        ystar[j] = sum((sol[u] * c for u, c in terms), Fraction(0))
+    for start, r, _ in meta:  # G_k ≻ 0 exactly
+        ga, gb = triangle(r)
+        gm = [[Fraction(0)] * r for _ in range(r)]
+        for t, (a_, c_) in enumerate(zip(ga.tolist(), gb.tolist(), strict=True)):
+            gm[a_][c_] = gm[c_][a_] = sol[start + t]
+        if r and not _is_pd(gm):
+            return None, "a rounded Gram matrix is not positive definite on its face"
+    for con in prog.sos:  # the proof: p(y*) = Σ_k coeff(m_kᵀ Q_k m_k) exactly
+        bl = [prog.blocks[k] for k in con.blocks]
+        maps = [gram_map(b.basis) for b in bl]
+        ids = A.row_ids(con.expr.exponents, *[g[0] for g in maps])
+        n_ids = int(max(x.max(initial=-1) for x in ids)) + 1
+        res = [Fraction(0)] * n_ids
+        for t, v in zip(ids[0].tolist(), row_values(con.expr.matrix, ystar), strict=True):
+            res[t] += v
+        for b, (_, g), gid in zip(bl, maps, ids[1:], strict=True):
+            qv = [ystar[int(j)] for j in b.index]
+            g = g.tocsr()
+            for a in range(g.shape[0]):
+                lo, hi = g.indptr[a], g.indptr[a + 1]
+                res[int(gid[a])] -= sum((Fraction(wt) * qv[c] for wt, c in zip(
+                    g.data[lo:hi].tolist(), g.indices[lo:hi].tolist(), strict=True)),
+                    Fraction(0))
+        if any(res):
+            return None, f"{con.label} is not matched exactly"
+    for kind, m in linear_rows(prog):
+        vals = row_values(m, ystar)
+        if any(v < 0 for v in vals) if kind == "inequality" else any(vals):
+            return None, f"a linear {kind} row fails at the exact point"
+    if any(ystar[int(j)] < 0 for idx in prog.nonneg for j in idx):
+        return None, "a nonneg scalar is negative at the exact point"
+    return ystar, f"{len(prog.sos)} SOS constraints, {eq.shape[0]} equations"

@@ -59,7 +59,7 @@ from certify import _arrays as A
 from certify.sos.compile import compile_program
 from certify.sos.exact import MAX_SIZE, _nullspace, _rref, float_rref
 from certify.sos.gram import triangle
-from certify.sos.solve import BACKOFF, _objective, objective_cut, run
+from certify.sos.solve import BACKOFF, _objective, objective_cut, run, set_certificate
 from certify.sos.validate import validate
 
 SMALL = 1e-4  # kernel eigenvalues of a slice: at most SMALL · its largest eigenvalue
@@ -379,12 +379,14 @@ def facial_certify(sol, delta: float | None, order: str, verbose: bool,
 
 def _accept(sol, face: Face, raw, what: str) -> bool:
     """Validate the certificate of the face solve ``raw``; keep it if it passes."""
-    check = validate(sol.program, face.program.lift(raw.x), faces=face.bases)
-    y = check.y if check.y is not None else face.program.lift(raw.x)
+    y = face.program.lift(raw.x)
+    if not np.all(np.isfinite(y)):
+        sol.attempts.append(f"{what}: non-finite solver values")
+        return False
+    check = validate(sol.program, y, faces=face.bases)
     sol.attempts.append(f"{what}: {check.reason}")
     if not check.ok:
         return False
-    sol.validation, sol.certificate_y, sol.certificate_status = check, y, raw.status
+    set_certificate(sol, check, y, raw.status)
     sol.faces = face.bases
-    sol.validated_bound = _objective(sol.program, y)
     return True

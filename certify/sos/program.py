@@ -29,6 +29,8 @@ from certify.poly import (
     _names,
 )
 from certify.semialgebraic import box_inequalities
+from certify.sos.boxcharge import margin_terms, psatz_info
+from certify.sos.finite import require_finite
 from certify.sos.gram import all_monomials, gram_map, select_blocks, triangle
 
 
@@ -185,6 +187,7 @@ class SOSProgram:
         ``cliques``: lists of variable names, one Gram block each (correlative sparsity).
         """
         e = self._expr(expr)
+        require_finite(e, f"add_sos({label or 'expression'})")
         used = _used_vars(e)
         if cliques is not None:
             used = A.merged_vars(used, tuple(v for c in cliques for v in c if v in e.vars))
@@ -212,6 +215,7 @@ class SOSProgram:
         """A polynomial identity ``expr ≡ 0`` (every coefficient vanishes); for a scalar
         affine ``expr``, the equality ``expr = 0``."""
         e = self._expr(expr)
+        require_finite(e, f"add_eq({label or 'expression'})")
         self._check_coverable(e, f"identity {label or repr(e)}", None)
         self.identities.append(e)
         self.eq_rows.add(e.matrix)
@@ -221,6 +225,7 @@ class SOSProgram:
         """Linear constraints on scalar affine expressions: ``prog.add(a >= 0.1)``."""
         cons = [constraint] if isinstance(constraint, LinearConstraint) else list(constraint)
         for c in cons:
+            require_finite(c, "a prog.add constraint")
             if not isinstance(c, LinearConstraint):
                 raise DimensionError(
                     f"prog.add takes constraints like `a >= 0.1` on scalar expressions, got "
@@ -233,7 +238,8 @@ class SOSProgram:
 
     @_timed
     def add_nonneg(self, expr: Any, on: Any, degree: int | None = None,
-                   cliques: Sequence[Sequence[str]] | None = None) -> PsatzMultipliers:
+                   cliques: Sequence[Sequence[str]] | None = None, margin: Any = None
+                   ) -> PsatzMultipliers:
         """``expr >= 0`` on the semi-algebraic set ``on`` via eq. (psatz):
         ``expr − Σ_i s_i g_i + Σ_j t_j h_j`` SOS with ``s_i`` SOS and ``t_j`` free.
 
@@ -243,17 +249,24 @@ class SOSProgram:
         make every product of degree ``<= degree`` (default: the largest degree, rounded up
         to even). With ``cliques`` each multiplier lives on the first clique containing its
         constraint's variables.
+
+        ``margin = Σ_v ε_v v²`` (e.g. a strict decrease ``ε‖z‖²``): the program constrains
+        ``expr − margin`` instead, and validation may spend up to half of the margin on
+        residuals over the set's box (:mod:`certify.sos.boxcharge`); the claim proved is
+        ``expr >= margin / 2`` on ``on``.
         """
         e = self._expr(expr)
+        mp, eps = margin_terms(margin)
         set_vars = _names(getattr(on, "variables", ()))
         gs = [self._data(g, "inequality") for g in getattr(on, "inequalities", [])]
         gs += box_inequalities(dict(getattr(on, "boxes", {}) or {}))
         hs = [self._data(h, "equality") for h in getattr(on, "equalities", [])]
+        require_finite([e, *gs, *hs], "add_nonneg (expression or set)")
         all_vars = self._declared(A.merged_vars(set_vars, e.vars))
         d = max([e.degree] + [g.degree for g in gs] + [h.degree for h in hs])
         d = int(degree) if degree is not None else d + d % 2
         sos_mult, free_mult = [], []
-        total: _Base = e
+        total: _Base = e if mp is None else e - mp
         for g in gs:
             k = max(0, d - g.degree)
             s = self.sos_poly(self._mult_vars(g, all_vars, cliques), k - k % 2)
@@ -264,6 +277,7 @@ class SOSProgram:
             free_mult.append(t)
             total = total + t * h
         con = self.add_sos(total, cliques=cliques, label=f"psatz #{len(self.sos)}")
+        con.psatz = psatz_info(on, gs, sos_mult, eps)
         return PsatzMultipliers(sos_mult, gs, free_mult, hs, con)
 
     @staticmethod
@@ -280,12 +294,14 @@ class SOSProgram:
     @_timed
     def minimize(self, expr: Any) -> None:
         """Minimise a scalar affine expression."""
-        self.objective, self.sense = self._expr(expr).scalar_row(), "min"
+        self.objective, self.sense = require_finite(
+            self._expr(expr).scalar_row(), "minimize objective"), "min"
 
     @_timed
     def maximize(self, expr: Any) -> None:
         """Maximise a scalar affine expression."""
-        self.objective, self.sense = self._expr(expr).scalar_row(), "max"
+        self.objective, self.sense = require_finite(
+            self._expr(expr).scalar_row(), "maximize objective"), "max"
 
     # -- solving -------------------------------------------------------------------------
     def solve(self, solver: str = "clarabel", verbose: bool = False, validate: bool = True,

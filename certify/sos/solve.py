@@ -4,6 +4,7 @@ the boundary of the PSD cone, one strictly feasible re-solve (docs/sos.md)."""
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -13,8 +14,11 @@ import scipy.sparse as sp
 
 from certify.errors import SolverError
 from certify.sos.compile import Conic, compile_program
+from certify.sos.rational import objective_bound
 from certify.sos.solution import Solution
-from certify.sos.validate import validate
+from certify.sos.validate import Validation, validate
+
+log = logging.getLogger(__name__)
 
 _CLARABEL = {"Solved": "optimal", "PrimalInfeasible": "infeasible",
              "DualInfeasible": "unbounded", "AlmostSolved": "inaccurate",
@@ -23,6 +27,10 @@ _SCS = {"solved": "optimal", "infeasible": "infeasible", "unbounded": "unbounded
         "solved/inaccurate": "inaccurate", "infeasible/inaccurate": "inaccurate",
         "unbounded/inaccurate": "inaccurate"}
 BACKOFF = (1e-7, 1e-5, 1e-4, 1e-3)  # relative objective back-offs tried for a strict certificate
+RESOLVE_ITERS = 20_000  # SCS iteration budget of one re-solve
+RESOLVE_TIME = (10.0, 3.0)  # one re-solve: at most max(10 s, 3 × the first solve's time)
+RESOLVE_TOTAL = (30.0, 10.0)  # all re-solves: at most max(30 s, 10 × the first solve's time)
+RAY_TOL = 1e-7  # relative residual below which a solver's unboundedness ray is believed
 
 
 @dataclass
@@ -31,6 +39,7 @@ class Raw:
     solver_status: str
     x: np.ndarray | None
     seconds: float
+    z: np.ndarray | None = None  # the last dual iterate, where the solver gives one
 
 
 def run_clarabel(conic: Conic, verbose: bool, **options: Any) -> Raw:
@@ -55,7 +64,7 @@ def run_clarabel(conic: Conic, verbose: bool, **options: Any) -> Raw:
     word = str(sol.status).split(".")[-1]
     status = _CLARABEL.get(word, "failed")
     x = np.asarray(sol.x, dtype=np.float64) if status == "optimal" or len(sol.x) else None
-    return Raw(status, word, x, secs)
+    return Raw(status, word, x, secs, np.asarray(sol.z, dtype=np.float64) if len(sol.z) else None)
 
 
 def run_scs(conic: Conic, verbose: bool, **options: Any) -> Raw:
@@ -100,6 +109,7 @@ def solve_program(prog, solver: str = "clarabel", verbose: bool = False,
     y = raw.x[: prog.space.n] if raw.x is not None else None
     sol = Solution(prog, raw.status, solver, raw.solver_status, y, _objective(prog, y),
                    {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds})
+    review_status(sol, conic, raw)
     if validate:
         t1 = time.perf_counter()
         certify_solution(sol, order, verbose, options)
@@ -114,52 +124,163 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     certificate — objective backed off by ``δ``, smallest Gram eigenvalue maximised — and
     validate that. If that fails too, and ``facial`` is set, look for a kernel forced on
     every Gram matrix and re-solve on that face (:mod:`certify.sos.facial`). An inaccurate
-    solve itself is never validated."""
+    solve itself is never validated. Re-solves run under a time (and, for SCS, iteration)
+    budget: :data:`RESOLVE_TIME`, :data:`RESOLVE_TOTAL`, :data:`RESOLVE_ITERS`."""
     prog = sol.program
     if sol.y is None or sol.status not in ("optimal", "inaccurate"):
         return
+    if not np.all(np.isfinite(sol.y)):
+        sol.attempts.append("solver returned non-finite values: nothing to validate")
+        return
     if sol.status == "optimal":
         sol.validation = validate(prog, sol.y)
-        sol.certificate_y, sol.certificate_status = _checked_y(sol.validation, sol.y), sol.status
         sol.attempts.append(f"solver optimum: {sol.validation.reason}")
         if sol.validation.ok:
-            sol.validated_bound = _objective(prog, sol.certificate_y)
+            set_certificate(sol, sol.validation, sol.y, sol.status)
             return
+        sol.certificate_y, sol.certificate_status = sol.y, sol.status
         if not _margin_failure(sol.validation):
             return
+        why = "the certificate is not proved (" + _brief(sol.validation.reason) + ")"
     elif prog.objective is None:
         return
+    else:
+        why = f"the solver was only {sol.solver_status!r}"
+    opts = resolve_options(sol, options or {})
+    deadline = time.perf_counter() + max(RESOLVE_TOTAL[0],
+                                         RESOLVE_TOTAL[1] * sol.timings.get("solve", 0.0))
     resolve = 0.0
     targets = [None] if prog.objective is None else [
         d * (1.0 + abs(sol.objective)) for d in BACKOFF]
+    log.info("re-solving for a strictly feasible certificate: %s", why)
     for delta in targets:
         cut = None if delta is None else objective_cut(prog, sol.objective, delta)
         for margin in (False, True):  # an interior feasible point, else the widest margin
+            if time.perf_counter() > deadline:
+                sol.attempts.append("re-solve budget spent")
+                log.info("re-solve budget spent after %.3g s", resolve)
+                sol.timings["resolve"] = resolve
+                return
             conic = compile_program(prog, order=order, margin=margin, extra_ineq=cut,
                                     sense="feasibility")
-            raw = run(conic, sol.solver, verbose, **(options or {}))
+            raw = run(conic, sol.solver, verbose, **opts)
             resolve += raw.seconds
             what = f"back-off δ={delta:.3g}" if delta is not None else "re-solve"
             what += " (max margin)" if margin else " (feasibility)"
-            if raw.status != "optimal" or raw.x is None:
+            if raw.status != "optimal" or raw.x is None or \
+                    not np.all(np.isfinite(raw.x[: prog.space.n])):
                 sol.attempts.append(f"{what}: solver {raw.solver_status}")
                 continue
             check = validate(prog, raw.x[: prog.space.n])
-            y = _checked_y(check, raw.x[: prog.space.n])
             sol.attempts.append(f"{what}: {check.reason}")
             if check.ok:
-                sol.validation, sol.certificate_y, sol.certificate_status = \
-                    check, y, raw.status
-                sol.validated_bound = _objective(prog, y)
+                set_certificate(sol, check, raw.x[: prog.space.n], raw.status)
                 sol.timings["resolve"] = resolve
                 return
     sol.timings["resolve"] = resolve
     if facial:  # a kernel forced on every Gram matrix? re-solve on that face
         from certify.sos.facial import facial_certify
 
+        log.info("re-solving on a face of the PSD cone: the back-offs did not validate")
         t0 = time.perf_counter()
-        facial_certify(sol, targets[-1], order, verbose, options or {})
+        facial_certify(sol, targets[-1], order, verbose, opts)
         sol.timings["facial"] = time.perf_counter() - t0
+
+
+def set_certificate(sol: Solution, v: Validation, y: np.ndarray, status: str) -> None:
+    """Record a validated certificate on ``sol``: its values (a repair's or the exact
+    rational point's, when one was found) and the objective there, rounded outward."""
+    sol.validation, sol.certificate_status = v, status
+    if v.exact_y is not None:
+        sol.certificate_y = np.array([float(q) for q in v.exact_y])
+        sol.validated_bound = objective_bound(sol.program, v.exact_y)
+    else:
+        sol.certificate_y = _checked_y(v, y)
+        sol.validated_bound = objective_bound(sol.program, sol.certificate_y)
+
+
+def resolve_options(sol: Solution, options: dict) -> dict:
+    """The user's options with a budget for one re-solve (SCS: iterations and time)."""
+    opts = dict(options)
+    if sol.solver == "scs":
+        opts["max_iters"] = min(int(opts.get("max_iters", RESOLVE_ITERS)), RESOLVE_ITERS)
+        opts.setdefault("time_limit_secs", max(RESOLVE_TIME[0],
+                                               RESOLVE_TIME[1] * sol.timings.get("solve", 0)))
+    return opts
+
+
+def _brief(s: str, n: int = 120) -> str:
+    return s if len(s) <= n else s[: n - 3] + "..."
+
+
+def review_status(sol: Solution, conic: Conic, raw: Raw) -> None:
+    """Statuses that claim more than the evidence: an ``unbounded`` whose ray does not
+    satisfy the constraints becomes ``inaccurate``; a ``failed`` solve gets a diagnosis
+    (infeasible or ill-posed, from the solver's last dual iterate), never a claim."""
+    if sol.status == "unbounded":
+        why = _ray_defect(sol.program, raw.x)
+        if why:
+            sol.status, sol.y, sol.objective = "inaccurate", None, None
+            sol.attempts.append(f"the solver reported {raw.solver_status} but its ray {why}: "
+                                "not unbounded (bad scaling?); rescale the variables")
+            log.info("solver %s: %s, status set to inaccurate", raw.solver_status, why)
+    elif sol.status == "failed":
+        sol.attempts.append("diagnosis: " + diagnose_failure(conic, raw))
+
+
+def _ray_defect(prog, x: np.ndarray | None) -> str:
+    """Why ``x`` is not an improving ray of the program (relative tolerance
+    :data:`RAY_TOL`, floating point: evidence, not proof), or ``""``."""
+    if x is None or prog.objective is None or not np.all(np.isfinite(x)):
+        return "is missing"
+    d = x[: prog.space.n]
+    scale = float(np.abs(d).max(initial=0.0))
+    if scale == 0:
+        return "is zero"
+    d = d / scale
+    width = 1 + prog.space.n
+    eq = prog.eq_rows.stack(width)[:, 1:]
+    ineq = prog.ineq_rows.stack(width)[:, 1:]
+    tol = RAY_TOL * max(1.0, float(abs(eq).max()) if eq.nnz else 1.0)
+    if eq.shape[0] and float(np.abs(eq @ d).max()) > tol:
+        return f"violates the equality rows by {float(np.abs(eq @ d).max()):.3g}"
+    if ineq.shape[0] and float((ineq @ d).min()) < -tol:
+        return "violates an inequality row"
+    for b in prog.blocks:
+        if b.size and float(np.linalg.eigvalsh(b.matrix(d))[0]) < -RAY_TOL:
+            return "leaves a Gram matrix indefinite"
+    o = _dense_row(prog.objective, width)[1:] @ d
+    gain = -o if prog.sense == "min" else o
+    if gain <= tol:
+        return "does not improve the objective"
+    return ""
+
+
+def _dense_row(row, width: int) -> np.ndarray:
+    r = sp.csr_matrix(row).toarray().ravel()
+    return np.pad(r, (0, width - len(r)))
+
+
+def diagnose_failure(conic: Conic, raw: Raw) -> str:
+    """Which of infeasible / ill-posed the solver's last dual iterate ``z`` supports: an
+    approximate Farkas certificate (``Aᵀz ≈ 0``, ``z`` in the dual cone, ``bᵀz < 0``)
+    supports infeasible; otherwise the program is ill-posed for the solver (no claim)."""
+    z = getattr(raw, "z", None)
+    if z is None or not np.all(np.isfinite(z)):
+        return f"{raw.solver_status}: no dual iterate to judge; no claim of infeasibility"
+    bz = float(conic.b @ z)
+    if bz >= 0:
+        return (f"{raw.solver_status}: the last dual iterate is no infeasibility certificate "
+                "(bᵀz >= 0): ill-posed or numerically hard, not shown infeasible")
+    z = z / -bz
+    res = float(np.abs(conic.A.T @ z).max(initial=0.0))
+    cone = float(-z[conic.n_zero:conic.n_zero + conic.n_nonneg].min(initial=0.0))
+    if res <= 1e-6 and cone <= 1e-6:
+        return (f"{raw.solver_status}: the last dual iterate is an approximate infeasibility "
+                f"certificate (‖Aᵀz‖ = {res:.2g} at bᵀz = −1): evidence that the program is "
+                "infeasible, not a proof")
+    return (f"{raw.solver_status}: the last dual iterate is far from an infeasibility "
+            f"certificate (‖Aᵀz‖ = {res:.2g} at bᵀz = −1): ill-posed, not shown infeasible")
 
 
 def objective_cut(prog, value: float, delta: float) -> sp.csr_matrix:
@@ -171,9 +292,9 @@ def objective_cut(prog, value: float, delta: float) -> sp.csr_matrix:
 
 
 def _margin_failure(v) -> bool:
-    """Only Gram eigenvalue margins failed (not residual support, not linear constraints)."""
-    return all(c.ok or (c.outside_max == 0.0 and c.blocks) for c in v.sos) and \
-        v.linear_violation <= v.linear_tol
+    """Only Gram eigenvalue margins or linear rows failed (not residual support): a strictly
+    feasible re-solve may help."""
+    return all(c.ok or (c.outside_max == 0.0 and c.blocks) for c in v.sos)
 
 
 def _checked_y(v, y: np.ndarray) -> np.ndarray:

@@ -1,5 +1,8 @@
 """Exact support repair: outside coefficients forced to zero (docs/sos.md, "Exact support").
 
+The same repair puts plain identities (``add_eq``) and linear equalities exactly onto their
+rows, and makes violated linear inequalities exactly active.
+
 For "``p`` is SOS" with Gram blocks ``𝔹_k``, a monomial ``α`` of ``p`` outside
 ``∪_k (𝔹_k + 𝔹_k)`` gets no Gram contribution, so its coefficient ``p_α = C_α · [1, y]``
 must be *exactly* zero. A solver leaves ``~1e-15`` there, and no margin can absorb it
@@ -92,20 +95,73 @@ def _grid(v: np.ndarray) -> list[Fraction]:
     return [Fraction(round(Fraction(float(x)) / h)) * h for x in v]
 
 
-def repair(prog, y: np.ndarray) -> np.ndarray | None:
-    """Float64 decision values ``y'`` near ``y`` meant to zero every outside coefficient
-    exactly (module docstring), or None when there is nothing to repair, the system is too
-    large, or it has no solution (then no Gram certificate with these bases exists)."""
+def _row_equation(m, t: int) -> dict[int, Fraction]:
+    lo, hi = m.indptr[t], m.indptr[t + 1]
+    eq: dict[int, Fraction] = {}
+    for d, j in zip(m.data[lo:hi].tolist(), m.indices[lo:hi].tolist(), strict=True):
+        eq[j] = eq.get(j, Fraction(0)) + Fraction(d)
+    return {j: v for j, v in eq.items() if v != 0}
+
+
+def _value(eq: dict[int, Fraction], y: np.ndarray) -> Fraction:
+    return sum((v * (1 if j == 0 else Fraction(float(y[j - 1]))) for j, v in eq.items()),
+               Fraction(0))
+
+
+def repair(prog, y: np.ndarray, rounds: int = 3) -> np.ndarray | None:
+    """Float64 decision values ``y'`` near ``y`` meant to make every outside coefficient,
+    plain identity and linear equality exactly zero, and every violated linear inequality
+    (and ``nonneg`` scalar) exactly active (module docstring); inequalities broken by the
+    move are made active in the next round. None when there is nothing to repair, the
+    system is too large, or it has no solution."""
+    from certify.sos.validate import failing_rows, linear_rows
+
     if not np.all(np.isfinite(y)):
         return None
-    eqs = _equations(prog)
-    cols = sorted({j for eq in eqs for j in eq if j > 0})
-    if not eqs or not cols or len(eqs) ** 2 * len(cols) > MAX_WORK:
+    exact_eqs = _equations(prog)
+    for kind, m in linear_rows(prog):
+        if kind != "inequality":
+            mc = m.tocsr()
+            exact_eqs += [e for e in (_row_equation(mc, t) for t in range(mc.shape[0])) if e]
+    active: list[dict[int, Fraction]] = []
+    cur = np.array(y, dtype=np.float64, copy=True)
+    for _ in range(rounds):
+        _, rows = failing_rows(prog, cur)
+        for kind, m, t, _q in rows:
+            if kind == "inequality":
+                active.append(_row_equation(m.tocsr(), t))
+            elif kind == "nonneg":
+                active.append({m + 1: Fraction(1)})
+        eqs = exact_eqs + active
+        wrong = [e for e in eqs if _value(e, cur) != 0]
+        if not wrong:
+            return cur if not np.array_equal(cur, y) else None
+        nxt = _solve(eqs, wrong, cur)
+        if nxt is None:
+            return None
+        cur = nxt
+    return cur
+
+
+def _solve(eqs, wrong, y: np.ndarray) -> np.ndarray | None:
+    """Move the variables of the ``wrong`` equations (and of every equation sharing a moved
+    variable) onto all those equations, exactly up to the final rounding."""
+    moved = {j for eq in wrong for j in eq if j > 0}
+    chosen, rest = list(wrong), [e for e in eqs if not any(e is w for w in wrong)]
+    while True:
+        add = [e for e in rest if any(j in moved for j in e if j > 0)]
+        if not add:
+            break
+        rest = [e for e in rest if not any(e is a for a in add)]
+        chosen += add
+        moved |= {j for eq in add for j in eq if j > 0}
+    cols = sorted(moved)
+    if not chosen or not cols or len(chosen) ** 2 * len(cols) > MAX_WORK:
         return None
     pos = {j: k for k, j in enumerate(cols)}
     n = len(cols)
     rows = []  # [a_1 .. a_n | b] with a · y_J = b
-    for eq in eqs:
+    for eq in chosen:
         r = [Fraction(0)] * (n + 1)
         for j, v in eq.items():
             if j == 0:

@@ -22,21 +22,38 @@ is exactly zero: ``|r̂_α| > δ_α`` fails at once, the others are recomputed i
 rationals from the float64 data and ``y`` (a computed zero proves nothing). Such terms
 left by the solver are repaired by :mod:`certify.sos.support` (``validate(support=True)``).
 
+Scalar linear constraints, plain identities (``add_eq``) and ``nonneg`` scalars are checked
+exactly: a row whose float value is farther from its bound than its rounding bound ``δ`` is
+decided by the float value, every other row is evaluated in exact rationals
+(:mod:`certify.sos.rational`). No absolute tolerance enters. A violated row is repaired
+(:mod:`certify.sos.support`: equalities and violated inequalities solved exactly) and
+everything is checked again at the repaired values.
+
+On a set whose variables are boxed, a residual that no Gram margin absorbs is charged
+against the constraint (:mod:`certify.sos.boxcharge`); a shortfall is paid by moving one
+scalar of the objective, and everything is checked again there. A small program that fails
+all of this gets an exact rational certificate of the whole program, if it has one
+(:func:`certify.sos.exact.exact_program`).
+
 The certified object is the polynomial whose float64 coefficients the program holds, at the
-float64 decision values ``y``. Scalar linear constraints and plain identities (``add_eq``)
-are checked to a stated tolerance only; they are recorded, never hidden.
+float64 decision values ``y`` (or at the exact rational values of ``Validation.exact_y``).
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
+from fractions import Fraction
+from typing import Any
 
 import numpy as np
 
 from certify import _arrays as A
+from certify.sos.finite import require_finite_values
 
 EPS = float(np.finfo(np.float64).eps)
 EIG_C = 10.0
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -49,6 +66,17 @@ class BlockCheck:
 
 
 @dataclass
+class Residual:
+    """``r = p − Σ m_kᵀ Q_k m_k`` per monomial (``exps`` over ``vars``): computed ``r`` and
+    rounding bounds ``delta`` (``|r_exact − r| <= delta``)."""
+
+    vars: tuple[str, ...]
+    exps: np.ndarray
+    r: np.ndarray
+    delta: np.ndarray
+
+
+@dataclass
 class SOSCheck:
     """The record of one SOS constraint's check."""
 
@@ -57,10 +85,13 @@ class SOSCheck:
     reason: str
     residual_max: float  # max |r_α| (computed)
     outside_max: float  # max |r_α| over monomials outside ∪(𝔹+𝔹)
-    blocks: list[BlockCheck] = field(default_factory=list)
+    blocks: list[BlockCheck] = field(default_factory=list, repr=False)
     method: str = "float"  # "float" (Weyl bound above) or "exact" (rational, see exact.py);
-    # prefixed "exact-support" when checked at the repaired y' of certify/sos/support.py
+    # prefixed "exact-support" when checked at the repaired y' of certify/sos/support.py;
+    # "box-charge" when the residual is charged on a box (certify/sos/boxcharge.py)
     support_ok: bool = True  # False: a coefficient outside ∪(𝔹+𝔹) is not exactly zero
+    charge: Any = None  # a boxcharge.Charge when the box argument was tried
+    residual: Residual | None = field(default=None, repr=False)
 
     @property
     def min_margin(self) -> float:
@@ -69,22 +100,43 @@ class SOSCheck:
 
 @dataclass
 class Validation:
-    """All checks of one solution. ``ok`` iff every SOS check passes and the linear
-    constraints hold to ``linear_tol``."""
+    """All checks of one solution. ``ok`` iff every SOS constraint is proved and every
+    linear constraint holds exactly.
+
+    ``y``: the decision values checked, when a repair moved them; ``exact_y``: exact
+    rational decision values of a whole-program certificate (then they are the
+    certificate). ``argument`` names what proved it; ``charged`` is the total amount the
+    box argument charged (0 when none)."""
 
     ok: bool
     reason: str
     sos: list[SOSCheck]
-    linear_violation: float = 0.0
-    linear_tol: float = 0.0
-    y: np.ndarray | None = None  # the decision values checked, when the support repair moved them
+    linear_violation: float = 0.0  # largest float violation of a linear row (information)
+    linear: list[str] = field(default_factory=list)  # the rows that fail, exactly checked
+    y: np.ndarray | None = None
+    exact_y: list[Fraction] | None = None
+    argument: str = "Weyl"
+    charged: float = 0.0
+
+    @property
+    def linear_ok(self) -> bool:
+        return not self.linear
 
     def __repr__(self) -> str:
-        lines = [f"Validation(ok={self.ok}, reason={self.reason!r})"]
-        for c in self.sos:
+        bad = [c for c in self.sos if not c.ok]
+        lines = [f"Validation(ok={self.ok}, argument={self.argument!r}, "
+                 f"{len(self.sos) - len(bad)}/{len(self.sos)} SOS proved, "
+                 f"charged={self.charged:.3g}, reason={_short(self.reason)!r})"]
+        for c in (bad or self.sos)[:3]:
             lines.append(f"  {c.label}: ok={c.ok} margin={c.min_margin:.3g} "
-                         f"residual={c.residual_max:.3g} ({c.method}) {c.reason}")
+                         f"residual={c.residual_max:.3g} ({c.method}) {_short(c.reason)}")
+        if len(bad or self.sos) > 3:
+            lines.append(f"  ... {len(bad or self.sos) - 3} more")
         return "\n".join(lines)
+
+
+def _short(s: str, n: int = 160) -> str:
+    return s if len(s) <= n else s[: n - 3] + "..."
 
 
 def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None) -> SOSCheck:
@@ -137,6 +189,10 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
         count += c
         np.add.at(terms, gid, np.diff(g.indptr))
     delta = 2.0 * (terms + 2.0) * EPS * bound
+    exps = np.zeros((n_ids, e.exponents.shape[1]), dtype=np.int64)
+    for ex, gid in zip([e.exponents, *gexps], ids, strict=True):
+        exps[gid] = ex
+    res = Residual(tuple(e.vars), exps, r, delta)
     rabs = np.abs(r) + delta
     outside = count == 0
     outside_max = float(np.abs(r[outside]).max(initial=0.0)) if outside.any() else 0.0
@@ -158,9 +214,10 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
         return SOSCheck(con.label, False,
                         f"a Gram block of size {worst.size} has λ_min {worst.min_eig:.3g} < "
                         f"residual bound {worst.residual_norm:.3g} + eig error "
-                        f"{worst.eig_error:.3g}", residual_max, outside_max, checks)
+                        f"{worst.eig_error:.3g}", residual_max, outside_max, checks,
+                        residual=res)
     return SOSCheck(con.label, True, "Q + R ⪰ 0 proved (Weyl bound)", residual_max,
-                    outside_max, checks)
+                    outside_max, checks, residual=res)
 
 
 def _outside_zero(con, blocks, y, r, delta, outside) -> bool:
@@ -178,39 +235,82 @@ def _outside_zero(con, blocks, y, r, delta, outside) -> bool:
         return False
 
 
-def validate(prog, y: np.ndarray, linear_tol: float = 1e-7, exact: bool = True,
-             faces: dict | None = None, support: bool = True) -> Validation:
+def validate(prog, y: np.ndarray, exact: bool = True, faces: dict | None = None,
+             support: bool = True, box: bool = True) -> Validation:
     """Check every SOS constraint of ``prog`` and its linear constraints at ``y``.
 
+    ``y`` must be finite (else :class:`~certify.errors.InvalidParameterError`).
     ``exact=True`` retries a failing small constraint with the exact rational check of
-    :mod:`certify.sos.exact` (Gram matrices forced onto the boundary of the PSD cone).
+    :mod:`certify.sos.exact` (Gram matrices forced onto the boundary of the PSD cone), and a
+    small program that fails everything else with an exact certificate of the whole program.
     ``faces`` (block number → exact rational face basis ``W``, from
     :mod:`certify.sos.facial`) tells that check which face a block lies on.
-    ``support=True``: if a coefficient outside ``∪(𝔹+𝔹)`` is not exactly zero, repair ``y``
-    (:func:`certify.sos.support.repair`) and check everything again at the repaired values;
-    on success the result records them as ``y`` and the method as ``"exact-support"``."""
-    v = _validate(prog, y, linear_tol, exact, faces)
-    if v.ok or not support or all(c.support_ok for c in v.sos):
+    ``support=True``: if a coefficient outside ``∪(𝔹+𝔹)`` is not exactly zero or a linear
+    row fails, repair ``y`` (:func:`certify.sos.support.repair`) and check everything again
+    at the repaired values; on success the result records them as ``y`` and the method as
+    ``"exact-support"``. ``box=True``: charge unabsorbed residuals of constraints on boxed
+    sets (:mod:`certify.sos.boxcharge`), paying a shortfall with a scalar of the objective."""
+    require_finite_values(y)
+    y = np.asarray(y, dtype=np.float64)
+    v = _validate(prog, y, exact, faces, box)
+    if v.ok:
         return v
-    from certify.sos.support import repair
+    trail = []
+    if support and (v.linear or not all(c.support_ok for c in v.sos)):
+        from certify.sos.support import repair
 
-    y2 = repair(prog, y)
-    if y2 is None:
-        v.reason += "; exact-support: no exact repair of the outside coefficients"
-        return v
-    v2 = _validate(prog, y2, linear_tol, exact, faces)
-    if not v2.ok:
-        v.reason += f"; exact-support: at the repaired values, {v2.reason}"
-        return v
-    for c_old, c in zip(v.sos, v2.sos, strict=True):
-        if not c_old.support_ok:
-            c.method = "exact-support" if c.method == "float" else f"exact-support+{c.method}"
-    v2.reason += " (exact-support repair)"
-    v2.y = y2
-    return v2
+        y2 = repair(prog, y)
+        if y2 is None:
+            trail.append("exact-support: no exact repair of the outside coefficients or "
+                         "linear rows")
+        else:
+            v2 = _validate(prog, y2, exact, faces, box)
+            for c_old, c in zip(v.sos, v2.sos, strict=True):
+                if not c_old.support_ok and c.ok:
+                    c.method = "exact-support" if c.method == "float" else \
+                        f"exact-support+{c.method}"
+            v2.y = y2
+            if v2.ok:
+                v2.reason += " (exact-support repair)"
+                return v2
+            trail.append(f"exact-support: at the repaired values, {v2.reason}")
+            if not v2.linear and all(c.support_ok for c in v2.sos):
+                v = v2
+    if box:
+        from certify.sos.boxcharge import pay
+
+        y0 = v.y if v.y is not None else y
+        y3, how = pay(prog, y0, v)
+        if y3 is not None:
+            v3 = _validate(prog, y3, exact, faces, box)
+            if v3.ok:
+                v3.y = y3
+                v3.argument = f"box-charge, {how}"
+                v3.reason += f" (box charge {how})"
+                return v3
+            trail.append(f"box charge {how}: {v3.reason}")
+        elif how:
+            trail.append(how)
+    if exact:
+        from certify.sos.exact import exact_program
+
+        ex, why = exact_program(prog, y, faces)
+        if ex is not None:
+            for c in v.sos:
+                if not c.ok:
+                    c.ok, c.method = True, "exact-program"
+                    c.reason = "proved by the exact certificate of the whole program"
+            return Validation(True, f"exact rational certificate of the whole program ({why})",
+                              v.sos, v.linear_violation, [], None, ex, "exact-program")
+        if why:
+            trail.append(f"exact program: {why}")
+    v.y = None
+    if trail:
+        v.reason += "; " + "; ".join(trail)
+    return v
 
 
-def _validate(prog, y, linear_tol, exact, faces) -> Validation:
+def _validate(prog, y, exact, faces, box) -> Validation:
     sos = []
     for con in prog.sos:
         chk = check_sos(con, prog.blocks, y)
@@ -219,23 +319,67 @@ def _validate(prog, y, linear_tol, exact, faces) -> Validation:
 
             chk = exact_check(con, prog.blocks, y, chk, faces)
         sos.append(chk)
-    yy = np.concatenate([[1.0], y])
-    viol = 0.0
-    for rows in prog.ineq_rows.rows:
-        viol = max(viol, float(np.maximum(-(A.pad(rows, len(yy)) @ yy), 0.0).max(initial=0.0)))
-    for rows in _plain_eq_rows(prog):
-        viol = max(viol, float(np.abs(A.pad(rows, len(yy)) @ yy).max(initial=0.0)))
-    for idx in prog.nonneg:
-        viol = max(viol, float(np.maximum(-y[idx], 0.0).max(initial=0.0)))
+    charged = 0.0
+    if box and not all(c.ok for c in sos):
+        from certify.sos.boxcharge import charge_all
+
+        charged = charge_all(prog, sos, y)
+    viol, linear = linear_failures(prog, y)
+    argument = "box-charge" if charged else "Weyl"
+    if any(c.method == "exact" for c in sos):
+        argument += "+exact"
     bad = [c for c in sos if not c.ok]
     if bad:
-        return Validation(False, f"{bad[0].label}: {bad[0].reason}", sos, viol, linear_tol)
-    if viol > linear_tol:
-        return Validation(False, f"linear constraints violated by {viol:.3g} > {linear_tol:g}",
-                          sos, viol, linear_tol)
-    return Validation(True, f"{len(sos)} SOS constraints proved", sos, viol, linear_tol)
+        return Validation(False, f"{bad[0].label}: {bad[0].reason}", sos, viol, linear,
+                          argument=argument, charged=charged)
+    if linear:
+        return Validation(False, f"linear constraints fail (checked exactly): {linear[0]}"
+                          + (f" and {len(linear) - 1} more" if len(linear) > 1 else ""),
+                          sos, viol, linear, argument=argument, charged=charged)
+    return Validation(True, f"{len(sos)} SOS constraints proved", sos, viol, linear,
+                      argument=argument, charged=charged)
 
 
-def _plain_eq_rows(prog):
-    """Equality rows that are not part of an SOS constraint's coefficient matching."""
-    return [e.matrix for e in prog.identities] + list(prog.linear_eq_rows)
+def linear_rows(prog):
+    """``(kind, matrix)`` for every linear row block: ``"inequality"`` rows ``>= 0``,
+    ``"identity"``/``"equality"`` rows ``== 0``."""
+    out = [("inequality", m) for m in prog.ineq_rows.rows]
+    out += [("identity", e.matrix) for e in prog.identities]
+    out += [("equality", m) for m in prog.linear_eq_rows]
+    return out
+
+
+def failing_rows(prog, y) -> tuple[float, list[tuple[str, Any, int, Fraction]]]:
+    """The linear rows that fail at ``y``, decided exactly: ``(kind, matrix, row, exact
+    value)``; ``kind`` ``"nonneg"`` marks a scalar declared ``>= 0`` (matrix: its index).
+    Also the largest float violation. A row whose float value clears its rounding bound is
+    decided by it; every other row is evaluated in exact rationals."""
+    from certify.sos.rational import certain_sign, row_values
+
+    worst, out = 0.0, []
+    for kind, m in linear_rows(prog):
+        v, d = certain_sign(m, y)
+        if kind == "inequality":
+            worst = max(worst, float(np.maximum(-v, 0.0).max(initial=0.0)))
+            unsure = np.flatnonzero(v <= d)
+            vals = row_values(m, y, unsure.tolist())
+            out += [(kind, m, int(t), q) for t, q in zip(unsure, vals, strict=True) if q < 0]
+        else:
+            worst = max(worst, float(np.abs(v).max(initial=0.0)))
+            out += [(kind, m, int(t), Fraction(float(v[t]))) for t in np.flatnonzero(
+                np.abs(v) > d)]
+            unsure = np.flatnonzero(np.abs(v) <= d)
+            vals = row_values(m, y, unsure.tolist())
+            out += [(kind, m, int(t), q) for t, q in zip(unsure, vals, strict=True) if q != 0]
+    for idx in prog.nonneg:
+        neg = idx[y[idx] < 0]
+        worst = max(worst, float(-y[neg].min(initial=0.0)))
+        out += [("nonneg", int(j), 0, Fraction(float(y[j]))) for j in neg]
+    return worst, out
+
+
+def linear_failures(prog, y) -> tuple[float, list[str]]:
+    """Largest float violation and a description of each failing linear row."""
+    worst, rows = failing_rows(prog, y)
+    return worst, [f"{kind} row {t}: {float(q):.3g}" if kind != "nonneg" else
+                   f"scalar y[{m}] = {float(q):.3g} < 0" for kind, m, t, q in rows]
