@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from certify import SOSProgram, variables
-from certify.sos import check_sos, validate
 from certify.errors import InvalidParameterError
+from certify.sos import check_sos, validate
 from certify.sos.validate import EIG_C, EPS
 
 
@@ -87,7 +87,7 @@ def test_exact_support_repair_validates():
     assert sol.validation.y is sol.certificate_y
     assert np.abs(sol.certificate_y - sol.y).max() < 1e-12
     assert sol.validated_bound is None  # no objective
-    assert not validate(prog, sol.y, support=False, exact=False).ok  # the solver's own y needs the repair
+    assert not validate(prog, sol.y, support=False, exact=False).ok  # y needs the repair
     # the repaired certificate checks as it stands, without another repair
     again = validate(prog, sol.certificate_y, support=False)
     assert again.ok and again.y is None
