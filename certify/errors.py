@@ -45,3 +45,7 @@ class InvalidParameterError(CertifyError, ValueError):
 
 class EmptySetError(CertifyError, ValueError):
     """A region or box is empty or unbounded where a bounded one is needed."""
+
+
+class SolutionWarning(UserWarning):
+    """Values read from a solution that is not ``optimal`` (or not validated) prove nothing."""

@@ -201,6 +201,8 @@ def charge_all(prog, checks, y) -> float:
                  for j, g in failing]
         ch = _charge(info, checks[i], [prog.blocks[k] for k in con.blocks], mults)
         checks[i].charge = ch
+        for j, _ in failing:
+            checks[j].charged_in = con.label
         if not ch.proved:
             checks[i].ok = False
             checks[i].reason += f"; box argument: {ch.why}" + (
@@ -220,7 +222,7 @@ def charge_all(prog, checks, y) -> float:
 def pay(prog, y: np.ndarray, v) -> tuple[np.ndarray | None, str]:
     """Decision values at which every box shortfall of ``v`` is paid by moving one scalar of
     the objective (module docstring), or ``(None, why)``."""
-    bad = [(i, c) for i, c in enumerate(v.sos) if not c.ok]
+    bad = [(i, c) for i, c in enumerate(v.sos) if not c.ok and c.charged_in is None]
     if not bad or v.linear or prog.objective is None:
         return None, ""
     if any(c.charge is None or not c.charge.applicable or c.charge.margin_used > MARGIN_SHARE
@@ -250,7 +252,8 @@ def pay(prog, y: np.ndarray, v) -> tuple[np.ndarray | None, str]:
                 if len(rows) and con.expr.exponents[rows].any():
                     break  # enters a non-constant term
                 a = float(col.sum())
-            short = v.sos[i].charge.shortfall if not v.sos[i].ok else Fraction(0)
+            c = v.sos[i]
+            short = c.charge.shortfall if not c.ok and c.charged_in is None else Fraction(0)
             if short:
                 s = int(np.sign(a))
                 if s == 0 or (sign and s != sign):

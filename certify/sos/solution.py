@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from certify.errors import SolverError
+from certify.errors import SolutionWarning, SolverError
 from certify.poly import PolyExpr, Polynomial
 from certify.sos.validate import Validation
 
@@ -62,8 +63,16 @@ class Solution:
 
     def value(self, expr: Any, certificate: bool = False) -> float | Polynomial:
         """A scalar expression's value (float) or an unknown polynomial's (Polynomial), at the
-        solver's values (``certificate=True``: at the checked certificate's)."""
+        solver's values (``certificate=True``: at the checked certificate's). Warns
+        (:class:`~certify.errors.SolutionWarning`) when those values come from a solve that
+        is not ``optimal``."""
         y = self._values(certificate)
+        status = self.certificate_status if certificate and self.certificate_y is not None \
+            else self.status
+        if status != "optimal":
+            warnings.warn(f"reading values of a {status!r} solution ({self.solver}: "
+                          f"{self.solver_status}); they are not a certified answer",
+                          SolutionWarning, stacklevel=2)
         if isinstance(expr, Polynomial):
             return expr
         if not isinstance(expr, PolyExpr):
@@ -92,6 +101,9 @@ class Solution:
 
     def __repr__(self) -> str:
         t = ", ".join(f"{k}={v:.3g}s" for k, v in self.timings.items())
+        sizes = self.block_sizes
+        blocks = f"{len(sizes)} blocks (largest {max(sizes)})" if len(sizes) > 4 else \
+            f"blocks={sizes}"
         return (f"Solution(status={self.status!r} [{self.solver}: {self.solver_status}], "
                 f"objective={self.objective}, validated={self.validated}, "
-                f"validated_bound={self.validated_bound}, blocks={self.block_sizes}, {t})")
+                f"validated_bound={self.validated_bound}, {blocks}, {t})")

@@ -91,6 +91,7 @@ class SOSCheck:
     # "box-charge" when the residual is charged on a box (certify/sos/boxcharge.py)
     support_ok: bool = True  # False: a coefficient outside ∪(𝔹+𝔹) is not exactly zero
     charge: Any = None  # a boxcharge.Charge when the box argument was tried
+    charged_in: str | None = None  # a multiplier: the label of the constraint charging it
     residual: Residual | None = field(default=None, repr=False)
 
     @property
