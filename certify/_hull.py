@@ -2,16 +2,24 @@
 
 Exponent sets are often low-dimensional (homogeneous polynomials lie on a hyperplane), so the
 points are first reduced to their affine hull; qhull then works in that dimension. Above
-``EXACT_DIM`` dimensions qhull is too slow and :func:`in_hull` returns a *superset* test
-(coordinate and total-degree bounds), which keeps every basis it is used for sound.
+``EXACT_DIM`` dimensions qhull is too slow, and membership is decided by linear programs
+(HiGHS, through ``scipy.optimize.linprog``): ``q ∈ conv(P)`` iff some ``λ ≥ 0``,
+``Σλ = 1`` has ``Pᵀλ = q``. Candidates are batched into one block-separable LP that
+minimises the ``ℓ₁`` misfit of every candidate at once; a candidate is dropped only when
+its misfit is clearly positive (or a solve fails: then all are kept), so the test never
+drops a point of the hull and every basis it prunes stays as complete as the Newton
+polytope argument allows.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 EXACT_DIM = 6
 _TOL = 1e-9
+_LP_TOL = 1e-6  # a misfit above this proves a candidate outside the hull
+_LP_CHUNK = 200_000  # λ variables per batched LP
 
 
 def _affine(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -56,13 +64,46 @@ def in_hull(query: np.ndarray, points: np.ndarray) -> np.ndarray:
     rel = q - origin
     off = rel - (rel @ basis.T) @ basis
     keep &= np.abs(off).max(axis=1, initial=0.0) <= 1e-7
-    if r <= 1 or r > EXACT_DIM:
+    if r <= 1:
         if r == 1:
             y, yq = (points - origin) @ basis.T, rel @ basis.T
             keep &= (yq[:, 0] >= y.min() - 1e-7) & (yq[:, 0] <= y.max() + 1e-7)
         return keep
+    if r > EXACT_DIM:
+        return keep & _lp_members(q, points.astype(np.float64), keep)
     y = (points - origin) @ basis.T
     eq = ConvexHull(y).equations  # a·y + b <= 0 inside
     yq = rel @ basis.T
     keep &= (yq @ eq[:, :-1].T + eq[:, -1] <= 1e-7).all(axis=1)
     return keep
+
+
+def _lp_members(q: np.ndarray, p: np.ndarray, todo: np.ndarray) -> np.ndarray:
+    """Mask of the rows of ``q`` (those marked in ``todo``) not proved outside ``conv(p)``:
+    points of ``p`` are members outright, the rest go to batched LPs."""
+    from scipy.optimize import linprog
+
+    out = todo.copy()
+    pk = {row.tobytes() for row in p}
+    rest = [i for i in np.flatnonzero(todo) if q[i].tobytes() not in pk]
+    if not rest:
+        return out
+    n_p, dim = p.shape
+    per = max(1, _LP_CHUNK // max(n_p, 1))
+    for start in range(0, len(rest), per):
+        idx = np.asarray(rest[start:start + per])
+        k = len(idx)
+        # variables per candidate: λ (n_p), s⁺ (dim), s⁻ (dim); rows: dim matching + 1 sum
+        width = n_p + 2 * dim
+        blk = sp.hstack([sp.csr_matrix(p.T), sp.identity(dim), -sp.identity(dim)])
+        blk = sp.vstack([blk, sp.hstack([sp.csr_matrix(np.ones((1, n_p))),
+                                         sp.csr_matrix((1, 2 * dim))])])
+        a_eq = sp.block_diag([blk] * k, format="csc")
+        b_eq = np.concatenate([np.concatenate([q[i], [1.0]]) for i in idx])
+        c = np.tile(np.concatenate([np.zeros(n_p), np.ones(2 * dim)]), k)
+        res = linprog(c, A_eq=a_eq, b_eq=b_eq, bounds=(0, None), method="highs")
+        if res.status != 0 or res.x is None:
+            continue  # undecided: keep them all
+        misfit = (res.x.reshape(k, width)[:, n_p:]).sum(axis=1)
+        out[idx[misfit > _LP_TOL]] = False
+    return out

@@ -45,3 +45,8 @@ class InvalidParameterError(CertifyError, ValueError):
 
 class EmptySetError(CertifyError, ValueError):
     """A region or box is empty or unbounded where a bounded one is needed."""
+
+
+class ProgramTooLargeError(CertifyError, MemoryError):
+    """An SOS program whose Gram blocks or solver data would not fit in memory; the message
+    names its size and what to change (cliques, a lower degree)."""

@@ -78,8 +78,9 @@ def diagonal_filter(blocks: list[np.ndarray], support: np.ndarray) -> list[np.nd
 
 
 def select_blocks(vars: tuple[str, ...], support: np.ndarray, basis, cliques,
-                  newton: bool = True, diagonal: bool = True) -> list[np.ndarray]:
-    """Gram bases for an SOS constraint on a polynomial with the given (possible) support."""
+                  newton: bool = True, diagonal: bool = True, guard=None) -> list[np.ndarray]:
+    """Gram bases for an SOS constraint on a polynomial with the given (possible) support;
+    ``guard(size)`` is called on each block size before the quadratic diagonal step."""
     if len(support) == 0:
         return []
     if basis is not None and not isinstance(basis, str):
@@ -93,6 +94,9 @@ def select_blocks(vars: tuple[str, ...], support: np.ndarray, basis, cliques,
         blocks = candidate_blocks(vars, support, cliques)
     if newton:
         blocks = newton_filter(blocks, support)
+    if guard is not None:
+        for b in blocks:
+            guard(len(b))
     if diagonal:
         blocks = diagonal_filter(blocks, support)
     return [b for b in blocks if len(b)]

@@ -8,8 +8,9 @@ conic form (:mod:`certify.sos.compile`) only stacks those rows.
 
 from __future__ import annotations
 
+import logging
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import wraps
 from typing import Any
@@ -18,18 +19,38 @@ import numpy as np
 import scipy.sparse as sp
 
 from certify import _arrays as A
-from certify.errors import DegreeError, DimensionError, UndeclaredVariableError
+from certify.errors import (
+    DegreeError,
+    DimensionError,
+    ProgramTooLargeError,
+    UndeclaredVariableError,
+)
 from certify.poly import (
     DecisionSpace,
     LinearConstraint,
     PolyExpr,
     Polynomial,
-    _Base,
     _is_scalar,
     _names,
 )
-from certify.semialgebraic import box_inequalities
 from certify.sos.gram import all_monomials, gram_map, select_blocks, triangle
+from certify.sos.psatz import (
+    GramCache,
+    PsatzData,
+    Staged,
+    as_psatz_data,
+    assemble,
+    lifted,
+    must_vanish,
+    plan_degrees,
+    product_terms,
+    stage_bytes,
+    vanish_point,
+    vanishing_basis,
+)
+from certify.sos.sparsity import chordal_cliques, constraint_groups, smallest_clique
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -44,6 +65,9 @@ class GramBlock:
     @property
     def size(self) -> int:
         return len(self.basis)
+
+    def __repr__(self) -> str:
+        return f"GramBlock(size {self.size}, {len(self.vars)} variables)"
 
     def matrix(self, y: np.ndarray) -> np.ndarray:
         """The symmetric Gram matrix at decision values ``y``."""
@@ -62,18 +86,33 @@ class SOSConstraint:
     blocks: list[int]
     label: str
 
+    def __repr__(self) -> str:
+        return (f"SOSConstraint({_clip(self.label)!r}, degree {self.expr.degree}, "
+                f"{self.expr.n_terms} terms, blocks {_clip(str(self.blocks), 40)})")
+
 
 @dataclass
 class PsatzMultipliers:
     """What :meth:`SOSProgram.add_nonneg` added (eq. (psatz)): SOS multipliers ``sos[i]`` of
-    the inequalities ``g_i >= 0`` (the set's, then its boxes), free multipliers ``free[j]`` of
-    the equalities ``h_j = 0``, and the SOS constraint on ``p − Σ s_i g_i + Σ t_j h_j``."""
+    the inequalities ``g_i >= 0`` (the set's, then its boxes; ``None`` where ``vanish_at``
+    left no basis), free multipliers ``free[j]`` of the equalities ``h_j = 0``, the SOS
+    constraint on ``p − Σ s_i g_i + Σ t_j h_j``, and the cliques used (``mode`` is
+    ``"auto"``, ``"dense"`` or ``"given"``)."""
 
-    sos: list[PolyExpr]
+    sos: list[PolyExpr | None]
     inequalities: list[Polynomial]
     free: list[PolyExpr]
     equalities: list[Polynomial]
     constraint: SOSConstraint
+    mode: str = "dense"
+    cliques: list[tuple[str, ...]] | None = None
+
+    def __repr__(self) -> str:
+        n_sos = sum(s is not None for s in self.sos)
+        cl = "" if self.cliques is None else f", {len(self.cliques)} cliques " \
+            f"(largest {max((len(c) for c in self.cliques), default=0)})"
+        return (f"PsatzMultipliers({n_sos} SOS and {len(self.free)} free multipliers, "
+                f"{self.mode}{cl}; {self.constraint!r})")
 
 
 def _timed(method):
@@ -102,6 +141,9 @@ class _Rows:
         return sp.vstack([A.pad(r, width) for r in self.rows], format="csr")
 
 
+MAX_BLOCK_SIZE = 1000  # a larger Gram block is refused before it is built (ProgramTooLargeError)
+
+
 class SOSProgram:
     """An SOS program: ``prog = SOSProgram("x y")``, then unknowns, constraints, objective,
     :meth:`solve`. ``vars`` (optional) declares the indeterminates; an expression using another
@@ -120,6 +162,7 @@ class SOSProgram:
         self.objective: sp.csr_matrix | None = None
         self.sense = "min"
         self.build_time = 0.0
+        self.max_block_size = MAX_BLOCK_SIZE
 
     # -- unknowns ------------------------------------------------------------------------
     @_timed
@@ -184,7 +227,10 @@ class SOSProgram:
         ``"full"``, or explicit monomials (exponent rows or monomial Polynomials, used as is).
         ``cliques``: lists of variable names, one Gram block each (correlative sparsity).
         """
-        e = self._expr(expr)
+        return self._add_sos(self._expr(expr), basis, cliques, newton, diagonal, label)
+
+    def _add_sos(self, e: PolyExpr, basis, cliques, newton: bool, diagonal: bool,
+                 label: str | None) -> SOSConstraint:
         used = _used_vars(e)
         if cliques is not None:
             used = A.merged_vars(used, tuple(v for c in cliques for v in c if v in e.vars))
@@ -194,13 +240,15 @@ class SOSProgram:
             con = SOSConstraint(e, [], label)
             self.sos.append(con)
             return con
-        bases = select_blocks(used, e.exponents, basis, cliques, newton, diagonal)
-        ids, gram = [], None
+        bases = select_blocks(used, e.exponents, basis, cliques, newton, diagonal,
+                              guard=lambda b: self._guard_block(b, used, f"SOS constraint "
+                                                                        f"{label!r}"))
+        ids, grams = [], []
         for b in bases:
             k, g = self._new_block(used, b)
             ids.append(k)
-            gram = g if gram is None else gram + g
-        diff = e if gram is None else e - gram
+            grams.append(g)
+        diff = e - _sum(grams) if grams else e
         self._check_coverable(diff, f"SOS constraint {label!r}", e.degree)
         self.eq_rows.add(diff.matrix)
         con = SOSConstraint(e, ids, label)
@@ -233,48 +281,137 @@ class SOSProgram:
 
     @_timed
     def add_nonneg(self, expr: Any, on: Any, degree: int | None = None,
-                   cliques: Sequence[Sequence[str]] | None = None) -> PsatzMultipliers:
+                   cliques: str | bool | Sequence[Sequence[str]] | None = None,
+                   vanish_at: Mapping[str, float] | str | None = None,
+                   multiplier_degrees: Mapping[str, int] | None = None,
+                   label: str | None = None) -> PsatzMultipliers:
         """``expr >= 0`` on the semi-algebraic set ``on`` via eq. (psatz):
         ``expr − Σ_i s_i g_i + Σ_j t_j h_j`` SOS with ``s_i`` SOS and ``t_j`` free.
 
-        ``on`` has ``.variables``, ``.inequalities`` (``g >= 0``), ``.equalities`` (``h = 0``)
-        and ``.boxes`` (name → (lo, hi), used as ``(x − lo)(hi − x) >= 0``, or one side when half
-        infinite). Multiplier degrees
-        make every product of degree ``<= degree`` (default: the largest degree, rounded up
-        to even). With ``cliques`` each multiplier lives on the first clique containing its
-        constraint's variables.
+        ``on``: a :class:`~certify.SemialgebraicSet` (its ``inequalities`` ``g ≥ 0``, its
+        ``equalities`` ``h = 0`` and its ``boxes``, used as ``(x − lo)(hi − x) ≥ 0``, or one
+        side when half infinite), or a box shortcut as :func:`certify.export` takes it.
+        ``degree``: the even degree of every product (default: the largest degree involved,
+        rounded up to even); below a constraint's degree it raises
+        :class:`~certify.errors.DegreeError`. ``multiplier_degrees``: per constraint label
+        (or ``"inequalities"``, ``"equalities"``, ``"boxes"``) a lower multiplier degree.
+        ``cliques``: ``"auto"`` (correlative sparsity, :mod:`certify.sos.sparsity`: one Gram
+        block per maximal clique of a chordal extension, each multiplier on the smallest
+        clique containing its constraint), ``"dense"``/``False`` (one block over all
+        variables), or lists of variable names; ``None`` is ``"auto"`` for a set with
+        ``layers`` (every exported network) and ``"dense"`` otherwise.
+        ``vanish_at``: a point (mapping name → value, or ``"origin"``) where ``expr``
+        vanishes on the set: the SOS multiplier of every ``g_i`` with ``g_i > 0`` there
+        (or not fixed by the point) gets a basis of monomials vanishing there, so no
+        multiplier forces a kernel on the Gram matrices.
         """
         e = self._expr(expr)
-        set_vars = _names(getattr(on, "variables", ()))
-        gs = [self._data(g, "inequality") for g in getattr(on, "inequalities", [])]
-        gs += box_inequalities(dict(getattr(on, "boxes", {}) or {}))
-        hs = [self._data(h, "equality") for h in getattr(on, "equalities", [])]
-        all_vars = self._declared(A.merged_vars(set_vars, e.vars))
-        d = max([e.degree] + [g.degree for g in gs] + [h.degree for h in hs])
-        d = int(degree) if degree is not None else d + d % 2
-        sos_mult, free_mult = [], []
-        total: _Base = e
-        for g in gs:
-            k = max(0, d - g.degree)
-            s = self.sos_poly(self._mult_vars(g, all_vars, cliques), k - k % 2)
+        data = as_psatz_data(on, _used_vars(e), self._data)
+        all_vars = self._declared(A.merged_vars(_names(data.variables), e.vars))
+        top, sos_deg, free_deg = plan_degrees(e.degree, data, degree, multiplier_degrees)
+        point = vanish_point(vanish_at, all_vars)
+        mode, clique_list = self._clique_mode(cliques, data, e, all_vars)
+        label = label or f"psatz #{len(self.sos)}"
+        pos = {v: i for i, v in enumerate(all_vars)}
+        n = len(all_vars)
+        plans = []  # (multiplier vars, basis) per inequality, None when left out
+        dropped = 0
+        for g, k in zip(data.inequalities, sos_deg, strict=True):
+            mv = self._mult_vars(g, all_vars, clique_list)
+            basis = all_monomials(len(mv), k // 2)
+            if point is not None and must_vanish(g, point):
+                basis = vanishing_basis(mv, basis, point)
+                dropped += not len(basis)
+            plans.append((mv, basis) if len(basis) else None)
+        if dropped:
+            log.warning("%s: %d of %d SOS multipliers left out: at degree %d they would need "
+                        "a constant term, which vanish_at excludes (raise the degree to use "
+                        "them)", label, dropped, len(plans), top)
+        free_plans = [(mv := self._mult_vars(h, all_vars, clique_list),
+                       all_monomials(len(mv), k)) for h, k in zip(data.equalities, free_deg,
+                                                                   strict=True)]
+        self._guard_multipliers(plans, data, free_plans, n, label, clique_list)
+        staged = Staged([], [], [])
+        m = e.matrix.tocoo()
+        staged.add(lifted(e.vars, e.exponents, pos, n)[m.row], m.col, m.data)
+        cache = GramCache()
+        sos_mult: list[PolyExpr | None] = []
+        for g, plan, glabel in zip(data.inequalities, plans, data.inequality_labels,
+                                   strict=True):
+            if plan is None:
+                sos_mult.append(None)
+                continue
+            mv, basis = plan
+            exps, gm, gu, gt, gw = cache.get(basis)
+            index = self.space.new(len(gu), f"gram{len(self.blocks)}")
+            self.blocks.append(GramBlock(mv, basis, index))
+            s = PolyExpr._raw(mv, exps, sp.csr_matrix(
+                (gm.data, index[gm.indices] + 1, gm.indptr), shape=(gm.shape[0], 1 + self.space.n)),
+                self.space)
+            self.sos.append(SOSConstraint(s, [len(self.blocks) - 1], f"{label}: s[{glabel}]"))
             sos_mult.append(s)
-            total = total - s * g
-        for h in hs:
-            t = self.poly(self._mult_vars(h, all_vars, cliques), max(0, d - h.degree))
+            product_terms(staged, exps[gu], 1 + index[gt], gw, g, pos, n, -1.0, mv)
+        free_mult = []
+        for h, (mv, mono) in zip(data.equalities, free_plans, strict=True):
+            idx = self.space.new(len(mono), "poly")
+            t = PolyExpr._raw(mv, mono, sp.csr_matrix(
+                (np.ones(len(idx)), (np.arange(len(idx)), 1 + idx)),
+                shape=(len(idx), 1 + self.space.n)), self.space)
             free_mult.append(t)
-            total = total + t * h
-        con = self.add_sos(total, cliques=cliques, label=f"psatz #{len(self.sos)}")
-        return PsatzMultipliers(sos_mult, gs, free_mult, hs, con)
+            product_terms(staged, mono, 1 + idx, np.ones(len(idx)), h, pos, n, 1.0, mv)
+        exps, coeffs = assemble(staged, all_vars, 1 + self.space.n)
+        total = PolyExpr._raw(all_vars, exps, coeffs, self.space)
+        con = self._add_sos(total, None, clique_list, True, True, label)
+        return PsatzMultipliers(sos_mult, data.inequalities, free_mult, data.equalities, con,
+                                mode, clique_list)
+
+    def _clique_mode(self, cliques, data: PsatzData, e: PolyExpr, all_vars: tuple[str, ...]
+                     ) -> tuple[str, list[tuple[str, ...]] | None]:
+        if cliques is None:
+            cliques = "auto" if data.layered else "dense"
+        if cliques is False or cliques == "dense":
+            return "dense", None
+        if cliques == "auto":
+            groups = constraint_groups(e.vars, e.exponents,
+                                       data.inequalities + data.equalities)
+            used = {v for grp in groups for v in grp}
+            nodes = tuple(v for v in all_vars if v in used)
+            return "auto", chordal_cliques(nodes, groups)
+        if isinstance(cliques, str) or not isinstance(cliques, Sequence):
+            raise DimensionError(f"cliques must be None, 'auto', 'dense', False or lists of "
+                                 f"variable names, got {cliques!r}")
+        return "given", [_names(c) for c in cliques]
+
+    def _guard_multipliers(self, plans, data: PsatzData, free_plans, n: int, label: str,
+                           cliques: list[tuple[str, ...]] | None) -> None:
+        """Refuse, before any allocation, multiplier blocks or staged terms too large."""
+        rows = 0
+        for plan, g in zip(plans, data.inequalities, strict=True):
+            if plan is not None:
+                b = len(plan[1])
+                self._guard_block(b, plan[0], f"{label}: a multiplier")
+                rows += b * (b + 1) // 2 * g.n_terms
+        rows += sum(len(mono) * h.n_terms for (_, mono), h in zip(free_plans, data.equalities,
+                                                                   strict=True))
+        where = "with one block over all variables" if cliques is None else \
+            f"with {len(cliques)} cliques, the largest of {max(map(len, cliques), default=0)}"
+        stage_bytes(rows, n, where)
+
+    def _guard_block(self, size: int, vars: tuple[str, ...], what: str) -> None:
+        if size > self.max_block_size:
+            raise ProgramTooLargeError(
+                f"{what} needs a Gram block of size {size:,} over {len(vars)} variables "
+                f"({size * (size + 1) // 2:,} entries; limit SOSProgram.max_block_size = "
+                f"{self.max_block_size}); use cliques='auto' (or smaller cliques), a lower "
+                "degree, or multiplier_degrees")
 
     @staticmethod
     def _mult_vars(g: Polynomial, all_vars: tuple[str, ...], cliques) -> tuple[str, ...]:
         if cliques is None:
             return all_vars
         need = {v for v, u in zip(g.vars, g.exponents.any(axis=0), strict=False) if u}
-        for c in cliques:
-            if need <= set(c):
-                return tuple(c)
-        return all_vars
+        best = smallest_clique(need, cliques)
+        return all_vars if best is None else best
 
     # -- objective -----------------------------------------------------------------------
     @_timed
@@ -295,11 +432,55 @@ class SOSProgram:
         For a program with an objective whose first certificate cannot be validated (a
         Gram matrix on the boundary of the PSD cone), the objective is backed off by a small
         ``δ`` and the smallest Gram eigenvalue maximised, giving ``Solution.validated_bound``
-        (see docs/sos.md)."""
+        (see docs/sos.md). Before compiling, the solver's memory is estimated
+        (:meth:`size`); above ``max_memory=`` bytes (default 80 % of this machine's memory)
+        :class:`~certify.errors.ProgramTooLargeError` is raised instead of an allocation
+        that would abort the process."""
         from certify.sos.solve import solve_program
 
+        self.check_size(solver, options.pop("max_memory", None))
         return solve_program(self, solver=solver, verbose=verbose, validate=validate,
                              **options)
+
+    def size(self) -> dict[str, Any]:
+        """What a solve holds: Gram blocks, their largest size and triangle entries, the
+        coefficient-matching equality rows, the decision variables, and a conservative
+        memory estimate per kind of back end (bytes): ``"kkt"`` (Clarabel's KKT system holds a
+        dense ``T×T`` scaling block per PSD cone of ``T`` triangle entries), ``"schur"`` (a
+        dense ``m×m`` Schur complement over ``m`` equality rows), ``"first_order"`` (SCS:
+        the sparse data)."""
+        tri = np.array([b.size * (b.size + 1) // 2 for b in self.blocks], dtype=np.float64)
+        m = float(sum(r.shape[0] for r in self.eq_rows.rows))
+        nnz = float(sum(r.nnz for r in self.eq_rows.rows + self.ineq_rows.rows)) + tri.sum()
+        return {
+            "blocks": len(self.blocks),
+            "largest_block": max(self.block_sizes, default=0),
+            "gram_entries": int(tri.sum()),
+            "equality_rows": int(m),
+            "decision_variables": self.space.n,
+            "memory": {"kkt": 24.0 * float((tri**2).sum()) + 64.0 * nnz,
+                       "schur": 8.0 * m * m + 64.0 * nnz,
+                       "first_order": 64.0 * nnz},
+        }
+
+    def check_size(self, solver: str = "clarabel", max_memory: float | None = None) -> None:
+        """Raise :class:`~certify.errors.ProgramTooLargeError` when the estimated memory of
+        ``solver`` (:meth:`size`) exceeds ``max_memory`` (default: 80 % of physical memory)."""
+        limit = _physical_memory() * 0.8 if max_memory is None else float(max_memory)
+        info = self.size()
+        mem = info["memory"]
+        kind = {"scs": "first_order", "mosek": "schur", "qics": "schur"}.get(
+            str(solver).lower(), "kkt")
+        need = mem[kind]
+        if str(solver).lower() == "auto":
+            need = min(mem["kkt"], mem["schur"])
+        if need > limit:
+            raise ProgramTooLargeError(
+                f"this program needs about {need / 2**30:,.1f} GiB with solver {solver!r} "
+                f"(limit {limit / 2**30:,.1f} GiB): {info['blocks']} Gram blocks, the largest "
+                f"of size {info['largest_block']}, {info['gram_entries']:,} Gram entries, "
+                f"{info['equality_rows']:,} equality rows; use cliques='auto' (smaller "
+                "cliques), a lower degree or multiplier_degrees, or pass max_memory=")
 
     def to_cvxpy(self):
         """The same program as a cvxpy problem (:class:`~certify.sos.cvx.CvxpyModel`)."""
@@ -364,6 +545,27 @@ class SOSProgram:
             raise DegreeError(
                 f"{what}: the term {term!r} cannot be matched by the Gram basis{hint}; "
                 "raise the degree of the basis/multipliers or check the expression")
+
+
+def _sum(exprs: list[PolyExpr]) -> PolyExpr:
+    """The sum of PolyExprs over the same variables, in one canonical pass."""
+    width = max(x.matrix.shape[1] for x in exprs)
+    e, c = A.canonical(np.vstack([x.exponents for x in exprs]),
+                       sp.vstack([A.pad(x.matrix, width) for x in exprs], format="csr"))
+    return PolyExpr._raw(exprs[0].vars, e, c, exprs[0].space)
+
+
+def _clip(s: str, n: int = 80) -> str:
+    return s if len(s) <= n else s[: n - 1] + "…"
+
+
+def _physical_memory() -> float:
+    import os
+
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # not POSIX: assume 16 GiB
+        return 16.0 * 2**30
 
 
 def _raise_unknown(what: str):
