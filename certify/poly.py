@@ -554,7 +554,8 @@ class PolyExpr(_Base):
 
     def __repr__(self) -> str:
         unknown = int((np.diff(self._c[:, 1:].tocsr().indptr) > 0).sum())
-        return (f"PolyExpr(degree {self.degree} in {self.vars}, {self.n_terms} terms, "
+        vs = self.vars if len(self.vars) <= 6 else f"{len(self.vars)} variables {self.vars[:3]}…"
+        return (f"PolyExpr(degree {self.degree} in {vs}, {self.n_terms} terms, "
                 f"{unknown} with unknown coefficients)")
 
 

@@ -36,14 +36,12 @@ from certify.poly import (
 from certify.sos.gram import all_monomials, gram_map, select_blocks, triangle
 from certify.sos.psatz import (
     GramCache,
+    KeyCoder,
     PsatzData,
     Staged,
     as_psatz_data,
-    assemble,
-    lifted,
     must_vanish,
     plan_degrees,
-    product_terms,
     stage_bytes,
     vanish_point,
     vanishing_basis,
@@ -312,8 +310,6 @@ class SOSProgram:
         point = vanish_point(vanish_at, all_vars)
         mode, clique_list = self._clique_mode(cliques, data, e, all_vars)
         label = label or f"psatz #{len(self.sos)}"
-        pos = {v: i for i, v in enumerate(all_vars)}
-        n = len(all_vars)
         plans = []  # (multiplier vars, basis) per inequality, None when left out
         dropped = 0
         for g, k in zip(data.inequalities, sos_deg, strict=True):
@@ -330,10 +326,11 @@ class SOSProgram:
         free_plans = [(mv := self._mult_vars(h, all_vars, clique_list),
                        all_monomials(len(mv), k)) for h, k in zip(data.equalities, free_deg,
                                                                    strict=True)]
-        self._guard_multipliers(plans, data, free_plans, n, label, clique_list)
-        staged = Staged([], [], [])
+        staged = Staged(KeyCoder(all_vars, top))
+        self._guard_multipliers(plans, data, free_plans, staged.coder.n_words, label,
+                                clique_list)
         m = e.matrix.tocoo()
-        staged.add(lifted(e.vars, e.exponents, pos, n)[m.row], m.col, m.data)
+        staged.add(staged.coder.keys(e.vars, e.exponents)[m.row], m.col, m.data)
         cache = GramCache()
         sos_mult: list[PolyExpr | None] = []
         for g, plan, glabel in zip(data.inequalities, plans, data.inequality_labels,
@@ -350,7 +347,7 @@ class SOSProgram:
                 self.space)
             self.sos.append(SOSConstraint(s, [len(self.blocks) - 1], f"{label}: s[{glabel}]"))
             sos_mult.append(s)
-            product_terms(staged, exps[gu], 1 + index[gt], gw, g, pos, n, -1.0, mv)
+            staged.product(mv, exps, gu, 1 + index[gt], gw, g, -1.0)
         free_mult = []
         for h, (mv, mono) in zip(data.equalities, free_plans, strict=True):
             idx = self.space.new(len(mono), "poly")
@@ -358,8 +355,8 @@ class SOSProgram:
                 (np.ones(len(idx)), (np.arange(len(idx)), 1 + idx)),
                 shape=(len(idx), 1 + self.space.n)), self.space)
             free_mult.append(t)
-            product_terms(staged, mono, 1 + idx, np.ones(len(idx)), h, pos, n, 1.0, mv)
-        exps, coeffs = assemble(staged, all_vars, 1 + self.space.n)
+            staged.product(mv, mono, np.arange(len(idx)), 1 + idx, np.ones(len(idx)), h, 1.0)
+        exps, coeffs = staged.assemble(1 + self.space.n)
         total = PolyExpr._raw(all_vars, exps, coeffs, self.space)
         con = self._add_sos(total, None, clique_list, True, True, label)
         return PsatzMultipliers(sos_mult, data.inequalities, free_mult, data.equalities, con,
@@ -382,7 +379,7 @@ class SOSProgram:
                                  f"variable names, got {cliques!r}")
         return "given", [_names(c) for c in cliques]
 
-    def _guard_multipliers(self, plans, data: PsatzData, free_plans, n: int, label: str,
+    def _guard_multipliers(self, plans, data: PsatzData, free_plans, words: int, label: str,
                            cliques: list[tuple[str, ...]] | None) -> None:
         """Refuse, before any allocation, multiplier blocks or staged terms too large."""
         rows = 0
@@ -395,7 +392,7 @@ class SOSProgram:
                                                                    strict=True))
         where = "with one block over all variables" if cliques is None else \
             f"with {len(cliques)} cliques, the largest of {max(map(len, cliques), default=0)}"
-        stage_bytes(rows, n, where)
+        stage_bytes(rows, words, where)
 
     def _guard_block(self, size: int, vars: tuple[str, ...], what: str) -> None:
         if size > self.max_block_size:

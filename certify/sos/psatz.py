@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -227,46 +227,98 @@ def vanishing_basis(vars: tuple[str, ...], basis: np.ndarray, point: dict[str, f
 # ---------------------------------------------------------------- batched construction
 
 
+class KeyCoder:
+    """Exact multi-word mixed-radix keys of monomials of degree ``<= degree`` over ``vars``:
+    every exponent is below the radix ``degree + 1``, so the key of a product is the sum of
+    the factors' keys (no carries) and products are keyed without forming exponent rows."""
+
+    def __init__(self, vars: tuple[str, ...], degree: int) -> None:
+        self.vars = vars
+        self.base = degree + 1
+        per = max(1, int(62 // math.log2(self.base)))
+        self.n_words = max(1, -(-len(vars) // per))
+        self.word = {v: i // per for i, v in enumerate(vars)}
+        self.weight = {v: self.base ** (i % per) for i, v in enumerate(vars)}
+
+    def keys(self, vars: tuple[str, ...], exps: np.ndarray) -> np.ndarray:
+        """``(rows, n_words)`` keys of exponent rows over ``vars``."""
+        w = np.zeros((len(vars), self.n_words), dtype=np.int64)
+        for i, v in enumerate(vars):
+            w[i, self.word[v]] = self.weight[v]
+        return np.asarray(exps, dtype=np.int64) @ w
+
+    def decode(self, keys: np.ndarray) -> np.ndarray:
+        out = np.empty((len(keys), len(self.vars)), dtype=np.int64)
+        for i, v in enumerate(self.vars):
+            out[:, i] = (keys[:, self.word[v]] // self.weight[v]) % self.base
+        return out
+
+
 @dataclass
 class Staged:
-    """Terms of the Psatz expression as COO triples: exponent row, column of ``[1, y]``,
-    value (one nonzero per row)."""
+    """Terms of the Psatz expression as COO triples: monomial key, column of ``[1, y]``,
+    value (one nonzero per term)."""
 
-    exps: list[np.ndarray]
-    cols: list[np.ndarray]
-    vals: list[np.ndarray]
+    coder: KeyCoder
+    keys: list[np.ndarray] = field(default_factory=list)
+    cols: list[np.ndarray] = field(default_factory=list)
+    vals: list[np.ndarray] = field(default_factory=list)
 
-    def add(self, exps: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:
+    def add(self, keys: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:
         if len(cols):
-            self.exps.append(exps)
+            self.keys.append(keys)
             self.cols.append(cols)
             self.vals.append(vals)
 
+    def product(self, mono_vars: tuple[str, ...], mono: np.ndarray, rows: np.ndarray,
+                cols: np.ndarray, weights: np.ndarray, factor: Polynomial, sign: float) -> None:
+        """Stage ``sign · (Σ_r weights[r] y_{cols[r]} x^{mono[rows[r]]}) · factor``."""
+        mk = self.coder.keys(mono_vars, mono)[rows]
+        fk = self.coder.keys(factor.vars, factor.exponents)
+        k = len(fk)
+        self.add((mk[:, None, :] + fk[None, :, :]).reshape(-1, self.coder.n_words),
+                 np.repeat(cols, k), sign * np.multiply.outer(weights, factor.coeffs).ravel())
 
-def lifted(p_vars: tuple[str, ...], exps: np.ndarray, pos: dict[str, int], n: int) -> np.ndarray:
-    out = np.zeros((len(exps), n), dtype=np.int16)
-    if len(p_vars):
-        out[:, [pos[v] for v in p_vars]] = exps
-    return out
+    def assemble(self, width: int):
+        """The staged terms as one canonical ``(exponents, csr)`` over the coder's vars."""
+        n = len(self.coder.vars)
+        if not self.cols:
+            return np.zeros((0, n), dtype=np.int64), sp.csr_matrix((0, width))
+        keys = np.ascontiguousarray(np.vstack(self.keys))
+        cols = np.concatenate(self.cols)
+        vals = np.concatenate(self.vals)
+        if keys.shape[1] == 1:
+            _, first, inv = np.unique(keys[:, 0], return_index=True, return_inverse=True)
+        else:
+            first, inv = _group(keys)
+        uniq = self.coder.decode(keys[first])
+        perm = A.grlex_perm(uniq)
+        rank = np.empty_like(perm)
+        rank[perm] = np.arange(len(perm))
+        m = sp.csr_matrix((vals, (rank[inv.reshape(-1)], cols)), shape=(len(uniq), width))
+        m.sum_duplicates()
+        m.eliminate_zeros()
+        keep = np.flatnonzero(np.diff(m.indptr) > 0)
+        return uniq[perm][keep], m[keep]
 
 
-def product_terms(staged: Staged, mono: np.ndarray, cols: np.ndarray, weights: np.ndarray,
-                  factor: Polynomial, pos: dict[str, int], n: int, sign: float,
-                  mono_vars: tuple[str, ...]) -> None:
-    """Stage ``sign · (Σ_r weights[r] y_{cols[r]} x^{mono[r]}) · factor``, all pairs."""
-    me = lifted(mono_vars, mono, pos, n)
-    fe = lifted(factor.vars, factor.exponents, pos, n)
-    k = len(fe)
-    staged.add((me[:, None, :] + fe[None, :, :]).reshape(-1, n),
-               np.repeat(cols, k), sign * np.multiply.outer(weights, factor.coeffs).ravel())
+def _group(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First row of each distinct multi-word key and the inverse map (one lexsort)."""
+    order = np.lexsort(keys.T[::-1])
+    ks = keys[order]
+    new = np.ones(len(ks), dtype=bool)
+    new[1:] = (ks[1:] != ks[:-1]).any(axis=1)
+    gid = np.cumsum(new) - 1
+    inv = np.empty(len(ks), dtype=np.int64)
+    inv[order] = gid
+    return order[new], inv
 
 
 class GramCache:
     """``gram_map`` of each distinct basis, as COO (monomial row, triangle entry, weight)."""
 
     def __init__(self) -> None:
-        self._maps: dict[tuple, tuple[np.ndarray, sp.csr_matrix, np.ndarray, np.ndarray,
-                                      np.ndarray]] = {}
+        self._maps: dict[tuple, tuple] = {}
 
     def get(self, basis: np.ndarray):
         key = (basis.shape, basis.tobytes())
@@ -277,23 +329,11 @@ class GramCache:
         return self._maps[key]
 
 
-def stage_bytes(rows: int, n: int, where: str) -> None:
-    """Refuse a construction whose staged exponent rows would not fit."""
-    if rows * max(n, 1) * 2 > MAX_STAGED_BYTES:
+def stage_bytes(rows: int, words: int, where: str) -> None:
+    """Refuse a construction whose staged terms (keys, column, value) would not fit."""
+    need = rows * (8 * words + 16)
+    if need > MAX_STAGED_BYTES:
         raise ProgramTooLargeError(
-            f"the Positivstellensatz expression would stage {rows:,} multiplier terms over "
-            f"{n} variables ({rows * n * 2 / 2**30:.1f} GiB) {where}; use smaller cliques, a "
-            "lower degree or lower multiplier_degrees")
-
-
-def assemble(staged: Staged, vars: tuple[str, ...], width: int):
-    """The staged terms as one canonical ``(exponents, csr)`` over ``vars``."""
-    n = len(vars)
-    if not staged.cols:
-        return np.zeros((0, n), dtype=np.int64), sp.csr_matrix((0, width))
-    exps = np.vstack(staged.exps)
-    cols = np.concatenate(staged.cols)
-    vals = np.concatenate(staged.vals)
-    m = sp.csr_matrix((vals, (np.arange(len(cols)), cols)), shape=(len(cols), width))
-    e, c = A.canonical(exps, m)
-    return e.astype(np.int64), c
+            f"the Positivstellensatz expression would stage {rows:,} multiplier terms "
+            f"({need / 2**30:.1f} GiB) {where}; use smaller cliques, a lower degree or lower "
+            "multiplier_degrees")

@@ -6,9 +6,9 @@ has one node per indeterminate and an edge between two indeterminates that occur
 in a term of the expression, or anywhere in one constraint ``g_i ≥ 0`` / ``h_j = 0`` (its
 multiplier multiplies the whole constraint). A chordal extension of that graph has few
 maximal cliques (found here by minimum-degree elimination); each becomes one Gram block,
-and each multiplier lives on the smallest clique that contains its constraint's variables. For an exported
-network the cliques are consecutive layers: a neuron's equality couples its layer's
-variable with the previous layer's (paper, eq. (nnconstab)).
+and each multiplier lives on the smallest clique that contains its constraint's variables.
+For an exported network the cliques are consecutive layers: a neuron's equality couples
+its layer's variable with the previous layer's (paper, eq. (nnconstab)).
 """
 
 from __future__ import annotations
