@@ -49,3 +49,8 @@ class EmptySetError(CertifyError, ValueError):
 
 class SolutionWarning(UserWarning):
     """Values read from a solution that is not ``optimal`` (or not validated) prove nothing."""
+
+
+class ProgramTooLargeError(CertifyError, MemoryError):
+    """An SOS program whose Gram blocks or solver data would not fit in memory; the message
+    names its size and what to change (cliques, a lower degree)."""
