@@ -24,11 +24,11 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from fractions import Fraction
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from numpy.polynomial import polynomial as npoly
 from torch import nn
 
 from certify.errors import (
@@ -36,6 +36,16 @@ from certify.errors import (
     EmptySetError,
     InvalidParameterError,
     UnsupportedModuleError,
+)
+from certify.rigorous import (
+    abs_poly_range,
+    clamped_ratio_range,
+    pade_range,
+    polynomial_range,
+    rational_range,
+    round_down,
+    round_up,
+    sqrt_enclosure,
 )
 from torch_ratnn import (
     IReLU,
@@ -84,7 +94,6 @@ Bounder = Callable[[nn.Module, np.ndarray, np.ndarray], Box | tuple[Box, dict[st
 
 _TINY = np.finfo(np.float64).tiny
 _RTOL = 1e-12
-_ROOT_RTOL = 1e-10
 _BOUNDERS: dict[type, Bounder] = {}
 
 
@@ -368,47 +377,6 @@ def _elementwise(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.n
     return widen(values.min(axis=0), values.max(axis=0), scale)
 
 
-def _real_roots(coeffs: np.ndarray) -> np.ndarray:
-    """Real (and nearly real) roots of the ascending-coefficient polynomial ``coeffs``."""
-    c = np.trim_zeros(np.asarray(coeffs, dtype=np.float64), "b")
-    if c.size <= 1:
-        return np.empty(0)
-    roots = npoly.polyroots(c)
-    near = np.abs(roots.imag) <= 1e-7 * (1 + np.abs(roots.real))
-    return roots.real[near]
-
-
-def _univariate_rational_bounds(
-    p: np.ndarray, q: np.ndarray, lo: float, hi: float, absolute: bool
-) -> tuple[float, float]:
-    """Bounds of ``P/Q`` (``absolute=False``, Q without roots on [lo, hi]) or of
-    ``P/(1+|Q|)`` (``absolute=True``) on ``[lo, hi]``: endpoints and real critical points."""
-    dp, dq = npoly.polyder(p), npoly.polyder(q)
-    candidates = [np.array([lo, hi])]
-    if absolute:
-        one = np.array([1.0])
-        for s in (1.0, -1.0):  # on a piece where sign Q = s: φ = P/(1 + sQ)
-            den = npoly.polyadd(one, s * q)
-            candidates.append(_real_roots(npoly.polysub(npoly.polymul(dp, den),
-                                                        s * npoly.polymul(p, dq))))
-        candidates.append(_real_roots(q))  # kinks of |Q|
-    else:
-        candidates.append(_real_roots(npoly.polysub(npoly.polymul(dp, q), npoly.polymul(p, dq))))
-    v = np.clip(np.concatenate(candidates), lo, hi)
-    qv = npoly.polyval(v, q)
-    values = npoly.polyval(v, p) / (1.0 + np.abs(qv) if absolute else qv)
-    low, high = widen(values.min(), values.max(), np.abs(values).max(), rtol=_ROOT_RTOL)
-    return float(low), float(high)
-
-
-def _abs_poly_bounds(q: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
-    """Bounds of ``|Q|`` on ``[lo, hi]``: endpoints, roots of Q' and of Q."""
-    v = np.concatenate([[lo, hi], _real_roots(npoly.polyder(q)), _real_roots(q)])
-    values = np.abs(npoly.polyval(np.clip(v, lo, hi), q))
-    low, high = widen(values.min(), values.max(), values.max(), rtol=_ROOT_RTOL)
-    return max(float(low), 0.0), float(high)
-
-
 def per_feature(coeffs: torch.Tensor, n: int) -> np.ndarray:
     """Coefficients ``(m+1,)`` or ``(C, m+1)`` as one row per feature, shape ``(n, m+1)``."""
     c = as_numpy(coeffs)
@@ -476,35 +444,80 @@ def _sigmoid(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
     return _elementwise(_logistic, lo, hi)
 
 
+def _rational_unit(p: Sequence[float], q: Sequence[float], critical: Sequence[float],
+                   whole: tuple[float, float], lo: np.ndarray, hi: np.ndarray) -> Box:
+    """Rigorous bounds of a fixed rational unit ``P/Q`` (Q > 0 on ℝ, range ``whole``) on
+    each ``[lo_i, hi_i]``, split at its critical points (:func:`certify.rigorous.
+    rational_range`)."""
+    out = [rational_range(p, q, a, b, critical) if np.isfinite(a) and np.isfinite(b) else whole
+           for a, b in zip(lo.tolist(), hi.tolist(), strict=True)]
+    arr = np.array(out, dtype=np.float64).reshape(-1, 2)
+    return _float_slack(arr[:, 0], arr[:, 1])
+
+
+def _float_slack(lo: np.ndarray, hi: np.ndarray) -> Box:
+    """A rigorous box of the exact values, widened by ``1e-12·(1 + |value|)`` so that
+    torch's own float64 evaluation of a well-conditioned unit (a few ulps off the exact
+    value) lies in it as well. Soundness never rests on this slack."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    return widen(lo, hi, 1 + np.maximum(np.abs(lo), np.abs(hi)))
+
+
 def _rtanh(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
-    return _elementwise(lambda v: 4 * v / (v * v + 4), lo, hi, critical=(-2.0, 2.0))
+    """4v/(v² + 4): increasing on [−2, 2], range [−1, 1]."""
+    return _rational_unit((0.0, 4.0), (4.0, 0.0, 1.0), (-2.0, 2.0), (-1.0, 1.0), lo, hi)
 
 
 def _rsig(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
-    return _elementwise(lambda v: (v + 4) ** 2 / (2 * (v * v + 16)), lo, hi, critical=(-4.0, 4.0))
+    """(v + 4)²/(2(v² + 16)): increasing on [−4, 4], range [0, 1]."""
+    return _rational_unit((16.0, 8.0, 1.0), (32.0, 0.0, 2.0), (-4.0, 4.0), (0.0, 1.0), lo, hi)
+
+
+def _sqrt1(v: float, up: bool) -> Fraction:
+    """A rigorous lower (``up=False``) or upper bound of √(v² + 1) at a float ``v``."""
+    return sqrt_enclosure(Fraction(v) ** 2 + 1)[int(up)]
 
 
 def _irelu(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, Box]]:
-    post = _elementwise(lambda v: np.sqrt(v * v + 1) + v - 1, lo, hi)
-    aux = _elementwise(lambda v: np.sqrt(v * v + 1), lo, hi, critical=(0.0,))
-    return post, {"aux": aux}
+    """IReLU = √(v² + 1) + v − 1 is increasing (range (−1, ∞)); its ``aux`` √(v² + 1) is
+    smallest at the least |v|. Square roots are enclosed by exact squaring."""
+    post_lo, post_hi, aux_lo, aux_hi = [], [], [], []
+    for a, b in zip(lo.tolist(), hi.tolist(), strict=True):
+        post_lo.append(round_down(_sqrt1(a, False) + Fraction(a) - 1) if np.isfinite(a)
+                       else -1.0)
+        post_hi.append(round_up(_sqrt1(b, True) + Fraction(b) - 1) if np.isfinite(b)
+                       else np.inf)
+        near = 0.0 if a <= 0 <= b else min(abs(a), abs(b))
+        far = max(abs(a), abs(b))
+        aux_lo.append(round_down(_sqrt1(near, False)))
+        aux_hi.append(round_up(_sqrt1(far, True)) if np.isfinite(far) else np.inf)
+    post = _float_slack(np.array(post_lo), np.array(post_hi))
+    return post, {"aux": _float_slack(np.array(aux_lo), np.array(aux_hi))}
 
 
 def _pade(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, Box]]:
+    """P/(1 + |Q|) and |Q| by :func:`certify.rigorous.pade_range` / ``abs_poly_range``."""
     p = per_feature(m.numerator_coefficients(), lo.size)
     q = per_feature(m.denominator_coefficients(), lo.size)
-    post = np.array([_univariate_rational_bounds(p[i], q[i], lo[i], hi[i], absolute=True)
+    post = np.array([pade_range(p[i], q[i], lo[i], hi[i])
                      for i in range(lo.size)]).reshape(-1, 2)
-    aux = np.array([_abs_poly_bounds(q[i], lo[i], hi[i]) for i in range(lo.size)]).reshape(-1, 2)
-    return (post[:, 0], post[:, 1]), {"aux": (aux[:, 0], aux[:, 1])}
+    aux = np.array([abs_poly_range(q[i], lo[i], hi[i]) for i in range(lo.size)]).reshape(-1, 2)
+    return _float_slack(post[:, 0], post[:, 1]), {"aux": _float_slack(aux[:, 0], aux[:, 1])}
 
 
-def _rational_activation(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
+def _rational_activation(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[
+        Box, dict[str, Box]]:
+    """P/max(Q, ε) (what the kernel evaluates) by :func:`certify.rigorous.
+    clamped_ratio_range`; ``internal["den"]`` is the range of Q (the encoding checks
+    whether the clamp can be active)."""
     p = per_feature(m.numerator_coefficients(), lo.size)
     q = per_feature(m.denominator_coefficients(), lo.size)
-    post = np.array([_univariate_rational_bounds(p[i], q[i], lo[i], hi[i], absolute=False)
+    eps = float(m.denominator_lower_bound)
+    post = np.array([clamped_ratio_range(p[i], q[i], eps, lo[i], hi[i])
                      for i in range(lo.size)]).reshape(-1, 2)
-    return post[:, 0], post[:, 1]
+    den = np.array([polynomial_range(q[i], lo[i], hi[i])
+                    for i in range(lo.size)]).reshape(-1, 2)
+    return _float_slack(post[:, 0], post[:, 1]), {"den": (den[:, 0], den[:, 1])}
 
 
 def denominator_bounds(

@@ -41,7 +41,7 @@ def interval(sign: str):
 
 def dense(lo: float, hi: float) -> np.ndarray:
     inside = CRITICAL[(CRITICAL >= lo) & (CRITICAL <= hi)]
-    return np.sort(np.concatenate([np.linspace(lo, hi, 4001), [lo, hi], inside]))
+    return np.unique(np.concatenate([np.linspace(lo, hi, 4001), [lo, hi], inside]))
 
 
 def refined_extremes(m: nn.Module, v: np.ndarray, f: np.ndarray) -> tuple[float, float]:

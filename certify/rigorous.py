@@ -1,0 +1,355 @@
+"""Exact and outward-rounded arithmetic for the data that enters a proof.
+
+Every float computation whose result enters a certificate is exact or rounded outward
+(docs/export.md, "Semantics and rigour"). This module holds the pieces
+:mod:`certify.bounds` and :mod:`certify.encode` share: float64 numbers as exact
+:class:`fractions.Fraction` values (every float is a dyadic rational), rounding of a
+rational down or up to a float, enclosures of square roots, and rigorous ranges of
+univariate rational functions on an interval by branch and bound on exact mean-value
+enclosures.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from fractions import Fraction
+
+import numpy as np
+from numpy.polynomial import polynomial as npoly
+
+__all__ = [
+    "exact",
+    "is_float",
+    "round_down",
+    "round_up",
+    "sqrt_enclosure",
+    "peval",
+    "UnivariateRange",
+    "rational_range",
+    "pade_range",
+    "abs_poly_range",
+    "clamped_ratio_range",
+    "polynomial_range",
+]
+
+Poly = list[Fraction]
+Enclosure = tuple[Fraction, Fraction]
+_INF = math.inf
+
+
+def exact(x: float | int | Fraction) -> Fraction:
+    """``x`` as an exact rational (floats are dyadic rationals, so this is exact)."""
+    return x if isinstance(x, Fraction) else Fraction(x)
+
+
+def is_float(q: Fraction) -> bool:
+    """Whether ``q`` is exactly a finite float64."""
+    try:
+        f = float(q)
+    except OverflowError:
+        return False
+    return math.isfinite(f) and Fraction(f) == q
+
+
+def round_down(q: Fraction | float) -> float:
+    """The largest float64 ``≤ q`` (``-inf`` below the float range)."""
+    if isinstance(q, float):
+        return q
+    try:
+        f = float(q)
+    except OverflowError:
+        return -_INF if q < 0 else float(np.finfo(np.float64).max)
+    if math.isinf(f):
+        return f if f < 0 else float(np.finfo(np.float64).max)
+    return f if Fraction(f) <= q else math.nextafter(f, -_INF)
+
+
+def round_up(q: Fraction | float) -> float:
+    """The smallest float64 ``≥ q`` (``inf`` above the float range)."""
+    if isinstance(q, float):
+        return q
+    return -round_down(-q)
+
+
+def sqrt_enclosure(q: Fraction) -> Enclosure:
+    """Rationals ``lo ≤ √q ≤ hi`` (floats, checked by exact squaring), ``q ≥ 0``."""
+    s = math.sqrt(float(q))
+    lo, hi = s, s
+    while lo > 0 and Fraction(lo) ** 2 > q:
+        lo = math.nextafter(lo, 0.0)
+    while Fraction(hi) ** 2 < q:
+        hi = math.nextafter(hi, _INF)
+    return Fraction(lo), Fraction(hi)
+
+
+# --------------------------------------------------------------------------- polynomials
+
+
+def poly(coeffs: Sequence[float | Fraction]) -> Poly:
+    """Ascending coefficients as exact rationals, trailing zeros dropped."""
+    c = [exact(float(x) if isinstance(x, np.floating) else x) for x in coeffs]
+    while len(c) > 1 and c[-1] == 0:
+        c.pop()
+    return c or [Fraction(0)]
+
+
+def peval(c: Poly, x: Fraction) -> Fraction:
+    """``Σ c_k x^k`` exactly (Horner)."""
+    out = Fraction(0)
+    for ck in reversed(c):
+        out = out * x + ck
+    return out
+
+
+def _der(c: Poly) -> Poly:
+    return [k * c[k] for k in range(1, len(c))] or [Fraction(0)]
+
+
+def _mul(a: Poly, b: Poly) -> Poly:
+    out = [Fraction(0)] * (len(a) + len(b) - 1)
+    for i, x in enumerate(a):
+        if x:
+            for j, y in enumerate(b):
+                out[i + j] += x * y
+    return out
+
+
+def _sub(a: Poly, b: Poly) -> Poly:
+    n = max(len(a), len(b))
+    return [(a[k] if k < len(a) else 0) - (b[k] if k < len(b) else 0) for k in range(n)]
+
+
+def _shift(c: Poly, m: Fraction) -> Poly:
+    """Coefficients of ``t ↦ p(m + t)`` (exact Taylor shift)."""
+    d = list(c)
+    n = len(d)
+    for i in range(n - 1):
+        for k in range(n - 2, i - 1, -1):
+            d[k] += m * d[k + 1]
+    return d
+
+
+def _enclose(c: Poly, a: Fraction, b: Fraction) -> Enclosure:
+    """A rigorous enclosure of ``p`` on ``[a, b]`` from its Taylor expansion at the centre."""
+    if len(c) == 1:
+        return c[0], c[0]
+    m, r = (a + b) / 2, (b - a) / 2
+    d = _shift(c, m)
+    lo = hi = d[0]
+    rk = Fraction(1)
+    for k in range(1, len(d)):
+        rk *= r
+        t = abs(d[k]) * rk
+        if k % 2 == 0:  # t^k ∈ [0, r^k]
+            if d[k] > 0:
+                hi += t
+            else:
+                lo -= t
+        else:
+            lo -= t
+            hi += t
+    return lo, hi
+
+
+def _div(n: Enclosure, d: Enclosure) -> Enclosure:
+    """Interval quotient, ``d`` of one strict sign."""
+    q = [n[0] / d[0], n[0] / d[1], n[1] / d[0], n[1] / d[1]]
+    return min(q), max(q)
+
+
+class _Ratio:
+    """``N/D`` with ``D`` of one strict sign where it is enclosed (mean-value form)."""
+
+    def __init__(self, n: Poly, d: Poly) -> None:
+        self.n, self.d = n, d
+        self.m = _sub(_mul(_der(n), d), _mul(n, _der(d)))  # (N'D − ND'), R' = m / D²
+
+    def value(self, x: Fraction) -> Fraction:
+        return peval(self.n, x) / peval(self.d, x)
+
+    def enclose(self, a: Fraction, b: Fraction) -> Enclosure | None:
+        den = _enclose(self.d, a, b)
+        if den[0] <= 0 <= den[1]:
+            return None
+        mid = (a + b) / 2
+        slope = _enclose(self.m, a, b)
+        if slope[0] >= 0 or slope[1] <= 0:  # monotone: the endpoints are the extrema
+            va, vb = self.value(a), self.value(b)
+            return min(va, vb), max(va, vb)
+        d2 = (min(den[0] ** 2, den[1] ** 2), max(den[0] ** 2, den[1] ** 2))
+        s = _div(slope, d2)
+        r = (b - a) / 2
+        spread = max(abs(s[0]), abs(s[1])) * r
+        v = self.value(mid)
+        naive = _div(_enclose(self.n, a, b), den)
+        return max(v - spread, naive[0]), min(v + spread, naive[1])
+
+
+class UnivariateRange:
+    """The range of a univariate function on ``[lo, hi]`` by branch and bound.
+
+    ``value(x)`` is the exact value at a rational point, ``enclose(a, b)`` a rigorous
+    enclosure on ``[a, b]`` (or ``None`` when none is known). The returned bounds are the
+    extremes of the enclosures of a cover of ``[lo, hi]`` (so they are rigorous) and
+    pieces are split until their enclosure is within ``rtol`` of a value attained at an
+    evaluated point (so they are tight)."""
+
+    def __init__(self, value: Callable[[Fraction], Fraction],
+                 enclose: Callable[[Fraction, Fraction], Enclosure | None],
+                 rtol: float = 1e-12, max_pieces: int = 4000) -> None:
+        self.value, self.enclose = value, enclose
+        self.rtol, self.max_pieces = Fraction(rtol), max_pieces
+
+    def bounds(self, lo: float, hi: float, candidates: Sequence[float] = ()) -> Enclosure:
+        lo, hi = float(lo), float(hi)
+        points = sorted({lo, hi, *(float(c) for c in candidates if lo < c < hi)})
+        values = [self.value(Fraction(p)) for p in points]
+        pieces = list(zip(points[:-1], points[1:], strict=True)) or [(lo, hi)]
+        low = self._extreme(pieces, min(values), -1)
+        high = self._extreme(pieces, max(values), 1)
+        return low, high
+
+    def _extreme(self, cover: list[tuple[float, float]], best: Fraction, sign: int) -> Fraction:
+        """The rigorous max (sign 1) or min (sign −1) over the pieces of ``cover``, split
+        at the candidate points."""
+        stack = list(cover)
+        result = best
+        pieces = 0
+        while stack:
+            a, b = stack.pop()
+            e = self.enclose(Fraction(a), Fraction(b))
+            edge = None if e is None else (e[1] if sign > 0 else e[0])
+            tol = self.rtol * (abs(best) + 1)
+            if edge is not None and sign * (edge - best) <= tol:
+                result = edge if sign * (edge - result) > 0 else result
+                continue
+            m = a + (b - a) / 2
+            pieces += 1
+            if not (a < m < b) or pieces > self.max_pieces:
+                if edge is None:
+                    raise _NoEnclosure(sign)
+                result = edge if sign * (edge - result) > 0 else result
+                continue
+            v = self.value(Fraction(m))
+            if sign * (v - best) > 0:
+                best = v
+                result = v if sign * (v - result) > 0 else result
+            stack += [(a, m), (m, b)]
+        return result
+
+
+class _NoEnclosure(Exception):
+    """No enclosure on a piece that cannot be split: the bound is infinite."""
+
+
+def _float_roots(c: Poly) -> list[float]:
+    """Real parts of the roots of ``c`` (candidates only: any points would be sound)."""
+    f = np.array([float(x) for x in c])
+    f = np.trim_zeros(f, "b")
+    if f.size <= 1 or not np.all(np.isfinite(f)):
+        return []
+    with np.errstate(all="ignore"):
+        r = npoly.polyroots(f)
+    return [float(x) for x in r.real[np.isfinite(r.real)]]
+
+
+def _to_floats(e: Enclosure) -> tuple[float, float]:
+    return round_down(e[0]), round_up(e[1])
+
+
+def _guard(run: Callable[[], Enclosure]) -> tuple[float, float]:
+    try:
+        return _to_floats(run())
+    except _NoEnclosure:
+        return -_INF, _INF
+
+
+def rational_range(p: Sequence, q: Sequence, lo: float, hi: float,
+                   critical: Sequence[float] = ()) -> tuple[float, float]:
+    """Rigorous float bounds of ``P/Q`` on ``[lo, hi]`` (±inf where ``Q`` may vanish);
+    ``critical``: known critical points (else found numerically; either way only hints)."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return -_INF, _INF
+    r = _Ratio(poly(p), poly(q))
+    rng = UnivariateRange(r.value, r.enclose)
+    return _guard(lambda: rng.bounds(lo, hi, list(critical) or _float_roots(r.m)))
+
+
+def pade_range(p: Sequence, q: Sequence, lo: float, hi: float) -> tuple[float, float]:
+    """Rigorous float bounds of the Padé unit ``P/(1 + |Q|)`` on ``[lo, hi]``."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return -_INF, _INF
+    pp, qq = poly(p), poly(q)
+    one = [Fraction(1)]
+    pos = _Ratio(pp, _sub(one, [-c for c in qq]))  # P/(1 + Q)
+    neg = _Ratio(pp, _sub(one, qq))  # P/(1 − Q)
+
+    def value(x: Fraction) -> Fraction:
+        return peval(pp, x) / (1 + abs(peval(qq, x)))
+
+    def enclose(a: Fraction, b: Fraction) -> Enclosure | None:
+        e = _enclose(qq, a, b)
+        if e[0] > 0:
+            return pos.enclose(a, b)
+        if e[1] < 0:
+            return neg.enclose(a, b)
+        mag = max(abs(e[0]), abs(e[1]))
+        return _div(_enclose(pp, a, b), (Fraction(1), 1 + mag))
+
+    cands = _float_roots(pos.m) + _float_roots(neg.m) + _float_roots(qq)
+    return _guard(lambda: UnivariateRange(value, enclose).bounds(lo, hi, cands))
+
+
+def abs_poly_range(q: Sequence, lo: float, hi: float) -> tuple[float, float]:
+    """Rigorous float bounds of ``|Q|`` on ``[lo, hi]``."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return 0.0, _INF
+    qq = poly(q)
+    plain = _Ratio(qq, [Fraction(1)])
+
+    def enclose(a: Fraction, b: Fraction) -> Enclosure | None:
+        e = plain.enclose(a, b)
+        if e[0] >= 0:
+            return e
+        if e[1] <= 0:
+            return -e[1], -e[0]
+        return Fraction(0), max(-e[0], e[1])
+
+    cands = _float_roots(_der(qq)) + _float_roots(qq)
+    low, high = _guard(lambda: UnivariateRange(lambda x: abs(peval(qq, x)), enclose)
+                       .bounds(lo, hi, cands))
+    return max(low, 0.0), high
+
+
+def polynomial_range(c: Sequence, lo: float, hi: float) -> tuple[float, float]:
+    """Rigorous float bounds of a univariate polynomial on ``[lo, hi]``."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return -_INF, _INF
+    r = _Ratio(poly(c), [Fraction(1)])
+    return _guard(lambda: UnivariateRange(r.value, r.enclose).bounds(lo, hi, _float_roots(r.m)))
+
+
+def clamped_ratio_range(p: Sequence, q: Sequence, eps: float, lo: float,
+                        hi: float) -> tuple[float, float]:
+    """Rigorous float bounds of ``P/max(Q, ε)`` (ε > 0) on ``[lo, hi]``: the rational
+    activation as its kernel evaluates it."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return -_INF, _INF
+    pp, qq, e = poly(p), poly(q), exact(eps)
+    above = _Ratio(pp, qq)
+    below = _Ratio(pp, [e])
+
+    def value(x: Fraction) -> Fraction:
+        return peval(pp, x) / max(peval(qq, x), e)
+
+    def enclose(a: Fraction, b: Fraction) -> Enclosure | None:
+        d = _enclose(qq, a, b)
+        if d[0] >= e:
+            return above.enclose(a, b)
+        if d[1] <= e:
+            return below.enclose(a, b)
+        return _div(_enclose(pp, a, b), (e, max(d[1], e)))
+
+    cands = _float_roots(above.m) + _float_roots(_sub(qq, [e]))
+    return _guard(lambda: UnivariateRange(value, enclose).bounds(lo, hi, cands))
