@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -52,6 +53,7 @@ from certify.bounds import (
     interval_step,
     widen,
 )
+from certify.rigorous import poly, rational_range
 from torch_ratnn import IReLU, Rsig, Rtanh
 
 __all__ = ["Relaxation", "linear_bounds", "relaxation"]
@@ -79,6 +81,7 @@ class _Shape:
     df: Callable[[np.ndarray], np.ndarray]
     critical: Callable[[np.ndarray], np.ndarray]
     fixed_slopes: tuple[float, ...] = ()
+    rational: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
 
 # --------------------------------------------------------------------------- activations
@@ -153,9 +156,11 @@ _SHAPES: dict[type, Callable[[nn.Module], _Shape]] = {
     nn.Sigmoid: lambda m: _Shape(_logistic, lambda v: _logistic(v) * _logistic(-v),
                                  _sigmoid_critical),
     Rtanh: lambda m: _Shape(_rtanh_f, lambda v: (16 - 4 * v * v) / (v * v + 4) ** 2,
-                            _rational_critical(np.array([0.0, 4.0]), np.array([4.0, 0, 1]))),
+                            _rational_critical(np.array([0.0, 4.0]), np.array([4.0, 0, 1])),
+                            rational=((0.0, 4.0), (4.0, 0.0, 1.0))),
     Rsig: lambda m: _Shape(_rsig_f, lambda v: 4 * (16 - v * v) / (v * v + 16) ** 2,
-                           _rational_critical(np.array([16.0, 8, 1]), np.array([32.0, 0, 2]))),
+                           _rational_critical(np.array([16.0, 8, 1]), np.array([32.0, 0, 2])),
+                           rational=((16.0, 8.0, 1.0), (32.0, 0.0, 2.0))),
     IReLU: lambda m: _Shape(lambda v: np.sqrt(v * v + 1) + v - 1,
                             lambda v: v / np.sqrt(v * v + 1) + 1, _irelu_critical),
 }
@@ -207,12 +212,34 @@ def relaxation(module: nn.Module, lo: np.ndarray, hi: np.ndarray,
     cols = np.arange(lv.size)
     s_lo, c_lo = a[i_lo, cols], b_lo[i_lo, cols]
     s_hi, c_hi = a[i_hi, cols], b_hi[i_hi, cols]
+    if shape.rational is not None:
+        c_lo, c_hi = _rigorous_intercepts(shape.rational, s_lo, s_hi, lv, uv, c_lo, c_hi)
     if not finite.all():
         p_lo, p_hi = post if post is not None else (np.full(lv.size, -np.inf),
                                                     np.full(lv.size, np.inf))
         s_lo, s_hi = np.where(finite, s_lo, 0.0), np.where(finite, s_hi, 0.0)
         c_lo, c_hi = np.where(finite, c_lo, p_lo), np.where(finite, c_hi, p_hi)
     return Relaxation(s_lo, c_lo, s_hi, c_hi)
+
+
+def _rigorous_intercepts(pq: tuple[tuple[float, ...], tuple[float, ...]], s_lo: np.ndarray,
+                         s_hi: np.ndarray, lv: np.ndarray, uv: np.ndarray, c_lo: np.ndarray,
+                         c_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The exact extrema of ``P/Q − a·v`` = ``(P − a v Q)/Q`` on ``[l, u]`` for a rational
+    unit, by :func:`certify.rigorous.rational_range` (rounded outward, then widened by
+    ``1e-12·scale`` so that torch's float64 values lie inside too)."""
+    p, q = poly(pq[0]), poly(pq[1])
+    out_lo, out_hi = c_lo.copy(), c_hi.copy()
+    for i in range(lv.size):
+        for slope, out, side in ((s_lo[i], out_lo, 0), (s_hi[i], out_hi, 1)):
+            a = Fraction(float(slope))
+            num = list(p) + [Fraction(0)] * (len(q) + 1 - len(p))
+            for k, qk in enumerate(q):
+                num[k + 1] -= a * qk
+            out[i] = rational_range(num, q, float(lv[i]), float(uv[i]))[side]
+    scale = 1 + np.maximum(np.abs(out_lo), np.abs(out_hi)) + np.maximum(np.abs(s_lo), np.abs(
+        s_hi)) * np.maximum(np.abs(lv), np.abs(uv))
+    return widen(out_lo, out_hi, scale)
 
 
 # --------------------------------------------------------------------------- propagation

@@ -21,6 +21,7 @@ from numpy.polynomial import polynomial as npoly
 __all__ = [
     "exact",
     "is_float",
+    "poly",
     "round_down",
     "round_up",
     "sqrt_enclosure",
