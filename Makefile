@@ -10,7 +10,7 @@ TSTAMP := $(VENV)/.installed-test
 $(PY):
 	python3 -m venv $(VENV)
 
-# torch first, pinned, so that no CUDA build is pulled in (see DEVELOPERS.md).
+# torch first, pinned, so that pip does not pull in a CUDA build of torch.
 $(STAMP): pyproject.toml | $(PY)
 	$(PIP) install torch==2.13.0
 	$(PIP) install -e .

@@ -1,6 +1,6 @@
 """Array kernels behind :mod:`certify.poly`: exponent rows, their order, their reduction.
 
-Polynomials are arrays (DESIGN.md): an int64 exponent matrix ``(T, n)`` plus coefficients,
+Polynomials are arrays: an int64 exponent matrix ``(T, n)`` plus coefficients,
 either a float vector ``(T,)`` (data) or a sparse matrix ``(T, K)`` onto decision variables
 (unknowns). Every kernel here is vectorised: rows are hashed into int64 keys by a mixed
 radix when the radix fits, and handled by ``np.unique(axis=0)`` otherwise.

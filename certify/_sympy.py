@@ -1,5 +1,5 @@
 """The sympy edge of :mod:`certify.poly`: reading and printing polynomials. sympy is imported
-here only, inside the functions (DESIGN.md: sympy is for the edges)."""
+here only, inside the functions (sympy is for the edges: input and printing)."""
 
 from __future__ import annotations
 

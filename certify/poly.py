@@ -1,4 +1,4 @@
-"""Polynomials as arrays (DESIGN.md, "Polynomials are arrays, not expression trees").
+"""Polynomials as arrays, not expression trees.
 
 A :class:`Polynomial` is ``p = Σ_β p_β x^β`` (paper, section "Sum of Squares Programming")
 stored as an int64 exponent matrix ``exponents`` (one row β per term, unique, in the shared
@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from numbers import Number
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 import scipy.sparse as sp
@@ -39,17 +39,37 @@ __all__ = [
 ]
 
 
-def _names(vars: str | Iterable[str]) -> tuple[str, ...]:
-    names = tuple(vars.replace(",", " ").split()) if isinstance(vars, str) else tuple(vars)
-    for v in names:
-        if not isinstance(v, str) or not v:
-            raise DimensionError(f"variable names must be non-empty strings, got {v!r}")
+Variables: TypeAlias = "str | Polynomial | Iterable[str | Polynomial]"
+"""What every function of :mod:`certify` accepts as variables: names or variable
+polynomials."""
+
+
+def _names(vars: Variables) -> tuple[str, ...]:
+    """Variable names from ``"x y"`` / ``"x, y"``, one variable polynomial, or an iterable
+    of names and variable polynomials (``[x, "y"]``); the one reading of "variables" that
+    every function of :mod:`certify` accepts."""
+    if isinstance(vars, str):
+        items: Iterable[Any] = vars.replace(",", " ").split()
+    elif isinstance(vars, _Base):
+        items = (vars,)
+    else:
+        items = vars
+    names = tuple(_var_name(v) for v in items)
     if len(set(names)) != len(names):
-        raise DimensionError(f"variable names repeat: {names}")
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise DimensionError(f"variable names repeat: {dup}")
     return names
 
 
-def variables(names: str | Iterable[str]) -> tuple[Polynomial, ...]:
+def _cliques(cliques: Any) -> Any:
+    """Cliques given as lists of names or variable polynomials, as tuples of names
+    (``None``, booleans and strategy names such as ``"auto"`` pass through)."""
+    if cliques is None or isinstance(cliques, (str, bool)):
+        return cliques
+    return [_names(c) for c in cliques]
+
+
+def variables(names: Variables) -> tuple[Polynomial, ...]:
     """Degree-1 polynomials, one per name: ``x, y = variables("x y")``."""
     return tuple(Polynomial.variable(v) for v in _names(names))
 
@@ -249,12 +269,17 @@ class _Base:
 
 
 def _var_name(var: str | Polynomial) -> str:
+    """The name of one variable: a non-empty string, or a polynomial equal to one variable
+    (``x`` of ``x, y = variables("x y")``)."""
     if isinstance(var, str):
-        return var
-    if isinstance(var, Polynomial) and var.n_terms == 1 and var.degree == 1 \
+        if var:
+            return var
+    elif isinstance(var, Polynomial) and var.n_terms == 1 and var.degree == 1 \
             and var.coeffs[0] == 1:
         return var.vars[int(np.flatnonzero(var.exponents[0])[0])]
-    raise DimensionError(f"expected a variable name or a degree-1 variable, got {var!r}")
+    raise DimensionError(
+        f"expected a variable: a non-empty name or a variable polynomial such as x of "
+        f"`x, y = certify.variables('x y')`, got {var!r}")
 
 
 def _short(p: _Base) -> str:
@@ -320,7 +345,7 @@ class Polynomial(_Base):
         return self._c
 
     @classmethod
-    def from_terms(cls, vars: str | Iterable[str], exponents: Any, coeffs: Any) -> Polynomial:
+    def from_terms(cls, vars: Variables, exponents: Any, coeffs: Any) -> Polynomial:
         """Build from exponent rows and coefficients (duplicates are summed, zeros dropped)."""
         names = _names(vars)
         e = np.asarray(exponents, dtype=np.int64).reshape(-1, len(names)) if len(names) else \
@@ -335,20 +360,21 @@ class Polynomial(_Base):
         return cls._raw(names, *A.canonical(e, c))
 
     @classmethod
-    def constant(cls, c: float, vars: str | Iterable[str] = ()) -> Polynomial:
+    def constant(cls, c: float, vars: Variables = ()) -> Polynomial:
         names = _names(vars)
         return cls.from_terms(names, np.zeros((1, len(names)), dtype=np.int64), [float(c)])
 
     @classmethod
-    def zero(cls, vars: str | Iterable[str] = ()) -> Polynomial:
+    def zero(cls, vars: Variables = ()) -> Polynomial:
         return cls.constant(0.0, vars)
 
     @classmethod
-    def variable(cls, name: str) -> Polynomial:
+    def variable(cls, name: str | Polynomial) -> Polynomial:
+        """The degree-1 polynomial ``x`` of one variable (a name or a variable polynomial)."""
         return cls.from_terms(_names([name]), [[1]], [1.0])
 
     @classmethod
-    def monomials(cls, vars: str | Iterable[str], exponents: Any) -> list[Polynomial]:
+    def monomials(cls, vars: Variables, exponents: Any) -> list[Polynomial]:
         """The monomials ``x^β`` for each row β."""
         names = _names(vars)
         e = np.asarray(exponents, dtype=np.int64).reshape(-1, len(names))
@@ -391,6 +417,7 @@ class Polynomial(_Base):
         """Values at ``points``: an array ``(..., len(vars))`` in the order of ``vars`` (numpy
         or torch; torch in gives torch out) or a dict name → array. Returns shape ``(...)``."""
         if isinstance(points, Mapping):
+            points = {_var_name(k): v for k, v in points.items()}
             missing = [v for v in self.vars if v not in points]
             if missing:
                 raise UndeclaredVariableError(f"no values given for {missing}")
@@ -447,7 +474,7 @@ class Polynomial(_Base):
         return to_sympy(self, symbols)
 
     @classmethod
-    def from_sympy(cls, expr: Any, vars: str | Iterable[str] | None = None) -> Polynomial:
+    def from_sympy(cls, expr: Any, vars: Variables | None = None) -> Polynomial:
         """Read a sympy expression (or string); raises :class:`NotPolynomialError` naming the
         first non-polynomial sub-term, :class:`UndeclaredVariableError` for a symbol outside
         ``vars``."""
@@ -482,6 +509,15 @@ class DecisionSpace:
         self.n += count
         self.labels.extend([label] * count)
         return idx
+
+    def named(self, name: str) -> PolyExpr:
+        """The scalar decision variable created under ``name`` (``prog.scalar("gamma")``)."""
+        hits = [i for i, label in enumerate(self.labels) if label == name]
+        if len(hits) != 1:
+            raise UndeclaredVariableError(
+                f"no scalar decision variable is named {name!r}" if not hits else
+                f"{name!r} names {len(hits)} decision variables; pass the expression itself")
+        return PolyExpr.decision(self, (), np.zeros((1, 0), dtype=np.int64), np.array(hits))
 
 
 class PolyExpr(_Base):

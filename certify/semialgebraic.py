@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from certify.errors import DimensionError, EmptySetError, UndeclaredVariableError
-from certify.poly import Polynomial
+from certify.poly import Polynomial, Variables, _names, _var_name
 
 __all__ = ["SemialgebraicSet", "box_inequalities"]
 
@@ -28,25 +28,6 @@ _FORMAT = "certify.SemialgebraicSet"
 _VERSION = 1
 Interval = tuple[float, float]
 _FREE: Interval = (-math.inf, math.inf)
-
-
-def _names(variables: str | Iterable[Any]) -> tuple[str, ...]:
-    if isinstance(variables, str):
-        variables = variables.replace(",", " ").split()
-    names = []
-    for v in variables:
-        if isinstance(v, Polynomial):
-            used = _used(v)
-            if len(used) != 1 or v.degree != 1 or v.n_terms != 1:
-                raise DimensionError(f"{v!r} is not a single variable")
-            v = used[0]
-        if not isinstance(v, str) or not v:
-            raise DimensionError(f"variable names must be non-empty strings, got {v!r}")
-        names.append(v)
-    if len(set(names)) != len(names):
-        dup = sorted({n for n in names if names.count(n) > 1})
-        raise DimensionError(f"variable names repeat: {dup}")
-    return tuple(names)
 
 
 def _used(p: Polynomial) -> tuple[str, ...]:
@@ -88,24 +69,31 @@ class SemialgebraicSet:
     mapping name → ``(lo, hi)`` (one end may be ±inf; a variable without a box is unbounded
     and absent from ``boxes``). Each constraint may
     carry a label (``equality_labels``, ``inequality_labels``) saying where it comes from,
-    e.g. ``"layer1.neuron0: Rtanh"``. Raises :class:`UndeclaredVariableError` for a
-    constraint or box that uses an undeclared variable, :class:`EmptySetError` for an
-    empty box.
+    e.g. ``"layer1.neuron0: Rtanh"``. Variables are names or variable polynomials
+    (``x, y = certify.variables("x y")``) everywhere; ``variables`` may be omitted, and is
+    then every variable the constraints, boxes and roles mention, in that order. Raises
+    :class:`UndeclaredVariableError` for a constraint or box that uses an undeclared
+    variable, :class:`EmptySetError` for an empty box.
     """
 
     def __init__(
         self,
-        variables: str | Iterable[Any],
+        variables: Variables | None = None,
         equalities: Iterable[Polynomial | float] = (),
         inequalities: Iterable[Polynomial | float] = (),
-        boxes: Mapping[str, Sequence[float]] | None = None,
+        boxes: Mapping[str | Polynomial, Sequence[float]] | None = None,
         *,
-        input_vars: Iterable[str] = (),
-        output_vars: Iterable[str] = (),
-        layers: Mapping[str, Iterable[str]] | None = None,
+        input_vars: Variables = (),
+        output_vars: Variables = (),
+        layers: Mapping[str, Variables] | None = None,
         equality_labels: Iterable[str] | None = None,
         inequality_labels: Iterable[str] | None = None,
     ) -> None:
+        equalities, inequalities = list(equalities), list(inequalities)
+        boxes = {_var_name(k): v for k, v in (boxes or {}).items()}
+        if variables is None:
+            variables = _mentioned(equalities + inequalities,
+                                   [boxes, input_vars, output_vars, *(layers or {}).values()])
         self.variables: tuple[str, ...] = _names(variables)
         self._index = {v: i for i, v in enumerate(self.variables)}
         self.equalities: list[Polynomial] = self._constraints(equalities, "equality")
@@ -113,7 +101,7 @@ class SemialgebraicSet:
         self.equality_labels = self._labels(equality_labels, self.equalities, "equality")
         self.inequality_labels = self._labels(inequality_labels, self.inequalities, "inequality")
         self.boxes: dict[str, Interval] = {}
-        for name, box in (boxes or {}).items():
+        for name, box in boxes.items():
             self._declared(name, f"the box of {name!r}")
             interval = _interval(name, box)
             if interval != _FREE:
@@ -126,15 +114,20 @@ class SemialgebraicSet:
     # ------------------------------------------------------------------ construction
 
     @classmethod
-    def box(cls, bounds: Mapping[str, Sequence[float]] | Sequence[Sequence[float]],
-            names: str | Iterable[str] | None = None) -> SemialgebraicSet:
+    def box(cls, bounds: Mapping[str | Polynomial, Sequence[float]] | Sequence[Sequence[float]],
+            names: Variables | None = None) -> SemialgebraicSet:
         """The box ``{lo ≤ x ≤ hi}`` as a set whose variables are its ``input_vars``:
-        ``bounds`` is a mapping name → (lo, hi) or a sequence of pairs (named by ``names``,
-        default ``x0, x1, …``)."""
+        ``bounds`` is a mapping variable (name or variable polynomial) → (lo, hi) or a
+        sequence of pairs (named by ``names``, default ``x0, x1, …``)."""
         if isinstance(bounds, Mapping):
-            pairs = dict(bounds)
+            pairs = {_var_name(k): v for k, v in bounds.items()}
         else:
             seq = list(bounds)
+            if seq and all(isinstance(b, (int, float, np.integer, np.floating)) for b in seq):
+                pairs_hint = [tuple(seq[i:i + 2]) for i in range(0, len(seq), 2)]
+                raise DimensionError(
+                    f"a box is a sequence of (lo, hi) pairs, one per variable, got the flat "
+                    f"list {seq}; write e.g. {pairs_hint} (or a mapping name → (lo, hi))")
             keys = _names(names) if names is not None else tuple(f"x{i}" for i in range(len(seq)))
             if len(keys) != len(seq):
                 raise DimensionError(f"{len(keys)} names for {len(seq)} intervals")
@@ -170,7 +163,7 @@ class SemialgebraicSet:
             raise DimensionError(f"{len(out)} {kind} labels for {len(polys)} {kind} constraints")
         return out
 
-    def _subset(self, names: Iterable[str], what: str) -> tuple[str, ...]:
+    def _subset(self, names: Variables, what: str) -> tuple[str, ...]:
         out = _names(names)
         for v in out:
             self._declared(v, what)
@@ -220,6 +213,16 @@ class SemialgebraicSet:
     def n_vars(self) -> int:
         return len(self.variables)
 
+    @property
+    def inputs(self) -> tuple[Polynomial, ...]:
+        """The inputs as variable polynomials (``input_vars`` are their names)."""
+        return tuple(Polynomial.variable(v) for v in self.input_vars)
+
+    @property
+    def outputs(self) -> tuple[Polynomial, ...]:
+        """The outputs as variable polynomials: ``gamma - S.outputs[0]``."""
+        return tuple(Polynomial.variable(v) for v in self.output_vars)
+
     def size(self) -> dict[str, int]:
         """Counts and maximal degrees: variables, boxed variables (a finite bound),
         equalities, inequalities, equality_degree, inequality_degree."""
@@ -247,6 +250,7 @@ class SemialgebraicSet:
 
     def _columns(self, points: Any) -> dict[str, np.ndarray]:
         if isinstance(points, Mapping):
+            points = {_var_name(k): v for k, v in points.items()}
             missing = [v for v in self.variables if v not in points]
             if missing:
                 raise UndeclaredVariableError(f"no values given for the variables {missing}")
@@ -416,6 +420,16 @@ class SemialgebraicSet:
     def load(cls, path: str | Path) -> SemialgebraicSet:
         """Read a set written by :meth:`save`."""
         return cls.from_json(Path(path).read_text())
+
+
+def _mentioned(polys: list[Any], groups: list[Any]) -> tuple[str, ...]:
+    """Every variable the constraints, then the groups of names mention, in that order."""
+    out: list[str] = []
+    for p in polys:
+        out += [v for v in (_used(p) if isinstance(p, Polynomial) else ()) if v not in out]
+    for group in groups:
+        out += [v for v in _names(group) if v not in out]
+    return tuple(out)
 
 
 def _merge(a: Iterable[str], b: Iterable[str]) -> tuple[str, ...]:

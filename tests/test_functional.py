@@ -35,7 +35,7 @@ def test_activation_matches_closed_form(name):
 
 
 def test_activation_landmarks():
-    # Rtanh peaks at 1 at x = 2, Rsig at 1 at x = 4, IReLU(0) = 0 (DESIGN.md)
+    # Rtanh peaks at 1 at x = 2, Rsig at 1 at x = 4, IReLU(0) = 0 (paper, Section 3)
     x = torch.tensor([2.0, 4.0, 0.0], dtype=torch.float64)
     assert F.rtanh(x)[0] == pytest.approx(1.0)
     assert F.rsig(x)[1] == pytest.approx(1.0)

@@ -1,4 +1,4 @@
-"""Importing torch_ratnn must not pull in the certification stack (DESIGN.md)."""
+"""Importing torch_ratnn must not pull in the certification stack."""
 
 import subprocess
 import sys

@@ -1,4 +1,4 @@
-"""certify.poly: polynomials as arrays (DESIGN.md, "Polynomials are arrays")."""
+"""certify.poly: polynomials as arrays."""
 
 from __future__ import annotations
 

@@ -7,8 +7,10 @@ gradients as matrix products with one table of powers of x), so that one eager f
 + backward touches memory as few times as possible. The plain one is out of place and
 differentiable; it runs when the backward itself is differentiated (double backward,
 ``torch.func`` transforms, recognised by grad mode being on) and under ``torch.compile``,
-whose Inductor fuses it. Each kernel also has a plain forward formula of ordinary tensor
-operations, which export, tracing and ``vmap`` over coefficients run.
+whose Inductor fuses it. Forward mode (``jvp``: ``torch.func.jvp``, ``jacfwd``,
+``hessian``, ``torch.autograd.forward_ad``) is analytic too, out of place. Each kernel
+also has a plain forward formula of ordinary tensor operations, which export, tracing
+and ``vmap`` over coefficients run.
 
 dtype policy (:mod:`torch_ratnn._dtype`): float16/bfloat16 are computed in float32; the
 gradients have the dtypes of the tensors they belong to.
@@ -104,14 +106,19 @@ def _pointwise(
     value: Callable[[Tensor], Tensor],
     grad: Callable[[Tensor], Tensor],
     grad_plain: Callable[[Tensor], Tensor],
+    forward_mode: bool = True,
 ) -> type[torch.autograd.Function]:
-    """An autograd Function ``y = value(x)`` whose backward is ``grad(x) * dy``."""
+    """An autograd Function ``y = value(x)`` whose backward is ``grad(x) * dy`` and whose
+    forward-mode derivative (``jvp``: ``torch.func.jvp``, ``jacfwd``, ``hessian``,
+    ``torch.autograd.forward_ad``) is ``grad(x) * dx``. ``forward_mode=False`` leaves the
+    ``jvp`` out: the variant ``torch.compile`` traces (Dynamo refuses a custom ``jvp``)."""
 
     def forward(x: Tensor) -> Tensor:
         return value(compute(x)).to(result_dtype(x))
 
     def setup_context(ctx, inputs, output) -> None:
         ctx.save_for_backward(inputs[0])
+        ctx.save_for_forward(inputs[0])
 
     def backward(ctx, grad_out: Tensor) -> Tensor:
         (x,) = ctx.saved_tensors
@@ -119,6 +126,10 @@ def _pointwise(
         if torch.is_grad_enabled():  # double backward or torch.func: differentiable ops
             return (grad_plain(xc) * grad_out).to(x.dtype)
         return grad(xc).mul_(grad_out).to(x.dtype)
+
+    def jvp(ctx, x_tangent: Tensor) -> Tensor:
+        (x,) = ctx.saved_tensors
+        return (grad_plain(compute(x)) * x_tangent).to(result_dtype(x))
 
     def vmap(info, in_dims, x):
         return function.apply(x), in_dims[0]
@@ -130,13 +141,19 @@ def _pointwise(
         "vmap": staticmethod(vmap),
         "__doc__": f"Fused {name} with an analytic backward that saves only the input.",
     }
-    function = type(f"{name}Function", (torch.autograd.Function,), members)
+    if forward_mode:
+        members["jvp"] = staticmethod(jvp)
+    suffix = "Function" if forward_mode else "CompiledFunction"
+    function = type(f"{name}{suffix}", (torch.autograd.Function,), members)
     return function
 
 
 RtanhFunction = _pointwise("Rtanh", _rtanh, _rtanh_grad, _rtanh_grad_plain)
 RsigFunction = _pointwise("Rsig", _rsig, _rsig_grad, _rsig_grad_plain)
 IReLUFunction = _pointwise("IReLU", _irelu, _irelu_grad, _irelu_grad_plain)
+RtanhCompiledFunction = _pointwise("Rtanh", _rtanh, _rtanh_grad, _rtanh_grad_plain, False)
+RsigCompiledFunction = _pointwise("Rsig", _rsig, _rsig_grad, _rsig_grad_plain, False)
+IReLUCompiledFunction = _pointwise("IReLU", _irelu, _irelu_grad, _irelu_grad_plain, False)
 
 
 # ---------------------------------------------------------------- polynomial ratios
@@ -183,14 +200,6 @@ def _denominator_slope(q: Tensor, absolute: bool, floor: float | None) -> Tensor
 def _backward_plain(x, g, a, b, absolute, floor, needs):
     """Differentiable backward (double backward, torch.func): Horner, out of place."""
 
-    def value_and_slope(c: Tensor) -> tuple[Tensor, Tensor]:
-        coeffs = c.unbind(-1)
-        value, slope = coeffs[-1], torch.zeros_like(coeffs[-1])
-        for ck in reversed(coeffs[:-1]):
-            slope = slope * x + value
-            value = value * x + ck
-        return value, slope
-
     def moments(w: Tensor, c: Tensor) -> Tensor:
         out, t = [], w
         for k in range(c.shape[-1]):
@@ -198,8 +207,8 @@ def _backward_plain(x, g, a, b, absolute, floor, needs):
             out.append(t.reshape(-1, x.shape[-1]).sum(0) if c.dim() == 2 else t.sum())
         return torch.stack(out, dim=-1)
 
-    p, dp = value_and_slope(a)
-    q, dq = value_and_slope(b)
+    p, dp = _value_and_slope(x, a)
+    q, dq = _value_and_slope(x, b)
     slope = _denominator_slope(q, absolute, floor)
     den = 1.0 + q.abs() if absolute else (q if floor is None else q.clamp_min(floor))
     g_num = g / den  # dL/dP
@@ -210,6 +219,35 @@ def _backward_plain(x, g, a, b, absolute, floor, needs):
     grad_a = moments(g_num, a) if needs[1] else None
     grad_b = -moments(g_den, b) if needs[2] else None
     return grad_x, grad_a, grad_b
+
+
+def _tangent_plain(x, a, b, absolute, floor, x_t, a_t, b_t):
+    """The forward-mode derivative of ``P(x) / D(Q(x))`` along ``(x_t, a_t, b_t)`` (any may
+    be None), with differentiable tensor operations (so ``hessian`` works through it)."""
+    p, dp = _value_and_slope(x, a)
+    q, dq = _value_and_slope(x, b)
+    slope = _denominator_slope(q, absolute, floor)
+    den = 1.0 + q.abs() if absolute else (q if floor is None else q.clamp_min(floor))
+    tp, tq = torch.zeros_like(p), torch.zeros_like(q)
+    if x_t is not None:
+        tp, tq = tp + dp * x_t, tq + dq * x_t
+    if a_t is not None:
+        tp = tp + _value_and_slope(x, a_t)[0]
+    if b_t is not None:
+        tq = tq + _value_and_slope(x, b_t)[0]
+    if slope is not None:
+        tq = tq * slope
+    return (tp - p * tq / den) / den
+
+
+def _value_and_slope(x: Tensor, c: Tensor) -> tuple[Tensor, Tensor]:
+    """``Σ c_k x^k`` and its derivative in x, by Horner's rule (out of place)."""
+    coeffs = c.unbind(-1)
+    value, slope = coeffs[-1], torch.zeros_like(coeffs[-1])
+    for ck in reversed(coeffs[:-1]):
+        slope = slope * x + value
+        value = value * x + ck
+    return value, slope
 
 
 def _backward_fast(x, g, a, b, absolute, floor, needs):
@@ -298,7 +336,19 @@ class RatioFunction(torch.autograd.Function):
     def setup_context(ctx, inputs, output):
         x, numerator, denominator, absolute, floor = inputs
         ctx.save_for_backward(x, numerator, denominator)
+        ctx.save_for_forward(x, numerator, denominator)
         ctx.absolute, ctx.floor = absolute, floor
+
+    @staticmethod
+    def jvp(ctx, x_t, numerator_t, denominator_t, absolute_t, floor_t):
+        """Forward mode: ``dy = dP/D − P·D'(Q)·dQ/D²`` with ``dP = P'(x)dx + P_{da}(x)``."""
+        x, numerator, denominator = ctx.saved_tensors
+        xc = compute(x)
+        tangent = _tangent_plain(
+            xc, numerator.to(xc.dtype), denominator.to(xc.dtype), ctx.absolute, ctx.floor,
+            *(None if t is None else t.to(xc.dtype) for t in (x_t, numerator_t, denominator_t)),
+        )
+        return tangent.to(result_dtype(x))
 
     @staticmethod
     def backward(ctx, grad_out):
@@ -320,19 +370,43 @@ class RatioFunction(torch.autograd.Function):
 
     @staticmethod
     def vmap(info, in_dims, x, numerator, denominator, absolute, floor):
-        x_dim, a_dim, b_dim = in_dims[:3]
-        if a_dim is None and b_dim is None:  # the batch is one more leading dim of x
-            out = RatioFunction.apply(x.movedim(x_dim, 0), numerator, denominator, absolute, floor)
-            return out, 0
-        size = info.batch_size
-        x = x.movedim(x_dim, 0) if x_dim is not None else x.expand(size, *x.shape)
+        return _ratio_vmap(RatioFunction, info, in_dims, x, numerator, denominator, absolute,
+                           floor)
 
-        def batched(c: Tensor, dim: int | None) -> Tensor:
-            c = c.movedim(dim, 0) if dim is not None else c.expand(size, *c.shape)
-            lead = [1] * (x.dim() - 1 - (c.dim() - 2))  # broadcast over x's non-channel dims
-            return c.reshape(size, *lead, *c.shape[1:])
 
-        out = ratio_plain(
-            x, batched(numerator, a_dim), batched(denominator, b_dim), absolute, floor
-        )
-        return out.to(result_dtype(x)), 0
+class RatioCompiledFunction(RatioFunction):
+    """:class:`RatioFunction` without forward mode: the variant ``torch.compile`` traces
+    (Dynamo refuses a custom ``jvp``)."""
+
+    jvp = staticmethod(torch.autograd.Function.jvp)
+
+    @staticmethod
+    def vmap(info, in_dims, x, numerator, denominator, absolute, floor):
+        return _ratio_vmap(RatioCompiledFunction, info, in_dims, x, numerator, denominator,
+                           absolute, floor)
+
+
+def _ratio_vmap(function, info, in_dims, x, numerator, denominator, absolute, floor):
+    x_dim, a_dim, b_dim = in_dims[:3]
+    if a_dim is None and b_dim is None:  # the batch is one more leading dim of x
+        out = function.apply(x.movedim(x_dim, 0), numerator, denominator, absolute, floor)
+        return out, 0
+    size = info.batch_size
+    x = x.movedim(x_dim, 0) if x_dim is not None else x.expand(size, *x.shape)
+
+    def batched(c: Tensor, dim: int | None) -> Tensor:
+        c = c.movedim(dim, 0) if dim is not None else c.expand(size, *c.shape)
+        lead = [1] * (x.dim() - 1 - (c.dim() - 2))  # broadcast over x's non-channel dims
+        return c.reshape(size, *lead, *c.shape[1:])
+
+    out = ratio_plain(x, batched(numerator, a_dim), batched(denominator, b_dim), absolute, floor)
+    return out.to(result_dtype(x)), 0
+
+
+KERNELS: dict[str, tuple[type[torch.autograd.Function], type[torch.autograd.Function]]] = {
+    "rtanh": (RtanhFunction, RtanhCompiledFunction),
+    "rsig": (RsigFunction, RsigCompiledFunction),
+    "irelu": (IReLUFunction, IReLUCompiledFunction),
+    "ratio": (RatioFunction, RatioCompiledFunction),
+}
+"""name → (the eager kernel, with ``jvp``; the kernel ``torch.compile`` traces, without)."""

@@ -16,8 +16,17 @@ _NATIVE = (torch.float32, torch.float64)
 
 
 def compute(t: Tensor) -> Tensor:
-    """``t`` in the dtype it is computed in: float32 unless it is float32 or float64."""
-    return t if t.dtype in _NATIVE else t.float()
+    """``t`` in the dtype it is computed in: float32 unless it is float32 or float64.
+
+    Complex input raises TypeError: the activations and layers are real functions, and
+    casting would silently drop the imaginary part."""
+    if t.dtype in _NATIVE:
+        return t
+    if t.is_complex():
+        raise TypeError(
+            f"torch_ratnn computes real functions; got a complex tensor ({t.dtype}). "
+            "Pass the real part (x.real) or the real and imaginary parts separately")
+    return t.float()
 
 
 def result_dtype(t: Tensor) -> torch.dtype:

@@ -1,7 +1,8 @@
 """Functional forms of the paper's activations (section "Rational Neural Networks").
 
 All functions act elementwise on tensors of any shape, on any device, and are
-differentiable (also twice, and under ``torch.func.vmap``/``jacrev``) and compile with
+differentiable (also twice, in forward mode, and under ``torch.func.vmap``, ``jacrev``,
+``jacfwd``, ``jvp`` and ``hessian``) and compile with
 ``torch.compile(fullgraph=True)``. They run fused autograd kernels
 (:mod:`torch_ratnn._autograd`); under ``torch.export``, ONNX export and
 ``torch.jit.trace`` they run the same formulas as plain tensor operations, which the
@@ -24,14 +25,21 @@ def _exporting() -> bool:
     return torch.compiler.is_exporting() or torch.onnx.is_in_onnx_export() or torch.jit.is_tracing()
 
 
+def _kernel(name: str) -> type[torch.autograd.Function]:
+    """The fused kernel ``name``: with forward mode (``jvp``) in eager mode, without it
+    under ``torch.compile``, whose Dynamo cannot trace a custom ``jvp``."""
+    eager, compiled = _k.KERNELS[name]
+    return compiled if torch.compiler.is_compiling() else eager
+
+
 def rtanh(x: Tensor) -> Tensor:
     """``Rtanh(x) = 4x / (x² + 4)``, the paper's rational approximation of tanh.
 
     Equal to tanh to second order at 0; it peaks at ``Rtanh(2) = 1`` and decays to 0
-    for ``|x| → ∞`` (DESIGN.md). Semi-algebraic form: ``φ(x² + 4) − 4x = 0``
+    for ``|x| → ∞``. Semi-algebraic form: ``φ(x² + 4) − 4x = 0``
     (eq. rtanheq).
     """
-    return _k.rtanh_plain(x) if _exporting() else _k.RtanhFunction.apply(x)
+    return _k.rtanh_plain(x) if _exporting() else _kernel("rtanh").apply(x)
 
 
 def rsig(x: Tensor) -> Tensor:
@@ -40,7 +48,7 @@ def rsig(x: Tensor) -> Tensor:
     ``Rsig(x) = (1 + Rtanh(x/2)) / 2``: it peaks at ``Rsig(4) = 1`` and tends to 1/2 for
     ``|x| → ∞``. Semi-algebraic form: ``2(x² + 16)φ − (x + 4)² = 0``.
     """
-    return _k.rsig_plain(x) if _exporting() else _k.RsigFunction.apply(x)
+    return _k.rsig_plain(x) if _exporting() else _kernel("rsig").apply(x)
 
 
 def irelu(x: Tensor) -> Tensor:
@@ -49,7 +57,7 @@ def irelu(x: Tensor) -> Tensor:
     Evaluated as ``x + x² / (1 + sqrt(x² + 1))``, which equals it without cancellation
     near 0. It tends to ``2x − 1`` for large x and to −1 for very negative x.
     """
-    return _k.irelu_plain(x) if _exporting() else _k.IReLUFunction.apply(x)
+    return _k.irelu_plain(x) if _exporting() else _kernel("irelu").apply(x)
 
 
 def _check_coefficients(name: str, x: Tensor, **coefficients: Tensor) -> None:
@@ -78,7 +86,7 @@ def pade(x: Tensor, numerator: Tensor, denominator: Tensor) -> Tensor:
     _check_coefficients("pade", x, numerator=numerator, denominator=denominator)
     if _exporting():
         return _k.ratio_plain(x, numerator, denominator, True, None)
-    return _k.RatioFunction.apply(x, numerator, denominator, True, None)
+    return _kernel("ratio").apply(x, numerator, denominator, True, None)
 
 
 def rational(
@@ -99,4 +107,4 @@ def rational(
     _check_coefficients("rational", x, numerator=numerator, denominator=denominator)
     if _exporting():
         return _k.ratio_plain(x, numerator, denominator, False, denominator_floor)
-    return _k.RatioFunction.apply(x, numerator, denominator, False, denominator_floor)
+    return _kernel("ratio").apply(x, numerator, denominator, False, denominator_floor)

@@ -1,4 +1,4 @@
-"""The one monomial order shared by ``torch_ratnn`` and ``certify`` (DESIGN.md).
+"""The one monomial order shared by ``torch_ratnn`` and ``certify``.
 
 Exponent tuples β ∈ ℕⁿ_d (the paper's notation, section "Sum of Squares Programming")
 are enumerated in *graded lexicographic* order: by total degree |β| ascending, and

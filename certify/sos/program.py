@@ -25,6 +25,7 @@ from certify.poly import (
     PolyExpr,
     Polynomial,
     _Base,
+    _cliques,
     _is_scalar,
     _names,
 )
@@ -184,7 +185,7 @@ class SOSProgram:
         ``"full"``, or explicit monomials (exponent rows or monomial Polynomials, used as is).
         ``cliques``: lists of variable names, one Gram block each (correlative sparsity).
         """
-        e = self._expr(expr)
+        e, cliques = self._expr(expr), _cliques(cliques)
         used = _used_vars(e)
         if cliques is not None:
             used = A.merged_vars(used, tuple(v for c in cliques for v in c if v in e.vars))
@@ -244,7 +245,7 @@ class SOSProgram:
         to even). With ``cliques`` each multiplier lives on the first clique containing its
         constraint's variables.
         """
-        e = self._expr(expr)
+        e, cliques = self._expr(expr), _cliques(cliques)
         set_vars = _names(getattr(on, "variables", ()))
         gs = [self._data(g, "inequality") for g in getattr(on, "inequalities", [])]
         gs += box_inequalities(dict(getattr(on, "boxes", {}) or {}))

@@ -62,8 +62,10 @@ class Solution:
 
     def value(self, expr: Any, certificate: bool = False) -> float | Polynomial:
         """A scalar expression's value (float) or an unknown polynomial's (Polynomial), at the
-        solver's values (``certificate=True``: at the checked certificate's)."""
+        solver's values (``certificate=True``: at the checked certificate's); a scalar may be
+        given by its name (``value("gamma")``)."""
         y = self._values(certificate)
+        expr = self.program.space.named(expr) if isinstance(expr, str) else expr
         if isinstance(expr, Polynomial):
             return expr
         if not isinstance(expr, PolyExpr):
