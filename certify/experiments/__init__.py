@@ -15,4 +15,8 @@ __all__ = ["EXPERIMENTS", "Row"]
 
 # name -> (module, one-line description); one line per experiment, in the paper's order.
 EXPERIMENTS: dict[str, tuple[str, str]] = {
+    "activations": ("certify.experiments.activations",
+                    "Rtanh, Rsig, IReLU against tanh, sigmoid, ReLU; sector constraints"),
+    "output_bound": ("certify.experiments.output_bound",
+                     "certified output range of an Rtanh network (export + SOS)"),
 }

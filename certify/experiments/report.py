@@ -1,8 +1,10 @@
-"""One row of the reproduction report: a result of the paper beside ours."""
+"""The reproduction report: one row per result of the paper, ours beside it."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
 STATUSES = ("validated", "not certified", "no certificate", "failed")
 
@@ -29,3 +31,37 @@ class Row:
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
             raise ValueError(f"Row.status must be one of {STATUSES}, got {self.status!r}")
+
+
+def write_report(rows: list[Row], out: Path, *, quick: bool, seconds: float) -> Path:
+    """Write ``out/report.md`` (the results table: ours beside the paper's) and
+    ``out/report.json`` (the same rows, machine-readable); returns the Markdown path."""
+    out.mkdir(parents=True, exist_ok=True)
+    counts = {s: sum(r.status == s for r in rows) for s in STATUSES}
+    lines = [
+        "# Reproduction report",
+        "",
+        f"`ratnn reproduce{' --quick' if quick else ''}`: {len(rows)} results in "
+        f"{seconds:.1f} s. " + ", ".join(f"{n} {s}" for s, n in counts.items() if n) + ".",
+        "",
+        "Status: *validated* — every certificate behind the value passed the independent "
+        "check; *not certified* — a certificate was sought and refused; *no certificate* — a "
+        "figure or sampled quantity, not a proof; *failed* — the experiment raised (see "
+        "`ratnn.log`).",
+        "",
+        "| experiment | result | paper | ours | status | runtime [s] | figure | note |",
+        "|---|---|---|---|---|---:|---|---|",
+    ]
+    for r in rows:
+        figure = f"[{r.figure}]({r.figure})" if r.figure else ""
+        cells = [r.experiment, r.result, r.paper, r.ours, r.status, f"{r.runtime_s:.2f}",
+                 figure, r.note]
+        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    (out / "report.json").write_text(json.dumps([asdict(r) for r in rows], indent=1))
+    return path
+
+
+def _cell(text: str) -> str:
+    return str(text).replace("|", "\\|").replace("\n", " ")

@@ -1,1 +1,0 @@
-"""Scripts that reproduce the paper's results; ``python -m examples.demo`` runs them all."""

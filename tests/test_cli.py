@@ -1,0 +1,86 @@
+"""The ``ratnn`` command line: failures in reproduce, list, certify's input handling (the
+end-to-end run of ``reproduce`` is in test_experiments.py)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+from pathlib import Path
+
+import pytest
+import torch
+
+from certify import cli
+from certify.experiments import EXPERIMENTS, runner
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def reproduce(out: Path, names: list[str]) -> tuple[int, list[dict]]:
+    code = cli.main(["reproduce", "--quick", "--no-progress", "--out", str(out), *names])
+    return code, json.loads((out / "report.json").read_text())
+
+
+def test_a_failing_experiment_is_reported_and_the_rest_still_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    broken = types.ModuleType("broken_experiment")
+
+    def run(out: Path, quick: bool):
+        raise ArithmeticError("deliberately broken")
+
+    broken.run = run
+    fine = types.ModuleType("fine_experiment")
+    fine.run = lambda out, quick: [runner.Row("fine", "r", "p", "o", "no certificate", 0.0)]
+    for module in (broken, fine):
+        monkeypatch.setitem(sys.modules, module.__name__, module)
+    monkeypatch.setitem(EXPERIMENTS, "broken", ("broken_experiment", "always raises"))
+    monkeypatch.setitem(EXPERIMENTS, "fine", ("fine_experiment", "one row"))
+    code, rows = reproduce(tmp_path, ["broken", "fine"])
+    assert code == 1
+    assert [r["status"] for r in rows] == ["failed", "no certificate"]
+    assert "ArithmeticError: deliberately broken" in rows[0]["note"]
+    assert "deliberately broken" in (tmp_path / runner.LOG_FILE).read_text()
+
+
+def test_unknown_experiment_and_missing_figure(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    assert cli.main(["reproduce", "--out", str(tmp_path), "nosuch"]) == 2
+    assert "unknown experiments ['nosuch']" in capsys.readouterr().err
+    liar = types.ModuleType("liar_experiment")
+    liar.run = lambda out, quick: [runner.Row("liar", "r", "p", "o", "no certificate", 0.0,
+                                              figure="never.png")]
+    monkeypatch.setitem(sys.modules, "liar_experiment", liar)
+    monkeypatch.setitem(EXPERIMENTS, "liar", ("liar_experiment", "claims a figure"))
+    code, rows = reproduce(tmp_path, ["liar"])
+    assert code == 1 and rows[0]["status"] == "failed" and "never.png" in rows[0]["note"]
+
+
+def test_list(capsys: pytest.CaptureFixture) -> None:
+    assert cli.main(["list"]) == 0
+    printed = capsys.readouterr().out
+    assert all(name in printed for name in EXPERIMENTS)
+    assert "yin2021-pendulum" in printed
+
+
+def test_entry_point_declared() -> None:
+    tomllib = pytest.importorskip("tomllib")
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert project["scripts"]["ratnn"] == "certify.cli:main"
+
+
+def test_certify_input_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    weights = tmp_path / "weights.pt"
+    torch.save(torch.nn.Linear(2, 1).state_dict(), weights)
+    with pytest.raises(cli.CommandError, match="state dict.*torch.save\\(model, path\\)"):
+        cli._load_model(weights)
+    with pytest.raises(FileNotFoundError, match="no model file"):
+        cli._load_model(tmp_path / "missing.pt")
+    plant_file = tmp_path / "my_plant.py"
+    plant_file.write_text("x = 1\n")
+    with pytest.raises(cli.CommandError, match="defines no `plant`"):
+        cli._load_plant(str(plant_file))
+    plant_file.write_text("def plant():\n    return 'the plant'\n")
+    assert cli._load_plant(str(plant_file)) == "the plant"
