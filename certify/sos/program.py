@@ -30,6 +30,7 @@ from certify.poly import (
     LinearConstraint,
     PolyExpr,
     Polynomial,
+    _cliques,
     _is_scalar,
     _names,
 )
@@ -227,7 +228,7 @@ class SOSProgram:
         ``"full"``, or explicit monomials (exponent rows or monomial Polynomials, used as is).
         ``cliques``: lists of variable names, one Gram block each (correlative sparsity).
         """
-        e = self._expr(expr)
+        e, cliques = self._expr(expr), _cliques(cliques)
         require_finite(e, f"add_sos({label or 'expression'})")
         return self._add_sos(e, basis, cliques, newton, diagonal, label)
 
@@ -313,7 +314,7 @@ class SOSProgram:
         residuals over the set's box (:mod:`certify.sos.boxcharge`); the claim proved is
         ``expr >= margin / 2`` on ``on``.
         """
-        e = self._expr(expr)
+        e, cliques = self._expr(expr), _cliques(cliques)
         mp, eps = margin_terms(margin)
         if mp is not None:
             e = e - self._expr(mp)
