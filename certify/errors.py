@@ -45,3 +45,8 @@ class InvalidParameterError(CertifyError, ValueError):
 
 class EmptySetError(CertifyError, ValueError):
     """A region or box is empty or unbounded where a bounded one is needed."""
+
+
+class SynthesisError(CertifyError, ValueError):
+    """A plant or controller that controller synthesis cannot handle, or a synthesis that
+    found no certified controller where one was required."""

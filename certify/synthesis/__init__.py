@@ -1,0 +1,213 @@
+"""Controller synthesis (paper, section "Recovering Stabilising Controllers using Sum of
+Squares"): :func:`synthesize` returns a ``torch_ratnn`` controller and its certificate."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from torch import nn
+
+from certify.errors import SynthesisError
+from certify.synthesis.analysis import Analysis, analyse, sample_region
+from certify.synthesis.problem import SynthesisProblem
+from torch_ratnn import RefinedRationalController
+
+__all__ = ["synthesize", "SynthesisReport"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SynthesisReport:
+    """What :func:`synthesize` did beyond the certificate: the method, the decay ``α``
+    (``V̇ ≤ −α‖ξ‖²/D``), the ultimate bound ``β`` with disturbances, the sampled
+    :class:`~certify.synthesis.analysis.Analysis`, program sizes and the search history."""
+
+    method: str
+    analysis: Analysis | None
+    alpha: float | None = None
+    beta: float | None = None
+    block_sizes: dict[str, list[int]] = field(default_factory=dict)
+    history: list[dict] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+
+
+def synthesize(plant: Any, controller: str | RefinedRationalController = "rational",
+               method: str = "sound", *, region: Any = None, num_degree: int = 3,
+               den_degree: int = 2, lyapunov_degree: int = 2, epsilon: float = 0.01,
+               coefficient_bound: float = 100.0, max_iterations: int = 3,
+               multiplier_degree: int | None = None, denominators: str = "positive",
+               solver: str = "clarabel", samples: int = 10_000, simulations: int = 100,
+               seconds: float = 10.0, dt: float = 0.01, seed: int = 0,
+               progress: bool = True) -> tuple[nn.Module, Any]:
+    """A stabilising rational controller for ``plant`` and its certificate.
+
+    ``method="sound"`` (default): ``u = N/D`` with ``D ≥ ε`` proved on the region, strict
+    decrease ``−∇V·(f·D + g·N) ≥ α‖ξ‖²`` and ``|u| ≤ u_max`` proved, alternating convex
+    steps (:mod:`certify.synthesis.sound`); the certificate is ``certified`` only if every
+    proving solve validated. ``method="paper"``: the paper's programs as stated
+    (:mod:`certify.synthesis.paper`, Props. rationalcontrollersos and sosmodifiedNNcont for
+    a :class:`~torch_ratnn.RefinedRationalController`), never reported as certified: the
+    result is analysed and the reason says what is wrong with it. ``region`` overrides the
+    plant's (the certificate's region, eq. (Dz)). Afterwards ``samples`` region points are
+    evaluated and ``simulations`` trajectories of ``seconds`` simulated (from the certified
+    set when there is one, else from the region).
+
+    Returns ``(controller, certificate)``; ``certificate.report`` is a
+    :class:`SynthesisReport`.
+    """
+    if method not in ("sound", "paper"):
+        raise ValueError(f"method must be 'sound' or 'paper', got {method!r}")
+    if not (isinstance(controller, RefinedRationalController) or controller == "rational"):
+        raise SynthesisError(
+            f"controller must be 'rational' or a RefinedRationalController, got {controller!r}")
+    t0 = time.perf_counter()
+    if method == "sound":
+        if isinstance(controller, RefinedRationalController):
+            raise SynthesisError(
+                "method='sound' synthesises a rational controller u = N/D "
+                "(controller='rational'); the refined network is available with "
+                "method='paper'")
+        module, cert = _sound(plant, region, locals())
+    else:
+        module, cert = _paper(plant, region, controller, locals())
+    cert.timings["total"] = time.perf_counter() - t0
+    return module, cert
+
+
+def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
+    from certify.synthesis.module import rational_module
+    from certify.synthesis.sound import SoundOptions, synthesize_sound
+
+    problem = SynthesisProblem.from_plant(plant, region)
+    opt = SoundOptions(num_degree=kw["num_degree"], den_degree=kw["den_degree"],
+                       lyapunov_degree=kw["lyapunov_degree"], epsilon=kw["epsilon"],
+                       coefficient_bound=kw["coefficient_bound"],
+                       max_iterations=kw["max_iterations"],
+                       multiplier_degree=kw["multiplier_degree"], solver=kw["solver"],
+                       progress=kw["progress"])
+    res = synthesize_sound(problem, opt)
+    report = SynthesisReport("sound", None, res.alpha, res.beta, history=res.history,
+                             block_sizes={k: s.block_sizes for k, s in res.solutions.items()})
+    if not res.numerators:
+        cert = _certificate(plant, problem, None, None, False, f"no controller found: "
+                            f"{res.reason}", res.solutions, res.timings, None, report)
+        return None, cert
+    module = rational_module(problem, res.numerators, res.denominator, opt.num_degree,
+                             opt.den_degree)
+    V = problem.to_model(res.V)
+    points = sample_region(problem, kw["samples"], kw["seed"])
+    inside = _inside(problem, res.V, res.gamma, points)
+    start = points[inside][: kw["simulations"]]
+    report.analysis = analyse(module, problem, points, start, kw["seconds"], kw["dt"])
+    report.problems = report.analysis.problems(_u_max(plant))
+    reasons = []
+    if not res.validated:
+        reasons.append(f"a proving solve did not validate ({res.reason})")
+    if res.gamma is None or res.gamma <= 0:
+        reasons.append("no level set of V inside the region was proved")
+    if report.problems:  # a validated certificate contradicted by samples is a bug: refuse
+        reasons.append("sampled analysis contradicts it: " + "; ".join(report.problems))
+    ok = not reasons
+    reason = ("certified: D ≥ ε and |u| ≤ u_max proved on the region, V̇ ≤ −α‖ξ‖²/D with "
+              f"α = {res.alpha:.3g}, invariant set {{V ≤ {res.gamma:.4g}}} ∩ region"
+              if ok else "not certified: " + "; ".join(reasons))
+    cert = _certificate(plant, problem, module, V, ok, reason, res.solutions, res.timings,
+                        res.gamma, report)
+    return module, cert
+
+
+def _paper(plant, region, controller, kw) -> tuple[nn.Module, Any]:
+    from certify.synthesis import paper
+    from certify.synthesis.module import rational_module
+
+    problem = SynthesisProblem.from_plant(plant, region, scaled=False)
+    t0 = time.perf_counter()
+    if isinstance(controller, RefinedRationalController):
+        if controller.denominator_mode != "free":
+            raise SynthesisError("method='paper' loads raw denominators: build the "
+                                 "RefinedRationalController with denominator='free'")
+        if problem.feedback != tuple(str(s) for s in plant.states):
+            raise SynthesisError("the refined controller reads every plant state; the plant's "
+                                 f"model states are {problem.states}")
+        built = paper.refined_program(
+            problem, controller, kw["lyapunov_degree"], kw["denominators"],
+            multiplier_degree=kw["multiplier_degree"])
+    else:
+        built = paper.rational_program(
+            problem, kw["num_degree"], kw["den_degree"], kw["lyapunov_degree"],
+            kw["denominators"], multiplier_degree=kw["multiplier_degree"])
+    sol = built.prog.solve(solver=kw["solver"])
+    log.info("paper program: %s", sol)
+    timings = {"solve": time.perf_counter() - t0}
+    report = SynthesisReport("paper", None, block_sizes={"paper": sol.block_sizes})
+    if sol.y is None or sol.status not in ("optimal", "inaccurate"):
+        from certify.synthesis.diagnose import slack_diagnosis
+
+        why = slack_diagnosis(lambda pr, t: _paper_slacked(pr, t, problem, controller, kw),
+                              kw["coefficient_bound"], kw["solver"])
+        reason = f"not certified: the paper's program is {sol.status} ({sol.solver_status}); {why}"
+        return None, _certificate(plant, problem, None, None, False, reason, {"paper": sol},
+                                  timings, None, report)
+    if isinstance(controller, RefinedRationalController):
+        controller.load_coefficients(paper.refined_coefficients(sol, built.layers, controller,
+                                                                problem.feedback))
+        module = controller.double().eval()
+    else:
+        module = rational_module(problem, [sol.value(pj) for pj in built.p],
+                                 [sol.value(qj) for qj in built.q], kw["num_degree"],
+                                 kw["den_degree"])
+    points = sample_region(problem, kw["samples"], kw["seed"])
+    report.analysis = analyse(module, problem, points, points[: kw["simulations"]],
+                              kw["seconds"], kw["dt"])
+    report.problems = report.analysis.problems(_u_max(plant))
+    found = [f"solver status {sol.status}, validated={sol.validated}",
+             "q ≠ 0 and |u| ≤ u_max are assumed by the program, not proved",
+             "the decrease is V̇ ≤ 0, not strict"] + report.problems
+    cert = _certificate(plant, problem, module, problem.to_model(sol.value(built.V)), False,
+                        "not certified: " + "; ".join(found), {"paper": sol}, timings, None,
+                        report)
+    return module, cert
+
+
+def _paper_slacked(prog, t, problem, controller, kw):
+    """The paper's decrease condition relaxed by ``t·(1 + ‖X‖²)`` (for the diagnosis)."""
+    from certify.synthesis import paper
+
+    built = (paper.refined_program(problem, controller, kw["lyapunov_degree"],
+                                   kw["denominators"], multiplier_degree=kw["multiplier_degree"],
+                                   slack=(prog, t))
+             if isinstance(controller, RefinedRationalController) else
+             paper.rational_program(problem, kw["num_degree"], kw["den_degree"],
+                                    kw["lyapunov_degree"], kw["denominators"],
+                                    multiplier_degree=kw["multiplier_degree"], slack=(prog, t)))
+    return built.unknowns
+
+
+def _inside(problem: SynthesisProblem, V, gamma: float | None, points: np.ndarray) -> np.ndarray:
+    """Region points in the certified set ``{V ≤ γ}`` (all of them without a γ)."""
+    if gamma is None:
+        return np.zeros(len(points), dtype=bool)
+    xi = problem.scaled(points)
+    return np.asarray(V.with_vars(problem.states).evaluate(xi)) <= gamma
+
+
+def _u_max(plant) -> float | None:
+    sat = plant.input_saturation
+    return None if sat is None else max(max(abs(lo), abs(hi)) for lo, hi in sat)
+
+
+def _certificate(plant, problem, module, V, certified, reason, solutions, timings, gamma,
+                 report):
+    from certify.certificate import Certificate
+
+    cert = Certificate(certified=certified, reason=reason, task="synthesis", V=V, gamma=gamma,
+                       states=problem.states, region=problem.user_region, solutions=solutions,
+                       timings=dict(timings), plant=plant, controller=module)
+    cert.report = report
+    return cert
+

@@ -1,0 +1,49 @@
+"""Positivstellensatz conditions (eq. (psatz)) whose multipliers vanish at the equilibrium.
+
+A condition such as ``−∇V·(f·D + g·N) − α‖ξ‖² ≥ 0`` on ``{d ≥ 0}`` vanishes to second order
+at ``ξ = 0`` where ``d(0) > 0``; every SOS multiplier ``s`` of ``d`` must then vanish there
+too, so a Gram matrix over a basis containing 1 is singular and cannot be validated in
+floating point. With ``vanish=True`` the multipliers' bases are the monomials of degree
+``≥ 1`` in the states (any degree in the auxiliary variables), which makes ``s(0) = 0``
+exact and leaves the Gram matrices free to be strictly positive definite.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from certify.semialgebraic import SemialgebraicSet, box_inequalities
+from certify.sos import SOSProgram
+from certify.sos.gram import all_monomials
+
+__all__ = ["nonneg"]
+
+
+def nonneg(prog: SOSProgram, expr, on: SemialgebraicSet, states: tuple[str, ...],
+           degree: int | None = None, vanish: bool = False, label: str | None = None):
+    """``expr ≥ 0`` on ``on``: ``expr − Σ s_i g_i + Σ t_j h_j`` SOS, ``s_i`` SOS, ``t_j``
+    free, every product of degree ``≤ degree`` (default: the largest, rounded up to even)."""
+    e = prog._expr(expr)
+    gs = list(on.inequalities) + box_inequalities(dict(on.boxes))
+    hs = list(on.equalities)
+    names = tuple(dict.fromkeys((*on.variables, *_used(e))))
+    d = max([e.degree] + [g.degree for g in gs] + [h.degree for h in hs])
+    d = int(degree) if degree is not None else d + d % 2
+    in_states = np.array([v in states for v in names])
+    total = e
+    for g in gs:
+        k = max(0, d - g.degree) // 2
+        basis = all_monomials(len(names), k)
+        if vanish:
+            basis = basis[basis[:, in_states].sum(axis=1) >= 1]
+        if len(basis):
+            total = total - prog.sos_poly(names, monomials=basis) * g
+    for h in hs:
+        total = total + prog.poly(names, max(0, d - h.degree)) * h
+    return prog.add_sos(total, label=label)
+
+
+def _used(e) -> tuple[str, ...]:
+    if not e.n_terms:
+        return ()
+    return tuple(v for v, u in zip(e.vars, e.exponents.any(axis=0), strict=True) if u)

@@ -1,0 +1,361 @@
+"""Sound synthesis of a rational state feedback ``u = N(z)/D(z)`` (docs/synthesis.md).
+
+The paper's Prop. rationalcontroller asks for ``q ≠ 0`` and a decrease on the constraint
+set ``p − q·u = 0``; with the multiplier of that equation fixed to 1 the program is affine
+in ``u`` and forces ``q = ∂V/∂z·g``. Here the denominator is cleared instead. With one
+denominator ``D`` shared by the inputs, ``u_j = N_j/D`` and the region
+``{d_k ≥ 0}`` (scaled coordinates ξ, see :mod:`certify.synthesis.problem`):
+
+- ``D − ε ≥ 0`` on the region, ``D(0) = 1``: the controller is defined on the region;
+- ``−∇V·(f·D + g·N) − α‖ξ‖² ≥ 0`` on region × parameters/disturbances: since ``D > 0``,
+  ``V̇ ≤ −α‖ξ‖²/D < 0`` away from 0 (``+ β`` with disturbances: ultimately bounded);
+- ``u_hi·D − N_j ≥ 0``, ``N_j − u_lo·D ≥ 0`` on the region: the saturation is never hit;
+- ``V − ε_V‖ξ‖² ≥ 0`` on the region, and ``V ≥ γ`` on the region's boundary, so that
+  ``{ξ ∈ region : V ≤ γ}`` is invariant and every trajectory from it converges.
+
+Each condition is a Positivstellensatz (eq. (psatz)) over its set. The program is linear in
+``(N, D)`` for fixed ``V`` and in ``V`` for fixed ``(N, D)``: the search alternates the two
+steps, each maximising the decay ``α``, and the result is re-proved by feasibility
+programs in which only the multipliers are unknown; those solutions are the certificate.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from tqdm.auto import tqdm
+
+from certify.poly import LinearConstraint, PolyExpr, Polynomial
+from certify.semialgebraic import SemialgebraicSet
+from certify.sos import Solution, SOSProgram
+from certify.synthesis.problem import SynthesisProblem
+from certify.synthesis.psatz import nonneg
+
+__all__ = ["SoundOptions", "SoundResult", "synthesize_sound", "initial_lyapunov"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SoundOptions:
+    """Degrees (numerator, shared denominator, Lyapunov function), the denominator floor
+    ``epsilon`` (``D(0) = 1``), the bound on every unknown coefficient, the alternation's
+    stopping rule (at most ``max_iterations`` rounds, stop when ``α`` grows by less than
+    ``tol`` relatively) and the multiplier degree (None: the Psatz default)."""
+
+    num_degree: int = 3
+    den_degree: int = 2
+    lyapunov_degree: int = 2
+    epsilon: float = 0.01
+    lyapunov_epsilon: float = 1e-3
+    coefficient_bound: float = 100.0
+    alpha_cap: float = 100.0
+    max_iterations: int = 3
+    tol: float = 0.05
+    multiplier_degree: int | None = None
+    solver: str = "clarabel"
+    progress: bool = True
+
+
+@dataclass
+class SoundResult:
+    """What the search found (scaled coordinates) and the proving solutions."""
+
+    numerators: list[Polynomial]
+    denominator: Polynomial
+    V: Polynomial
+    alpha: float
+    beta: float
+    gamma: float | None
+    solutions: dict[str, Solution]
+    history: list[dict] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    reason: str = ""
+
+    @property
+    def validated(self) -> bool:
+        return bool(self.solutions) and all(s.validated for s in self.solutions.values())
+
+
+def _bound(prog: SOSProgram, p: PolyExpr, bound: float) -> None:
+    """``|c| ≤ bound`` for every unknown coefficient of ``p``."""
+    if not isinstance(p, PolyExpr):
+        return
+    m = p.matrix.tocsr()
+    unknown = m[:, 1:]
+    rows = unknown[np.diff(unknown.indptr) > 0]
+    if not rows.shape[0]:
+        return
+    const = sp.csr_matrix((np.full(rows.shape[0], bound), (np.arange(rows.shape[0]),
+                                                           np.zeros(rows.shape[0], int))),
+                          shape=(rows.shape[0], 1))
+    for sign in (1.0, -1.0):
+        block = sp.hstack([const, -sign * rows], format="csr")
+        for r in range(block.shape[0]):
+            prog.add(LinearConstraint(block[r], ">="))
+
+
+def _decrease(problem: SynthesisProblem, V, N, D):
+    """``∇V·(f0·D + g·N)`` (one factor data, the other unknown)."""
+    total = Polynomial.zero()
+    for i, v in enumerate(problem.states):
+        flow = problem.f0[i] * D
+        for j in range(problem.n_inputs):
+            flow = flow + problem.g[i][j] * N[j]
+        total = total + V.diff(v) * flow
+    return total
+
+
+def _denominator(prog: SOSProgram, fb: tuple[str, ...], degree: int):
+    """``D = 1 + Σ_{1≤|β|≤degree} c_β ξ^β`` (``D(0) = 1``)."""
+    return 1.0 + prog.poly(fb, degree, min_degree=1) if degree else Polynomial.constant(1.0)
+
+
+def initial_lyapunov(problem: SynthesisProblem) -> Polynomial:
+    """``V₀ = ξᵀPξ`` from the LQR (Q = I, R = I) of the linearisation at ξ = 0 with the
+    auxiliary variables at the centre of their boxes; ``‖ξ‖²`` if that is not
+    stabilisable."""
+    from scipy.linalg import solve_continuous_are
+
+    n, m = problem.n_states, problem.n_inputs
+    point = {v: 0.0 for v in problem.states}
+    point.update({a: 0.5 * (lo + hi) for a, (lo, hi) in problem.domain.boxes.items()})
+    for a in problem.aux:
+        point.setdefault(a, 0.0)
+
+    def at(p: Polynomial) -> float:
+        return float(p.evaluate({v: np.asarray(point.get(v, 0.0)) for v in p.vars})) \
+            if p.vars else float(p.coeffs.sum()) if p.n_terms else 0.0
+
+    a = np.array([[at(problem.f0[i].diff(v)) for v in problem.states] for i in range(n)])
+    b = np.array([[at(problem.g[i][j]) for j in range(m)] for i in range(n)])
+    try:
+        p = solve_continuous_are(a, b, np.eye(n), np.eye(m))
+    except (np.linalg.LinAlgError, ValueError):
+        return problem.norm2()
+    if not np.all(np.isfinite(p)) or np.linalg.eigvalsh(p).min() <= 0:
+        return problem.norm2()
+    p = p / np.trace(p) * n
+    x = [Polynomial.variable(v) for v in problem.states]
+    return sum((float(p[i, k]) * x[i] * x[k] for i in range(n) for k in range(n)),
+               Polynomial.zero())
+
+
+def _solve(prog: SOSProgram, what: str, solver: str) -> Solution:
+    sol = prog.solve(solver=solver)
+    log.info("%s: %s", what, sol)
+    return sol
+
+
+def controller_step(problem: SynthesisProblem, V: Polynomial, opt: SoundOptions,
+                    alpha_min: float | None = None):
+    """Maximise ``α`` over ``(N, D)`` for fixed ``V`` (``alpha_min``: feasibility with
+    ``α ≥ alpha_min`` instead, an interior controller). Returns (solution, N, D, α)."""
+    fb = problem.feedback
+    prog = SOSProgram(problem.states + problem.aux)
+    N = [prog.poly(fb, opt.num_degree, min_degree=1) for _ in problem.inputs]
+    D = _denominator(prog, fb, opt.den_degree)
+    for p in [*N, D]:
+        _bound(prog, p, opt.coefficient_bound)
+    alpha = prog.scalar("alpha")
+    beta = _add_conditions(prog, problem, V, N, D, alpha, opt)
+    prog.add(alpha <= opt.alpha_cap)
+    if alpha_min is None:
+        prog.maximize(alpha - beta if beta is not None else alpha)
+    else:
+        prog.add(alpha >= alpha_min)
+    return prog, N, D, alpha, beta
+
+
+def _add_conditions(prog, problem, V, N, D, alpha, opt):
+    """The denominator, saturation and decrease Positivstellensätze; returns β (or None)."""
+    deg = opt.multiplier_degree
+    nonneg(prog, D - opt.epsilon, problem.region, problem.states, deg)
+    if problem.u_bounds is not None:
+        for j, (lo, hi) in enumerate(problem.u_bounds):
+            nonneg(prog, hi * D - N[j], problem.region, problem.states, deg)
+            nonneg(prog, N[j] - lo * D, problem.region, problem.states, deg)
+    expr = -1.0 * _decrease(problem, V, N, D) - alpha * problem.norm2()
+    beta = None
+    if problem.disturbances:
+        beta = prog.scalar("beta", nonneg=True)
+        expr = expr + beta
+    nonneg(prog, expr, problem.domain, problem.states, deg, vanish=beta is None)
+    return beta
+
+
+def lyapunov_step(problem: SynthesisProblem, N, D, opt: SoundOptions):
+    """Maximise ``α`` over ``V`` for fixed ``(N, D)``; ``V`` normalised by
+    ``Σ_i [ξ_i²]V = n`` and bounded coefficients."""
+    prog = SOSProgram(problem.states + problem.aux)
+    V = prog.poly(problem.states, opt.lyapunov_degree, min_degree=1)
+    _bound(prog, V, opt.coefficient_bound)
+    diag = [_coefficient(V, problem.states, i) for i in range(problem.n_states)]
+    prog.add(sum(diag[1:], diag[0]) == float(problem.n_states))
+    alpha = prog.scalar("alpha")
+    deg = opt.multiplier_degree
+    nonneg(prog, V - opt.lyapunov_epsilon * problem.norm2(), problem.region, problem.states,
+           deg, vanish=True)
+    expr = -1.0 * _decrease(problem, V, N, D) - alpha * problem.norm2()
+    beta = None
+    if problem.disturbances:
+        beta = prog.scalar("beta", nonneg=True)
+        expr = expr + beta
+    nonneg(prog, expr, problem.domain, problem.states, deg, vanish=beta is None)
+    prog.add(alpha <= opt.alpha_cap)
+    prog.maximize(alpha - beta if beta is not None else alpha)
+    return prog, V, alpha, beta
+
+
+def _coefficient(p: PolyExpr, vars: tuple[str, ...], i: int) -> PolyExpr:
+    """The scalar coefficient of ``ξ_i²`` in ``p``."""
+    e = np.zeros(len(vars), np.int64)
+    e[i] = 2
+    q = p.with_vars(vars)
+    hit = np.flatnonzero((q.exponents == e).all(axis=1))
+    row = q.matrix[hit] if len(hit) else sp.csr_matrix((0, q.matrix.shape[1]))
+    return PolyExpr._raw((), np.zeros((row.shape[0], 0), np.int64), row, p.space)
+
+
+def level_program(problem: SynthesisProblem, V: Polynomial, opt: SoundOptions):
+    """Maximise ``γ`` with ``V ≥ γ`` on each piece ``{d_k = 0}`` of the region's boundary."""
+    reg = problem.region
+    if not reg.inequalities:
+        return None, None
+    prog = SOSProgram(problem.states)
+    gamma = prog.scalar("gamma")
+    for k, d in enumerate(reg.inequalities):
+        others = [g for i, g in enumerate(reg.inequalities) if i != k]
+        face = SemialgebraicSet(problem.states, [*reg.equalities, d], others)
+        nonneg(prog, V - gamma, face, problem.states, opt.multiplier_degree)
+    prog.add(gamma <= 1e6)
+    prog.maximize(gamma)
+    return prog, gamma
+
+
+def synthesize_sound(problem: SynthesisProblem, opt: SoundOptions,
+                     V0: Polynomial | None = None) -> SoundResult:
+    """Alternate controller and Lyapunov steps, then prove the result (module docstring)."""
+    t0 = time.perf_counter()
+    V = V0 if V0 is not None else initial_lyapunov(problem)
+    best = None
+    history: list[dict] = []
+    bar = tqdm(range(opt.max_iterations), desc="synthesis", disable=not opt.progress,
+               leave=False)
+    for it in bar:
+        prog, N, D, alpha, _ = controller_step(problem, V, opt)
+        sol = _solve(prog, f"controller step {it}", opt.solver)
+        if sol.status != "optimal" or not sol.validated:
+            history.append({"step": "controller", "iteration": it, "status": sol.status,
+                            "validated": sol.validated})
+            if best is None:
+                return _failed(problem, V, opt, sol, history, t0)
+            break
+        a = sol.value(alpha)
+        Nv, Dv = [sol.value(n) for n in N], sol.value(D)
+        history.append({"step": "controller", "iteration": it, "alpha": a})
+        improved = best is None or a > best[3] * (1 + opt.tol)
+        if best is None or a > best[3]:
+            best = (Nv, Dv, V, a)
+        bar.set_postfix(alpha=f"{a:.3g}")
+        if not improved or it == opt.max_iterations - 1:
+            break
+        prog, Vexpr, alpha_v, _ = lyapunov_step(problem, Nv, Dv, opt)
+        sol = _solve(prog, f"Lyapunov step {it}", opt.solver)
+        if sol.status != "optimal" or not sol.validated:
+            history.append({"step": "lyapunov", "iteration": it, "status": sol.status})
+            break
+        V = sol.value(Vexpr)
+        history.append({"step": "lyapunov", "iteration": it, "alpha": sol.value(alpha_v)})
+    search = time.perf_counter() - t0
+    Nv, Dv, V, a = best
+    # an interior controller for the chosen V: feasibility with half the best decay
+    prog, N, D, alpha, _ = controller_step(problem, V, opt, alpha_min=0.5 * a)
+    sol = _solve(prog, "interior controller", opt.solver)
+    if sol.status == "optimal" and sol.validated:
+        Nv, Dv = [sol.value(n) for n in N], sol.value(D)
+    result = prove(problem, Nv, Dv, V, 0.25 * a, opt)
+    result.history, result.timings["search"] = history, search
+    result.timings["total"] = time.perf_counter() - t0
+    return result
+
+
+def prove(problem: SynthesisProblem, N: list[Polynomial], D: Polynomial, V: Polynomial,
+          alpha: float, opt: SoundOptions) -> SoundResult:
+    """Feasibility programs with only multipliers unknown, one per condition."""
+    t0 = time.perf_counter()
+    deg = opt.multiplier_degree
+    sols: dict[str, Solution] = {}
+
+    def run(name, build):
+        prog = SOSProgram(problem.states + problem.aux)
+        extra = build(prog)
+        sols[name] = _solve(prog, f"proof: {name}", opt.solver)
+        return extra
+
+    run("denominator", lambda p: nonneg(p, D - opt.epsilon, problem.region, problem.states, deg))
+    if problem.u_bounds is not None:
+        def sat(p):
+            for j, (lo, hi) in enumerate(problem.u_bounds):
+                nonneg(p, hi * D - N[j], problem.region, problem.states, deg)
+                nonneg(p, N[j] - lo * D, problem.region, problem.states, deg)
+        run("saturation", sat)
+    run("lyapunov", lambda p: nonneg(p, V - opt.lyapunov_epsilon * problem.norm2(),
+                                     problem.region, problem.states, deg, vanish=True))
+
+    def decrease(p):
+        expr = -1.0 * _decrease(problem, V, N, D) - alpha * problem.norm2()
+        if not problem.disturbances:
+            nonneg(p, expr, problem.domain, problem.states, deg, vanish=True)
+            return None
+        beta = p.scalar("beta", nonneg=True)
+        nonneg(p, expr + beta, problem.domain, problem.states, deg)
+        p.minimize(beta)
+        return beta
+    beta_expr = run("decrease", decrease)
+    beta = 0.0
+    if beta_expr is not None and sols["decrease"].validated_bound is not None:
+        beta = float(sols["decrease"].validated_bound)
+    gamma = None
+    prog, g = level_program(problem, V, opt)
+    if prog is not None:
+        sols["level set"] = _solve(prog, "proof: level set", opt.solver)
+        if sols["level set"].validated_bound is not None:
+            gamma = float(sols["level set"].validated_bound)
+    reasons = [f"{k}: {s.status}, not validated" for k, s in sols.items() if not s.validated]
+    res = SoundResult(N, D, V, alpha, beta, gamma, sols, reason="; ".join(reasons))
+    res.timings["proof"] = time.perf_counter() - t0
+    return res
+
+
+def _failed(problem, V, opt, sol, history, t0) -> SoundResult:
+    from certify.synthesis.diagnose import slack_diagnosis
+
+    why = slack_diagnosis(lambda prog, slack: _slacked_controller(prog, problem, V, opt, slack),
+                          opt.coefficient_bound, opt.solver)
+    res = SoundResult([], Polynomial.constant(1.0), V, 0.0, 0.0, None, {"controller": sol},
+                      history, reason=f"the controller step was {sol.status} "
+                      f"(validated={sol.validated}); {why}")
+    res.timings["total"] = time.perf_counter() - t0
+    return res
+
+
+def _slacked_controller(prog, problem, V, opt, slack):
+    """The controller step's conditions, each relaxed by ``slack·(1 + ‖ξ‖²)``."""
+    fb = problem.feedback
+    N = [prog.poly(fb, opt.num_degree, min_degree=1) for _ in problem.inputs]
+    D = _denominator(prog, fb, opt.den_degree)
+    pad = slack * (1.0 + problem.norm2())
+    deg = opt.multiplier_degree
+    nonneg(prog, D - opt.epsilon + pad, problem.region, problem.states, deg)
+    if problem.u_bounds is not None:
+        for j, (lo, hi) in enumerate(problem.u_bounds):
+            nonneg(prog, hi * D - N[j] + pad, problem.region, problem.states, deg)
+            nonneg(prog, N[j] - lo * D + pad, problem.region, problem.states, deg)
+    expr = -1.0 * _decrease(problem, V, N, D) - opt.epsilon * problem.norm2() + pad
+    nonneg(prog, expr, problem.domain, problem.states, deg)
+    return [*N, D]
