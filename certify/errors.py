@@ -50,3 +50,7 @@ class EmptySetError(CertifyError, ValueError):
 class SynthesisError(CertifyError, ValueError):
     """A plant or controller that controller synthesis cannot handle, or a synthesis that
     found no certified controller where one was required."""
+
+
+class SolutionWarning(UserWarning):
+    """Values read from a solution that is not ``optimal`` (or not validated) prove nothing."""
