@@ -45,3 +45,17 @@ class InvalidParameterError(CertifyError, ValueError):
 
 class EmptySetError(CertifyError, ValueError):
     """A region or box is empty or unbounded where a bounded one is needed."""
+
+
+class SynthesisError(CertifyError, ValueError):
+    """A plant or controller that controller synthesis cannot handle, or a synthesis that
+    found no certified controller where one was required."""
+
+
+class SolutionWarning(UserWarning):
+    """Values read from a solution that is not ``optimal`` (or not validated) prove nothing."""
+
+
+class ProgramTooLargeError(CertifyError, MemoryError):
+    """An SOS program whose Gram blocks or solver data would not fit in memory; the message
+    names its size and what to change (cliques, a lower degree)."""
