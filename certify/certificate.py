@@ -86,15 +86,16 @@ class Certificate:
         return np.concatenate(out)[:n]
 
     def check(self, n: int = 10_000, steps: int | None = None, seed: int = 0,
-              tol: float = 1e-3) -> np.ndarray:
+              tol: float = 1e-3, dt: float | None = None) -> np.ndarray:
         """Simulate the closed loop from ``n`` samples of the certified set and return the
         initial states whose trajectories do not end within ``tol`` of the equilibrium or
-        leave the certified set's box (an empty array when none)."""
+        leave the certified set's box (an empty array when none). Continuous time: RK4 with
+        step ``dt`` (default the plant's, else 0.01)."""
         z0 = self.sample(n, seed)
         if len(z0) == 0:
             return z0
         steps = steps or (2000 if self.plant.time == "continuous" else 1000)
-        tr = self.plant.simulate(self.controller, torch.as_tensor(z0), steps)
+        tr = self.plant.simulate(self.controller, torch.as_tensor(z0), steps, dt=dt)
         eq = torch.tensor([self.plant.equilibrium[s] for s in self.plant.states],
                           dtype=torch.float64)
         lo = torch.tensor([self.box[s][0] for s in self.plant.states], dtype=torch.float64)

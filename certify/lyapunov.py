@@ -224,6 +224,8 @@ def _derived_sectors(S: SemialgebraicSet) -> list[tuple[Polynomial, str]]:
 def _replaced(label: str, saturations: set[str]) -> bool:
     """Whether ``label`` is an exact saturation constraint (or the box of one of its
     auxiliaries) of a neuron that has a derived sector."""
+    if label.endswith("(derived)"):
+        return False
     stem = label.removeprefix("box of ").split(":")[0]
     return any(stem == s or stem.startswith(s + ".") for s in saturations)
 
