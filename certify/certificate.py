@@ -151,6 +151,6 @@ class Certificate:
         size = f", area={self.area:.4g}" if self.area is not None else (
             f", volume={self.volume:.4g}" if self.volume is not None else "")
         g = f", gamma={self.gamma:.4g}" if self.gamma is not None else ""
-        t = sum(self.timings.values())
+        t = self.timings.get("total", sum(self.timings.values()))
         return (f"Certificate({self.task}, certified={self.certified}{g}{size}, "
                 f"{t:.2f} s: {self.reason})")

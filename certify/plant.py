@@ -171,7 +171,8 @@ def _ipow(a: tuple[float, float], k: int) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class Enclosure:
-    """``r = φ(x) − T(x)`` on ``x ∈ box``: ``a ≤ r/(x − center) ≤ b`` and ``|r| ≤ bound``."""
+    """``r = φ(x) − T(x)`` on ``x ∈ box``: ``a ≤ r/(x − center) ≤ b`` and ``|r| ≤ bound``;
+    ``state`` names the argument x (a state, or an affine expression of states)."""
 
     term: str
     state: str
@@ -181,19 +182,22 @@ class Enclosure:
     box: tuple[float, float]
     sector: tuple[float, float]
     bound: float
+    argument: Any = None
 
 
-def _enclose(fname: str, x: str, center: Any, box: tuple[float, float], degree: int,
+def _enclose(fname: str, arg: Any, center: Any, box: tuple[float, float], degree: int,
              name: str) -> Enclosure:
+    """The enclosure of fname(arg) for ``arg`` (a state or an affine expression of states)
+    ranging over ``box`` around ``center`` = arg at the equilibrium."""
     sp = _sympy()
-    s = sp.Symbol(x)
+    s = sp.Dummy("s")
     fn = getattr(sp, fname)
     taylor = sp.series(fn(s), s, center, degree + 1).removeO()
     c = float(center)
     lo, hi = box
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
         raise EmptySetError(
-            f"the enclosure of {fname}({x}) needs a bounded box of {x}, got [{lo}, {hi}]")
+            f"the enclosure of {fname}({arg}) needs a bounded box, got [{lo}, {hi}]")
     d = _widen(lo - c, hi - c, 1e-15)
     fact = math.factorial(degree + 1)
     parts = []  # ξ lies between x* and x: bound each side of x* on its own
@@ -203,7 +207,23 @@ def _enclose(fname: str, x: str, center: Any, box: tuple[float, float], degree: 
             parts.append(_imul(deriv, _ipow(_widen(side[0] - c, side[1] - c, 1e-15), degree)))
     a, b = _widen(min(p[0] for p in parts) / fact, max(p[1] for p in parts) / fact, 1e-14)
     bound = _up(max(abs(a), abs(b)) * max(abs(d[0]), abs(d[1])) * (1 + 1e-14))
-    return Enclosure(f"{fname}({x})", x, name, sp.expand(taylor), c, box, (a, b), bound)
+    return Enclosure(f"{fname}({arg})", str(arg), name, sp.expand(taylor.subs(s, arg)), c,
+                     box, (a, b), bound, arg)
+
+
+def _affine_box(arg: Any, boxes: dict[str, tuple[float, float]]) -> tuple[float, float]:
+    """The range of an affine expression of states over their boxes, rounded outward."""
+    sp = _sympy()
+    poly = sp.Poly(arg, *sorted(arg.free_symbols, key=lambda t: t.name))
+    lo = hi = sp.Rational(0)
+    for monom, c in poly.terms():
+        if sum(monom) == 0:
+            lo, hi = lo + c, hi + c
+            continue
+        v = poly.gens[monom.index(1)].name
+        a, b = (sp.Rational(t) for t in boxes[v])
+        lo, hi = lo + min(c * a, c * b), hi + max(c * a, c * b)
+    return _down(float(lo)), _up(float(hi))
 
 
 # ---------------------------------------------------------------- the polynomial model
@@ -382,6 +402,31 @@ class Plant:
                      equilibrium=self.equilibrium, input_equilibrium=self.input_equilibrium,
                      name=f"{self.name} (Euler, dt={h})")
 
+    def linear_transform(self, T: Any, names: Sequence[str] | None = None) -> Plant:
+        """The same plant in the coordinates y = T⁻¹ z (z = T y): ẏ = T⁻¹ f(T y, u) or
+        y⁺ = T⁻¹ F(T y, u), exactly (T's float entries are read as exact rationals). A
+        network π(z) becomes π(T y) (prepend ``nn.Linear`` with weight T). Useful to
+        export a network on a box aligned with its first layer (``region`` is dropped)."""
+        sp = _sympy()
+        t = sp.Matrix([[sp.Rational(float(v)) if isinstance(v, (int, float, np.floating))
+                        else sp.sympify(v) for v in row] for row in np.asarray(T).tolist()])
+        if t.shape != (self.n_states, self.n_states) or t.det() == 0:
+            raise DimensionError(f"T must be an invertible {self.n_states}×{self.n_states} "
+                                 f"matrix, got shape {t.shape}")
+        names = tuple(names or (f"y{i}" for i in range(self.n_states)))
+        ys = sp.Matrix([sp.Symbol(n) for n in names])
+        z = t * ys
+        subs = {sp.Symbol(s): z[i] for i, s in enumerate(self.states)}
+        f = sp.Matrix([e.xreplace(subs) for e in self.dynamics])
+        dyn = [sp.expand(e) for e in t.inv() * f]
+        z_eq = t.inv() * sp.Matrix([sp.Rational(self.equilibrium[s]) for s in self.states])
+        return Plant(names, self.inputs, dyn, time=self.time, dt=self.dt,
+                     parameters=self.parameters, disturbances=self.disturbances,
+                     input_saturation=self.input_saturation,
+                     equilibrium={n: float(z_eq[i]) for i, n in enumerate(names)},
+                     input_equilibrium=self.input_equilibrium,
+                     name=f"{self.name} (y = T⁻¹z)")
+
     # ------------------------------------------------------------ polynomial model
     def polynomial_model(self, box: Any = None, recast: bool | None = None,
                          taylor_degree: int = 2) -> PolynomialModel:
@@ -408,12 +453,31 @@ class Plant:
                 arg = atom.args[0] if atom.args else None
                 if atom in replace:
                     continue
-                if fname not in _ENCLOSABLE or not (isinstance(arg, sp.Symbol)
-                                                    and arg.name in self.states):
+                single = isinstance(arg, sp.Symbol) and arg.name in self.states
+                syms = arg.free_symbols if arg is not None else set()
+                affine = bool(syms) and {v.name for v in syms} <= set(self.states) and \
+                    sp.Poly(arg, *syms).total_degree() <= 1
+                if fname not in _ENCLOSABLE or not (single or affine):
                     raise NotPolynomialError(
                         f"the term {atom} in the dynamics of plant {self.name!r} cannot be "
                         "recast or enclosed: only sin, cos (recast in continuous time) and "
-                        "sin, cos, exp (Taylor enclosure) of a single state are supported")
+                        "sin, cos, exp (Taylor enclosure) of a state or an affine expression "
+                        "of states are supported")
+                if not single:
+                    if recast:
+                        raise NotPolynomialError(
+                            f"{atom}: recasting needs a single state as argument; use "
+                            "recast=False for a Taylor enclosure")
+                    missing = [v.name for v in arg.free_symbols if v.name not in boxes]
+                    if missing:
+                        raise EmptySetError(
+                            f"the enclosure of {atom} needs bounded boxes of {missing}")
+                    eq_subs = {sp.Symbol(k): sp.Rational(v) for k, v in self.equilibrium.items()}
+                    enc = _enclose(fname, arg, arg.subs(eq_subs), _affine_box(arg, boxes),
+                                   taylor_degree, f"r_{fname}_{len(enclosures)}")
+                    enclosures.append(enc)
+                    replace[atom] = enc.taylor + sp.Symbol(enc.remainder)
+                    continue
                 x = arg.name
                 if recast and fname in ("sin", "cos"):
                     s_name, c_name = f"sin_{x}", f"cos_{x}"
@@ -430,7 +494,7 @@ class Plant:
                     raise EmptySetError(
                         f"the enclosure of {atom} needs a bounded box of {x}: pass box= or "
                         "give the plant a region")
-                enc = _enclose(fname, x, sp.Rational(self.equilibrium[x]), boxes[x],
+                enc = _enclose(fname, arg, sp.Rational(self.equilibrium[x]), boxes[x],
                                taylor_degree, f"r_{fname}_{x}")
                 enclosures.append(enc)
                 replace[atom] = enc.taylor + sp.Symbol(enc.remainder)
@@ -466,12 +530,14 @@ class Plant:
         ineqs, labels = [], []
         cboxes: dict[str, tuple[float, float]] = {}
         for enc in enclosures:
-            r, d = Polynomial.variable(enc.remainder), Polynomial.variable(enc.state) - enc.center
+            r = Polynomial.variable(enc.remainder)
+            d = Polynomial.from_sympy(enc.argument, cons_vars) - enc.center
             a, b = enc.sector
             ineqs.append((r - a * d) * (b * d - r))
             labels.append(f"{enc.term}: remainder sector {a:.3g} ≤ r/(x − x*) ≤ {b:.3g}")
             cboxes[enc.remainder] = (-enc.bound, enc.bound)
-            cboxes[enc.state] = enc.box
+            if enc.state in self.states:
+                cboxes[enc.state] = enc.box
         cboxes.update(self.parameters)
         cboxes.update(self.disturbances)
         cboxes.update(coefficients)
