@@ -84,13 +84,35 @@ def _lowdeg(p: Any) -> int:
     return int(p.exponents.sum(axis=1).min()) if p.n_terms else 10**6
 
 
-def _solve(prog: SOSProgram, solver: str, verbose: bool):
+def _solve(prog: SOSProgram, solver: str, verbose: bool, validate: bool = True):
     try:
-        return prog.solve(solver=solver, verbose=verbose)
+        return prog.solve(solver=solver, verbose=verbose, validate=validate)
     except SolverError as e:
         if solver == "auto" and "unknown solver" in str(e):
-            return prog.solve(solver="clarabel", verbose=verbose)
+            return prog.solve(solver="clarabel", verbose=verbose, validate=validate)
         raise
+
+
+def _solve_interior(prog: SOSProgram, solver: str, verbose: bool, slack: float = 0.05):
+    """Solve a program with an objective in two steps: the optimum J* (not validated),
+    then a feasibility solve with the objective relaxed to J* + slack·|J*| and no
+    objective, whose interior-point solution is strictly feasible and so validates at
+    once (instead of back-off re-solves on the boundary of the PSD cone)."""
+    first = _solve(prog, solver, verbose, validate=False)
+    if first.status != "optimal" or first.objective is None:
+        return _solve(prog, solver, verbose)
+    row, sense = prog.objective, prog.sense
+    from certify.poly import PolyExpr
+
+    obj = PolyExpr._raw((), np.zeros((1, 0), dtype=np.int64), row.tocsr(), prog.space)
+    bound = first.objective + slack * abs(first.objective)
+    prog.objective = None
+    prog.add(obj <= bound if sense == "min" else obj >= first.objective - slack *
+             abs(first.objective))
+    sol = _solve(prog, solver, verbose)
+    sol.attempts.insert(0, f"optimum {first.objective:.6g} ({first.timings}); relaxed to "
+                           f"{bound:.6g} for an interior certificate")
+    return sol
 
 
 def _shift_err(p: Polynomial, center: dict[str, float]) -> tuple[Polynomial, Polynomial]:
@@ -418,6 +440,22 @@ def _multiplied(prog: SOSProgram, g: Polynomial, D: int, equality: bool):
     return None if m is None else m * g
 
 
+def _cliques(cliques: Any, total: Any, groups: list[tuple[str, ...]]):
+    """``"auto"``: correlative sparsity (:mod:`certify.sos.sparsity`) of the decrease
+    polynomial and the constraints whose multipliers it carries; None: one dense block."""
+    if cliques is None or cliques == "dense":
+        return None
+    if cliques != "auto":
+        return cliques
+    from certify.sos.sparsity import chordal_cliques, constraint_groups
+
+    used = constraint_groups(total.vars, total.exponents, []) + groups
+    nodes = tuple(v for v in total.vars if any(v in g for g in used))
+    found = chordal_cliques(nodes, used)
+    log.info("cliques: %d, sizes %s", len(found), [len(c) for c in found[:6]])
+    return found
+
+
 def _decrease(loop: _Loop, V, dyn: list[Polynomial]):
     if loop.model.time == "continuous":
         vdot = sum((V.diff(s) * f for s, f in zip(loop.states, dyn, strict=True)),
@@ -462,7 +500,8 @@ def _lyapunov_program(loop: _Loop, degree: int, D: int | None, eps: float, task:
         d_need = max(2, total.degree)
         Dk = D if D is not None else d_need + d_need % 2
         degrees.append(Dk)
-        entries = []
+        entries: list = []
+        groups: list[tuple[str, ...]] = []
         for (g, err, lab), eq in [(c, False) for c in loop.inequalities + loop.box_ineqs] + \
                 [(c, True) for c in loop.equalities]:
             if Dk <= 2 and _replaced(lab, loop.sectors):
@@ -470,10 +509,10 @@ def _lyapunov_program(loop: _Loop, degree: int, D: int | None, eps: float, task:
             m = _multiplier(prog, g, Dk, equality=eq)
             if m is not None:
                 total = total - m * g
+                groups.append(_used(g))
                 if err.n_terms and np.any(err.coeffs):
                     entries.append((m, err))
-        kw = {} if cliques is None else {"cliques": cliques}
-        prog.add_sos(total, label=f"decrease #{k}", **kw)
+        prog.add_sos(total, label=f"decrease #{k}", cliques=_cliques(cliques, total, groups))
         ledger[f"decrease #{k}"] = entries
     if task == "roa":
         w = _sample_objective(loop, basis)
@@ -625,7 +664,7 @@ def _centred_box(loop: _Loop, v: str) -> tuple[float, float]:
 
 def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degree: int = 2,
             multiplier_degree: int | None = None, region: Any = None, solver: str = "auto",
-            *, epsilon: float = 1e-6, taylor_degree: int = 2, bounds: str = "linear",
+            *, epsilon: float = 1e-6, taylor_degree: int = 2, bounds: str = "interval",
             cliques: Any = None, verbose: bool = False) -> Certificate:
     """Certify the loop ``plant`` + ``model`` (module docstring): ``task="stability"``
     proves a Lyapunov function on the region's box (Prop. nflstability), ``"roa"`` also
@@ -673,7 +712,8 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
     log.info("certify: %d variables, Psatz degree %d, Gram blocks %s", len(loop.vars), D,
              sorted(prog.block_sizes)[-5:])
     t0 = time.perf_counter()
-    sol = _solve(prog, solver, verbose)
+    sol = _solve_interior(prog, solver, verbose) if task == "roa" else \
+        _solve(prog, solver, verbose)
     timings["lyapunov"] = time.perf_counter() - t0
     cert.solutions["lyapunov"] = sol
     if not sol.validated:
