@@ -136,7 +136,8 @@ def ours(net: nn.Module, box: tuple[float, float], n_check: int) -> dict:
     loop_net = nn.Sequential(lin, *net)
     t0 = time.perf_counter()
     cert = certify.certify(loop_net, plant, task="roa",
-                           region={"y0": (-box[0], box[0]), "y1": (-box[1], box[1])})
+                           region={"y0": (-box[0], box[0]), "y1": (-box[1], box[1])},
+                           bounds="linear")
     secs = time.perf_counter() - t0
     out = {"certified": cert.certified, "reason": cert.reason, "gamma": cert.gamma,
            "area": cert.area, "seconds": secs, "box_y": box,

@@ -94,24 +94,31 @@ def _solve(prog: SOSProgram, solver: str, verbose: bool, validate: bool = True):
 
 
 def _solve_interior(prog: SOSProgram, solver: str, verbose: bool, slack: float = 0.05):
-    """Solve a program with an objective in two steps: the optimum J* (not validated),
-    then a feasibility solve with the objective relaxed to J* + slack·|J*| and no
-    objective, whose interior-point solution is strictly feasible and so validates at
-    once (instead of back-off re-solves on the boundary of the PSD cone)."""
-    first = _solve(prog, solver, verbose, validate=False)
-    if first.status != "optimal" or first.objective is None:
-        return _solve(prog, solver, verbose)
-    row, sense = prog.objective, prog.sense
+    """Solve a program with an objective in two steps: the optimum J* (not validated; an
+    ``inaccurate`` one is good enough), then a feasibility solve with the objective relaxed
+    to J* + slack·|J*| and no objective, whose interior-point solution is strictly feasible
+    and so validates at once (instead of back-off re-solves on the boundary of the PSD
+    cone). If that relaxed program is not validated, plain feasibility (no objective)."""
     from certify.poly import PolyExpr
 
-    obj = PolyExpr._raw((), np.zeros((1, 0), dtype=np.int64), row.tocsr(), prog.space)
-    bound = first.objective + slack * abs(first.objective)
+    first = _solve(prog, solver, verbose, validate=False)
+    row, sense = prog.objective, prog.sense
     prog.objective = None
-    prog.add(obj <= bound if sense == "min" else obj >= first.objective - slack *
-             abs(first.objective))
+    note = f"optimum: {first.status}"
+    if first.status in ("optimal", "inaccurate") and first.objective is not None and \
+            math.isfinite(first.objective):
+        obj = PolyExpr._raw((), np.zeros((1, 0), dtype=np.int64), row.tocsr(), prog.space)
+        width = slack * abs(first.objective)
+        bound = first.objective + (width if sense == "min" else -width)
+        prog.add(obj <= bound if sense == "min" else obj >= bound)
+        sol = _solve(prog, solver, verbose)
+        note = f"optimum {first.objective:.6g} ({first.status}), relaxed to {bound:.6g}"
+        if sol.validated:
+            sol.attempts.insert(0, note)
+            return sol
+        prog.ineq_rows.rows.pop()
     sol = _solve(prog, solver, verbose)
-    sol.attempts.insert(0, f"optimum {first.objective:.6g} ({first.timings}); relaxed to "
-                           f"{bound:.6g} for an interior certificate")
+    sol.attempts.insert(0, note + "; then plain feasibility")
     return sol
 
 
