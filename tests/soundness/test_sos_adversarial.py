@@ -286,3 +286,26 @@ def test_margin_form_is_checked():
         prog.add_nonneg(x, on=BOX, margin=x**2 - 1)
     with pytest.raises(DegreeError, match="margin"):
         prog.add_nonneg(x, on=BOX, margin=-(x**2))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_network_bound_on_its_box_validates(seed):
+    import torch
+    from torch import nn
+
+    import certify
+    import torch_ratnn
+
+    torch.manual_seed(seed)
+    act = (torch_ratnn.Rtanh, torch_ratnn.Rsig)[seed]
+    model = nn.Sequential(nn.Linear(2, 4), act(), nn.Linear(4, 1)).double()
+    s = certify.export(model, [(-1, 1), (-1, 1)])
+    prog = SOSProgram()
+    u = prog.scalar("u")
+    prog.add_nonneg(u - certify.Polynomial.variable(s.output_vars[0]), on=s, degree=2)
+    prog.minimize(u)
+    sol = prog.solve()
+    assert sol.status == "optimal" and sol.validated, sol.attempts  # 0/6 such nets on main
+    with torch.no_grad():
+        top = float(model(torch.rand(20_000, 2, dtype=torch.float64) * 2 - 1).max())
+    assert sol.validated_bound >= top
