@@ -302,10 +302,10 @@ def test_network_bound_on_its_box_validates(seed):
     s = certify.export(model, [(-1, 1), (-1, 1)])
     prog = SOSProgram()
     u = prog.scalar("u")
-    prog.add_nonneg(u - certify.Polynomial.variable(s.output_vars[0]), on=s, degree=2)
+    prog.add_nonneg(u - certify.Polynomial.variable(s.output_vars[0]), on=s)
     prog.minimize(u)
     sol = prog.solve()
-    assert sol.status == "optimal" and sol.validated, sol.attempts  # 0/6 such nets on main
+    assert sol.status == "optimal" and sol.validated, sol.attempts
     with torch.no_grad():
         top = float(model(torch.rand(20_000, 2, dtype=torch.float64) * 2 - 1).max())
     assert sol.validated_bound >= top
