@@ -288,7 +288,7 @@ class SOSProgram:
         self.objective, self.sense = self._expr(expr).scalar_row(), "max"
 
     # -- solving -------------------------------------------------------------------------
-    def solve(self, solver: str = "clarabel", verbose: bool = False, validate: bool = True,
+    def solve(self, solver: str = "auto", verbose: bool = False, validate: bool = True,
               **options: Any):
         """Compile, solve and check; returns a :class:`~certify.sos.solution.Solution`.
 

@@ -1,83 +1,24 @@
-"""Solver back ends: Clarabel and SCS through their own Python APIs (no modelling layer),
-MOSEK through cvxpy when installed; then the independent check and, for a certificate on
-the boundary of the PSD cone, one strictly feasible re-solve (docs/sos.md)."""
+"""Solve a program: compile, run a back end (:mod:`certify.sos.backends`: Clarabel, qics, SCS
+through their own Python APIs, no modelling layer; MOSEK through cvxpy when installed),
+then the independent check and, for a certificate on the boundary of the PSD cone, one
+strictly feasible re-solve (docs/sos.md)."""
 
 from __future__ import annotations
 
+import logging
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from certify.errors import SolverError
-from certify.sos.compile import Conic, compile_program
+from certify.sos.backends import choose, normalize, run
+from certify.sos.compile import compile_program
 from certify.sos.solution import Solution
 from certify.sos.validate import validate
 
-_CLARABEL = {"Solved": "optimal", "PrimalInfeasible": "infeasible",
-             "DualInfeasible": "unbounded", "AlmostSolved": "inaccurate",
-             "AlmostPrimalInfeasible": "inaccurate", "AlmostDualInfeasible": "inaccurate"}
-_SCS = {"solved": "optimal", "infeasible": "infeasible", "unbounded": "unbounded",
-        "solved/inaccurate": "inaccurate", "infeasible/inaccurate": "inaccurate",
-        "unbounded/inaccurate": "inaccurate"}
+log = logging.getLogger(__name__)
 BACKOFF = (1e-7, 1e-5, 1e-4, 1e-3)  # relative objective back-offs tried for a strict certificate
-
-
-@dataclass
-class Raw:
-    status: str
-    solver_status: str
-    x: np.ndarray | None
-    seconds: float
-
-
-def run_clarabel(conic: Conic, verbose: bool, **options: Any) -> Raw:
-    import clarabel
-
-    settings = clarabel.DefaultSettings()
-    settings.verbose = verbose
-    for k, v in options.items():
-        if not hasattr(settings, k):
-            raise SolverError(f"Clarabel has no setting {k!r}")
-        setattr(settings, k, v)
-    cones = []
-    if conic.n_zero:
-        cones.append(clarabel.ZeroConeT(conic.n_zero))
-    if conic.n_nonneg:
-        cones.append(clarabel.NonnegativeConeT(conic.n_nonneg))
-    cones += [clarabel.PSDTriangleConeT(k) for k in conic.psd]
-    p = sp.csc_matrix((conic.n, conic.n))
-    t0 = time.perf_counter()
-    sol = clarabel.DefaultSolver(p, conic.c, conic.A, conic.b, cones, settings).solve()
-    secs = time.perf_counter() - t0
-    word = str(sol.status).split(".")[-1]
-    status = _CLARABEL.get(word, "failed")
-    x = np.asarray(sol.x, dtype=np.float64) if status == "optimal" or len(sol.x) else None
-    return Raw(status, word, x, secs)
-
-
-def run_scs(conic: Conic, verbose: bool, **options: Any) -> Raw:
-    import scs
-
-    opts = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 200_000, "verbose": verbose}
-    opts.update(options)
-    data = {"A": conic.A, "b": conic.b, "c": conic.c}
-    cone = {"z": conic.n_zero, "l": conic.n_nonneg, "s": list(conic.psd)}
-    t0 = time.perf_counter()
-    sol = scs.SCS(data, cone, **opts).solve()
-    secs = time.perf_counter() - t0
-    word = str(sol["info"]["status"])
-    return Raw(_SCS.get(word, "failed"), word, np.asarray(sol["x"], dtype=np.float64), secs)
-
-
-def run(conic: Conic, solver: str, verbose: bool, **options: Any) -> Raw:
-    if solver == "clarabel":
-        return run_clarabel(conic, verbose, **options)
-    if solver == "scs":
-        return run_scs(conic, verbose, **options)
-    raise SolverError(f"unknown solver {solver!r}; use 'clarabel', 'scs' or 'mosek'")
 
 
 def _objective(prog, y: np.ndarray | None) -> float | None:
@@ -87,16 +28,26 @@ def _objective(prog, y: np.ndarray | None) -> float | None:
     return float(row[0] + row[1:] @ y[: len(row) - 1])
 
 
-def solve_program(prog, solver: str = "clarabel", verbose: bool = False,
+def solve_program(prog, solver: str = "auto", verbose: bool = False,
                   validate: bool = True, **options: Any) -> Solution:
-    """Compile, solve, check (see :meth:`SOSProgram.solve`)."""
+    """Compile, solve, check (see :meth:`SOSProgram.solve`). ``solver="auto"`` picks the back
+    end from the compiled sizes (:func:`certify.sos.backends.choose`); ``sol.solver`` records
+    the one used, which every re-solve uses too."""
+    solver = normalize(solver)
     if solver == "mosek":
         return prog.to_cvxpy().solve(solver="MOSEK", verbose=verbose, **options)
     order = "scs" if solver == "scs" else "clarabel"
     t0 = time.perf_counter()
     conic = compile_program(prog, order=order)
+    auto, solver = solver == "auto", choose(conic) if solver == "auto" else solver
     t_compile = time.perf_counter() - t0
     raw = run(conic, solver, verbose, **options)
+    if auto and solver != "clarabel" and raw.status == "failed":  # auto: fall back once
+        log.warning("%s failed (%s); solver='auto' retries with clarabel", solver,
+                    raw.solver_status)
+        solver, spent = "clarabel", raw.seconds
+        raw = run(conic, solver, verbose, **options)
+        raw.seconds += spent
     y = raw.x[: prog.space.n] if raw.x is not None else None
     sol = Solution(prog, raw.status, solver, raw.solver_status, y, _objective(prog, y),
                    {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds})

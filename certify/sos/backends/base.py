@@ -1,0 +1,18 @@
+"""What every back end returns."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Raw:
+    """``status`` in :data:`certify.sos.solution.STATUSES`; ``solver_status`` the solver's own
+    word; ``x`` the decision values in the conic's variable order (or None)."""
+
+    status: str
+    solver_status: str
+    x: np.ndarray | None
+    seconds: float

@@ -1,0 +1,227 @@
+"""Back ends of SOSProgram.solve: the standard-form qics path, solver="auto", status mapping,
+memory estimates and solve_many (certify.sos.backends, certify.sos.parallel)."""
+
+from __future__ import annotations
+
+import logging
+import pickle
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+import certify.sos.solve as solve_mod
+from certify import SOSProgram, variables
+from certify.errors import SolverError
+from certify.sos import solve_many
+from certify.sos.backends import Raw, choose, estimate_memory, flops, normalize
+from certify.sos.backends.primal import to_standard
+from certify.sos.backends.qics import status_of
+from certify.sos.compile import compile_program
+from certify.sos.validate import validate
+
+pytest.importorskip("qics")
+
+
+def bound_program():
+    x1, x2 = variables("x1 x2")
+    prog = SOSProgram("x1 x2")
+    g = prog.scalar("g")
+    prog.add_sos(2 * x1**4 + 2 * x1**3 * x2 - x1**2 * x2**2 + 5 * x2**4 + x1 - g)
+    prog.maximize(g)
+    return prog, g
+
+
+def lyapunov_chain(n: int) -> SOSProgram:
+    """The chain of bench/sos.py: quartic V, V − ε‖x‖² and −∇V·f − ε‖x‖² SOS."""
+    names = [f"x{i}" for i in range(1, n + 1)]
+    xs = variables(names)
+    f = [-xs[i] + (xs[i + 1] ** 2 if i + 1 < n else 0) - xs[i] ** 3 for i in range(n)]
+    prog = SOSProgram(names)
+    V = prog.poly(names, 4, min_degree=2)
+    norm = sum(x**2 for x in xs)
+    prog.add_sos(V - 0.01 * norm)
+    prog.add_sos(-sum(g * fi for g, fi in zip(V.grad(names), f, strict=True)) - 0.01 * norm)
+    return prog
+
+
+def scalar_program():
+    """Nonnegative scalars, scalar inequalities and a bound row: every kind of row."""
+    (x,) = variables("x")
+    prog = SOSProgram("x")
+    a, b = prog.scalar("a", nonneg=True), prog.scalar("b")
+    prog.add_sos(x**4 - a * x**2 + b)
+    prog.add(a <= 2)
+    prog.add(b + a >= 0.5)
+    prog.minimize(b - 0.1 * a)
+    return prog, a, b
+
+
+def test_qics_agrees_with_clarabel_and_validates():
+    prog, g = bound_program()
+    ref, got = prog.solve(solver="clarabel"), prog.solve(solver="qics")
+    assert got.solver == "qics" and got.status == "optimal" and got.validated
+    assert abs(got.value(g) - ref.value(g)) < 1e-6
+    assert abs(got.validated_bound - ref.validated_bound) < 1e-5
+    prog, a, b = scalar_program()
+    ref, got = prog.solve(solver="clarabel"), prog.solve(solver="qics")
+    assert ref.validated and got.validated
+    assert abs(got.value(a) - ref.value(a)) < 1e-5 and abs(got.value(b) - ref.value(b)) < 1e-5
+
+
+def test_qics_lyapunov_certificate_validates():
+    sol = lyapunov_chain(3).solve(solver="QICS")
+    assert sol.solver == "qics" and sol.validated, sol.validation
+
+
+def test_standard_form_recovers_conic_feasible_point():
+    prog, _, _ = scalar_program()
+    conic = compile_program(prog)
+    std = to_standard(conic)
+    from certify.sos.backends.qics import run
+
+    raw = run(conic, False)
+    assert raw.status == "optimal"
+    s = conic.b - conic.A @ raw.x  # slacks of A y + s = b
+    assert np.abs(s[: conic.n_zero]).max() < 1e-7
+    assert s[conic.n_zero: conic.n_zero + conic.n_nonneg].min() > -1e-7
+    assert std.A.shape[1] == std.n_nonneg + sum(k * k for k in std.psd)
+
+
+def test_auto_picks_clarabel_for_small_and_qics_for_large_blocks():
+    small, _ = bound_program()
+    sol = small.solve()
+    assert sol.solver == "clarabel" and sol.validated
+    big = lyapunov_chain(5)  # Gram blocks of 20 and 55
+    conic = compile_program(big)
+    assert flops(conic, solver="qics") < flops(conic, solver="clarabel")
+    assert choose(conic) == "qics"
+    sol = big.solve(solver="Auto")
+    assert sol.solver == "qics" and sol.validated
+
+
+def test_resolves_use_the_back_end_that_solved(monkeypatch):
+    used = []
+    real = solve_mod.run
+
+    def spy(conic, solver, verbose, **options):
+        used.append(solver)
+        return real(conic, solver, verbose, **options)
+
+    monkeypatch.setattr(solve_mod, "run", spy)
+    prog, _ = bound_program()  # the optimum is on the PSD boundary: a re-solve is needed
+    sol = prog.solve(solver="qics")
+    assert sol.validated and len(used) > 1 and set(used) == {"qics"}
+
+
+def test_auto_falls_back_to_clarabel_when_qics_fails(monkeypatch):
+    real = solve_mod.run
+
+    def broken(conic, solver, verbose, **options):
+        if solver == "qics":
+            return Raw("failed", "unknown/step_failure", None, 0.0)
+        return real(conic, solver, verbose, **options)
+
+    monkeypatch.setattr(solve_mod, "run", broken)
+    monkeypatch.setattr(solve_mod, "choose", lambda conic: "qics")
+    sol = bound_program()[0].solve()
+    assert sol.solver == "clarabel" and sol.validated
+
+
+def test_qics_statuses():
+    (x,) = variables("x")
+    prog = SOSProgram("x")
+    prog.add_sos(-(x**2) - 1)
+    sol = prog.solve(solver="qics")
+    assert sol.status == "infeasible" and not sol.validated
+    prog = SOSProgram("x")
+    g = prog.scalar("g")
+    prog.add_sos(x**2 + g)
+    prog.maximize(g)
+    sol = prog.solve(solver="qics")
+    assert sol.status == "unbounded" and not sol.validated
+    prog, _ = bound_program()
+    sol = prog.solve(solver="qics", max_iter=2)  # stopped early: never optimal
+    assert sol.status in ("inaccurate", "failed") and not sol.validated
+    assert status_of("optimal", "solved") == "optimal"
+    assert status_of("optimal", "max_iter") == "inaccurate"
+    assert status_of("near_optimal", "slow_progress") == "inaccurate"
+    assert status_of("pinfeas", "solved") == "infeasible"
+    assert status_of("pinfeas", "max_time") == "failed"
+    assert status_of("illposed", "solved") == "failed"
+    assert status_of("whatever", "solved") == "failed"
+
+
+def test_solver_names_and_options_are_checked():
+    assert normalize("CLARABEL") == "clarabel"
+    prog, _ = bound_program()
+    with pytest.raises(SolverError, match="unknown solver"):
+        prog.solve(solver="sdpa-nope")
+    with pytest.raises(SolverError, match="qics has no setting"):
+        prog.solve(solver="qics", no_such_setting=1)
+
+
+def test_memory_estimates():
+    big = compile_program(lyapunov_chain(5))
+    assert estimate_memory(big, solver="qics") < estimate_memory(big, solver="clarabel")
+    assert estimate_memory(big) == estimate_memory(big, solver="qics")
+    by_size = estimate_memory([164, 164], n_eq=12_000, solver="clarabel")
+    assert by_size > estimate_memory([82, 82], n_eq=3_000, solver="clarabel") > 0
+    assert estimate_memory([1000], n_eq=10**5, solver="qics") > 1.6e11  # the Schur matrix
+    with pytest.raises(SolverError, match="n_eq"):
+        estimate_memory([10, 10])
+
+
+def test_long_solves_are_logged_with_their_size(caplog):
+    caplog.set_level(logging.DEBUG, logger="certify.sos.backends")
+    bound_program()[0].solve()
+    assert any("PSD blocks 1 (largest 6)" in r.getMessage() for r in caplog.records)
+    assert any(r.getMessage().startswith("solved in") for r in caplog.records)
+
+
+def test_programs_and_solutions_pickle():
+    prog, g = bound_program()
+    sol = pickle.loads(pickle.dumps(prog)).solve()
+    back = pickle.loads(pickle.dumps(sol))
+    assert back.validated and abs(back.value(g) - sol.value(g)) == 0
+
+
+class SubmitOnly:
+    """An executor with only .submit (a Dask client or similar)."""
+
+    def __init__(self):
+        self.pool = ThreadPoolExecutor(2)
+
+    def submit(self, fn, *args):
+        return self.pool.submit(fn, *args)
+
+
+@pytest.mark.parametrize("executor", [None, "threads", "submit"])
+def test_solve_many(executor):
+    progs, gs = [], []
+    for shift in (0.0, 1.0, 2.0):
+        (x,) = variables("x")
+        prog = SOSProgram("x")
+        g = prog.scalar("g")
+        prog.add_sos(x**4 - x**2 + shift - g)
+        prog.maximize(g)
+        progs.append(prog)
+        gs.append(g)
+    ex = {"threads": ThreadPoolExecutor(2), "submit": SubmitOnly(), None: None}[executor]
+    sols = solve_many(progs, executor=ex, solver="clarabel")
+    assert [s.program for s in sols] == progs
+    assert all(s.validated for s in sols)
+    vals = [s.value(g) for s, g in zip(sols, gs, strict=True)]
+    assert np.allclose(vals, [-0.25, 0.75, 1.75], atol=1e-6)
+    assert solve_many([]) == []
+    with pytest.raises(TypeError, match="executor"):
+        solve_many(progs, executor=object())
+
+
+def test_validation_is_independent_of_the_back_end():
+    prog, g = bound_program()
+    sol = prog.solve(solver="qics")
+    assert validate(prog, sol.certificate_y).ok
+    y = sol.certificate_y.copy()
+    y[prog.blocks[0].index[0]] -= 1.0  # a tampered Gram diagonal breaks the identity
+    assert not validate(prog, y).ok
