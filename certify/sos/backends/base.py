@@ -16,3 +16,4 @@ class Raw:
     solver_status: str
     x: np.ndarray | None
     seconds: float
+    z: np.ndarray | None = None  # the last dual iterate of the conic, where the solver gives one

@@ -39,4 +39,5 @@ def run(conic: Conic, verbose: bool, **options: Any) -> Raw:
     word = str(sol.status).split(".")[-1]
     status = STATUS.get(word, "failed")
     x = np.asarray(sol.x, dtype=np.float64) if status == "optimal" or len(sol.x) else None
-    return Raw(status, word, x, secs)
+    z = np.asarray(sol.z, dtype=np.float64) if len(sol.z) else None
+    return Raw(status, word, x, secs, z)
