@@ -64,8 +64,9 @@ class StandardForm:
     def n_eq(self) -> int:
         return self.A.shape[0]
 
-    def recover(self, v: np.ndarray) -> np.ndarray:
-        """Decision values ``y`` (conic order) from a solution ``v``."""
+    def recover(self, v: np.ndarray, ray: bool = False) -> np.ndarray:
+        """Decision values ``y`` (conic order) from a solution ``v``; ``ray=True``: the
+        direction ``d`` of an improving ray ``v`` (homogeneous: right-hand sides zero)."""
         v = np.asarray(v, dtype=np.float64).ravel()
         f = len(self.free)
         x_nonneg = v[: self.n_slack]
@@ -73,7 +74,7 @@ class StandardForm:
         y[self.free] = v[self.n_slack: self.n_slack + f] - v[self.n_slack + f: self.n_nonneg]
         x = np.concatenate([x_nonneg, _svec(v[self.n_nonneg:], self.psd)])
         for s in reversed(self.steps):
-            y[s.cols] = (s.rhs - s.X @ x - s.Y @ y) / s.d
+            y[s.cols] = ((0.0 if ray else s.rhs) - s.X @ x - s.Y @ y) / s.d
         return y
 
 

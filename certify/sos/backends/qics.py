@@ -68,4 +68,6 @@ def run(conic: Conic, verbose: bool, **options: Any) -> Raw:
     if status in ("optimal", "inaccurate"):
         x = std.recover(v) if np.all(np.isfinite(v)) else None
         status = status if x is not None else "failed"
+    elif status == "unbounded" and np.all(np.isfinite(v)) and np.abs(v).max() > 0:
+        x = std.recover(v / np.abs(v).max(), ray=True)  # checked by the caller
     return Raw(status, word, x, secs)
