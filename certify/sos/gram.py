@@ -15,6 +15,8 @@ Basis selection for an SOS constraint on ``p`` (DESIGN.md, "SOS to SDP"):
 
 from __future__ import annotations
 
+import functools
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -23,15 +25,32 @@ import scipy.sparse as sp
 from certify import _arrays as A
 from certify._hull import in_hull
 from certify.errors import DegreeError, UndeclaredVariableError
-from torch_ratnn.monomials import monomial_exponents
 
 
 def all_monomials(n_vars: int, max_deg: int, min_deg: int = 0) -> np.ndarray:
-    """Exponents ``min_deg <= |β| <= max_deg`` in graded-lex order, shape ``(M, n_vars)``."""
-    if max_deg < min_deg:
-        return np.zeros((0, n_vars), dtype=np.int64)
-    e = monomial_exponents(n_vars, max_deg, min_deg)
-    return np.asarray(e, dtype=np.int64).reshape(len(e), n_vars)
+    """Exponents ``min_deg <= |β| <= max_deg`` in graded-lex order, shape ``(M, n_vars)``
+    (the order of ``torch_ratnn.monomials``: within a degree, the sorted index tuples of
+    ``itertools.combinations_with_replacement`` come lexicographically descending).
+    Cached; the array is read-only."""
+    return _all_monomials(int(n_vars), int(max_deg), int(min_deg))
+
+
+@functools.lru_cache(maxsize=256)
+def _all_monomials(n_vars: int, max_deg: int, min_deg: int) -> np.ndarray:
+    parts = [np.zeros((0, n_vars), dtype=np.int64)]
+    for d in range(max(min_deg, 0), max_deg + 1):
+        if n_vars == 0:
+            if d == 0:
+                parts.append(np.zeros((1, 0), dtype=np.int64))
+            continue
+        idx = np.fromiter(itertools.chain.from_iterable(
+            itertools.combinations_with_replacement(range(n_vars), d)), dtype=np.int64)
+        m = len(idx) // d if d else 1
+        flat = np.repeat(np.arange(m) * n_vars, d) + idx
+        parts.append(np.bincount(flat, minlength=m * n_vars).reshape(m, n_vars))
+    out = np.vstack(parts).astype(np.int64)
+    out.setflags(write=False)
+    return out
 
 
 def candidate_blocks(vars: tuple[str, ...], support: np.ndarray,

@@ -9,6 +9,7 @@ conic form (:mod:`certify.sos.compile`) only stacks those rows.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -326,6 +327,9 @@ class SOSProgram:
         free_plans = [(mv := self._mult_vars(h, all_vars, clique_list),
                        all_monomials(len(mv), k)) for h, k in zip(data.equalities, free_deg,
                                                                    strict=True)]
+        for c in clique_list or [all_vars]:  # σ₀'s candidate basis, before Newton's reduction
+            self._guard_block(math.comb(len(c) + top // 2, top // 2), tuple(c),
+                              f"{label}: the SOS part (candidate basis of a clique)")
         staged = Staged(KeyCoder(all_vars, top))
         self._guard_multipliers(plans, data, free_plans, staged.coder.n_words, label,
                                 clique_list)
