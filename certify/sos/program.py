@@ -31,9 +31,12 @@ from certify.poly import (
     LinearConstraint,
     PolyExpr,
     Polynomial,
+    _cliques,
     _is_scalar,
     _names,
 )
+from certify.sos.boxcharge import margin_terms, psatz_info
+from certify.sos.finite import require_finite
 from certify.sos.gram import all_monomials, gram_map, select_blocks, triangle
 from certify.sos.psatz import (
     GramCache,
@@ -226,7 +229,9 @@ class SOSProgram:
         ``"full"``, or explicit monomials (exponent rows or monomial Polynomials, used as is).
         ``cliques``: lists of variable names, one Gram block each (correlative sparsity).
         """
-        return self._add_sos(self._expr(expr), basis, cliques, newton, diagonal, label)
+        e, cliques = self._expr(expr), _cliques(cliques)
+        require_finite(e, f"add_sos({label or 'expression'})")
+        return self._add_sos(e, basis, cliques, newton, diagonal, label)
 
     def _add_sos(self, e: PolyExpr, basis, cliques, newton: bool, diagonal: bool,
                  label: str | None) -> SOSConstraint:
@@ -259,6 +264,7 @@ class SOSProgram:
         """A polynomial identity ``expr ≡ 0`` (every coefficient vanishes); for a scalar
         affine ``expr``, the equality ``expr = 0``."""
         e = self._expr(expr)
+        require_finite(e, f"add_eq({label or 'expression'})")
         self._check_coverable(e, f"identity {label or repr(e)}", None)
         self.identities.append(e)
         self.eq_rows.add(e.matrix)
@@ -268,6 +274,7 @@ class SOSProgram:
         """Linear constraints on scalar affine expressions: ``prog.add(a >= 0.1)``."""
         cons = [constraint] if isinstance(constraint, LinearConstraint) else list(constraint)
         for c in cons:
+            require_finite(c, "a prog.add constraint")
             if not isinstance(c, LinearConstraint):
                 raise DimensionError(
                     f"prog.add takes constraints like `a >= 0.1` on scalar expressions, got "
@@ -283,7 +290,7 @@ class SOSProgram:
                    cliques: str | bool | Sequence[Sequence[str]] | None = None,
                    vanish_at: Mapping[str, float] | str | None = None,
                    multiplier_degrees: Mapping[str, int] | None = None,
-                   label: str | None = None) -> PsatzMultipliers:
+                   label: str | None = None, margin: Any = None) -> PsatzMultipliers:
         """``expr >= 0`` on the semi-algebraic set ``on`` via eq. (psatz):
         ``expr − Σ_i s_i g_i + Σ_j t_j h_j`` SOS with ``s_i`` SOS and ``t_j`` free.
 
@@ -303,9 +310,18 @@ class SOSProgram:
         vanishes on the set: the SOS multiplier of every ``g_i`` with ``g_i > 0`` there
         (or not fixed by the point) gets a basis of monomials vanishing there, so no
         multiplier forces a kernel on the Gram matrices.
+        ``margin = Σ_v ε_v v²`` (e.g. a strict decrease ``ε‖z‖²``): the program constrains
+        ``expr − margin`` instead, and validation may spend up to half of the margin on
+        residuals over the set's box (:mod:`certify.sos.boxcharge`); the claim proved is
+        ``expr >= margin / 2`` on ``on``.
         """
-        e = self._expr(expr)
+        e, cliques = self._expr(expr), _cliques(cliques)
+        mp, eps = margin_terms(margin)
+        if mp is not None:
+            e = e - self._expr(mp)
         data = as_psatz_data(on, _used_vars(e), self._data)
+        require_finite([e, *data.inequalities, *data.equalities],
+                       "add_nonneg (expression or set)")
         all_vars = self._declared(A.merged_vars(_names(data.variables), e.vars))
         top, sos_deg, free_deg = plan_degrees(e.degree, data, degree, multiplier_degrees)
         point = vanish_point(vanish_at, all_vars)
@@ -363,6 +379,7 @@ class SOSProgram:
         exps, coeffs = staged.assemble(1 + self.space.n)
         total = PolyExpr._raw(all_vars, exps, coeffs, self.space)
         con = self._add_sos(total, None, clique_list, True, True, label)
+        con.psatz = psatz_info(data.boxes, data.inequalities, sos_mult, eps)
         return PsatzMultipliers(sos_mult, data.inequalities, free_mult, data.equalities, con,
                                 mode, clique_list)
 
@@ -418,12 +435,14 @@ class SOSProgram:
     @_timed
     def minimize(self, expr: Any) -> None:
         """Minimise a scalar affine expression."""
-        self.objective, self.sense = self._expr(expr).scalar_row(), "min"
+        self.objective, self.sense = require_finite(
+            self._expr(expr).scalar_row(), "minimize objective"), "min"
 
     @_timed
     def maximize(self, expr: Any) -> None:
         """Maximise a scalar affine expression."""
-        self.objective, self.sense = self._expr(expr).scalar_row(), "max"
+        self.objective, self.sense = require_finite(
+            self._expr(expr).scalar_row(), "maximize objective"), "max"
 
     # -- solving -------------------------------------------------------------------------
     def solve(self, solver: str = "clarabel", verbose: bool = False, validate: bool = True,

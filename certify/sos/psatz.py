@@ -41,6 +41,7 @@ class PsatzData:
     equalities: list[Polynomial]
     equality_labels: list[str]
     layered: bool
+    boxes: dict[str, tuple[float, float]]
 
 
 def _pairs(on: Sequence) -> bool:
@@ -75,7 +76,7 @@ def as_psatz_data(on: Any, expr_vars: tuple[str, ...], data) -> PsatzData:
             gs.append(g)
             g_labels.append(f"box of {v}")
     return PsatzData(tuple(on.variables), gs, g_labels, hs, h_labels,
-                     bool(getattr(on, "layers", None)))
+                     bool(getattr(on, "layers", None)), dict(getattr(on, "boxes", {}) or {}))
 
 
 def _box(bounds, names) -> SemialgebraicSet:
