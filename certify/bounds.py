@@ -418,6 +418,50 @@ def _identity(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
     return lo.copy(), hi.copy()
 
 
+def _dropout(m: nn.Dropout, lo: np.ndarray, hi: np.ndarray) -> Box:
+    """Dropout in eval mode is the identity; in training mode it is random."""
+    if m.training and m.p > 0:
+        raise UnsupportedModuleError(
+            "nn.Dropout is in training mode (call model.eval()): only an eval-mode Dropout, "
+            "the identity, has an encoding")
+    return lo.copy(), hi.copy()
+
+
+def _flatten(m: nn.Flatten, lo: np.ndarray, hi: np.ndarray) -> Box:
+    """Flatten of a (batch, features) input, the identity (any other start_dim reshapes)."""
+    if m.start_dim not in (1, -1):
+        raise UnsupportedModuleError(
+            f"nn.Flatten(start_dim={m.start_dim}) reshapes more than a vector of features; "
+            "export encodes networks on (batch, features) inputs, where Flatten(1) is the "
+            "identity")
+    return lo.copy(), hi.copy()
+
+
+def _exact_interval(values: list[Fraction]) -> tuple[float, float]:
+    return round_down(min(values)), round_up(max(values))
+
+
+def _leaky_relu(m: nn.LeakyReLU, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, Box]]:
+    """φ = v (v ≥ 0), α v (v < 0), exactly in rationals and rounded outward; ``aux0``,
+    ``aux1`` are the positive and negative parts relu(v), relu(−v)."""
+    alpha = Fraction(float(m.negative_slope))
+
+    def f(v: Fraction) -> Fraction:
+        return v if v >= 0 else alpha * v
+
+    post = []
+    for a, b in zip(lo.tolist(), hi.tolist(), strict=True):
+        if not (np.isfinite(a) and np.isfinite(b)):
+            post.append((-np.inf, np.inf))
+            continue
+        pts = [Fraction(a), Fraction(b)] + ([Fraction(0)] if a < 0 < b else [])
+        post.append(_exact_interval([f(x) for x in pts]))
+    arr = np.array(post, np.float64).reshape(-1, 2)
+    aux0 = (np.maximum(lo, 0.0), np.maximum(hi, 0.0))
+    aux1 = (np.maximum(-hi, 0.0), np.maximum(-lo, 0.0))
+    return (arr[:, 0], arr[:, 1]), {"aux0": aux0, "aux1": aux1}
+
+
 def _relu(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
     return np.maximum(lo, 0.0), np.maximum(hi, 0.0)
 
@@ -581,6 +625,9 @@ def _refined_controller(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[B
 BUILTIN_BOUNDERS: dict[type, Bounder] = {
     nn.Linear: _linear,
     nn.Identity: _identity,
+    nn.Dropout: _dropout,
+    nn.Flatten: _flatten,
+    nn.LeakyReLU: _leaky_relu,
     nn.BatchNorm1d: _batchnorm,
     nn.ReLU: _relu,
     nn.Hardtanh: _hardtanh,

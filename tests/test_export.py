@@ -32,9 +32,15 @@ DOCS = Path(__file__).resolve().parent.parent / "docs" / "export.md"
 
 
 def rtanh_net(seed: int = 0) -> nn.Sequential:
+    """Weights that are multiples of 1/256, so substituted products stay float64 numbers
+    and ``linear="substitute"`` creates no ``.pre`` variables."""
     torch.manual_seed(seed)
-    return nn.Sequential(nn.Linear(2, 3), Rtanh(), nn.Linear(3, 3),
-                         Rtanh(), nn.Linear(3, 1)).double()
+    net = nn.Sequential(nn.Linear(2, 3), Rtanh(), nn.Linear(3, 3),
+                        Rtanh(), nn.Linear(3, 1)).double()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.copy_(torch.round(p * 256) / 256)
+    return net
 
 
 def post(k: int, n: int) -> list[str]:
@@ -82,11 +88,15 @@ def test_boxes_are_the_interval_bounds_and_can_be_left_out():
     assert set(bare.boxes) == {"x0", "x1"}
 
 
-def test_batchnorm_is_folded_and_single_modules_and_empty_stacks_export():
+def test_batchnorm_is_enclosed_and_single_modules_and_empty_stacks_export():
     bn, _ = make_module("batchnorm", 2, 3)
     model = nn.Sequential(nn.Linear(2, 2), bn, nn.Identity(), Rsig()).double()
-    s = export(model, BOX)
-    assert s.variables == ("x0", "x1", *post(3, 2))
+    s = export(model, BOX)  # √(σ² + ε) is irrational: the batchnorm outputs are enclosed
+    assert s.variables == ("x0", "x1", *post(1, 2), *post(3, 2))
+    assert s.inequality_labels[:2] == ["layer1.neuron0: batchnorm, lower",
+                                       "layer1.neuron0: batchnorm, upper"]
+    values, _ = trace(model, s.input_vars, sample_box(BOX, 50, 0))
+    assert_satisfies(s, values)
     assert export(Rtanh(), [(0, 1)]).variables == ("x0", "layer0.neuron0.post")
     empty = export(nn.Sequential(), BOX)
     assert empty.output_vars == ("x0", "x1") and not empty.equalities
@@ -231,8 +241,11 @@ def test_user_registered_encoding(monkeypatch):
         return [v * v for v in ctx.pre()]
 
     assert encode.encoder_for("m", Square()) is encode_square
-    model = nn.Sequential(nn.Linear(2, 2), Square(), nn.Linear(2, 1), Rtanh())
-    s = export(model.double(), BOX)
+    model = nn.Sequential(nn.Linear(2, 2), Square(), nn.Linear(2, 1), Rtanh()).double()
+    with torch.no_grad():  # dyadic weights: the substituted squares are float64 polynomials
+        for p in model.parameters():
+            p.copy_(torch.round(p * 64) / 64)
+    s = export(model, BOX)
     assert s.variables == ("x0", "x1", "layer3.neuron0.post")
     values, _ = trace(model, s.input_vars, sample_box(BOX, 50, 0))
     assert_satisfies(s, values)

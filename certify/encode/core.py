@@ -16,7 +16,8 @@ from certify.bounds import (
     interval_bounds,
     linear_bounds,
 )
-from certify.encode.context import EncodingContext, SetBuilder, variable_name
+from certify.encode.context import EncodingContext, NeedsBinding, SetBuilder, variable_name
+from certify.encode.exact import ExactPoly
 from certify.encode.registry import encoder_for
 from certify.errors import DimensionError
 from certify.poly import Polynomial
@@ -77,7 +78,7 @@ def export(
         raise ValueError(f"bounds must be True, False or one of {_BOUNDS_MODES}, got {bounds!r}")
     add_boxes = isinstance(bounds, str) or bool(bounds)
     base = _as_set(input_set)
-    names, _, _ = input_box(base)
+    names, lo, hi = input_box(base)
     modules = flatten(model)
     need = in_features(modules[0][1]) if modules else None
     if need is not None and need != len(names):
@@ -89,10 +90,11 @@ def export(
     records = (linear_bounds if bounds == "linear" else interval_bounds)(model, base)
 
     builder = SetBuilder()
-    signals = [Polynomial.variable(n) for n in names]
+    builder.bounds.update(zip(names, zip(lo.tolist(), hi.tolist(), strict=True), strict=True))
+    signals: list = [Polynomial.variable(n) for n in names]
     for rec, (position, module) in zip(records, modules, strict=True):
-        ctx = EncodingContext(builder, rec, signals, f"{name_prefix}{rec.index}", linear, add_boxes)
-        signals = list(encoder_for(position, module)(module, ctx))
+        signals = _encode(builder, rec, position, module, signals,
+                          f"{name_prefix}{rec.index}", linear, add_boxes)
         if len(signals) != rec.post[0].size:
             raise DimensionError(
                 f"the encoding of {describe(position, module)} returned {len(signals)} outputs, "
@@ -105,6 +107,26 @@ def export(
         layers={"input": names, **builder.layers},
         equality_labels=builder.equality_labels, inequality_labels=builder.inequality_labels)
     return base.intersect(network)
+
+
+def _encode(builder: SetBuilder, rec: Any, position: str, module: nn.Module, signals: list,
+            name: str, linear: str, add_boxes: bool) -> list:
+    """One module's encoding; with ``linear="substitute"``, a module whose constraints are
+    not float64-representable with substituted inputs is encoded again with its inputs
+    bound to ``.pre`` variables (:class:`~certify.encode.context.NeedsBinding`)."""
+    encoder = encoder_for(position, module)
+    snap = builder.snapshot()
+    try:
+        out = list(encoder(module, EncodingContext(builder, rec, signals, name, linear,
+                                                   add_boxes)))
+        if linear == "equality" or all(
+                not isinstance(s, ExactPoly) or s.is_float() for s in out):
+            return out
+    except NeedsBinding:
+        pass
+    builder.restore(snap)
+    return list(encoder(module, EncodingContext(builder, rec, signals, name, "equality",
+                                                add_boxes)))
 
 
 def _bind_outputs(builder: SetBuilder, signals: list[Polynomial], records: list,
@@ -121,7 +143,7 @@ def _bind_outputs(builder: SetBuilder, signals: list[Polynomial], records: list,
         name = variable_name(s)
         if name is None or name in inputs or name in out:
             v = ctx.variable(f"neuron{i}.post", (lo[i], hi[i]))
-            ctx.equality(v - s, f"neuron{i}: output")
+            ctx.equality(v - ExactPoly.of(s), f"neuron{i}: output")
             name = variable_name(v)
         out.append(name)
     return out

@@ -7,6 +7,8 @@ outputs. ``v`` is a pre-activation, ``φ`` the neuron's output.
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 from torch import nn
 
@@ -19,9 +21,11 @@ from certify.bounds import (
 )
 from certify.encode.algebra import affine_map, compose, univariate
 from certify.encode.context import EncodingContext
+from certify.encode.exact import ExactPoly
 from certify.encode.registry import register_encoding
 from certify.encode.relaxations import SShapeRelaxation, sigmoid_relaxation, tanh_relaxation
 from certify.poly import Polynomial
+from certify.rigorous import sqrt_enclosure
 from torch_ratnn import (
     IReLU,
     PadeActivation,
@@ -37,10 +41,15 @@ Polys = list[Polynomial]
 
 
 def encode_linear(m: nn.Linear, ctx: EncodingContext) -> Polys:
-    """v = W x + b, carried as affine expressions (never new variables; with
-    ``linear="equality"`` the consumer binds them to ``.pre`` variables)."""
-    return affine_map(as_numpy(m.weight), None if m.bias is None else as_numpy(m.bias),
-                      ctx.inputs)
+    """v = W x + b, carried as exact affine expressions (no new variables; with
+    ``linear="equality"`` the consumer binds them to ``.pre`` variables). Composed with an
+    affine input, the exact coefficients may not be float64 numbers: then the inputs are
+    bound to ``.pre`` variables first, so each layer keeps its own weights."""
+    w, b = as_numpy(m.weight), None if m.bias is None else as_numpy(m.bias)
+    out = affine_map(w, b, ctx.inputs)
+    if all(o.is_float() for o in out):
+        return out
+    return affine_map(w, b, ctx.bound_inputs())
 
 
 def encode_identity(m: nn.Module, ctx: EncodingContext) -> Polys:
@@ -49,9 +58,29 @@ def encode_identity(m: nn.Module, ctx: EncodingContext) -> Polys:
 
 
 def encode_batchnorm(m: nn.BatchNorm1d, ctx: EncodingContext) -> Polys:
-    """Eval-mode BatchNorm1d, x ↦ s ⊙ x + t, folded into the surrounding affine map."""
-    s, t = batchnorm_affine(m)
-    return affine_map(np.diag(s), t, ctx.inputs)
+    """Eval-mode BatchNorm1d, y = γ (x − μ)/√(σ² + ε) + β. The square root is not a
+    float64 number in general, so y gets variables ``neuron{i}.post`` with the two
+    inequalities ``|y − (s̃ (x − μ) + β)| ≤ δ``, s̃ the float64 scale and δ a rigorous bound
+    of ``|s − s̃| · |x − μ|`` on the box (paper: the set contains the forward passes)."""
+    s_float, _ = batchnorm_affine(m)
+    xs = ctx.pre()
+    ys = ctx.neuron_variables("post", ctx.bounds.post)
+    mean, var = as_numpy(m.running_mean), as_numpy(m.running_var)
+    gamma = np.ones_like(mean) if m.weight is None else as_numpy(m.weight)
+    beta = np.zeros_like(mean) if m.bias is None else as_numpy(m.bias)
+    lo, hi = ctx.bounds.pre
+    for i, (x, y) in enumerate(zip(xs, ys, strict=True)):
+        root = sqrt_enclosure(Fraction(float(var[i])) + Fraction(float(m.eps)))
+        g = Fraction(float(gamma[i]))
+        scales = (g / root[0], g / root[1])
+        s = Fraction(float(s_float[i]))
+        dev = max(abs(Fraction(float(lo[i])) - Fraction(float(mean[i]))),
+                  abs(Fraction(float(hi[i])) - Fraction(float(mean[i]))))
+        delta = max(abs(scales[0] - s), abs(scales[1] - s)) * dev
+        affine = s * (x - float(mean[i])) + float(beta[i])
+        ctx.inequality(y - affine + delta, f"neuron{i}: batchnorm, lower")
+        ctx.inequality(affine + delta - y, f"neuron{i}: batchnorm, upper")
+    return ys
 
 
 def _relu(ctx: EncodingContext, v: Polynomial, phi: Polynomial, label: str) -> None:
@@ -67,6 +96,33 @@ def encode_relu(m: nn.Module, ctx: EncodingContext) -> Polys:
     phis = ctx.neuron_variables("post", ctx.bounds.post)
     for i, (v, phi) in enumerate(zip(vs, phis, strict=True)):
         _relu(ctx, v, phi, f"neuron{i}")
+    return phis
+
+
+def encode_leaky_relu(m: nn.LeakyReLU, ctx: EncodingContext) -> Polys:
+    """LeakyReLU, φ = v for v ≥ 0 and α v below. For 0 ≤ α ≤ 1, φ = max(v, α v):
+    φ − v ≥ 0, φ − α v ≥ 0, (φ − v)(φ − α v) = 0, where the coefficients (1 + α) of the
+    complementarity are float64 numbers; otherwise exactly through the positive and
+    negative parts r = ``aux0``, s = ``aux1``: v − r + s = 0, r ≥ 0, s ≥ 0, r s = 0,
+    φ − r + α s = 0."""
+    alpha = float(m.negative_slope)
+    vs = ctx.pre()
+    direct = 0 <= alpha <= 1 and ExactPoly.of(1 + Fraction(alpha)).is_float()
+    if not direct:
+        r = ctx.neuron_variables("aux0", ctx.bounds.internal["aux0"])
+        n = ctx.neuron_variables("aux1", ctx.bounds.internal["aux1"])
+    phis = ctx.neuron_variables("post", ctx.bounds.post)
+    for i, (v, phi) in enumerate(zip(vs, phis, strict=True)):
+        if direct:
+            ctx.inequality(phi - v, f"neuron{i}: LeakyReLU φ − v ≥ 0")
+            ctx.inequality(phi - alpha * v, f"neuron{i}: LeakyReLU φ − αv ≥ 0")
+            ctx.equality((phi - v) * (phi - alpha * v), f"neuron{i}: LeakyReLU (φ − v)(φ − αv) = 0")
+            continue
+        ctx.equality(v - r[i] + n[i], f"neuron{i}: LeakyReLU v − r + s = 0")
+        ctx.inequality(r[i], f"neuron{i}: LeakyReLU r ≥ 0")
+        ctx.inequality(n[i], f"neuron{i}: LeakyReLU s ≥ 0")
+        ctx.equality(r[i] * n[i], f"neuron{i}: LeakyReLU r s = 0")
+        ctx.equality(phi - r[i] + alpha * n[i], f"neuron{i}: LeakyReLU φ − r + αs = 0")
     return phis
 
 
@@ -118,7 +174,8 @@ def encode_irelu(m: nn.Module, ctx: EncodingContext) -> Polys:
 
 def encode_pade(m: nn.Module, ctx: EncodingContext) -> Polys:
     """Padé unit φ = P(v)/(1 + |Q(v)|) with a = |Q(v)| (``aux``): φ(1 + a) − P(v) = 0,
-    a² − Q(v)² = 0, a ≥ 0."""
+    a² − Q(v)² = 0, a ≥ 0. Where the coefficients of Q² are not float64 numbers, the
+    variable ``neuron{i}.q`` = Q(v) keeps it exact: q − Q(v) = 0, a² − q² = 0."""
     v_all = ctx.pre()
     p = per_feature(m.numerator_coefficients(), len(v_all))
     q = per_feature(m.denominator_coefficients(), len(v_all))
@@ -127,24 +184,46 @@ def encode_pade(m: nn.Module, ctx: EncodingContext) -> Polys:
     for i, (v, a, phi) in enumerate(zip(v_all, auxes, phis, strict=True)):
         qv = univariate(q[i], v)
         ctx.equality(phi * (1 + a) - univariate(p[i], v), f"neuron{i}: Padé φ(1 + a) − P(v) = 0")
-        ctx.equality(a * a - qv * qv, f"neuron{i}: Padé a² − Q(v)² = 0")
+        square = a * a - qv * qv
+        if not square.is_float():
+            top = float(ctx.bounds.internal["aux"][1][i])
+            qvar = ctx.variable(f"neuron{i}.q", (-top, top))
+            ctx.equality(qvar - qv, f"neuron{i}: Padé q − Q(v) = 0")
+            square = ExactPoly.of(a * a - qvar * qvar)
+            ctx.equality(square, f"neuron{i}: Padé a² − q² = 0")
+        else:
+            ctx.equality(square, f"neuron{i}: Padé a² − Q(v)² = 0")
         ctx.inequality(a, f"neuron{i}: Padé a ≥ 0")
     return phis
 
 
 def encode_rational_activation(m: nn.Module, ctx: EncodingContext) -> Polys:
-    """φ = P(v)/Q(v) with Q ≥ ε > 0: φ Q(v) − P(v) = 0 and Q(v) − ε ≥ 0 (implied, but it
-    helps certificates)."""
+    """φ = P(v)/max(Q(v), ε), as the kernel evaluates it. Where the rigorous lower bound of
+    Q on the pre-activation interval is ≥ ε: φ Q(v) − P(v) = 0 and Q(v) − ε ≥ 0 (implied,
+    but it helps certificates). Elsewhere the clamp may be active (the float64 expanded
+    coefficients of ε + ‖Lᵀ m(v)‖² can dip below ε) and is encoded exactly with
+    ``neuron{i}.den`` = Q(v) and ``neuron{i}.clamp`` = d = max(Q(v), ε): den − Q(v) = 0,
+    d − ε ≥ 0, d − den ≥ 0, (d − ε)(d − den) = 0, φ d − P(v) = 0."""
     v_all = ctx.pre()
     p = per_feature(m.numerator_coefficients(), len(v_all))
     q = per_feature(m.denominator_coefficients(), len(v_all))
-    eps = m.denominator_lower_bound
+    eps = float(m.denominator_lower_bound)
+    den_lo, den_hi = ctx.bounds.internal["den"]
     phis = ctx.neuron_variables("post", ctx.bounds.post)
     for i, (v, phi) in enumerate(zip(v_all, phis, strict=True)):
         qv = univariate(q[i], v)
-        ctx.equality(phi * qv - univariate(p[i], v), f"neuron{i}: rational φ Q(v) − P(v) = 0")
-        if eps:
-            ctx.inequality(qv - float(eps), f"neuron{i}: rational Q(v) − ε ≥ 0")
+        if den_lo[i] >= eps:
+            ctx.equality(phi * qv - univariate(p[i], v),
+                         f"neuron{i}: rational φ Q(v) − P(v) = 0")
+            ctx.inequality(qv - eps, f"neuron{i}: rational Q(v) − ε ≥ 0")
+            continue
+        den = ctx.variable(f"neuron{i}.den", (float(den_lo[i]), float(den_hi[i])))
+        d = ctx.variable(f"neuron{i}.clamp", (eps, max(eps, float(den_hi[i]))))
+        ctx.equality(den - qv, f"neuron{i}: rational den − Q(v) = 0")
+        ctx.inequality(d - eps, f"neuron{i}: clamp d − ε ≥ 0")
+        ctx.inequality(d - den, f"neuron{i}: clamp d − den ≥ 0")
+        ctx.equality(ExactPoly.of(d - eps) * (d - den), f"neuron{i}: clamp (d − ε)(d − den) = 0")
+        ctx.equality(phi * d - univariate(p[i], v), f"neuron{i}: rational φ d − P(v) = 0")
     return phis
 
 
@@ -236,6 +315,9 @@ def encode_sigmoid(m: nn.Module, ctx: EncodingContext) -> Polys:
 for _type, _encoder in {
     nn.Linear: encode_linear,
     nn.Identity: encode_identity,
+    nn.Dropout: encode_identity,
+    nn.Flatten: encode_identity,
+    nn.LeakyReLU: encode_leaky_relu,
     nn.BatchNorm1d: encode_batchnorm,
     nn.ReLU: encode_relu,
     nn.Hardtanh: encode_hardtanh,

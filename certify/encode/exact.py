@@ -1,0 +1,214 @@
+"""Polynomials with exact rational coefficients, in which the encodings are built.
+
+The constraints of an exported set are polynomials with float64 coefficients. Composing
+the float64 weights of a network (folding ``W₂(W₁x + b₁) + b₂``, substituting an affine
+pre-activation into ``(v² + 4)φ − 4v``) makes products and sums that are in general not
+float64 numbers. The built-in encodings therefore compute in :class:`ExactPoly` (every
+float is a dyadic rational, so nothing is rounded) and
+:class:`~certify.encode.context.EncodingContext` decides what enters the set: the exact
+polynomial where its coefficients are float64 numbers, else an exact re-encoding with
+more variables, else an outward-rounded relaxation (docs/export.md, "Semantics and
+rigour").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from fractions import Fraction
+from numbers import Number
+from typing import Any
+
+import numpy as np
+
+from certify.poly import Polynomial
+from certify.rigorous import is_float, round_up
+
+__all__ = ["ExactPoly"]
+
+Monomial = tuple[tuple[str, int], ...]
+"""``((name, exponent), …)`` sorted by name, exponents > 0; ``()`` is the constant."""
+
+
+def _times(a: Monomial, b: Monomial) -> Monomial:
+    if not a:
+        return b
+    if not b:
+        return a
+    out = dict(a)
+    for v, e in b:
+        out[v] = out.get(v, 0) + e
+    return tuple(sorted(out.items()))
+
+
+def _number(x: Any) -> Fraction | None:
+    if isinstance(x, Fraction):
+        return x
+    if isinstance(x, (bool, complex)):
+        return None
+    if isinstance(x, (int, np.integer)):
+        return Fraction(int(x))
+    if isinstance(x, (float, np.floating)) or (isinstance(x, Number)):
+        f = float(x)
+        if not np.isfinite(f):
+            raise ValueError(f"a non-finite number ({f}) cannot enter an exact polynomial")
+        return Fraction(f)
+    return None
+
+
+class ExactPoly:
+    """``Σ_β c_β x^β`` over named variables with :class:`~fractions.Fraction`
+    coefficients; ``+``, ``−``, ``*`` and integer powers with numbers,
+    :class:`~certify.poly.Polynomial` and each other, all exact."""
+
+    __slots__ = ("terms",)
+    __array_ufunc__ = None  # numpy scalars defer to the reflected operators
+
+    def __init__(self, terms: Mapping[Monomial, Fraction] | None = None) -> None:
+        self.terms: dict[Monomial, Fraction] = {k: c for k, c in (terms or {}).items() if c}
+
+    @classmethod
+    def of(cls, x: Any) -> ExactPoly:
+        """``x`` (number, Polynomial or ExactPoly) as an ExactPoly, exactly."""
+        if isinstance(x, ExactPoly):
+            return x
+        if isinstance(x, Polynomial):
+            terms: dict[Monomial, Fraction] = {}
+            for row, c in zip(x.exponents.tolist(), x.coeffs.tolist(), strict=True):
+                key = tuple(sorted((v, e) for v, e in zip(x.vars, row, strict=True) if e))
+                terms[key] = terms.get(key, Fraction(0)) + Fraction(c)
+            return cls(terms)
+        c = _number(x)
+        if c is None:
+            raise TypeError(f"cannot make an exact polynomial of {type(x).__name__}")
+        return cls({(): c})
+
+    @classmethod
+    def variable(cls, name: str) -> ExactPoly:
+        return cls({((name, 1),): Fraction(1)})
+
+    # ------------------------------------------------------------------ arithmetic
+
+    def _other(self, x: Any) -> ExactPoly | None:
+        if isinstance(x, (ExactPoly, Polynomial)):
+            return ExactPoly.of(x)
+        c = _number(x)
+        return None if c is None else ExactPoly({(): c})
+
+    def __add__(self, x: Any) -> ExactPoly:
+        o = self._other(x)
+        if o is None:
+            return NotImplemented
+        out = dict(self.terms)
+        for k, c in o.terms.items():
+            out[k] = out.get(k, Fraction(0)) + c
+        return ExactPoly(out)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> ExactPoly:
+        return ExactPoly({k: -c for k, c in self.terms.items()})
+
+    def __sub__(self, x: Any) -> ExactPoly:
+        o = self._other(x)
+        return NotImplemented if o is None else self + (-o)
+
+    def __rsub__(self, x: Any) -> ExactPoly:
+        o = self._other(x)
+        return NotImplemented if o is None else o + (-self)
+
+    def __mul__(self, x: Any) -> ExactPoly:
+        o = self._other(x)
+        if o is None:
+            return NotImplemented
+        out: dict[Monomial, Fraction] = {}
+        for ka, ca in self.terms.items():
+            for kb, cb in o.terms.items():
+                k = _times(ka, kb)
+                out[k] = out.get(k, Fraction(0)) + ca * cb
+        return ExactPoly(out)
+
+    __rmul__ = __mul__
+
+    def __pow__(self, k: int) -> ExactPoly:
+        if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 0:
+            raise TypeError(f"only non-negative integer powers, got {k!r}")
+        out = ExactPoly({(): Fraction(1)})
+        for _ in range(int(k)):
+            out = out * self
+        return out
+
+    # ------------------------------------------------------------------ inspection
+
+    @property
+    def degree(self) -> int:
+        return max((sum(e for _, e in k) for k in self.terms), default=0)
+
+    @property
+    def variables(self) -> tuple[str, ...]:
+        seen: dict[str, None] = {}
+        for k in self.terms:
+            for v, _ in k:
+                seen.setdefault(v)
+        return tuple(seen)
+
+    def variable_name(self) -> str | None:
+        """The name if this is a bare variable (one term ``1·x``)."""
+        if len(self.terms) == 1:
+            ((k, c),) = self.terms.items()
+            if c == 1 and len(k) == 1 and k[0][1] == 1:
+                return k[0][0]
+        return None
+
+    def is_float(self) -> bool:
+        """Whether every coefficient is a float64 number (the polynomial is representable)."""
+        return all(is_float(c) for c in self.terms.values())
+
+    def _polynomial(self, coeffs: Iterable[float]) -> Polynomial:
+        names = self.variables
+        index = {v: j for j, v in enumerate(names)}
+        exps = np.zeros((len(self.terms), len(names)), dtype=np.int64)
+        for i, k in enumerate(self.terms):
+            for v, e in k:
+                exps[i, index[v]] = e
+        return Polynomial.from_terms(names, exps, list(coeffs))
+
+    def polynomial(self) -> Polynomial:
+        """The coefficients rounded to nearest (exact where :meth:`is_float`)."""
+        return self._polynomial(float(c) for c in self.terms.values())
+
+    def rounding_error(self, bounds: Mapping[str, tuple[float, float]],
+                       keep_constant: bool = False) -> Fraction | None:
+        """``Σ_β |c_β − fl(c_β)| · max |x^β|`` over the box ``bounds``: a bound on
+        ``|p − p.polynomial()|`` there (``None`` if a variable involved has no finite
+        bound); with ``keep_constant`` the constant term is left out."""
+        total = Fraction(0)
+        for k, c in self.terms.items():
+            if keep_constant and not k:
+                continue
+            err = abs(c - Fraction(float(c)))
+            if not err:
+                continue
+            size = Fraction(1)
+            for v, e in k:
+                lo, hi = bounds.get(v, (-np.inf, np.inf))
+                m = max(abs(lo), abs(hi))
+                if not np.isfinite(m):
+                    return None
+                size *= Fraction(m) ** e
+            total += err * size
+        return total
+
+    def upper_polynomial(self, bounds: Mapping[str, tuple[float, float]]) -> Polynomial | None:
+        """A float64 polynomial ``g̃ ≥ self`` on the box ``bounds``: non-constant
+        coefficients rounded to nearest, the constant raised by their rounding error and
+        rounded up (``None`` without finite bounds where needed)."""
+        err = self.rounding_error(bounds, keep_constant=True)
+        if err is None:
+            return None
+        const = round_up(self.terms.get((), Fraction(0)) + err)
+        coeffs = [const if not k else float(c) for k, c in self.terms.items()]
+        out = self._polynomial(coeffs)
+        return out if () in self.terms else out + const
+
+    def __repr__(self) -> str:
+        return f"ExactPoly({self.polynomial()!r})"
