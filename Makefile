@@ -10,7 +10,7 @@ TSTAMP := $(VENV)/.installed-test
 $(PY):
 	python3 -m venv $(VENV)
 
-# torch first, pinned, so that pip does not pull in a CUDA build of torch.
+# torch first, pinned, so that no CUDA build is pulled in.
 $(STAMP): pyproject.toml | $(PY)
 	$(PIP) install torch==2.13.0
 	$(PIP) install -e .
@@ -20,8 +20,9 @@ $(TSTAMP): $(STAMP) pyproject.toml
 	$(PIP) install -e '.[test]'
 	touch $@
 
+# the installed entry point `ratnn` (pyproject's [project.scripts]); a few minutes on 2 cores
 demo: $(STAMP)
-	$(PY) -m examples.demo --out out
+	$(VENV)/bin/ratnn reproduce --quick --out out
 
 test: $(TSTAMP)
 	$(VENV)/bin/ruff check .
