@@ -90,13 +90,13 @@ def _list(args: argparse.Namespace) -> int:
 
     print("experiments (ratnn reproduce NAME):")
     for name, (_, description) in EXPERIMENTS.items():
-        print(f"  {name:<16} {description}")
+        print(f"  {name:<19} {description}")
     plants = _plant_factories()
     print("plants (ratnn certify MODEL.pt --plant NAME):")
     if plants is None:
         print("  (none in this version: certify.plants is not available)")
     for name, factory in (plants or {}).items():
-        print(f"  {name:<16} {_first_line(factory)}")
+        print(f"  {name:<19} {_first_line(factory)}")
     print("published controllers (certify.benchmarks.load_controller(NAME)):")
     for name in benchmarks.CONTROLLERS:
         print(f"  {name}")
@@ -170,8 +170,8 @@ def _plant_factories() -> dict[str, Any] | None:
         from certify import plants
     except ImportError:
         return None
-    return {name: f for name, f in inspect.getmembers(plants, inspect.isfunction)
-            if not name.startswith("_") and f.__module__ == plants.__name__}
+    names = getattr(plants, "__all__", [n for n in dir(plants) if not n.startswith("_")])
+    return {n: getattr(plants, n) for n in names if inspect.isfunction(getattr(plants, n))}
 
 
 def _first_line(obj: Any) -> str:

@@ -20,6 +20,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+WRITTEN = {"report.md", "report.json", "ratnn.log"}  # what `ratnn reproduce` writes
 SOURCES = ("certify", "torch_ratnn", "examples", "docs", "bench", "tests")
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```[ \t]*\n?", re.S | re.M)
 # file names the docs mention: Markdown links and bare names of repository files
@@ -70,7 +71,8 @@ def test_docs_name_only_files_a_user_has(path: Path) -> None:
     text = path.read_text()
     missing = []
     for name in set(LINK.findall(text)) | set(NAMED.findall(text)):
-        if name.startswith(("http:", "https:", "mailto:", "out/")):  # out/: what runs write
+        if name.startswith(("http:", "https:", "mailto:", "out/")) or name in WRITTEN \
+                or Path(name).stem.isupper():  # what runs write; placeholders (FILE.py)
             continue
         candidates = [path.parent / name, ROOT / name]
         if "/" not in name:  # a bare name: anywhere in the repository's sources
@@ -78,3 +80,51 @@ def test_docs_name_only_files_a_user_has(path: Path) -> None:
         if not any(c.exists() for c in candidates):
             missing.append(name)
     assert not missing, f"{path.name} names files a user's clone lacks: {sorted(missing)}"
+
+
+API_NAME = re.compile(r"`((?:certify|torch_ratnn)(?:\.\w+)+)")
+
+
+def resolve(dotted: str) -> object:
+    """The object a dotted name means: the longest importable module, then attributes."""
+    import importlib
+
+    parts = dotted.split(".")
+    for k in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:k]))
+        except ImportError:
+            continue
+        for attr in parts[k:]:
+            obj = getattr(obj, attr)
+        return obj
+    raise ImportError(dotted)
+
+
+@pytest.mark.parametrize("name", ["index.md", "api.md"])
+def test_every_name_the_reference_gives_exists(name: str) -> None:
+    missing = []
+    for line in (ROOT / "docs" / name).read_text().splitlines():
+        if "planned" in line:  # a row for what is not in this version yet
+            continue
+        for dotted in API_NAME.findall(line):
+            try:
+                resolve(dotted)
+            except (ImportError, AttributeError):
+                missing.append(dotted)
+    assert not missing, f"docs/{name} names what does not exist: {missing}"
+
+
+def test_api_reference_lists_every_public_name() -> None:
+    import certify
+    import certify.sos
+    import torch_ratnn
+
+    text = (ROOT / "docs" / "api.md").read_text()
+    public = {f"torch_ratnn.{n}" for n in torch_ratnn.__all__}
+    public |= {f"certify.{n}" for n in certify.__all__}
+    public |= {f"certify.sos.{n}" for n in certify.sos.__all__}
+    public |= {f"certify.errors.{n}" for n in dir(certify.errors)
+               if isinstance(getattr(certify.errors, n), type)
+               and issubclass(getattr(certify.errors, n), Exception | Warning)}
+    assert not sorted(n for n in public if f"`{n}`" not in text and f"`{n}," not in text)

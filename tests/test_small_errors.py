@@ -9,7 +9,7 @@ from torch import nn
 import certify
 import torch_ratnn as tr
 from certify import SemialgebraicSet
-from certify.errors import DimensionError
+from certify.errors import DegreeError, DimensionError
 
 
 def test_flat_box_is_refused_with_the_pairs_it_meant() -> None:
@@ -44,3 +44,12 @@ def test_complex_input_raises_instead_of_dropping_the_imaginary_part(module) -> 
     z = torch.tensor([[1.0 + 2.0j]], dtype=torch.complex128)
     with pytest.raises(TypeError, match="complex"):
         module(z)
+
+
+def test_odd_multiplier_degree_is_refused_as_the_docs_promise() -> None:
+    x, y = certify.variables("x y")
+    box = SemialgebraicSet.box({x: (-1, 1), y: (-1, 1)})
+    with pytest.raises(DegreeError, match="even.*3"):
+        certify.SOSProgram().add_nonneg(x * y + 2, on=box, degree=3)
+    with pytest.raises(DegreeError, match="even"):
+        certify.SOSProgram().sos_poly([x, y], 3)
