@@ -45,3 +45,8 @@ class InvalidParameterError(CertifyError, ValueError):
 
 class EmptySetError(CertifyError, ValueError):
     """A region or box is empty or unbounded where a bounded one is needed."""
+
+
+class PlantError(CertifyError, ValueError):
+    """A plant does not fit the analysis asked of it (e.g. a continuous-time plant given to
+    ``certify.reach``, which needs z⁺ = F(z, u))."""

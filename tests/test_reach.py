@@ -1,0 +1,205 @@
+"""certify.reach: validated multi-step reachable sets (paper, figures ReachTanhAF and
+ReachRationalAF), the closed-loop baselines, and bad input."""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from certify import Polynomial, SemialgebraicSet
+from certify.benchmarks import load_controller
+from certify.errors import DimensionError, EmptySetError, PlantError
+from certify.reach import Polytope, propagate, reach, saturated, template_directions
+from torch_ratnn import Rtanh
+
+X0 = [(2.5, 3.0), (-0.25, 0.25)]
+
+
+@dataclass
+class _Model:
+    states: tuple
+    inputs: tuple
+    f: list
+    aux: tuple
+    constraints: SemialgebraicSet
+    equilibrium: dict
+    exact: bool
+
+
+class LinearPlant:
+    """``z⁺ = A z + B sat(u)`` shaped like ``certify.Plant`` (discrete time)."""
+
+    def __init__(self, A, B, saturation=None, time="discrete"):
+        self.A, self.B = np.asarray(A, float), np.asarray(B, float)
+        n, m = self.B.shape
+        self.states = tuple(f"x{i}" for i in range(n))
+        self.inputs = tuple(f"u{j}" for j in range(m))
+        self.time, self.dt, self.input_saturation = time, None, saturation
+        self.n_states, self.n_inputs = n, m
+
+    def polynomial_model(self, box=None):
+        z = [Polynomial.variable(s) for s in self.states + self.inputs]
+        rows = np.hstack([self.A, self.B])
+        f = [sum((float(a) * v for a, v in zip(row, z, strict=True) if a),
+                 Polynomial.constant(0.0)) for row in rows]
+        return _Model(self.states, self.inputs, f, (), SemialgebraicSet(self.states, boxes=box),
+                      dict.fromkeys(self.states, 0.0), True)
+
+    def simulate(self, controller, z0, steps):
+        z = torch.as_tensor(z0, dtype=torch.float64)
+        out = [z]
+        for _ in range(steps):
+            with torch.no_grad():
+                u = controller(z)
+            if self.input_saturation:
+                u = torch.clamp(u, *self.input_saturation[0])
+            z = z @ torch.from_numpy(self.A).T + u @ torch.from_numpy(self.B).T
+            out.append(z)
+        return torch.stack(out, 1)
+
+
+@pytest.fixture(scope="module")
+def double_integrator():
+    """nfl_veripy's double integrator with its published ReLU controller."""
+    return (load_controller("nfl-veripy-double-integrator"),
+            LinearPlant([[1, 1], [0, 1]], [[0.5], [1]], saturation=((-1.0, 1.0),)))
+
+
+@pytest.fixture(scope="module")
+def di_result(double_integrator):
+    net, plant = double_integrator
+    return reach(net, plant, X0, 5, sparse=False, executor="serial", progress=False)
+
+
+def test_double_integrator_sets_are_validated_and_contain_every_trajectory(di_result):
+    assert di_result.validated and not di_result.fallbacks
+    assert len(di_result.polytopes) == 6 and len(di_result.timings) == 5
+    assert di_result.check(10_000).shape == (0, 2)
+    # the sets are not vacuous: within 5 % of the sampled boxes' widths after one step
+    lo, hi = di_result.sampled_boxes(10_000)[1]
+    box = np.array(list(di_result.polytopes[1].box().values()))
+    assert np.all(box[:, 1] - box[:, 0] <= 1.05 * (hi - lo) + 1e-3)
+
+
+def test_double_integrator_tighter_than_linear_bounds_at_every_step(double_integrator,
+                                                                    di_result):
+    net, plant = double_integrator
+    lin = propagate(net, plant, X0, 5, method="linear")
+    box = propagate(net, plant, X0, 5, method="interval")
+    ours, theirs, ibp = di_result.areas(), lin.areas(), box.areas()
+    assert all(o < t for o, t in zip(ours[1:], theirs[1:], strict=True)), (ours, theirs)
+    assert all(t <= i for t, i in zip(theirs[1:], ibp[1:], strict=True)), (theirs, ibp)
+    assert lin.check(10_000).size == 0 and box.check(10_000).size == 0
+
+
+def test_a_false_set_is_caught_by_check(di_result):
+    shrunk = Polytope(di_result.polytopes[2].A, di_result.polytopes[2].b - 0.05,
+                      di_result.polytopes[2].states)
+    bad = type(di_result)(di_result.polytopes[:2] + [shrunk], di_result.timings[:2],
+                          [], di_result.plant, di_result.controller, di_result.initial_set)
+    assert len(bad.check(2_000)) > 0
+
+
+def test_unvalidated_facets_fall_back_to_interval_bounds(double_integrator, monkeypatch):
+    """A solver answer whose certificate does not validate never enters the polytope."""
+    from certify.sos import SOSProgram
+
+    real = SOSProgram.solve
+
+    def unvalidated(self, *args, **kwargs):
+        sol = real(self, *args, **kwargs)
+        sol.objective, sol.validated_bound, sol.validation = -1e9, None, None
+        return sol
+
+    monkeypatch.setattr(SOSProgram, "solve", unvalidated)
+    net, plant = double_integrator
+    r = reach(net, plant, X0, 1, executor="serial", progress=False)
+    ibp = propagate(net, plant, X0, 1, method="interval")
+    assert not r.validated and len(r.fallbacks) == 4
+    assert all(f.source == "interval" and f.sos_bound is None for f in r.fallbacks)
+    assert np.all(r.polytopes[1].b >= ibp.polytopes[1].b - 1e-9)
+    assert r.check(2_000).size == 0
+
+
+def _rtanh_loop():
+    torch.manual_seed(3)
+    net = nn.Sequential(nn.Linear(2, 3, dtype=torch.float64), Rtanh(),
+                        nn.Linear(3, 1, dtype=torch.float64))
+    with torch.no_grad():
+        net[2].weight.mul_(0.3)
+    plant = LinearPlant([[1, 0.1], [0, 0.9]], [[0.0], [0.1]], saturation=((-1.0, 1.0),))
+    return net, plant
+
+
+def test_rtanh_loop_sound_sparse_and_in_parallel():
+    net, plant = _rtanh_loop()
+    x0 = [(0.4, 0.6), (-0.1, 0.1)]
+    with ThreadPoolExecutor(2) as pool:
+        r = reach(net, plant, x0, 3, template=6, degree=4, executor=pool, progress=False)
+    assert r.validated
+    assert r.check(10_000).size == 0
+    assert r.polytopes[1].A.shape == (8, 2)  # the 4 axis directions and 4 more of the 6
+    lin = propagate(net, plant, x0, 3)
+    assert all(o <= t + 1e-9 for o, t in zip(r.areas()[1:], lin.areas()[1:], strict=True))
+
+
+@pytest.mark.slow
+def test_unrolling_is_sound_and_never_looser(double_integrator, di_result):
+    net, plant = double_integrator
+    r = reach(net, plant, X0, 3, unroll=3, executor="serial", progress=False)
+    assert r.validated and r.check(10_000).size == 0
+    assert any(f.unrolled for f in r.records)
+    one_step = di_result.areas()[1:4]
+    assert all(u <= o + 1e-6 for u, o in zip(r.areas()[1:], one_step, strict=True))
+    assert r.areas()[3] < 0.9 * one_step[2]
+
+
+def test_bad_input_gives_specific_errors(double_integrator):
+    net, plant = double_integrator
+    continuous = LinearPlant(plant.A, plant.B, time="continuous")
+    with pytest.raises(PlantError, match="discrete-time"):
+        reach(net, continuous, X0, 2)
+    with pytest.raises(DimensionError, match="3 intervals"):
+        reach(net, plant, X0 + [(0, 1)], 2)
+    with pytest.raises(DimensionError, match="not the plant's states"):
+        reach(net, plant, SemialgebraicSet.box({"a": (0, 1), "b": (0, 1)}), 2)
+    with pytest.raises(EmptySetError, match="unbounded in 'x1'"):
+        reach(net, plant, [(2.5, 3.0), (-np.inf, 0.25)], 2)
+    with pytest.raises(EmptySetError, match="unbounded in 'x1'"):
+        reach(net, plant, SemialgebraicSet("x0 x1", boxes={"x0": (0, 1)}), 2)
+    with pytest.raises(DimensionError, match="2 states"):
+        template_directions(3, 8)
+    with pytest.raises(PlantError):
+        propagate(net, continuous, X0, 2)
+
+
+def test_saturation_is_appended_unless_present(double_integrator):
+    net, plant = double_integrator
+    assert saturated(net, plant) is net  # nfl's loader ends in Hardtanh(−1, 1)
+    wide = LinearPlant(plant.A, plant.B, saturation=((-0.5, 0.5),))
+    assert isinstance(saturated(net, wide)[-1], nn.Hardtanh)
+    two = LinearPlant(np.eye(2), np.eye(2), saturation=((-1.0, 1.0), (0.0, 2.0)))
+    lin = nn.Linear(2, 2, dtype=torch.float64)
+    z = torch.randn(50, 2, dtype=torch.float64) * 3
+    out = saturated(lin, two)(z).detach()
+    ref = torch.stack([lin(z)[:, 0].clamp(-1, 1), lin(z)[:, 1].clamp(0, 2)], 1).detach()
+    assert torch.allclose(out, ref, atol=1e-12)
+
+
+def test_polytope_geometry_and_plot(di_result):
+    square = Polytope(np.vstack([np.eye(2), -np.eye(2), [[1, 1]]]),
+                      np.array([1, 1, 0, 0, 1.0]), ("a", "b"))
+    assert square.area() == pytest.approx(0.5)
+    assert square.box() == {"a": (0.0, 1.0), "b": (0.0, 1.0)}
+    assert list(square.contains(np.array([[0.2, 0.2], [0.9, 0.9]]))) == [True, False]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    ax = di_result.plot(samples=200)
+    assert ax.get_xlabel() == "x0"
+    assert "step 5" in di_result.summary()
