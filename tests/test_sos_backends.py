@@ -225,3 +225,11 @@ def test_validation_is_independent_of_the_back_end():
     y = sol.certificate_y.copy()
     y[prog.blocks[0].index[0]] -= 1.0  # a tampered Gram diagonal breaks the identity
     assert not validate(prog, y).ok
+
+
+def test_auto_passes_over_a_back_end_that_does_not_fit():
+    conic = compile_program(lyapunov_chain(4))  # small enough for Clarabel by time
+    need_qics = estimate_memory(conic, solver="qics")
+    need_cl = estimate_memory(conic, solver="clarabel")
+    assert choose(conic) == "clarabel" and need_qics < need_cl
+    assert choose(conic, max_memory=(need_qics + need_cl) / 2) == "qics"

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -101,13 +102,30 @@ def estimate_memory(conic: Conic | Sequence[int], n_eq: int | None = None,
     return int(base + 8.0 * 3 * float(np.sum(d * d)))
 
 
-def choose(conic: Conic | Sequence[int], n_eq: int | None = None, n_nonneg: int = 0) -> str:
+def choose(conic: Conic | Sequence[int], n_eq: int | None = None, n_nonneg: int = 0,
+           max_memory: float | None = None) -> str:
     """The back end for ``solver="auto"``: Clarabel unless the problem is large and the qics
-    estimate of :func:`flops` is :data:`QICS_ADVANTAGE` times smaller (and qics installed)."""
+    estimate of :func:`flops` is :data:`QICS_ADVANTAGE` times smaller (and qics installed);
+    a back end whose :func:`estimate_memory` exceeds ``max_memory`` (default 80 % of this
+    machine's memory) is passed over when the other one fits."""
+    limit = 0.8 * physical_memory() if max_memory is None else float(max_memory)
     cl = flops(conic, n_eq, "clarabel", n_nonneg)
-    if cl < SMALL_FLOPS or not available("qics"):
+    if not available("qics"):
+        return "clarabel"
+    fits = {s: estimate_memory(conic, n_eq, s, n_nonneg) <= limit for s in ("clarabel", "qics")}
+    if fits["clarabel"] != fits["qics"]:
+        return "clarabel" if fits["clarabel"] else "qics"
+    if cl < SMALL_FLOPS:
         return "clarabel"
     return "qics" if flops(conic, n_eq, "qics", n_nonneg) * QICS_ADVANTAGE < cl else "clarabel"
+
+
+def physical_memory() -> float:
+    """Bytes of physical memory (``inf`` where unknown)."""
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return float("inf")
 
 
 def run(conic: Conic, solver: str, verbose: bool, **options: Any) -> Raw:
