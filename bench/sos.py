@@ -33,6 +33,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
 
 import certify  # noqa: E402
 from certify import SOSProgram, variables  # noqa: E402
@@ -211,7 +212,8 @@ def main() -> None:
     ap.add_argument("--max-n", type=int, default=8)
     ap.add_argument("--min-n", type=int, default=2)
     ap.add_argument("--solvers", default="auto,qics,clarabel",
-                    help="back ends of the (b) and (e) columns, comma separated")
+                    help="back ends of the (b) and (e) columns, comma separated (also scs; "
+                    "sdpa when sdpa-python is importable)")
     ap.add_argument("--clarabel-max-n", type=int, default=None,
                     help="largest n for the clarabel column (default: --max-n)")
     ap.add_argument("--scs-max-n", type=int, default=5, help="largest n for an scs column")
@@ -224,6 +226,17 @@ def main() -> None:
     args = ap.parse_args()
     parts = set(args.parts.split(","))
     solvers = [s.strip().lower() for s in args.solvers.split(",") if s.strip()]
+    if "sdpa" in solvers:
+        try:
+            import sdpap  # noqa: F401  (GPL-2: measured here, never a dependency)
+            from _sdpa_backend import run_sdpa
+
+            from certify.sos.backends import register
+
+            register("sdpa", run_sdpa)
+        except ImportError:
+            print("SKIP sdpa: `import sdpap` failed (pip install sdpa-python)")
+            solvers.remove("sdpa")
     caps = {"clarabel": args.clarabel_max_n or args.max_n, "scs": args.scs_max_n}
     out: dict = {"machine": machine(), "argv": sys.argv[1:]}
     print(out["machine"])

@@ -233,3 +233,24 @@ def test_auto_passes_over_a_back_end_that_does_not_fit():
     need_cl = estimate_memory(conic, solver="clarabel")
     assert choose(conic) == "clarabel" and need_qics < need_cl
     assert choose(conic, max_memory=(need_qics + need_cl) / 2) == "qics"
+
+
+def test_a_registered_back_end_is_used_and_validated():
+    from certify.sos.backends import _EXTRA, register
+    from certify.sos.backends.qics import run as qics_run
+
+    calls = []
+
+    def mine(conic, verbose, **options):
+        calls.append(conic.n)
+        return qics_run(conic, verbose, **options)
+
+    register("Mine", mine)
+    try:
+        prog, g = bound_program()
+        sol = prog.solve(solver="MINE")
+        assert sol.solver == "mine" and sol.validated and calls
+        with pytest.raises(SolverError, match="built-in"):
+            register("clarabel", mine)
+    finally:
+        _EXTRA.pop("mine", None)

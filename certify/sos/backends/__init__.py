@@ -18,7 +18,7 @@ from __future__ import annotations
 import importlib.util
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -27,7 +27,8 @@ from certify.errors import SolverError
 from certify.sos.backends.base import Raw
 from certify.sos.compile import Conic
 
-__all__ = ["Raw", "run", "choose", "normalize", "estimate_memory", "flops", "SOLVERS"]
+__all__ = ["Raw", "run", "choose", "normalize", "estimate_memory", "flops", "register",
+           "SOLVERS"]
 
 log = logging.getLogger(__name__)
 
@@ -37,11 +38,25 @@ SMALL_FLOPS = 2e8  # below this (well under a second) Clarabel is always used
 LOG_SECONDS = 3.0  # solves estimated or measured longer than this are logged at INFO
 
 
+_EXTRA: dict[str, Callable[..., Raw]] = {}
+
+
+def register(name: str, runner: Callable[..., Raw]) -> None:
+    """Add a back end: ``runner(conic, verbose, **options) -> Raw`` reading the conic in
+    Clarabel's triangle order and returning ``x`` in its variable order (for instance
+    :func:`certify.sos.backends.primal.to_standard` plus another standard-form solver)."""
+    name = str(name).lower()
+    if name in SOLVERS:
+        raise SolverError(f"{name!r} is a built-in back end")
+    _EXTRA[name] = runner
+
+
 def normalize(solver: str) -> str:
-    """Lower-case solver name, checked against :data:`SOLVERS`."""
+    """Lower-case solver name, checked against :data:`SOLVERS` and registered back ends."""
     name = str(solver).lower()
-    if name not in SOLVERS:
-        raise SolverError(f"unknown solver {solver!r}; use one of {', '.join(SOLVERS)}")
+    if name not in SOLVERS and name not in _EXTRA:
+        names = ", ".join(SOLVERS + tuple(_EXTRA))
+        raise SolverError(f"unknown solver {solver!r}; use one of {names}")
     return name
 
 
@@ -141,6 +156,8 @@ def run(conic: Conic, solver: str, verbose: bool, **options: Any) -> Raw:
         if not available("qics"):
             raise SolverError("solver 'qics' is not installed (pip install qics)")
         from certify.sos.backends.qics import run as go
+    elif name in _EXTRA:
+        go = _EXTRA[name]
     else:
         raise SolverError(f"solver {name!r} is not a conic back end here; use "
                           "SOSProgram.solve(solver=...) for 'mosek'")
