@@ -121,7 +121,7 @@ def demos() -> list[dict]:
     return rows
 
 
-def network_bound() -> dict:
+def network_bound(solver: str = "auto") -> dict:
     import torch
 
     model = load_controller("yin2021-pendulum")
@@ -134,7 +134,7 @@ def network_bound() -> dict:
     prog.add_nonneg(gamma - certify.Polynomial.variable(S.output_vars[0]), on=S, degree=2)
     prog.minimize(gamma)
     t2 = time.perf_counter()
-    sol = prog.solve()
+    sol = prog.solve(solver=solver)
     lo = torch.tensor([b[0] for b in box], dtype=torch.float64)
     hi = torch.tensor([b[1] for b in box], dtype=torch.float64)
     x = lo + (hi - lo) * torch.rand(200_000, 2, dtype=torch.float64,
@@ -218,6 +218,7 @@ def main() -> None:
                     help="largest n for the clarabel column (default: --max-n)")
     ap.add_argument("--scs-max-n", type=int, default=5, help="largest n for an scs column")
     ap.add_argument("--parts", default="a,b,e,d,c", help="which parts to run (a,b,c,d,e)")
+    ap.add_argument("--network-solvers", default="auto", help="back ends for (d)")
     ap.add_argument("--no-peer", action="store_true")
     ap.add_argument("--peer-max-n", type=int, default=None, help="largest n for the peer")
     ap.add_argument("--peer-solve-max-n", type=int, default=5,
@@ -286,20 +287,24 @@ def main() -> None:
                   f"(target < 5 s), validated={r['validated']}")
     if "d" in parts:
         print("(d) upper bound of the Yin et al. 2x32 tanh controller (quadratic S-procedure)")
-        r = network_bound()
-        out["network"] = r
-        bc = r["build"] + r["compile"]
-        print(f"  {r['variables']} indeterminates, {len(r['blocks'])} Gram blocks (largest "
-              f"{max(r['blocks'])}); export {r['export']:.3f}s build {r['build']:.3f}s "
-              f"compile {r['compile']:.3f}s solve [{r['solver']}] {r['solve']:.2f}s "
-              f"(+ re-solves {r['resolve']:.2f}s)")
-        print(f"  {r['status']}, validated={r['validated']}: u <= {r['bound']} "
-              f"(sampled max {r['sampled_max']:.6f})")
-        print(f"  build+compile {bc:.2f}s ({'meets' if bc < 2.0 else 'misses'} < 2 s)")
+        for s in args.network_solvers.split(","):
+            out.setdefault("network", {})[s] = print_network(network_bound(s))
     if "c" in parts and not args.no_peer and rows:
         peer_part(rows, args)
     if args.json:
         args.json.write_text(json.dumps(out, indent=1, default=str))
+
+
+def print_network(r: dict) -> dict:
+    bc = r["build"] + r["compile"]
+    print(f"  {r['variables']} indeterminates, {len(r['blocks'])} Gram blocks (largest "
+          f"{max(r['blocks'])}); export {r['export']:.3f}s build {r['build']:.3f}s "
+          f"compile {r['compile']:.3f}s solve [{r['solver']}] {r['solve']:.2f}s "
+          f"(+ re-solves {r['resolve']:.2f}s)")
+    print(f"  {r['status']}, validated={r['validated']}: u <= {r['bound']} "
+          f"(sampled max {r['sampled_max']:.6f})")
+    print(f"  build+compile {bc:.2f}s ({'meets' if bc < 2.0 else 'misses'} < 2 s)")
+    return r
 
 
 def peer_part(rows: list[dict], args) -> None:
