@@ -141,6 +141,14 @@ def test_auto_cliques_follow_the_layers_and_hold_every_constraint():
     assert min(bounds.values()) >= sampled - 1e-6
 
 
+def test_layer_cliques_by_hand_raise_instead_of_misplacing_multipliers():
+    net = _net([1, 2, 1], torch_ratnn.Rtanh)
+    S = certify.export(net, [(-1, 1)])
+    out = Polynomial.variable(S.output_vars[0])
+    with pytest.raises(DimensionError, match="no clique holds.*cliques='auto'"):
+        SOSProgram().add_nonneg(1 - out, on=S, degree=4, cliques=list(S.layers.values()))
+
+
 # ------------------------------------------------------------------ vanishing multipliers
 
 

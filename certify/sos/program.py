@@ -398,7 +398,16 @@ class SOSProgram:
         if isinstance(cliques, str) or not isinstance(cliques, Sequence):
             raise DimensionError(f"cliques must be None, 'auto', 'dense', False or lists of "
                                  f"variable names, got {cliques!r}")
-        return "given", [_names(c) for c in cliques]
+        given = [_names(c) for c in cliques]
+        labels = data.inequality_labels + data.equality_labels
+        for p, lab in zip(data.inequalities + data.equalities, labels, strict=True):
+            need = set(_used_vars(p))
+            if given and smallest_clique(need, given) is None:
+                raise DimensionError(
+                    f"no clique holds the variables {sorted(need)} of the constraint {lab!r}, "
+                    "so its multiplier would have no place (layer cliques miss every neuron "
+                    "equality, which spans two layers); use cliques='auto'")
+        return "given", given
 
     def _guard_multipliers(self, plans, data: PsatzData, free_plans, words: int, label: str,
                            cliques: list[tuple[str, ...]] | None) -> None:
@@ -425,11 +434,9 @@ class SOSProgram:
 
     @staticmethod
     def _mult_vars(g: Polynomial, all_vars: tuple[str, ...], cliques) -> tuple[str, ...]:
-        if cliques is None:
+        if not cliques:
             return all_vars
-        need = {v for v, u in zip(g.vars, g.exponents.any(axis=0), strict=False) if u}
-        best = smallest_clique(need, cliques)
-        return all_vars if best is None else best
+        return smallest_clique(_used_vars(g), cliques) or all_vars
 
     # -- objective -----------------------------------------------------------------------
     @_timed
