@@ -13,6 +13,7 @@ DegreeError and are listed "n/a"), the gap to the sampled range, and the time of
 
     .venv/bin/python bench/network_bounds.py                    # 24 networks, degrees 2 4
     .venv/bin/python bench/network_bounds.py --networks 6 --degrees 2 --json out/nb.json
+    .venv/bin/python bench/network_bounds.py --degrees 4 --only net00 net18   # a subset
 """
 
 from __future__ import annotations
@@ -113,9 +114,12 @@ def bound(S, sense: str, degree: int, solver: str) -> dict:
 
 
 def run(n: int, degrees: list[int], seed: int, samples: int, solver: str,
-        out: Path | None) -> list[dict]:
+        out: Path | None, only: list[str] | None = None) -> list[dict]:
     rows = []
-    for case in cases(n, seed):
+    chosen = cases(n, seed)
+    if only:
+        chosen = sorted((c for c in chosen if c.name in only), key=lambda c: only.index(c.name))
+    for case in chosen:
         net, box = case.build()
         S = certify.export(net, box)
         lo, hi = sampled_range(net, box, samples, case.seed)
@@ -171,10 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--solver", default="clarabel")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--only", nargs="+", default=None, help="these networks, in this order")
     args = ap.parse_args(argv)
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, "
           f"{args.networks} networks, degrees {args.degrees}, seed {args.seed}")
-    rows = run(args.networks, args.degrees, args.seed, args.samples, args.solver, args.json)
+    rows = run(args.networks, args.degrees, args.seed, args.samples, args.solver, args.json,
+               args.only)
     print(summary(rows))
     return 1 if any(r["false"] for r in rows) else 0
 

@@ -274,6 +274,8 @@ class Staged:
     def product(self, mono_vars: tuple[str, ...], mono: np.ndarray, rows: np.ndarray,
                 cols: np.ndarray, weights: np.ndarray, factor: Polynomial, sign: float) -> None:
         """Stage ``sign · (Σ_r weights[r] y_{cols[r]} x^{mono[rows[r]]}) · factor``."""
+        if len(mono) and int(mono.sum(axis=1).max()) + factor.degree >= self.coder.base:
+            raise DegreeError(f"internal: a product of degree above {self.coder.base - 1}")
         mk = self.coder.keys(mono_vars, mono)[rows]
         fk = self.coder.keys(factor.vars, factor.exponents)
         k = len(fk)
