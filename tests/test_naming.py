@@ -90,13 +90,10 @@ def test_exported_set_gives_inputs_and_outputs_as_polynomials() -> None:
     prog = SOSProgram()
     gamma = prog.scalar("gamma")
     (u,) = S.outputs
-    prog.add_nonneg(gamma - u, on=S, degree=2)  # `gamma - S.outputs[0]` is an expression
+    prog.add_nonneg(gamma - u, on=S, degree=4)  # `gamma - S.outputs[0]` is an expression
     prog.minimize(gamma)
     sol = prog.solve()
-    assert sol.status == "optimal"
+    assert sol.validated and np.isfinite(sol.validated_bound)
     xs = torch.rand(20_000, 2, dtype=torch.float64) * 2 - 1
     with torch.no_grad():
-        sampled = model(xs).max().item()
-    bound = sol.validated_bound if sol.validated else sol.value("gamma")
-    assert bound >= sampled - 1e-9
-    assert np.isfinite(bound)
+        assert model(xs).max().item() <= sol.validated_bound
