@@ -84,3 +84,37 @@ def test_certify_input_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
         cli._load_plant(str(plant_file))
     plant_file.write_text("def plant():\n    return 'the plant'\n")
     assert cli._load_plant(str(plant_file)) == "the plant"
+
+
+PLANT_FILE = """
+import sympy
+from certify import Plant
+
+x, v, u = sympy.symbols("x v u")
+plant = Plant((x, v), (u,), [v, x + u], region={"x": (-1.0, 1.0), "v": (-1.0, 1.0)})
+"""
+
+
+def test_certify_a_saved_controller(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    import certify
+
+    plant_file = tmp_path / "plant.py"
+    plant_file.write_text(PLANT_FILE)
+    paths = {}
+    for name, gain in (("stable", -3.0), ("unstable", 3.0)):  # u = gain·(x + v)
+        model = torch.nn.Sequential(torch.nn.Linear(2, 1, bias=False)).double()
+        with torch.no_grad():
+            model[0].weight.fill_(gain)
+        paths[name] = tmp_path / f"{name}.pt"
+        torch.save(model, paths[name])
+    args = ["certify", str(paths["stable"]), "--plant", str(plant_file)]
+    if not callable(getattr(certify, "certify", None)):  # this version has no certify()
+        assert cli.main(args) == 2
+        assert "not available" in capsys.readouterr().err
+        return
+    assert cli.main([*args, "--plot", str(tmp_path / "roa.png"), "--task", "roa"]) == 0
+    assert "certified" in capsys.readouterr().out and (tmp_path / "roa.png").is_file()
+    assert cli.main(["certify", str(paths["unstable"]), "--plant", str(plant_file)]) == 1
+    assert "NOT certified" in capsys.readouterr().out
