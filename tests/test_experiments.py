@@ -50,6 +50,9 @@ def check_report(out: Path, rows: list[Row], names: list[str]) -> None:
 
 def test_reproduce_quick_writes_report_and_figures(quick_run) -> None:
     check_report(*quick_run, FAST)
+    report = (quick_run[0] / "report.md").read_text()
+    for label in ("sectorconstraints", "RtanhDiff", "RsigCompare", "IReLUDiff"):
+        assert f"| {label} | " in report and f"| {label} | not reproduced" not in report
 
 
 @pytest.mark.slow
@@ -111,6 +114,7 @@ def test_report_lists_every_row(tmp_path: Path) -> None:
     assert "1 validated, 1 failed" in text
     assert [d["status"] for d in json.loads((tmp_path / "report.json").read_text())] == [
         "validated", "failed"]
+    assert "| RtanhDiff | error Rtanh − tanh | not reproduced in this run |" in text
     with pytest.raises(ValueError, match="status"):
         Row("a", "x", "1", "2", "proved", 0.0)
 

@@ -8,6 +8,28 @@ from pathlib import Path
 
 STATUSES = ("validated", "not certified", "no certificate", "failed")
 
+# Every figure and number of the paper's results: (what, the paper's label or value that a
+# row's ``paper`` field names when it reproduces it). The report says which are covered.
+PAPER_RESULTS: tuple[tuple[str, str], ...] = (
+    ("sector constraints of ReLU and tanh", "sectorconstraints"),
+    ("Rtanh against tanh", "RtanhCompare"),
+    ("error Rtanh − tanh", "RtanhDiff"),
+    ("reachable sets, tanh controller (ReachSparsePsatz)", "ReachTanhAF"),
+    ("reachable sets, Rtanh controller (ReachSparsePsatz)", "ReachRationalAF"),
+    ("region of attraction, tanh controller", "ROATanhAF"),
+    ("region of attraction, Rtanh controller", "ROARationalAF"),
+    ("region of attraction area, Rtanh controller: 58", "58"),
+    ("region of attraction area, tanh controller: 0.94", "0.94"),
+    ("Rsig against sigmoid", "RsigCompare"),
+    ("error Rsig − sigmoid", "RsigDiff"),
+    ("IReLU against ReLU", "IReLUCompare"),
+    ("error IReLU − ReLU", "IReLUDiff"),
+    ("1-D system: state trajectories of the synthesised controller", "OneDSymsStates"),
+    ("1-D system: controller input", "OneDSymsControl"),
+    ("3-D system: state trajectories of the synthesised controller", "3DSymsStates"),
+    ("pendulum with uncertainty and noise: trajectories", "IPrationalSymsStates"),
+)
+
 
 @dataclass(frozen=True)
 class Row:
@@ -57,6 +79,12 @@ def write_report(rows: list[Row], out: Path, *, quick: bool, seconds: float) -> 
         cells = [r.experiment, r.result, r.paper, r.ours, r.status, f"{r.runtime_s:.2f}",
                  figure, r.note]
         lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+    lines += ["", "## The paper's results", "",
+              "| the paper's | what | reproduced by |", "|---|---|---|"]
+    for what, label in PAPER_RESULTS:
+        by = sorted({r.experiment for r in rows if label in r.paper and r.status != "failed"})
+        lines.append(f"| {label} | {_cell(what)} | "
+                     f"{', '.join(by) if by else 'not reproduced in this run'} |")
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     (out / "report.json").write_text(json.dumps([asdict(r) for r in rows], indent=1))
