@@ -53,3 +53,14 @@ def test_odd_multiplier_degree_is_refused_as_the_docs_promise() -> None:
         certify.SOSProgram().add_nonneg(x * y + 2, on=box, degree=3)
     with pytest.raises(DegreeError, match="even"):
         certify.SOSProgram().sos_poly([x, y], 3)
+
+
+@pytest.mark.parametrize("solver", ["CLARABEL", "Clarabel", "SCS", "Auto"])
+def test_solver_names_are_case_insensitive(solver: str) -> None:
+    (x,) = certify.variables("x")
+    prog = certify.SOSProgram()
+    gamma = prog.scalar("gamma")
+    prog.add_sos(x**2 - 2 * x + 3 - gamma)
+    prog.maximize(gamma)
+    sol = prog.solve(solver=solver)
+    assert sol.status == "optimal" and sol.value("gamma") == pytest.approx(2.0, abs=1e-4)
