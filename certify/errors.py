@@ -1,5 +1,5 @@
-"""Exceptions of ``certify``: each names the offending piece (DESIGN.md, "Errors name the
-offending piece"). Add a new class here rather than raising a bare ValueError."""
+"""Exceptions of ``certify``: each names the offending piece. Add a new class here rather
+than raising a bare ValueError."""
 
 from __future__ import annotations
 
