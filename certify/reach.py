@@ -363,10 +363,13 @@ class _Step:
 
     F: list[Polynomial]          # z⁺ as polynomials over states, network variables, aux
     region: SemialgebraicSet     # the Psatz set
-    cliques: list[list[str]] | None
+    cliques: str                 # "auto" (correlative sparsity) or "dense"
     states: tuple[str, ...] = ()  # the variables the controller lines are affine in
     outputs: tuple[str, ...] = ()
     lines: Any = None             # controller_lines over the step's box (None: none)
+    slopes: list[tuple[float, list[Polynomial]]] = field(default_factory=list)
+    # (w, ∂F/∂κ) per coefficient parameter κ ∈ [κ⁻, κ⁻ + w]: F holds κ = κ⁻, and
+    # cᵀF(κ) ≤ cᵀF(κ⁻) + w·max(0, cᵀ∂F/∂κ) bounds the rest (F is affine in κ)
 
 
 def _model(plant: Any, box: dict[str, tuple[float, float]]) -> Any:
@@ -377,6 +380,40 @@ def _model(plant: Any, box: dict[str, tuple[float, float]]) -> Any:
             f"{tuple(plant.states)}); reach needs a discrete-time model over the plant's own "
             "states (non-polynomial terms as Taylor polynomials with boxed remainders)")
     return pm
+
+
+def _pinned(pm: Any, sub: Mapping[str, Polynomial]) -> tuple[
+        list[Polynomial], list[tuple[float, list[Polynomial]]], SemialgebraicSet]:
+    """``F`` with every coefficient parameter ``κ`` (an exact coefficient bracketed by two
+    floats, ``pm.coefficients``) pinned to its lower end and the inputs replaced by ``sub``;
+    the slopes ``(w, ∂F/∂κ)`` that bound the rest; the constraints without the ``κ``."""
+    coeffs = dict(getattr(pm, "coefficients", {}) or {})
+    F = [Polynomial.constant(0.0) + f.subs(sub) for f in pm.f]
+    slopes = []
+    for k, (lo, hi) in coeffs.items():
+        d = [Polynomial.constant(0.0) + f.diff(k) if k in f.vars else Polynomial.constant(0.0)
+             for f in F]
+        w = float(np.nextafter(hi - lo, math.inf))
+        slopes.append((w, d))
+    if coeffs:
+        F = [f.subs({k: lo for k, (lo, _) in coeffs.items()}) for f in F]
+    c = pm.constraints
+    keep = [v for v in c.variables if v not in coeffs]
+    cons = SemialgebraicSet(keep, c.equalities, c.inequalities,
+                            {v: b for v, b in c.boxes.items() if v not in coeffs},
+                            equality_labels=c.equality_labels,
+                            inequality_labels=c.inequality_labels)
+    return F, slopes, cons
+
+
+def _slope_margin(slopes: list[tuple[float, list[Polynomial]]], c: np.ndarray,
+                  boxes: Mapping[str, tuple[float, float]]) -> float:
+    """``Σ_κ w·max(0, sup cᵀ∂F/∂κ)`` over the boxes (rounded up)."""
+    total = 0.0
+    for w, d in slopes:
+        g, _ = _support(d, c)
+        total += w * max(0.0, _interval_bound(g, boxes))
+    return float(np.nextafter(total * (1 + 4 * _EPS), math.inf)) if total else 0.0
 
 
 def _lines_set(lines: Any, states: Sequence[str], outputs: Sequence[str]) -> SemialgebraicSet:
@@ -402,7 +439,13 @@ def _step(net: nn.Module, plant: Any, prev: Polytope, extra: SemialgebraicSet | 
     box = prev.box()
     pm = _model(plant, box)
     network = export(net, box, bounds="linear")
-    region = network.intersect(pm.constraints)
+    outs = network.output_vars
+    if len(outs) != len(plant.inputs):
+        raise DimensionError(f"the controller has {len(outs)} outputs, the plant "
+                             f"{len(plant.inputs)} inputs {tuple(plant.inputs)}")
+    F, slopes, cons = _pinned(pm, {u: Polynomial.variable(o)
+                                   for u, o in zip(plant.inputs, outs, strict=True)})
+    region = network.intersect(cons)
     if extra is not None:
         region = region.intersect(extra)
     facets = prev.inequalities()
@@ -410,17 +453,17 @@ def _step(net: nn.Module, plant: Any, prev: Polytope, extra: SemialgebraicSet | 
         region = region.intersect(SemialgebraicSet(prev.states, inequalities=facets,
                                                    inequality_labels=["template facet"] *
                                                    len(facets)))
-    outs = network.output_vars
-    if len(outs) != len(plant.inputs):
-        raise DimensionError(f"the controller has {len(outs)} outputs, the plant "
-                             f"{len(plant.inputs)} inputs {tuple(plant.inputs)}")
     lines = _lines(net, box)
     if cuts and lines is not None:
         region = region.intersect(_lines_set(lines, prev.states, outs))
-    sub = {u: Polynomial.variable(o) for u, o in zip(plant.inputs, outs, strict=True)}
-    F = [Polynomial.constant(0.0) + f.subs(sub) for f in pm.f]
-    cliques = _layer_cliques(region, prev.states, outs) if sparse else None
-    return _Step(F, region, cliques, prev.states, tuple(outs), lines)
+    return _Step(F, region, _cliques(sparse), prev.states, tuple(outs), lines, slopes)
+
+
+def _cliques(sparse: bool) -> str:
+    """``"auto"``: one Gram block per clique of the chordal extension of the constraints'
+    variable graph, which for a network is its layered structure (ref. mnew3); ``"dense"``:
+    one block over all variables."""
+    return "auto" if sparse else "dense"
 
 
 def _lines(net: nn.Module, box: Mapping[str, tuple[float, float]]) -> Any:
@@ -429,22 +472,6 @@ def _lines(net: nn.Module, box: Mapping[str, tuple[float, float]]) -> Any:
         return controller_lines(net, box)
     except DimensionError:
         return None
-
-
-def _layer_cliques(region: SemialgebraicSet, states: Sequence[str],
-                   outputs: Sequence[str]) -> list[list[str]]:
-    """Consecutive-layer cliques ``layer_{k−1} ∪ layer_k`` of the exported network (the
-    correlative sparsity of ref. mnew3); the states, outputs and every variable outside the
-    network's layers (remainders, parameters) join the first clique."""
-    layers = [list(v) for k, v in region.layers.items() if k != "input" and v]
-    placed = {v for layer in layers for v in layer}
-    first = list(states) + [v for v in region.variables
-                            if v not in placed and v not in states] + list(outputs)
-    if not layers:
-        return [list(dict.fromkeys(first))]
-    cliques = [list(dict.fromkeys(first + layers[0]))]
-    cliques += [list(dict.fromkeys(a + b)) for a, b in zip(layers, layers[1:], strict=False)]
-    return cliques
 
 
 def _support(F: Sequence[Polynomial], c: np.ndarray) -> tuple[Polynomial, Polynomial]:
@@ -472,11 +499,12 @@ def _interval_bound(p: Polynomial, boxes: Mapping[str, tuple[float, float]]) -> 
 
 
 def _rounding(a: Polynomial, n: int, boxes: Mapping[str, tuple[float, float]]) -> float:
-    """Bound on ``|cᵀF − fl(cᵀF)|`` over the boxes: ``2(n + 1)ε · max Σ|c_i||F_i|``."""
+    """Bound on ``|cᵀF − fl(cᵀF)|`` (and on the rounding of pinning ``κ``) over the boxes:
+    ``2(n + 2)ε · max Σ|c_i||F_i|``."""
     if not a.n_terms:
         return 0.0
     m = {v: (-max(abs(lo), abs(hi)), max(abs(lo), abs(hi))) for v, (lo, hi) in boxes.items()}
-    return 2 * (n + 1) * _EPS * _interval_bound(a, m)
+    return 2 * (n + 2) * _EPS * _interval_bound(a, m)
 
 
 @dataclass
@@ -485,8 +513,9 @@ class _FacetTask:
     direction: np.ndarray
     objective: Polynomial
     region: SemialgebraicSet
-    cliques: list[list[str]] | None
+    cliques: str
     degree: int
+    multiplier_degrees: dict[str, int] | None
     solver: str
     margin: float
     interval: float
@@ -502,7 +531,7 @@ def _solve_facet(task: _FacetTask) -> FacetRecord:
     prog = SOSProgram()
     gamma = prog.scalar("gamma")
     prog.add_nonneg(gamma - task.objective, on=task.region, degree=task.degree,
-                    cliques=task.cliques)
+                    cliques=task.cliques, multiplier_degrees=task.multiplier_degrees)
     prog.minimize(gamma)
     status, objective, validated, sos, validation = "failed", None, False, None, None
     try:
@@ -523,7 +552,8 @@ def _solve_facet(task: _FacetTask) -> FacetRecord:
         validation, task.unrolled)
 
 
-def _tasks(step: int, s: _Step, directions: np.ndarray, degree: int, solver: str,
+def _tasks(step: int, s: _Step, directions: np.ndarray, degree: int,
+           multiplier_degrees: dict[str, int] | None, solver: str,
            unrolled: bool = False) -> list[_FacetTask]:
     n = len(s.F)
     out = []
@@ -534,8 +564,11 @@ def _tasks(step: int, s: _Step, directions: np.ndarray, degree: int, solver: str
         if s.lines is not None:
             fallback = min(fallback, _bound_component(g, s.states, s.outputs, s.region.boxes,
                                                       s.lines)[1])
-        out.append(_FacetTask(step, c, g, s.region, s.cliques, d, solver,
-                              _rounding(a, n, s.region.boxes), fallback, unrolled))
+        margin = _rounding(a, n, s.region.boxes) + _slope_margin(s.slopes, c, s.region.boxes)
+        if margin:
+            fallback = float(np.nextafter(fallback + margin, math.inf))
+        out.append(_FacetTask(step, c, g, s.region, s.cliques, d, multiplier_degrees, solver,
+                              margin, fallback, unrolled))
     return out
 
 
@@ -548,55 +581,71 @@ def _renamed(p: Polynomial, names: Mapping[str, str]) -> Polynomial:
 
 def _unrolled(net: nn.Module, plant: Any, polytopes: list[Polytope], initial: SemialgebraicSet,
               t: int, sparse: bool, cuts: bool) -> _Step:
-    """The exact ``t``-step unrolling: ``z_s = F(z_{s−1}, π(z_{s−1}))`` as equalities, one
+    """The exact ``t``-step unrolling: ``z_s = F(z_{s−1}, π(z_{s−1}))`` as equalities (or,
+    with pinned coefficient parameters, as the two inequalities of their sound slack), one
     exported network per step over the step's (already sound) bounding box, ``z_0`` in the
     initial set; ``F`` of the returned step is ``z_t`` as polynomials in the last step's
     variables."""
     states = tuple(plant.states)
-    region = SemialgebraicSet.box({f"{v}@0": initial.boxes[v] for v in states})
-    if initial.equalities or initial.inequalities:
-        names = {v: f"{v}@0" for v in states}
-        region = region.intersect(SemialgebraicSet(
-            [names.get(v, v) for v in initial.variables],
-            [_renamed(h, names) for h in initial.equalities],
-            [_renamed(g, names) for g in initial.inequalities],
-            {names.get(v, v): b for v, b in initial.boxes.items()}))
-    cliques: list[list[str]] = []
+    names = {v: f"{v}@0" for v in states}
+    region = _renamed_set(initial, names)
     F: list[Polynomial] = []
+    slopes: list[tuple[float, list[Polynomial]]] = []
+    outs: tuple[str, ...] = ()
     for s in range(t):
         box = polytopes[s].box()
         names = {v: f"{v}@{s}" for v in states}
         pm = _model(plant, box)
         network = export(net, {names[v]: box[v] for v in states}, bounds="linear",
                          name_prefix=f"step{s}.layer")
-        aux = {a: f"{a}@{s}" for a in pm.aux}
-        ren = {**names, **aux}
-        cons = pm.constraints
-        region = region.intersect(network).intersect(SemialgebraicSet(
-            [ren.get(v, v) for v in cons.variables],
-            [_renamed(h, ren) for h in cons.equalities],
-            [_renamed(g, ren) for g in cons.inequalities],
-            {ren.get(v, v): b for v, b in cons.boxes.items()}))
+        outs = tuple(network.output_vars)
+        coeffs = getattr(pm, "coefficients", {}) or {}
+        ren = {**names, **{a: f"{a}@{s}" for a in pm.aux if a not in coeffs}}
+        Fs, slopes_s, cons = _pinned(pm, {u: Polynomial.variable(o)
+                                          for u, o in zip(plant.inputs, outs, strict=True)})
+        Fs = [_renamed(f, ren) for f in Fs]
+        slopes_s = [(w, [_renamed(d, ren) for d in ds]) for w, ds in slopes_s]
+        region = region.intersect(network).intersect(_renamed_set(cons, ren))
         lines = _lines(net, box) if cuts else None
         if lines is not None:
-            region = region.intersect(_lines_set(lines, [names[v] for v in states],
-                                                 network.output_vars))
-        sub = {**{k: Polynomial.variable(v) for k, v in ren.items()},
-               **{u: Polynomial.variable(o)
-                  for u, o in zip(plant.inputs, network.output_vars, strict=True)}}
+            region = region.intersect(_lines_set(lines, list(names.values()), outs))
         if s:  # z_s = F(z_{s−1}, u_{s−1})
-            link = [Polynomial.variable(names[v]) - f for v, f in zip(states, F, strict=True)]
-            region = region.intersect(SemialgebraicSet(
-                list(names.values()) + list(dict.fromkeys(x for f in F for x in f.vars)),
-                link, equality_labels=[f"step {s} dynamics"] * len(link)))
-            cliques.append(list(dict.fromkeys(list(names.values()) +
-                                              [x for f in F for x in f.vars])))
-        F = [Polynomial.constant(0.0) + f.subs(sub) for f in pm.f]
-        if sparse:
-            step_region = SemialgebraicSet(network.variables, layers=network.layers)
-            cliques += _layer_cliques(step_region, list(names.values()) + list(aux.values()),
-                                      network.output_vars)
-    return _Step(F, region, cliques if sparse else None)
+            region = region.intersect(_link(names, states, F, slopes, region.boxes))
+        F, slopes = Fs, slopes_s
+    last = tuple(f"{v}@{t - 1}" for v in states)
+    return _Step(F, region, _cliques(sparse), last, outs, None, slopes)
+
+
+def _renamed_set(c: SemialgebraicSet, ren: Mapping[str, str]) -> SemialgebraicSet:
+    return SemialgebraicSet([ren.get(v, v) for v in c.variables],
+                            [_renamed(h, ren) for h in c.equalities],
+                            [_renamed(g, ren) for g in c.inequalities],
+                            {ren.get(v, v): b for v, b in c.boxes.items()},
+                            equality_labels=c.equality_labels,
+                            inequality_labels=c.inequality_labels)
+
+
+def _link(names: Mapping[str, str], states: Sequence[str], F: list[Polynomial],
+          slopes: list[tuple[float, list[Polynomial]]],
+          boxes: Mapping[str, tuple[float, float]]) -> SemialgebraicSet:
+    """``z_s − F = 0``, or ``−lo ≤ z_s − F ≤ hi`` with the slack of pinned coefficients
+    (``Σ w·max(0, ±∂F/∂κ)`` plus the rounding of the pinning)."""
+    eqs, ineqs = [], []
+    for i, v in enumerate(states):
+        diff = Polynomial.variable(names[v]) - F[i]
+        if not slopes:
+            eqs.append(diff)
+            continue
+        a = Polynomial.from_terms(F[i].vars, F[i].exponents, np.abs(F[i].coeffs))
+        r = _rounding(a, 1, boxes)
+        hi = r + sum(w * max(0.0, _interval_bound(d[i], boxes)) for w, d in slopes)
+        lo = r + sum(w * max(0.0, _interval_bound(-d[i], boxes)) for w, d in slopes)
+        hi, lo = (float(np.nextafter(x * (1 + 4 * _EPS), math.inf)) for x in (hi, lo))
+        ineqs += [hi - diff, diff + lo]
+    used = list(names.values()) + list(dict.fromkeys(x for f in F for x in f.vars))
+    return SemialgebraicSet(list(dict.fromkeys(used)), eqs, ineqs,
+                            equality_labels=["dynamics"] * len(eqs),
+                            inequality_labels=["dynamics (pinned coefficients)"] * len(ineqs))
 
 
 # --------------------------------------------------------------------------- the driver
@@ -606,9 +655,9 @@ def _solver(solver: str) -> str:
     """``"auto"`` where the engine does not know it yet means Clarabel."""
     import inspect
 
-    from certify.sos import SOSProgram
+    from certify.sos.solve import solve_program
 
-    default = inspect.signature(SOSProgram.solve).parameters["solver"].default
+    default = inspect.signature(solve_program).parameters["solver"].default
     return "clarabel" if solver == "auto" and default != "auto" else solver
 
 
@@ -628,6 +677,7 @@ def _mapper(executor: Any, n_tasks: int) -> tuple[Callable, Any]:
 def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, steps: int,
           template: str | int | Any = "box", degree: int = 2, sparse: bool = True,
           executor: Any = None, solver: str = "auto", unroll: int = 0, cuts: bool = True,
+          multiplier_degrees: dict[str, int] | None = None,
           progress: bool = True) -> ReachResult:
     """Over-approximate the reachable sets ``X_1 … X_steps`` of ``z⁺ = F(z, sat(model(z)))``
     from ``initial_set`` (a :class:`SemialgebraicSet` over the plant's states or a box of
@@ -636,16 +686,20 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
 
     ``template``: ``"box"``, ``k`` directions (2 states) or an array of directions; the axis
     directions are always included. ``degree``: the Psatz degree (raised to the degree the
-    objective needs). ``sparse``: consecutive-layer cliques (one Gram block per clique);
-    ``False`` for the dense program. ``executor``: ``None`` (a local process pool when there
-    is more than one core), ``"serial"``, or any executor with ``.map`` (e.g. Dask's
-    ``client.get_executor()``); the facet programs of a step run in parallel. ``unroll``:
-    steps ``2 … unroll`` are also bounded by the exact multi-step unrolling from the initial
-    set (:func:`_unrolled`), and the tighter bound of each facet is kept (recorded as
-    ``FacetRecord.unrolled``). ``cuts``: add the controller's CROWN lines
-    (:func:`controller_lines`) to the Psatz set as valid inequalities, so that every facet is
-    at least as tight as the Reach-LP bound up to the certificate's back-off. A facet whose
-    certificate does not validate uses the better of the interval and Reach-LP bounds.
+    objective needs; Rtanh's cubic equality needs 4). ``sparse``: correlative sparsity
+    (``add_nonneg(..., cliques="auto")``: one Gram block per clique of the network's
+    layered variable graph); ``False`` for the dense program. ``executor``: ``None`` (a
+    local process pool when there is more than one core), ``"serial"``, or any executor
+    with ``.map`` (e.g. Dask's ``client.get_executor()``); the facet programs of a step run
+    in parallel. ``unroll``: steps ``2 … unroll`` are also bounded by the exact multi-step
+    unrolling from the initial set (:func:`_unrolled`), and the tighter bound of each facet
+    is kept (recorded as ``FacetRecord.unrolled``). ``cuts``: add the controller's CROWN
+    lines (:func:`controller_lines`) to the Psatz set as valid inequalities, so that every
+    facet is at least as tight as the Reach-LP bound up to the certificate's back-off. A
+    facet whose certificate does not validate uses the better of the interval and Reach-LP
+    bounds. ``multiplier_degrees`` (as :meth:`SOSProgram.add_nonneg` takes it; default
+    constant multipliers for the boxes and inequalities, ``{"boxes": 0, "inequalities":
+    0}``, which changes nothing at degree 2 and keeps degree 4 affordable).
 
     Raises :class:`PlantError` (continuous-time plant), :class:`DimensionError` (initial set
     of the wrong dimension), :class:`EmptySetError` (an unbounded initial set).
@@ -658,6 +712,8 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     if int(steps) < 1:
         raise ValueError(f"steps must be ≥ 1, got {steps!r}")
     directions = template_directions(len(states), template)
+    if multiplier_degrees is None:
+        multiplier_degrees = {"boxes": 0, "inequalities": 0}
     net = saturated(model, plant)
     n = len(states)
     box0 = init.boxes
@@ -675,10 +731,11 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
             t0 = time.perf_counter()
             prev = polytopes[-1]
             s = _step(net, plant, prev, None if (t > 1 or is_box) else init, sparse, cuts)
-            tasks = _tasks(t, s, directions, degree, solver)
+            tasks = _tasks(t, s, directions, degree, multiplier_degrees, solver)
             if 2 <= t <= unroll:
                 u = _unrolled(net, plant, polytopes, init, t, sparse, cuts)
-                tasks += _tasks(t, u, directions, degree, solver, unrolled=True)
+                tasks += _tasks(t, u, directions, degree, multiplier_degrees, solver,
+                                unrolled=True)
             step_records = list(tqdm(run(_solve_facet, tasks), total=len(tasks),
                                      desc=f"step {t} facets", leave=False,
                                      disable=not progress))
@@ -694,7 +751,8 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
             pool.shutdown()
     return ReachResult(polytopes, timings, records, plant, model, init, "sos",
                        {"template": template, "degree": degree, "sparse": sparse,
-                        "solver": solver, "unroll": unroll, "cuts": cuts})
+                        "solver": solver, "unroll": unroll, "cuts": cuts,
+                        "multiplier_degrees": multiplier_degrees})
 
 
 def _combine(records: list[FacetRecord], m: int) -> np.ndarray:
@@ -796,13 +854,20 @@ def propagate(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any,
         pm = _model(plant, box)
         u_box = interval_bounds(net, box)[-1].post if method == "interval" else \
             linear_bounds(net, box)[-1].post
-        boxes = {**pm.constraints.boxes, **box,
+        F, slopes, cons = _pinned(pm, {})
+        boxes = {**cons.boxes, **box,
                  **{u: (float(u_box[0][k]), float(u_box[1][k]))
                     for k, u in enumerate(plant.inputs)}}
         lines = controller_lines(net, box) if method == "linear" else None
         lo, hi = np.empty(n), np.empty(n)
-        for i, f in enumerate(pm.f):
+        for i, f in enumerate(F):
             lo[i], hi[i] = _bound_component(f, states, plant.inputs, boxes, lines)
+            if slopes:
+                e = np.eye(n)[i]
+                r = _rounding(Polynomial.from_terms(f.vars, f.exponents, np.abs(f.coeffs)), 1,
+                              boxes)
+                hi[i] = np.nextafter(hi[i] + r + _slope_margin(slopes, e, boxes), math.inf)
+                lo[i] = np.nextafter(lo[i] - r - _slope_margin(slopes, -e, boxes), -math.inf)
         polytopes.append(Polytope(A0, np.concatenate([hi, -lo]), states))
         timings.append(time.perf_counter() - t0)
     return ReachResult(polytopes, timings, [], plant, model, init, method)

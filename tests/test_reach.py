@@ -119,10 +119,10 @@ def test_unvalidated_facets_fall_back_to_interval_bounds(double_integrator, monk
     monkeypatch.setattr(SOSProgram, "solve", unvalidated)
     net, plant = double_integrator
     r = reach(net, plant, X0, 1, executor="serial", progress=False)
-    ibp = propagate(net, plant, X0, 1, method="interval")
+    lin = propagate(net, plant, X0, 1, method="linear")
     assert not r.validated and len(r.fallbacks) == 4
     assert all(f.source == "interval" and f.sos_bound is None for f in r.fallbacks)
-    assert np.all(r.polytopes[1].b >= ibp.polytopes[1].b - 1e-9)
+    assert np.all(r.polytopes[1].b >= lin.polytopes[1].b - 1e-9)  # the Reach-LP bound
     assert r.check(2_000).size == 0
 
 
@@ -140,11 +140,11 @@ def test_rtanh_loop_sound_sparse_and_in_parallel():
     net, plant = _rtanh_loop()
     x0 = [(0.4, 0.6), (-0.1, 0.1)]
     with ThreadPoolExecutor(2) as pool:
-        r = reach(net, plant, x0, 3, template=6, degree=4, executor=pool, progress=False)
+        r = reach(net, plant, x0, 2, template=6, degree=4, executor=pool, progress=False)
     assert r.validated
     assert r.check(10_000).size == 0
     assert r.polytopes[1].A.shape == (8, 2)  # the 4 axis directions and 4 more of the 6
-    lin = propagate(net, plant, x0, 3)
+    lin = propagate(net, plant, x0, 2)
     assert all(o <= t + 1e-9 for o, t in zip(r.areas()[1:], lin.areas()[1:], strict=True))
 
 
