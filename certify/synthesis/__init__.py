@@ -43,7 +43,7 @@ def synthesize(plant: Any, controller: str | RefinedRationalController = "ration
                multiplier_degree: int | None = None, denominators: str = "positive",
                solver: str = "clarabel", samples: int = 10_000, simulations: int = 100,
                seconds: float = 10.0, dt: float = 0.01, seed: int = 0,
-               progress: bool = True) -> tuple[nn.Module, Any]:
+               recast: bool | None = None, progress: bool = True) -> tuple[nn.Module, Any]:
     """A stabilising rational controller for ``plant`` and its certificate.
 
     ``method="sound"`` (default): ``u = N/D`` with ``D ≥ ε`` proved on the region, strict
@@ -53,11 +53,14 @@ def synthesize(plant: Any, controller: str | RefinedRationalController = "ration
     (:mod:`certify.synthesis.paper`, Props. rationalcontrollersos and sosmodifiedNNcont for
     a :class:`~torch_ratnn.RefinedRationalController`), never reported as certified: the
     result is analysed and the reason says what is wrong with it. ``region`` overrides the
-    plant's (the certificate's region, eq. (Dz)). Afterwards ``samples`` region points are
+    plant's (the certificate's region, eq. (Dz)); ``recast=False`` encloses sin/cos by Taylor
+    sectors instead of recasting them into states (see docs/synthesis.md: with θ and sin θ
+    both states, the recast model has a curve of equilibria, so no strict Lyapunov function
+    exists). Afterwards ``samples`` region points are
     evaluated and ``simulations`` trajectories of ``seconds`` simulated (from the certified
     set when there is one, else from the region).
 
-    Returns ``(controller, certificate)``; ``certificate.report`` is a
+    Returns ``(controller, certificate)``; ``certificate.details["synthesis"]`` is a
     :class:`SynthesisReport`.
     """
     if method not in ("sound", "paper"):
@@ -83,7 +86,7 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
     from certify.synthesis.module import rational_module
     from certify.synthesis.sound import SoundOptions, synthesize_sound
 
-    problem = SynthesisProblem.from_plant(plant, region)
+    problem = SynthesisProblem.from_plant(plant, region, recast=kw["recast"])
     opt = SoundOptions(num_degree=kw["num_degree"], den_degree=kw["den_degree"],
                        lyapunov_degree=kw["lyapunov_degree"], epsilon=kw["epsilon"],
                        coefficient_bound=kw["coefficient_bound"],
@@ -103,19 +106,32 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
     points = sample_region(problem, kw["samples"], kw["seed"])
     inside = _inside(problem, res.V, res.gamma, points)
     start = points[inside][: kw["simulations"]]
-    report.analysis = analyse(module, problem, points, start, kw["seconds"], kw["dt"])
+    params, noise, final = _uncertainty(plant, problem, res, len(start), kw["seed"])
+    report.analysis = analyse(module, problem, points, start, kw["seconds"], kw["dt"],
+                              parameters=params, disturbance=noise, converged_if=final)
     report.problems = report.analysis.problems(_u_max(plant))
     reasons = []
     if not res.validated:
         reasons.append(f"a proving solve did not validate ({res.reason})")
     if res.gamma is None or res.gamma <= 0:
         reasons.append("no level set of V inside the region was proved")
+    if problem.disturbances and not (res.ultimate is not None and res.gamma is not None
+                                     and res.ultimate < res.gamma):
+        reasons.append(f"the ultimate bound {{V ≤ {res.ultimate}}} is not inside the "
+                       f"certified set {{V ≤ {res.gamma}}}")
     if report.problems:  # a validated certificate contradicted by samples is a bug: refuse
         reasons.append("sampled analysis contradicts it: " + "; ".join(report.problems))
     ok = not reasons
-    reason = ("certified: D ≥ ε and |u| ≤ u_max proved on the region, V̇ ≤ −α‖ξ‖²/D with "
-              f"α = {res.alpha:.3g}, invariant set {{V ≤ {res.gamma:.4g}}} ∩ region"
-              if ok else "not certified: " + "; ".join(reasons))
+    reason = "not certified: " + "; ".join(reasons)
+    if ok:
+        reason = ("certified: D ≥ ε and |u| ≤ u_max proved on the region, V̇ ≤ −α‖ξ‖²/D "
+                  f"with α = {res.alpha:.3g}")
+        if problem.disturbances:
+            reason += (f" + β/D, β = {res.beta:.3g} (for every parameter and disturbance): "
+                       f"{{V ≤ {res.gamma:.4g}}} ∩ region is invariant and every trajectory "
+                       f"from it ends in {{V ≤ {res.ultimate:.3g}}}")
+        else:
+            reason += f"; invariant set {{V ≤ {res.gamma:.4g}}} ∩ region"
     cert = _certificate(plant, problem, module, V, ok, reason, res.solutions, res.timings,
                         res.gamma, report)
     return module, cert
@@ -125,7 +141,7 @@ def _paper(plant, region, controller, kw) -> tuple[nn.Module, Any]:
     from certify.synthesis import paper
     from certify.synthesis.module import rational_module
 
-    problem = SynthesisProblem.from_plant(plant, region, scaled=False)
+    problem = SynthesisProblem.from_plant(plant, region, scaled=False, recast=kw["recast"])
     t0 = time.perf_counter()
     if isinstance(controller, RefinedRationalController):
         if controller.denominator_mode != "free":
@@ -188,6 +204,33 @@ def _paper_slacked(prog, t, problem, controller, kw):
     return built.unknowns
 
 
+def _uncertainty(plant, problem: SynthesisProblem, res, batch: int, seed: int):
+    """Sampled parameters (one per trajectory), disturbances (fresh each step, uniform in
+    their boxes) and the convergence test (final state in the ultimate bound)."""
+    import torch
+
+    gen = torch.Generator().manual_seed(seed)
+
+    def uniform(lo, hi, n):
+        return lo + (hi - lo) * torch.rand(n, generator=gen, dtype=torch.float64)
+
+    params = {k: uniform(lo, hi, batch) for k, (lo, hi) in
+              (getattr(plant, "parameters", None) or {}).items()} or None
+    dist = getattr(plant, "disturbances", None) or {}
+    if not dist:
+        return params, None, None
+
+    def noise(step, n):
+        return {k: uniform(lo, hi, n) for k, (lo, hi) in dist.items()}
+
+    def final(z):
+        if res.ultimate is None:
+            return np.zeros(len(z), dtype=bool)
+        v = res.V.with_vars(problem.states).evaluate(problem.scaled(z))
+        return np.asarray(v) <= res.ultimate * (1 + 1e-9)
+    return params, noise, final
+
+
 def _inside(problem: SynthesisProblem, V, gamma: float | None, points: np.ndarray) -> np.ndarray:
     """Region points in the certified set ``{V ≤ γ}`` (all of them without a γ)."""
     if gamma is None:
@@ -205,9 +248,10 @@ def _certificate(plant, problem, module, V, certified, reason, solutions, timing
                  report):
     from certify.certificate import Certificate
 
-    cert = Certificate(certified=certified, reason=reason, task="synthesis", V=V, gamma=gamma,
-                       states=problem.states, region=problem.user_region, solutions=solutions,
-                       timings=dict(timings), plant=plant, controller=module)
-    cert.report = report
-    return cert
+    region = problem.user_region
+    box = {str(v): tuple(b) for v, b in region.boxes.items()} if region is not None else {}
+    return Certificate(certified=certified, reason=reason, task="synthesis", V=V, gamma=gamma,
+                       states=problem.states, region=region, solutions=solutions,
+                       timings=dict(timings), plant=plant, controller=module, box=box,
+                       model=problem.model, details={"synthesis": report})
 

@@ -94,9 +94,12 @@ def denominators(controller: nn.Module, z: torch.Tensor) -> torch.Tensor:
 
 def analyse(controller: nn.Module, problem: SynthesisProblem, points: np.ndarray,
             start: np.ndarray, seconds: float = 10.0, dt: float = 0.01,
-            tol: float = 1e-2, parameters=None, disturbance=None) -> Analysis:
-    """Evaluate on ``points`` (plant states), simulate from ``start`` for ``seconds``;
-    a trajectory converges if it ends within ``tol`` (scaled units) of the equilibrium."""
+            tol: float = 1e-2, parameters=None, disturbance=None,
+            converged_if=None) -> Analysis:
+    """Evaluate on ``points`` (plant states), simulate from ``start`` for ``seconds``
+    (``parameters``, ``disturbance`` as :meth:`Plant.simulate` takes them); a trajectory
+    converges if it ends within ``tol`` (scaled units) of the equilibrium, or where
+    ``converged_if(final_states)`` holds."""
     plant = problem.plant
     z = torch.as_tensor(points, dtype=torch.float64)
     with torch.no_grad():
@@ -118,7 +121,9 @@ def analyse(controller: nn.Module, problem: SynthesisProblem, points: np.ndarray
         scale = _user_scale(problem)
         dist = np.abs((traj[:, -1] - eqz) / scale).max(axis=1)
         dist = np.where(np.isfinite(dist), dist, np.inf)
-        converged, final = int((dist <= tol).sum()), float(dist.max())
+        ok = dist <= tol if converged_if is None else np.isfinite(dist) & converged_if(
+            traj[:, -1])
+        converged, final = int(ok.sum()), float(dist.max())
     return Analysis(len(points), float(q.min()), sign_change, float(np.abs(q0).min()),
                     float(np.abs(u).max()), exceeded, len(start), converged, final)
 

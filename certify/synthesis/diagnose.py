@@ -22,9 +22,10 @@ TOL = 1e-6
 
 
 def slack_diagnosis(build: Callable, bound: float, solver: str = "clarabel",
-                    factors: tuple[float, ...] = (1.0, 10.0, 100.0)) -> str:
+                    factors: tuple[float, ...] = (1.0, 100.0)) -> str:
     """``build(prog, t)`` adds the relaxed conditions and returns the unknown polynomials
-    (bounded here by ``B = bound·factor``). Returns a sentence."""
+    (bounded here by ``B = bound·factor``). Returns a sentence. The slack values are the
+    solver's estimates (a diagnosis, not a proof: nothing is validated)."""
     from certify.synthesis.sound import _bound
 
     found = []
@@ -36,12 +37,12 @@ def slack_diagnosis(build: Callable, bound: float, solver: str = "clarabel",
         prog.add(t <= 1e3)
         prog.add(t >= -1.0)
         prog.minimize(t)
-        sol = prog.solve(solver=solver)
-        value = sol.validated_bound if sol.validated_bound is not None else sol.objective
+        sol = prog.solve(solver=solver, validate=False)
+        value = sol.objective
         log.info("slack diagnosis B=%g: %s", bound * f, sol)
         found.append((bound * f, sol.status, value))
     shown = ", ".join(f"t*={v:.3g} at B={b:g}" if v is not None else f"{s} at B={b:g}"
-                      for b, s, v in found)
+                      for b, s, v in found) + "; solver estimates"
     values = [v for _, s, v in found if v is not None and s == "optimal"]
     if len(values) < len(found):
         return f"slack diagnosis inconclusive ({shown})"

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -73,6 +74,39 @@ class SynthesisProblem:
         x = self.model.lift(z) if self.model is not None else np.atleast_2d(z)
         return (x - self.center) / self.scale
 
+    @cached_property
+    def decrease_sets(self) -> tuple[SemialgebraicSet, list[tuple[list, list]]]:
+        """The decrease condition's sets: auxiliary variables that enter the dynamics
+        affinely (every term of degree ≤ 1 in them, jointly) and are constrained by their
+        box alone are replaced by the box's vertices — an affine function is ≥ 0 on a box
+        iff it is at its vertices — which removes them from the Positivstellensatz.
+        Returns the domain without them and one ``(f0, g)`` per vertex."""
+        coupled = {v for p in self.domain.inequalities + self.domain.equalities
+                   for v in _used(p)}
+        terms = [p for p in self.f0 + [gij for row in self.g for gij in row] if p.n_terms]
+        cand = [a for a in self.aux if a in self.domain.boxes and a not in coupled
+                and all(p.degree_in(a) <= 1 for p in terms)]
+        names_all = self.states + self.aux
+        idx = [names_all.index(a) for a in cand]
+        if cand and any(int(p.with_vars(names_all).exponents[:, idx].sum(axis=1).max()) > 1
+                        for p in terms):
+            cand = []  # not jointly affine: keep them in the Positivstellensatz
+        keep = tuple(a for a in self.aux if a not in cand)
+        boxes = {k: b for k, b in self.domain.boxes.items() if k not in cand}
+        domain = SemialgebraicSet(self.states + keep, self.domain.equalities,
+                                  self.domain.inequalities, boxes)
+        corners = [{}]
+        for a in cand:
+            lo, hi = self.domain.boxes[a]
+            corners = [{**c, a: v} for c in corners for v in sorted({lo, hi})]
+        names = self.states + keep
+        out = []
+        for c in corners:
+            f0 = [p.subs(c).with_vars(names) if c else p for p in self.f0]
+            g = [[p.subs(c).with_vars(names) if c else p for p in row] for row in self.g]
+            out.append((f0, g))
+        return domain, out
+
     def norm2(self, names: Sequence[str] | None = None) -> Polynomial:
         """``‖ξ‖²`` over ``names`` (default all states)."""
         return sum((Polynomial.variable(v) ** 2 for v in (names or self.states)),
@@ -86,10 +120,12 @@ class SynthesisProblem:
 
     @classmethod
     def from_plant(cls, plant: Any, region: SemialgebraicSet | None = None,
-                   feedback: Sequence[str] | None = None, scaled: bool = True
-                   ) -> SynthesisProblem:
+                   feedback: Sequence[str] | None = None, scaled: bool = True,
+                   recast: bool | None = None) -> SynthesisProblem:
         """Read ``plant`` (a :class:`certify.Plant`): polynomial model, region (``region``
-        overrides the plant's), saturation; ``scaled=False`` keeps the plant's units.
+        overrides the plant's), saturation; ``scaled=False`` keeps the plant's units;
+        ``recast`` is passed to :meth:`Plant.polynomial_model` (False: sin/cos enclosed by a
+        Taylor polynomial and a sector-bounded remainder instead of recast into states).
 
         Raises :class:`SynthesisError` for discrete time or dynamics not affine in an input.
         """
@@ -102,7 +138,7 @@ class SynthesisProblem:
             raise SynthesisError(
                 "synthesis needs a bounded region of the states (paper eq. (Dz)): give the "
                 "plant a region or pass region= (a SemialgebraicSet or a box {name: (lo, hi)})")
-        model = plant.polynomial_model(dict(region.boxes) or None)
+        model = plant.polynomial_model(dict(region.boxes) or None, recast=recast)
         states, inputs, aux = tuple(model.states), tuple(model.inputs), tuple(model.aux)
         user = tuple(str(s) for s in plant.states)
         eq = np.array([float(model.equilibrium.get(v, 0.0)) for v in states])
@@ -193,7 +229,10 @@ def _box(x: Polynomial, lo: float, hi: float) -> list[Polynomial]:
     return [x - lo] if math.isfinite(lo) else [hi - x] if math.isfinite(hi) else []
 
 
-def _only(p: Polynomial, names: tuple[str, ...]) -> bool:
-    used = [v for v, e in zip(p.vars, p.exponents.any(axis=0), strict=True) if e] \
+def _used(p: Polynomial) -> list[str]:
+    return [v for v, e in zip(p.vars, p.exponents.any(axis=0), strict=True) if e] \
         if p.n_terms else []
-    return all(v in names for v in used)
+
+
+def _only(p: Polynomial, names: tuple[str, ...]) -> bool:
+    return all(v in names for v in _used(p))

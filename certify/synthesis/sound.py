@@ -44,8 +44,9 @@ log = logging.getLogger(__name__)
 class SoundOptions:
     """Degrees (numerator, shared denominator, Lyapunov function), the denominator floor
     ``epsilon`` (``D(0) = 1``), the bound on every unknown coefficient, the alternation's
-    stopping rule (at most ``max_iterations`` rounds, stop when ``α`` grows by less than
-    ``tol`` relatively) and the multiplier degree (None: the Psatz default)."""
+    stopping rule (at most ``max_iterations`` rounds, stop when the score — ``α``, or
+    ``−β`` with disturbances, where ``α = decay`` — improves by less than ``tol``
+    relatively) and the multiplier degree (None: the Psatz default)."""
 
     num_degree: int = 3
     den_degree: int = 2
@@ -54,6 +55,7 @@ class SoundOptions:
     lyapunov_epsilon: float = 1e-3
     coefficient_bound: float = 100.0
     alpha_cap: float = 100.0
+    decay: float = 0.1
     max_iterations: int = 3
     tol: float = 0.05
     multiplier_degree: int | None = None
@@ -75,6 +77,7 @@ class SoundResult:
     history: list[dict] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     reason: str = ""
+    ultimate: float | None = None
 
     @property
     def validated(self) -> bool:
@@ -99,15 +102,29 @@ def _bound(prog: SOSProgram, p: PolyExpr, bound: float) -> None:
             prog.add(LinearConstraint(block[r], ">="))
 
 
-def _decrease(problem: SynthesisProblem, V, N, D):
+def _decrease(problem: SynthesisProblem, V, N, D, f0, g):
     """``∇V·(f0·D + g·N)`` (one factor data, the other unknown)."""
     total = Polynomial.zero()
     for i, v in enumerate(problem.states):
-        flow = problem.f0[i] * D
+        flow = f0[i] * D
         for j in range(problem.n_inputs):
-            flow = flow + problem.g[i][j] * N[j]
+            flow = flow + g[i][j] * N[j]
         total = total + V.diff(v) * flow
     return total
+
+
+def _add_decrease(prog, problem, V, N, D, alpha, beta, deg, pad=None):
+    """``−∇V·(f·D + g·N) − α‖ξ‖² (+ β) (+ pad) ≥ 0`` on the domain, one Positivstellensatz
+    per vertex of the affinely entering parameters (:attr:`SynthesisProblem.decrease_sets`);
+    the multipliers vanish at ξ = 0 when the condition does."""
+    domain, vertices = problem.decrease_sets
+    for f0, g in vertices:
+        expr = -1.0 * _decrease(problem, V, N, D, f0, g) - alpha * problem.norm2()
+        if beta is not None:
+            expr = expr + beta
+        if pad is not None:
+            expr = expr + pad
+        nonneg(prog, expr, domain, problem.states, deg, vanish=beta is None and pad is None)
 
 
 def _denominator(prog: SOSProgram, fb: tuple[str, ...], degree: int):
@@ -152,63 +169,63 @@ def _solve(prog: SOSProgram, what: str, solver: str) -> Solution:
 
 
 def controller_step(problem: SynthesisProblem, V: Polynomial, opt: SoundOptions,
-                    alpha_min: float | None = None):
-    """Maximise ``α`` over ``(N, D)`` for fixed ``V`` (``alpha_min``: feasibility with
-    ``α ≥ alpha_min`` instead, an interior controller). Returns (solution, N, D, α)."""
+                    at_least: float | None = None):
+    """Best decay over ``(N, D)`` for fixed ``V`` (``at_least``: feasibility with the score
+    at least that, for an interior controller). Returns (program, N, D, score)."""
     fb = problem.feedback
     prog = SOSProgram(problem.states + problem.aux)
     N = [prog.poly(fb, opt.num_degree, min_degree=1) for _ in problem.inputs]
     D = _denominator(prog, fb, opt.den_degree)
     for p in [*N, D]:
         _bound(prog, p, opt.coefficient_bound)
-    alpha = prog.scalar("alpha")
-    beta = _add_conditions(prog, problem, V, N, D, alpha, opt)
-    prog.add(alpha <= opt.alpha_cap)
-    if alpha_min is None:
-        prog.maximize(alpha - beta if beta is not None else alpha)
-    else:
-        prog.add(alpha >= alpha_min)
-    return prog, N, D, alpha, beta
-
-
-def _add_conditions(prog, problem, V, N, D, alpha, opt):
-    """The denominator, saturation and decrease Positivstellensätze; returns β (or None)."""
     deg = opt.multiplier_degree
     nonneg(prog, D - opt.epsilon, problem.region, problem.states, deg)
     if problem.u_bounds is not None:
         for j, (lo, hi) in enumerate(problem.u_bounds):
             nonneg(prog, hi * D - N[j], problem.region, problem.states, deg)
             nonneg(prog, N[j] - lo * D, problem.region, problem.states, deg)
-    expr = -1.0 * _decrease(problem, V, N, D) - alpha * problem.norm2()
-    beta = None
+    score = _decrease_condition(prog, problem, V, N, D, opt, at_least)
+    return prog, N, D, score
+
+
+def _decrease_condition(prog, problem, V, N, D, opt, at_least):
+    """``−∇V·(f·D + g·N) − α‖ξ‖² (+ β) ≥ 0`` on the domain, and the objective: maximise
+    ``α`` or, with disturbances, ``α = decay`` fixed and minimise ``β`` (the score is
+    ``α`` or ``−β``)."""
+    alpha = prog.scalar("alpha")
     if problem.disturbances:
         beta = prog.scalar("beta", nonneg=True)
-        expr = expr + beta
-    nonneg(prog, expr, problem.domain, problem.states, deg, vanish=beta is None)
-    return beta
+        _add_decrease(prog, problem, V, N, D, alpha, beta, opt.multiplier_degree)
+        prog.add(alpha == opt.decay)
+        score = -1.0 * beta
+    else:
+        _add_decrease(prog, problem, V, N, D, alpha, None, opt.multiplier_degree)
+        prog.add(alpha <= opt.alpha_cap)
+        score = alpha
+    if at_least is None:
+        prog.maximize(score)
+    else:
+        prog.add(score >= at_least)
+    return score
 
 
 def lyapunov_step(problem: SynthesisProblem, N, D, opt: SoundOptions):
-    """Maximise ``α`` over ``V`` for fixed ``(N, D)``; ``V`` normalised by
-    ``Σ_i [ξ_i²]V = n`` and bounded coefficients."""
+    """Best decay over ``V`` for fixed ``(N, D)``; ``V`` normalised by
+    ``Σ_i [ξ_i²]V = n`` and bounded coefficients. Returns (program, V, score)."""
     prog = SOSProgram(problem.states + problem.aux)
     V = prog.poly(problem.states, opt.lyapunov_degree, min_degree=1)
     _bound(prog, V, opt.coefficient_bound)
     diag = [_coefficient(V, problem.states, i) for i in range(problem.n_states)]
     prog.add(sum(diag[1:], diag[0]) == float(problem.n_states))
-    alpha = prog.scalar("alpha")
-    deg = opt.multiplier_degree
     nonneg(prog, V - opt.lyapunov_epsilon * problem.norm2(), problem.region, problem.states,
-           deg, vanish=True)
-    expr = -1.0 * _decrease(problem, V, N, D) - alpha * problem.norm2()
-    beta = None
-    if problem.disturbances:
-        beta = prog.scalar("beta", nonneg=True)
-        expr = expr + beta
-    nonneg(prog, expr, problem.domain, problem.states, deg, vanish=beta is None)
-    prog.add(alpha <= opt.alpha_cap)
-    prog.maximize(alpha - beta if beta is not None else alpha)
-    return prog, V, alpha, beta
+           opt.multiplier_degree, vanish=True)
+    score = _decrease_condition(prog, problem, V, N, D, opt, None)
+    return prog, V, score
+
+
+def _interior(score: float) -> float:
+    """Half the best decay, or twice the best ``β`` (an interior point of the step)."""
+    return 0.5 * score if score > 0 else 2.0 * score - 1e-9
 
 
 def _coefficient(p: PolyExpr, vars: tuple[str, ...], i: int) -> PolyExpr:
@@ -237,6 +254,20 @@ def level_program(problem: SynthesisProblem, V: Polynomial, opt: SoundOptions):
     return prog, gamma
 
 
+def ultimate_program(problem: SynthesisProblem, V: Polynomial, radius2: float,
+                     opt: SoundOptions):
+    """Minimise ``γ_u`` with ``V ≤ γ_u`` on the ball ``‖ξ‖² ≤ β/α`` (where ``V̇`` may be
+    positive): trajectories end in ``{V ≤ γ_u}`` if ``γ_u < γ``."""
+    prog = SOSProgram(problem.states)
+    gu = prog.scalar("gamma_u")
+    ball = SemialgebraicSet(problem.states, problem.region.equalities,
+                            [radius2 - problem.norm2()])
+    nonneg(prog, gu - V, ball, problem.states, opt.multiplier_degree)
+    prog.add(gu <= 1e6)
+    prog.minimize(gu)
+    return prog, gu
+
+
 def synthesize_sound(problem: SynthesisProblem, opt: SoundOptions,
                      V0: Polynomial | None = None) -> SoundResult:
     """Alternate controller and Lyapunov steps, then prove the result (module docstring)."""
@@ -247,55 +278,58 @@ def synthesize_sound(problem: SynthesisProblem, opt: SoundOptions,
     bar = tqdm(range(opt.max_iterations), desc="synthesis", disable=not opt.progress,
                leave=False)
     for it in bar:
-        prog, N, D, alpha, _ = controller_step(problem, V, opt)
+        prog, N, D, score = controller_step(problem, V, opt)
         sol = _solve(prog, f"controller step {it}", opt.solver)
-        if sol.status != "optimal" or not sol.validated:
+        if not sol.validated:
             history.append({"step": "controller", "iteration": it, "status": sol.status,
                             "validated": sol.validated})
             if best is None:
                 return _failed(problem, V, opt, sol, history, t0)
             break
-        a = sol.value(alpha)
-        Nv, Dv = [sol.value(n) for n in N], sol.value(D)
-        history.append({"step": "controller", "iteration": it, "alpha": a})
-        improved = best is None or a > best[3] * (1 + opt.tol)
+        a = sol.value(score, certificate=True)
+        Nv, Dv = [sol.value(n, certificate=True) for n in N], sol.value(D, certificate=True)
+        history.append({"step": "controller", "iteration": it, "score": a})
+        improved = best is None or a > best[3] + opt.tol * abs(best[3])
         if best is None or a > best[3]:
             best = (Nv, Dv, V, a)
-        bar.set_postfix(alpha=f"{a:.3g}")
+        bar.set_postfix(score=f"{a:.3g}")
         if not improved or it == opt.max_iterations - 1:
             break
-        prog, Vexpr, alpha_v, _ = lyapunov_step(problem, Nv, Dv, opt)
+        prog, Vexpr, score_v = lyapunov_step(problem, Nv, Dv, opt)
         sol = _solve(prog, f"Lyapunov step {it}", opt.solver)
-        if sol.status != "optimal" or not sol.validated:
+        if not sol.validated:
             history.append({"step": "lyapunov", "iteration": it, "status": sol.status})
             break
-        V = sol.value(Vexpr)
-        history.append({"step": "lyapunov", "iteration": it, "alpha": sol.value(alpha_v)})
+        V = sol.value(Vexpr, certificate=True)
+        history.append({"step": "lyapunov", "iteration": it,
+                        "score": sol.value(score_v, certificate=True)})
     search = time.perf_counter() - t0
     Nv, Dv, V, a = best
-    # an interior controller for the chosen V: feasibility with half the best decay
-    prog, N, D, alpha, _ = controller_step(problem, V, opt, alpha_min=0.5 * a)
+    # an interior controller for the chosen V: feasibility with half the best score
+    prog, N, D, _ = controller_step(problem, V, opt, at_least=_interior(a))
     sol = _solve(prog, "interior controller", opt.solver)
-    if sol.status == "optimal" and sol.validated:
-        Nv, Dv = [sol.value(n) for n in N], sol.value(D)
-    result = prove(problem, Nv, Dv, V, 0.25 * a, opt)
+    if sol.validated:
+        Nv, Dv = [sol.value(n, certificate=True) for n in N], sol.value(D, certificate=True)
+    # the proof keeps a margin: a quarter of the best decay, or four times the best β
+    alpha, beta = (opt.decay, -4.0 * a) if problem.disturbances else (0.25 * a, 0.0)
+    result = prove(problem, Nv, Dv, V, alpha, beta, opt)
     result.history, result.timings["search"] = history, search
     result.timings["total"] = time.perf_counter() - t0
     return result
 
 
 def prove(problem: SynthesisProblem, N: list[Polynomial], D: Polynomial, V: Polynomial,
-          alpha: float, opt: SoundOptions) -> SoundResult:
-    """Feasibility programs with only multipliers unknown, one per condition."""
+          alpha: float, beta: float, opt: SoundOptions) -> SoundResult:
+    """Feasibility programs with only multipliers unknown, one per condition (``β`` is
+    used only with disturbances)."""
     t0 = time.perf_counter()
     deg = opt.multiplier_degree
     sols: dict[str, Solution] = {}
 
     def run(name, build):
         prog = SOSProgram(problem.states + problem.aux)
-        extra = build(prog)
+        build(prog)
         sols[name] = _solve(prog, f"proof: {name}", opt.solver)
-        return extra
 
     run("denominator", lambda p: nonneg(p, D - opt.epsilon, problem.region, problem.states, deg))
     if problem.u_bounds is not None:
@@ -307,27 +341,23 @@ def prove(problem: SynthesisProblem, N: list[Polynomial], D: Polynomial, V: Poly
     run("lyapunov", lambda p: nonneg(p, V - opt.lyapunov_epsilon * problem.norm2(),
                                      problem.region, problem.states, deg, vanish=True))
 
-    def decrease(p):
-        expr = -1.0 * _decrease(problem, V, N, D) - alpha * problem.norm2()
-        if not problem.disturbances:
-            nonneg(p, expr, problem.domain, problem.states, deg, vanish=True)
-            return None
-        beta = p.scalar("beta", nonneg=True)
-        nonneg(p, expr + beta, problem.domain, problem.states, deg)
-        p.minimize(beta)
-        return beta
-    beta_expr = run("decrease", decrease)
-    beta = 0.0
-    if beta_expr is not None and sols["decrease"].validated_bound is not None:
-        beta = float(sols["decrease"].validated_bound)
+    run("decrease", lambda p: _add_decrease(p, problem, V, N, D, alpha,
+                                            beta if problem.disturbances else None, deg))
     gamma = None
     prog, g = level_program(problem, V, opt)
     if prog is not None:
         sols["level set"] = _solve(prog, "proof: level set", opt.solver)
         if sols["level set"].validated_bound is not None:
             gamma = float(sols["level set"].validated_bound)
+    ultimate = None
+    if problem.disturbances:
+        prog, gu = ultimate_program(problem, V, beta / alpha, opt)
+        sols["ultimate bound"] = _solve(prog, "proof: ultimate bound", opt.solver)
+        if sols["ultimate bound"].validated_bound is not None:
+            ultimate = float(sols["ultimate bound"].validated_bound)
     reasons = [f"{k}: {s.status}, not validated" for k, s in sols.items() if not s.validated]
-    res = SoundResult(N, D, V, alpha, beta, gamma, sols, reason="; ".join(reasons))
+    res = SoundResult(N, D, V, alpha, beta, gamma, sols, reason="; ".join(reasons),
+                      ultimate=ultimate)
     res.timings["proof"] = time.perf_counter() - t0
     return res
 
@@ -356,6 +386,5 @@ def _slacked_controller(prog, problem, V, opt, slack):
         for j, (lo, hi) in enumerate(problem.u_bounds):
             nonneg(prog, hi * D - N[j] + pad, problem.region, problem.states, deg)
             nonneg(prog, N[j] - lo * D + pad, problem.region, problem.states, deg)
-    expr = -1.0 * _decrease(problem, V, N, D) - opt.epsilon * problem.norm2() + pad
-    nonneg(prog, expr, problem.domain, problem.states, deg)
+    _add_decrease(prog, problem, V, N, D, opt.epsilon, None, deg, pad=pad)
     return [*N, D]

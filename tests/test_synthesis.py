@@ -1,0 +1,172 @@
+"""certify.synthesize: the sound synthesis proves what the paper's programs assume, and the
+paper's programs are reproduced and refused (paper, section "Recovering Stabilising
+Controllers using Sum of Squares")."""
+
+import sys
+import types
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pytest
+import sympy
+import torch
+
+import certify
+from certify import plants
+from certify.errors import SynthesisError
+from certify.synthesis import synthesize
+from certify.synthesis.analysis import denominators
+from torch_ratnn import RefinedRationalController
+
+if "certify.certificate" not in sys.modules:
+    try:
+        import certify.certificate  # noqa: F401
+    except ImportError:  # until the Certificate of certify.certify lands: its contract
+        @dataclass
+        class Certificate:
+            certified: bool
+            reason: str
+            task: str
+            V: Any
+            gamma: Any
+            states: tuple
+            region: Any
+            solutions: dict = field(default_factory=dict)
+            timings: dict = field(default_factory=dict)
+            plant: Any = None
+            controller: Any = None
+            area: Any = None
+            volume: Any = None
+            box: dict = field(default_factory=dict)
+            model: Any = None
+            details: dict = field(default_factory=dict)
+
+        sys.modules["certify.certificate"] = types.SimpleNamespace(Certificate=Certificate)
+
+EPS = 0.01
+
+
+def _region_samples(box: dict, n: int, region, seed: int = 1) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    lo = np.array([b[0] for b in box.values()])
+    hi = np.array([b[1] for b in box.values()])
+    z = lo + (hi - lo) * rng.random((4 * n, len(lo)))
+    return z[region.contains(z, tol=0.0)][:n]
+
+
+def _in_certified_set(cert, z: np.ndarray) -> np.ndarray:
+    x = cert.model.lift(z)
+    cols = {v: x[:, i] for i, v in enumerate(cert.model.states)}
+    return np.asarray(cert.V.evaluate({v: cols[v] for v in cert.V.vars})) <= cert.gamma
+
+
+def _check_sound(module, cert, plant, n_samples=10_000, seconds=10.0):
+    """Every proving solve validated; on region samples D ≥ ε and |u| ≤ u_max; every
+    simulated trajectory from the certified set converges."""
+    assert cert.certified, cert.reason
+    assert cert.solutions and all(s.validated for s in cert.solutions.values())
+    assert isinstance(module, torch.nn.Sequential)
+    z = _region_samples(cert.box, n_samples, cert.region)
+    assert len(z) >= 0.3 * n_samples
+    zt = torch.as_tensor(z)
+    with torch.no_grad():
+        q = denominators(module, zt).numpy()
+        u = module(zt).numpy()
+    assert q.min() >= EPS * (1 - 1e-9)
+    u_max = plant.input_saturation[0][1]
+    assert np.abs(u).max() <= u_max * (1 + 1e-9)
+    start = z[_in_certified_set(cert, z)][:200]
+    assert len(start) >= 20
+    traj = plant.simulate(module, start, int(seconds / 0.01), dt=0.01).numpy()
+    assert np.isfinite(traj).all()
+    assert np.abs(traj[:, -1]).max() < 1e-2
+    return z
+
+
+@pytest.fixture(scope="module")
+def one_d():
+    plant = plants.one_dimensional()
+    module, cert = synthesize(plant, region={"z": (-9.5, 9.5)}, samples=2000, simulations=50,
+                              progress=False)
+    return plant, module, cert
+
+
+def test_sound_one_dimensional(one_d):
+    plant, module, cert = one_d
+    _check_sound(module, cert, plant)
+    assert cert.gamma > 0 and cert.task == "synthesis"
+    report = cert.details["synthesis"]
+    assert report.alpha > 0 and report.analysis.saturation_exceeded == 0
+
+
+@pytest.mark.slow
+def test_sound_three_dimensional():
+    plant = plants.three_dimensional()
+    module, cert = synthesize(plant, num_degree=3, den_degree=2, max_iterations=2,
+                              samples=2000, simulations=50, progress=False)
+    _check_sound(module, cert, plant)
+
+
+def test_refuses_a_plant_the_saturation_cannot_stabilise():
+    """ż = z + u, |u| ≤ 1 on |z| ≤ 2: at z = 2, ż ≥ 1 for every admissible u."""
+    z, u = sympy.symbols("z u")
+    plant = certify.Plant((z,), (u,), [z + u], region={"z": (-2.0, 2.0)},
+                          input_saturation=(-1.0, 1.0))
+    module, cert = synthesize(plant, max_iterations=1, progress=False)
+    assert not cert.certified
+    assert "infeasible" in cert.reason or "not validated" in cert.reason
+
+
+def test_paper_rational_one_dimensional_not_certified():
+    plant = plants.one_dimensional()
+    module, cert = synthesize(plant, method="paper", samples=2000, simulations=20,
+                              progress=False)
+    assert not cert.certified
+    assert "q ≠ 0 and |u| ≤ u_max are assumed" in cert.reason
+    analysis = cert.details["synthesis"].analysis
+    if analysis is not None:  # the program was solved: what it gives is reported
+        assert ("|u| > u_max" in cert.reason) == (analysis.saturation_exceeded > 0)
+
+
+def test_paper_refined_one_dimensional_is_degenerate():
+    """Free denominators: the output denominator is forced to ∂V/∂z·g, zero at z = 0."""
+    plant = plants.one_dimensional()
+    net = RefinedRationalController(1, 1, 1, num_degree=3, den_degree=2, denominator="free")
+    module, cert = synthesize(plant, net, method="paper", denominators="free", samples=2000,
+                              simulations=20, progress=False)
+    assert not cert.certified
+    assert module is net
+    assert "the denominator vanishes at the equilibrium" in cert.reason
+    with torch.no_grad():
+        q0 = denominators(net, torch.zeros(1, 1, dtype=torch.float64))
+    assert q0.abs().min() < 1e-6
+
+
+def test_synthesised_controller_exports(one_d):
+    plant, module, cert = one_d
+    network = certify.export(module, {"z": (-9.5, 9.5)})
+    assert network.output_vars
+    z = np.linspace(-9.5, 9.5, 7)[:, None]
+    with torch.no_grad():
+        u = module(torch.as_tensor(z)).numpy()
+    assert np.all(np.abs(u) <= 10.0)
+
+
+def test_recertified_by_certify(one_d):
+    if not hasattr(certify, "certify"):
+        pytest.skip("certify.certify(model, plant) has not landed yet")
+    plant, module, cert = one_d
+    again = certify.certify(module, plant, region={"z": (-9.5, 9.5)})
+    assert again.certified, again.reason
+
+
+def test_bad_input():
+    with pytest.raises(SynthesisError, match="continuous-time"):
+        synthesize(plants.pendulum(), region={"theta": (-1, 1), "omega": (-1, 1)})
+    z, u = sympy.symbols("z u")
+    cubic = certify.Plant((z,), (u,), [z + u**3], region={"z": (-1.0, 1.0)})
+    with pytest.raises(SynthesisError, match="not affine in the input"):
+        synthesize(cubic)
+    with pytest.raises(ValueError, match="method"):
+        synthesize(plants.one_dimensional(), method="magic")
