@@ -15,4 +15,6 @@ __all__ = ["EXPERIMENTS", "Row"]
 
 # name -> (module, one-line description); one line per experiment, in the paper's order.
 EXPERIMENTS: dict[str, tuple[str, str]] = {
+    "synthesis": ("certify.experiments.synthesis", "controller synthesis, sound vs the paper's "
+                  "programs (Figs. OneDSymsStates, 3DSymsStates, IPrationalSymsStates)"),
 }

@@ -124,14 +124,15 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
     ok = not reasons
     reason = "not certified: " + "; ".join(reasons)
     if ok:
-        reason = ("certified: D ≥ ε and |u| ≤ u_max proved on the region, V̇ ≤ −α‖ξ‖²/D "
-                  f"with α = {res.alpha:.3g}")
+        reason = "certified: D ≥ ε and |u| ≤ u_max proved on the region, "
         if problem.disturbances:
-            reason += (f" + β/D, β = {res.beta:.3g} (for every parameter and disturbance): "
-                       f"{{V ≤ {res.gamma:.4g}}} ∩ region is invariant and every trajectory "
-                       f"from it ends in {{V ≤ {res.ultimate:.3g}}}")
+            reason += (f"V̇ ≤ (β − α‖ξ‖²)/D with α = {res.alpha:.3g}, β = {res.beta:.3g} for "
+                       f"every parameter and disturbance: {{V ≤ {res.gamma:.4g}}} ∩ region is "
+                       f"invariant and every trajectory from it ends in "
+                       f"{{V ≤ {res.ultimate:.3g}}}")
         else:
-            reason += f"; invariant set {{V ≤ {res.gamma:.4g}}} ∩ region"
+            reason += (f"V̇ ≤ −α‖ξ‖²/D with α = {res.alpha:.3g}; invariant set "
+                       f"{{V ≤ {res.gamma:.4g}}} ∩ region")
     cert = _certificate(plant, problem, module, V, ok, reason, res.solutions, res.timings,
                         res.gamma, report)
     return module, cert
