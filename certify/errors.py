@@ -54,3 +54,13 @@ class SynthesisError(CertifyError, ValueError):
 
 class SolutionWarning(UserWarning):
     """Values read from a solution that is not ``optimal`` (or not validated) prove nothing."""
+
+
+class ProgramTooLargeError(CertifyError, MemoryError):
+    """An SOS program whose Gram blocks or solver data would not fit in memory; the message
+    names its size and what to change (cliques, a lower degree)."""
+
+
+class PlantError(CertifyError, ValueError):
+    """A plant does not fit the analysis asked of it (e.g. a continuous-time plant given to
+    ``certify.reach``, which needs z⁺ = F(z, u))."""

@@ -90,9 +90,10 @@ def margin_terms(margin: Any) -> tuple[Any, dict[str, Fraction]]:
     return p, out
 
 
-def psatz_info(on: Any, gs, multipliers, margin: dict[str, Fraction]) -> PsatzInfo:
-    boxes = {str(v): (float(b[0]), float(b[1])) for v, b in
-             dict(getattr(on, "boxes", {}) or {}).items()}
+def psatz_info(boxes: Any, gs, multipliers, margin: dict[str, Fraction]) -> PsatzInfo:
+    """What the box argument needs of one ``add_nonneg`` constraint (``boxes``: name →
+    ``(lo, hi)`` of its set)."""
+    boxes = {str(v): (float(b[0]), float(b[1])) for v, b in dict(boxes or {}).items()}
     return PsatzInfo(boxes, list(gs), list(multipliers), dict(margin))
 
 

@@ -65,8 +65,9 @@ class Solution:
         """A scalar expression's value (float) or an unknown polynomial's (Polynomial), at the
         solver's values (``certificate=True``: at the checked certificate's). Warns
         (:class:`~certify.errors.SolutionWarning`) when those values come from a solve that
-        is not ``optimal``."""
+        is not ``optimal``. A scalar may be given by its name (``value("gamma")``)."""
         y = self._values(certificate)
+        expr = self.program.space.named(expr) if isinstance(expr, str) else expr
         status = self.certificate_status if certificate and self.certificate_y is not None \
             else self.status
         if status != "optimal":
