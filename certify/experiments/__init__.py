@@ -19,4 +19,6 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
                     "Rtanh, Rsig, IReLU against tanh, sigmoid, ReLU; sector constraints"),
     "output_bound": ("certify.experiments.output_bound",
                      "certified output range of an Rtanh network (export + SOS)"),
+    "synthesis": ("certify.experiments.synthesis", "controller synthesis, sound vs the paper's "
+                  "programs (Figs. OneDSymsStates, 3DSymsStates, IPrationalSymsStates)"),
 }
