@@ -6,6 +6,7 @@ from certify.encode import export, register_encoding
 from certify.lyapunov import certify
 from certify.plant import Plant, PolynomialModel
 from certify.poly import PolyExpr, Polynomial, jacobian, variables
+from certify.reach import ReachResult, reach
 from certify.semialgebraic import SemialgebraicSet
 from certify.sos import Solution, SOSProgram
 
@@ -15,3 +16,4 @@ __all__ += ["SOSProgram", "Solution"]
 __all__ += ["SemialgebraicSet", "bounds", "encode", "export", "register_encoding"]
 __all__ += ["Plant", "PolynomialModel", "plants"]
 __all__ += ["Certificate", "certify"]
+__all__ += ["reach", "ReachResult"]

@@ -20,10 +20,8 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -491,6 +489,7 @@ def _interval_bound(p: Polynomial, boxes: Mapping[str, tuple[float, float]]) -> 
     """Sound upper bound of ``p`` over the boxes of its variables (inf if one is unboxed)."""
     if not p.n_terms:
         return 0.0
+    p = p.with_vars([v for v, u in zip(p.vars, p.exponents.any(axis=0), strict=True) if u])
     if any(v not in boxes for v in p.vars):
         return math.inf
     lo = np.array([boxes[v][0] for v in p.vars])
@@ -522,34 +521,58 @@ class _FacetTask:
     unrolled: bool = False
 
 
-def _solve_facet(task: _FacetTask) -> FacetRecord:
-    """Build and solve ``min γ s.t. γ − cᵀF ≥ 0 on the region``; the bound used is the
-    validated one (plus the rounding margin of ``cᵀF``) or the interval fallback."""
+def _program(task: _FacetTask) -> Any:
+    """``min γ s.t. γ − cᵀF ≥ 0 on the region`` (eq. (psatz) via ``add_nonneg``)."""
     from certify.sos import SOSProgram
 
-    t0 = time.perf_counter()
     prog = SOSProgram()
     gamma = prog.scalar("gamma")
     prog.add_nonneg(gamma - task.objective, on=task.region, degree=task.degree,
                     cliques=task.cliques, multiplier_degrees=task.multiplier_degrees)
     prog.minimize(gamma)
-    status, objective, validated, sos, validation = "failed", None, False, None, None
-    try:
-        sol = prog.solve(solver=task.solver)
+    return prog
+
+
+def _record(task: _FacetTask, prog: Any, sol: Any) -> FacetRecord:
+    """The facet's bound: the validated one (plus the rounding margin of ``cᵀF``), or the
+    fallback when there is none (``sol`` may be the exception a failed solve raised) or the
+    fallback is tighter. An unvalidated solver value is recorded, never used."""
+    status, objective, validated, sos, validation, secs = "failed", None, False, None, None, 0.0
+    if isinstance(sol, BaseException):
+        status = f"failed: {type(sol).__name__}: {sol}"
+    else:
         status, objective, validation = sol.status, sol.objective, sol.validation
+        secs = float(sum(sol.timings.values()))
         validated = bool(sol.validated) and sol.validated_bound is not None and \
             math.isfinite(sol.validated_bound)
         if validated:
             sos = float(sol.validated_bound) + task.margin
             sos = float(np.nextafter(sos, math.inf)) if task.margin else sos
-    except Exception as err:  # a failed solve falls back to the interval bound; recorded
-        status = f"failed: {type(err).__name__}: {err}"
     use_sos = sos is not None and sos <= task.interval
     return FacetRecord(
         task.step, task.direction, sos if use_sos else task.interval,
         "sos" if use_sos else "interval", status, validated, sos, task.interval, objective,
-        time.perf_counter() - t0, len(prog.blocks), max(prog.block_sizes, default=0),
-        validation, task.unrolled)
+        secs, len(prog.blocks), max(prog.block_sizes, default=0), validation, task.unrolled)
+
+
+def _solve(programs: list, executor: Any, solver: str) -> list:
+    """Solutions (or the exception of a failed solve) of the facet programs of a step, in
+    parallel by :func:`certify.sos.solve_many` unless ``executor == "serial"``."""
+    from certify.sos import solve_many
+
+    if executor != "serial" and len(programs) > 1:
+        try:
+            return solve_many(programs, executor=executor, solver=solver)
+        except Exception as err:  # one failed solve: redo them one by one, keep the others
+            log.warning("solve_many failed (%s: %s); solving the facets one by one",
+                        type(err).__name__, err)
+    out = []
+    for prog in programs:
+        try:
+            out.append(prog.solve(solver=solver))
+        except Exception as err:  # recorded; the facet falls back to a sound bound
+            out.append(err)
+    return out
 
 
 def _tasks(step: int, s: _Step, directions: np.ndarray, degree: int,
@@ -661,19 +684,6 @@ def _solver(solver: str) -> str:
     return "clarabel" if solver == "auto" and default != "auto" else solver
 
 
-def _mapper(executor: Any, n_tasks: int) -> tuple[Callable, Any]:
-    """A ``map(fn, tasks)`` and the pool to close (``None`` when the caller owns it)."""
-    if executor == "serial" or (executor is None and (n_tasks < 2 or (os.cpu_count() or 1) < 2)):
-        return map, None
-    if executor is None:
-        pool = ProcessPoolExecutor(max_workers=min(n_tasks, os.cpu_count() or 1))
-        return pool.map, pool
-    if not hasattr(executor, "map"):
-        raise TypeError(f"executor must be None, 'serial' or have .map (a "
-                        f"concurrent.futures.Executor, Dask's or Ray's), got {executor!r}")
-    return executor.map, None
-
-
 def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, steps: int,
           template: str | int | Any = "box", degree: int = 2, sparse: bool = True,
           executor: Any = None, solver: str = "auto", unroll: int = 0, cuts: bool = True,
@@ -722,33 +732,29 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     polytopes = [Polytope(A0, b0, states)]
     is_box = not (init.equalities or init.inequalities)
     solver = _solver(solver)
-    run, pool = _mapper(executor, len(directions))
+    if not (executor is None or executor == "serial" or hasattr(executor, "map")
+            or hasattr(executor, "submit")):
+        raise TypeError(f"executor must be None, 'serial' or have .map/.submit (a "
+                        f"concurrent.futures executor, Dask's or Ray's), got {executor!r}")
     records: list[FacetRecord] = []
     timings: list[float] = []
-    try:
-        bar = tqdm(range(1, int(steps) + 1), desc="reach steps", disable=not progress)
-        for t in bar:
-            t0 = time.perf_counter()
-            prev = polytopes[-1]
-            s = _step(net, plant, prev, None if (t > 1 or is_box) else init, sparse, cuts)
-            tasks = _tasks(t, s, directions, degree, multiplier_degrees, solver)
-            if 2 <= t <= unroll:
-                u = _unrolled(net, plant, polytopes, init, t, sparse, cuts)
-                tasks += _tasks(t, u, directions, degree, multiplier_degrees, solver,
-                                unrolled=True)
-            step_records = list(tqdm(run(_solve_facet, tasks), total=len(tasks),
-                                     desc=f"step {t} facets", leave=False,
-                                     disable=not progress))
-            b = _combine(step_records, len(directions))
-            records += step_records
-            polytopes.append(Polytope(directions, b, states))
-            timings.append(time.perf_counter() - t0)
-            fall = sum(not r.validated for r in step_records)
-            log.info("step %d: %d facets, %d fell back to interval bounds, %.2f s", t,
-                     len(step_records), fall, timings[-1])
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    for t in tqdm(range(1, int(steps) + 1), desc="reach steps", disable=not progress):
+        t0 = time.perf_counter()
+        s = _step(net, plant, polytopes[-1], None if (t > 1 or is_box) else init, sparse, cuts)
+        tasks = _tasks(t, s, directions, degree, multiplier_degrees, solver)
+        if 2 <= t <= unroll:
+            u = _unrolled(net, plant, polytopes, init, t, sparse, cuts)
+            tasks += _tasks(t, u, directions, degree, multiplier_degrees, solver,
+                            unrolled=True)
+        programs = [_program(task) for task in tqdm(tasks, desc=f"step {t}: facet programs",
+                                                     leave=False, disable=not progress)]
+        sols = _solve(programs, executor, solver)
+        step_records = [_record(*x) for x in zip(tasks, programs, sols, strict=True)]
+        records += step_records
+        polytopes.append(Polytope(directions, _combine(step_records, len(directions)), states))
+        timings.append(time.perf_counter() - t0)
+        log.info("step %d: %d facets, %d without a validated bound, %.2f s", t,
+                 len(step_records), sum(not r.validated for r in step_records), timings[-1])
     return ReachResult(polytopes, timings, records, plant, model, init, "sos",
                        {"template": template, "degree": degree, "sparse": sparse,
                         "solver": solver, "unroll": unroll, "cuts": cuts,

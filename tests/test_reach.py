@@ -4,14 +4,15 @@ ReachRationalAF), the closed-loop baselines, and bad input."""
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 import pytest
 import torch
 from torch import nn
 
-from certify import Polynomial, SemialgebraicSet
+import certify
+from certify import SemialgebraicSet
 from certify.benchmarks import load_controller
 from certify.errors import DimensionError, EmptySetError, PlantError
 from certify.reach import Polytope, propagate, reach, saturated, template_directions
@@ -20,47 +21,15 @@ from torch_ratnn import Rtanh
 X0 = [(2.5, 3.0), (-0.25, 0.25)]
 
 
-@dataclass
-class _Model:
-    states: tuple
-    inputs: tuple
-    f: list
-    aux: tuple
-    constraints: SemialgebraicSet
-    equilibrium: dict
-    exact: bool
-
-
-class LinearPlant:
-    """``z⁺ = A z + B sat(u)`` shaped like ``certify.Plant`` (discrete time)."""
-
-    def __init__(self, A, B, saturation=None, time="discrete"):
-        self.A, self.B = np.asarray(A, float), np.asarray(B, float)
-        n, m = self.B.shape
-        self.states = tuple(f"x{i}" for i in range(n))
-        self.inputs = tuple(f"u{j}" for j in range(m))
-        self.time, self.dt, self.input_saturation = time, None, saturation
-        self.n_states, self.n_inputs = n, m
-
-    def polynomial_model(self, box=None):
-        z = [Polynomial.variable(s) for s in self.states + self.inputs]
-        rows = np.hstack([self.A, self.B])
-        f = [sum((float(a) * v for a, v in zip(row, z, strict=True) if a),
-                 Polynomial.constant(0.0)) for row in rows]
-        return _Model(self.states, self.inputs, f, (), SemialgebraicSet(self.states, boxes=box),
-                      dict.fromkeys(self.states, 0.0), True)
-
-    def simulate(self, controller, z0, steps):
-        z = torch.as_tensor(z0, dtype=torch.float64)
-        out = [z]
-        for _ in range(steps):
-            with torch.no_grad():
-                u = controller(z)
-            if self.input_saturation:
-                u = torch.clamp(u, *self.input_saturation[0])
-            z = z @ torch.from_numpy(self.A).T + u @ torch.from_numpy(self.B).T
-            out.append(z)
-        return torch.stack(out, 1)
+def LinearPlant(A, B, saturation=None, time="discrete"):  # noqa: N802
+    """``z⁺ = A z + B sat(u)`` as a :class:`certify.Plant` (exact coefficients)."""
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    states = [f"x{i}" for i in range(A.shape[0])]
+    inputs = [f"u{j}" for j in range(B.shape[1])]
+    dyn = [" + ".join(f"({Fraction(float(c)).limit_denominator(1000)})*{v}"
+                      for c, v in zip(row, states + inputs, strict=True) if c)
+           for row in np.hstack([A, B])]
+    return certify.Plant(states, inputs, dyn, time=time, input_saturation=saturation)
 
 
 @pytest.fixture(scope="module")
@@ -161,7 +130,7 @@ def test_unrolling_is_sound_and_never_looser(double_integrator, di_result):
 
 def test_bad_input_gives_specific_errors(double_integrator):
     net, plant = double_integrator
-    continuous = LinearPlant(plant.A, plant.B, time="continuous")
+    continuous = LinearPlant([[1, 1], [0, 1]], [[0.5], [1]], time="continuous")
     with pytest.raises(PlantError, match="discrete-time"):
         reach(net, continuous, X0, 2)
     with pytest.raises(DimensionError, match="3 intervals"):
@@ -181,7 +150,7 @@ def test_bad_input_gives_specific_errors(double_integrator):
 def test_saturation_is_appended_unless_present(double_integrator):
     net, plant = double_integrator
     assert saturated(net, plant) is net  # nfl's loader ends in Hardtanh(−1, 1)
-    wide = LinearPlant(plant.A, plant.B, saturation=((-0.5, 0.5),))
+    wide = LinearPlant([[1, 1], [0, 1]], [[0.5], [1]], saturation=((-0.5, 0.5),))
     assert isinstance(saturated(net, wide)[-1], nn.Hardtanh)
     two = LinearPlant(np.eye(2), np.eye(2), saturation=((-1.0, 1.0), (0.0, 2.0)))
     lin = nn.Linear(2, 2, dtype=torch.float64)
