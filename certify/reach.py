@@ -371,7 +371,13 @@ class _Step:
 
 
 def _model(plant: Any, box: dict[str, tuple[float, float]]) -> Any:
-    pm = plant.polynomial_model(box)
+    """The plant's polynomial model on the hull of ``box`` and the equilibrium: a Taylor
+    enclosure about the equilibrium x* has its Lagrange point ξ between x* and x, so its
+    remainder constants are taken over that hull (the network's own box stays ``box``)."""
+    eq = getattr(plant, "equilibrium", None) or {}
+    hull = {v: (min(lo, float(eq.get(v, lo))), max(hi, float(eq.get(v, hi))))
+            for v, (lo, hi) in box.items()}
+    pm = plant.polynomial_model(hull)
     if tuple(pm.states) != tuple(plant.states):
         raise PlantError(
             f"the plant's polynomial model has the states {tuple(pm.states)} (recast from "

@@ -172,3 +172,18 @@ def test_polytope_geometry_and_plot(di_result):
     ax = di_result.plot(samples=200)
     assert ax.get_xlabel() == "x0"
     assert "step 5" in di_result.summary()
+
+
+def test_pendulum_with_sin_enclosure_is_sound():
+    """The paper's discretised pendulum (sin θ as a Taylor polynomial with a boxed remainder)
+    with its 5×5 tanh controller: the Reach-LP propagation over six steps and one validated
+    SOS step contain every sampled trajectory (the enclosure is taken about the equilibrium,
+    over the hull of the box and θ = 0)."""
+    plant = certify.plants.pendulum()
+    net = load_controller("paper-pendulum-tanh")
+    x0 = [(0.4, 0.5), (0.4, 0.5)]
+    assert propagate(net, plant, x0, 6).check(10_000).size == 0
+    r = reach(net, plant, x0, 1, executor="serial", progress=False)
+    assert r.validated and r.check(10_000).size == 0
+    lin = propagate(net, plant, x0, 1)
+    assert r.areas()[1] < lin.areas()[1]
