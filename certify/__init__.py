@@ -8,6 +8,7 @@ from certify.plant import Plant, PolynomialModel
 from certify.poly import PolyExpr, Polynomial, jacobian, variables
 from certify.semialgebraic import SemialgebraicSet
 from certify.sos import Solution, SOSProgram
+from certify.synthesis import synthesize
 
 __all__ = ["errors"]
 __all__ += ["Polynomial", "PolyExpr", "variables", "jacobian"]
@@ -15,3 +16,4 @@ __all__ += ["SOSProgram", "Solution"]
 __all__ += ["SemialgebraicSet", "bounds", "encode", "export", "register_encoding"]
 __all__ += ["Plant", "PolynomialModel", "plants"]
 __all__ += ["Certificate", "certify"]
+__all__ += ["synthesize"]

@@ -42,7 +42,7 @@ def synthesize(plant: Any, controller: str | RefinedRationalController = "ration
                coefficient_bound: float = 100.0, max_iterations: int = 3,
                multiplier_degree: int | None = None, denominators: str = "positive",
                solver: str = "clarabel", samples: int = 10_000, simulations: int = 100,
-               seconds: float = 10.0, dt: float = 0.01, seed: int = 0,
+               seconds: float = 20.0, dt: float = 0.01, seed: int = 0,
                recast: bool | None = None, progress: bool = True) -> tuple[nn.Module, Any]:
     """A stabilising rational controller for ``plant`` and its certificate.
 
@@ -107,8 +107,12 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
     inside = _inside(problem, res.V, res.gamma, points)
     start = points[inside][: kw["simulations"]]
     params, noise, final = _uncertainty(plant, problem, res, len(start), kw["seed"])
+    inside_set = None if res.gamma is None else (
+        lambda z: _inside(problem, res.V, res.gamma * (1 + 1e-6), z)
+        & problem.user_region.contains(z, tol=1e-9))
     report.analysis = analyse(module, problem, points, start, kw["seconds"], kw["dt"],
-                              parameters=params, disturbance=noise, converged_if=final)
+                              parameters=params, disturbance=noise, converged_if=final,
+                              inside=inside_set)
     report.problems = report.analysis.problems(_u_max(plant))
     reasons = []
     if not res.validated:
@@ -119,8 +123,9 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
                                      and res.ultimate < res.gamma):
         reasons.append(f"the ultimate bound {{V ≤ {res.ultimate}}} is not inside the "
                        f"certified set {{V ≤ {res.gamma}}}")
-    if report.problems:  # a validated certificate contradicted by samples is a bug: refuse
-        reasons.append("sampled analysis contradicts it: " + "; ".join(report.problems))
+    wrong = report.analysis.contradictions()
+    if wrong:  # a validated certificate contradicted by samples would be a bug: refuse
+        reasons.append("sampled analysis contradicts it: " + "; ".join(wrong))
     ok = not reasons
     reason = "not certified: " + "; ".join(reasons)
     if ok:
@@ -133,6 +138,8 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
         else:
             reason += (f"V̇ ≤ −α‖ξ‖²/D with α = {res.alpha:.3g}; invariant set "
                        f"{{V ≤ {res.gamma:.4g}}} ∩ region")
+        if report.problems:
+            reason += " (sampled: " + "; ".join(report.problems) + ")"
     cert = _certificate(plant, problem, module, V, ok, reason, res.solutions, res.timings,
                         res.gamma, report)
     return module, cert

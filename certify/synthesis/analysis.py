@@ -22,7 +22,9 @@ class Analysis:
     """Sampled facts: ``samples`` region points; the smallest denominator (over every
     layer), whether a denominator changes sign, its smallest ``|value|`` at the
     equilibrium; the largest ``|u|`` and the fraction of points where ``|u| > u_max``;
-    ``converged`` of ``simulated`` closed-loop trajectories."""
+    ``converged`` of ``simulated`` closed-loop trajectories, ``escaped`` of them left the
+    certified set (when one was given) — a contradiction of the certificate, whereas a
+    trajectory that has not converged yet after the simulated time is not."""
 
     samples: int
     min_denominator: float
@@ -33,6 +35,7 @@ class Analysis:
     simulated: int
     converged: int
     final_distance: float
+    escaped: int = 0
 
     def problems(self, u_max: float | None) -> list[str]:
         """What is wrong, in words (empty when nothing sampled is)."""
@@ -46,9 +49,26 @@ class Analysis:
         if u_max is not None and self.saturation_exceeded > 0:
             out.append(f"|u| > u_max = {u_max:g} on {100 * self.saturation_exceeded:.3g}% of "
                        f"region samples (max |u| = {self.max_abs_u:.3g})")
+        if self.escaped:
+            out.append(f"{self.escaped} of {self.simulated} simulated trajectories leave the "
+                       "certified set")
         if self.simulated and self.converged < self.simulated:
             out.append(f"{self.simulated - self.converged} of {self.simulated} simulated "
-                       "trajectories do not converge")
+                       "trajectories do not converge in the simulated time")
+        return out
+
+    def contradictions(self) -> list[str]:
+        """The sampled facts a valid certificate excludes (denominator ≤ 0, |u| > u_max,
+        a trajectory leaving the certified set)."""
+        out = []
+        if self.min_denominator <= 0:
+            out.append(f"a denominator reaches {self.min_denominator:.3g} on the region")
+        if self.saturation_exceeded > 0:
+            out.append(f"|u| exceeds the saturation on {100 * self.saturation_exceeded:.3g}% "
+                       "of region samples")
+        if self.escaped:
+            out.append(f"{self.escaped} of {self.simulated} simulated trajectories leave the "
+                       "certified set")
         return out
 
 
@@ -95,11 +115,12 @@ def denominators(controller: nn.Module, z: torch.Tensor) -> torch.Tensor:
 def analyse(controller: nn.Module, problem: SynthesisProblem, points: np.ndarray,
             start: np.ndarray, seconds: float = 10.0, dt: float = 0.01,
             tol: float = 1e-2, parameters=None, disturbance=None,
-            converged_if=None) -> Analysis:
+            converged_if=None, inside=None) -> Analysis:
     """Evaluate on ``points`` (plant states), simulate from ``start`` for ``seconds``
     (``parameters``, ``disturbance`` as :meth:`Plant.simulate` takes them); a trajectory
     converges if it ends within ``tol`` (scaled units) of the equilibrium, or where
-    ``converged_if(final_states)`` holds."""
+    ``converged_if(final_states)`` holds; ``inside(states) -> bool`` is the certified set,
+    which no trajectory may leave."""
     plant = problem.plant
     z = torch.as_tensor(points, dtype=torch.float64)
     with torch.no_grad():
@@ -113,7 +134,7 @@ def analyse(controller: nn.Module, problem: SynthesisProblem, points: np.ndarray
     if sat is not None:
         lo, hi = np.array([s[0] for s in sat]), np.array([s[1] for s in sat])
         exceeded = float(((u < lo - 1e-9) | (u > hi + 1e-9)).any(axis=1).mean())
-    converged, final = 0, 0.0
+    converged, final, escaped = 0, 0.0, 0
     if len(start):
         traj = plant.simulate(controller, start, int(round(seconds / dt)), dt=dt,
                               parameters=parameters, disturbance=disturbance).numpy()
@@ -124,8 +145,12 @@ def analyse(controller: nn.Module, problem: SynthesisProblem, points: np.ndarray
         ok = dist <= tol if converged_if is None else np.isfinite(dist) & converged_if(
             traj[:, -1])
         converged, final = int(ok.sum()), float(dist.max())
+        if inside is not None:
+            flat = traj.reshape(-1, traj.shape[-1])
+            stays = inside(flat).reshape(traj.shape[:2]).all(axis=1)
+            escaped = int((~stays).sum())
     return Analysis(len(points), float(q.min()), sign_change, float(np.abs(q0).min()),
-                    float(np.abs(u).max()), exceeded, len(start), converged, final)
+                    float(np.abs(u).max()), exceeded, len(start), converged, final, escaped)
 
 
 def _user_equilibrium(problem: SynthesisProblem) -> np.ndarray:
