@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import importlib.util
 import logging
-from collections.abc import Sequence
+import os
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,8 @@ from certify.errors import SolverError
 from certify.sos.backends.base import Raw
 from certify.sos.compile import Conic
 
-__all__ = ["Raw", "run", "choose", "normalize", "estimate_memory", "flops", "SOLVERS"]
+__all__ = ["Raw", "run", "choose", "normalize", "estimate_memory", "flops", "register",
+           "SOLVERS"]
 
 log = logging.getLogger(__name__)
 
@@ -36,11 +38,25 @@ SMALL_FLOPS = 2e8  # below this (well under a second) Clarabel is always used
 LOG_SECONDS = 3.0  # solves estimated or measured longer than this are logged at INFO
 
 
+_EXTRA: dict[str, Callable[..., Raw]] = {}
+
+
+def register(name: str, runner: Callable[..., Raw]) -> None:
+    """Add a back end: ``runner(conic, verbose, **options) -> Raw`` reading the conic in
+    Clarabel's triangle order and returning ``x`` in its variable order (for instance
+    :func:`certify.sos.backends.primal.to_standard` plus another standard-form solver)."""
+    name = str(name).lower()
+    if name in SOLVERS:
+        raise SolverError(f"{name!r} is a built-in back end")
+    _EXTRA[name] = runner
+
+
 def normalize(solver: str) -> str:
-    """Lower-case solver name, checked against :data:`SOLVERS`."""
+    """Lower-case solver name, checked against :data:`SOLVERS` and registered back ends."""
     name = str(solver).lower()
-    if name not in SOLVERS:
-        raise SolverError(f"unknown solver {solver!r}; use one of {', '.join(SOLVERS)}")
+    if name not in SOLVERS and name not in _EXTRA:
+        names = ", ".join(SOLVERS + tuple(_EXTRA))
+        raise SolverError(f"unknown solver {solver!r}; use one of {names}")
     return name
 
 
@@ -101,13 +117,30 @@ def estimate_memory(conic: Conic | Sequence[int], n_eq: int | None = None,
     return int(base + 8.0 * 3 * float(np.sum(d * d)))
 
 
-def choose(conic: Conic | Sequence[int], n_eq: int | None = None, n_nonneg: int = 0) -> str:
+def choose(conic: Conic | Sequence[int], n_eq: int | None = None, n_nonneg: int = 0,
+           max_memory: float | None = None) -> str:
     """The back end for ``solver="auto"``: Clarabel unless the problem is large and the qics
-    estimate of :func:`flops` is :data:`QICS_ADVANTAGE` times smaller (and qics installed)."""
+    estimate of :func:`flops` is :data:`QICS_ADVANTAGE` times smaller (and qics installed);
+    a back end whose :func:`estimate_memory` exceeds ``max_memory`` (default 80 % of this
+    machine's memory) is passed over when the other one fits."""
+    limit = 0.8 * physical_memory() if max_memory is None else float(max_memory)
     cl = flops(conic, n_eq, "clarabel", n_nonneg)
-    if cl < SMALL_FLOPS or not available("qics"):
+    if not available("qics"):
+        return "clarabel"
+    fits = {s: estimate_memory(conic, n_eq, s, n_nonneg) <= limit for s in ("clarabel", "qics")}
+    if fits["clarabel"] != fits["qics"]:
+        return "clarabel" if fits["clarabel"] else "qics"
+    if cl < SMALL_FLOPS:
         return "clarabel"
     return "qics" if flops(conic, n_eq, "qics", n_nonneg) * QICS_ADVANTAGE < cl else "clarabel"
+
+
+def physical_memory() -> float:
+    """Bytes of physical memory (``inf`` where unknown)."""
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return float("inf")
 
 
 def run(conic: Conic, solver: str, verbose: bool, **options: Any) -> Raw:
@@ -123,6 +156,8 @@ def run(conic: Conic, solver: str, verbose: bool, **options: Any) -> Raw:
         if not available("qics"):
             raise SolverError("solver 'qics' is not installed (pip install qics)")
         from certify.sos.backends.qics import run as go
+    elif name in _EXTRA:
+        go = _EXTRA[name]
     else:
         raise SolverError(f"solver {name!r} is not a conic back end here; use "
                           "SOSProgram.solve(solver=...) for 'mosek'")
