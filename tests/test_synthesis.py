@@ -149,5 +149,8 @@ def test_bad_input():
     cubic = certify.Plant((z,), (u,), [z + u**3], region={"z": (-1.0, 1.0)})
     with pytest.raises(SynthesisError, match="not affine in the input"):
         synthesize(cubic)
+    net = RefinedRationalController(1, 1, 1, num_degree=1, den_degree=2, denominator="free")
+    with pytest.raises(SynthesisError, match="unstable eigenvalue 1"):
+        synthesize(plants.one_dimensional(), net)  # u = O(z²) cannot stabilise ż = z + u
     with pytest.raises(ValueError, match="method"):
         synthesize(plants.one_dimensional(), method="magic")

@@ -71,15 +71,30 @@ def synthesize(plant: Any, controller: str | RefinedRationalController = "ration
     t0 = time.perf_counter()
     if method == "sound":
         if isinstance(controller, RefinedRationalController):
-            raise SynthesisError(
-                "method='sound' synthesises a rational controller u = N/D "
-                "(controller='rational'); the refined network is available with "
-                "method='paper'")
+            _refuse_refined(plant, region, kw_recast=recast)
         module, cert = _sound(plant, region, locals())
     else:
         module, cert = _paper(plant, region, controller, locals())
     cert.timings["total"] = time.perf_counter() - t0
     return module, cert
+
+
+def _refuse_refined(plant, region, kw_recast) -> None:
+    """The refined network of eq. (modifitedrationalNNcont) has ``u = x^ℓ·Σ z_m²``, so
+    ``u = O(‖z‖²)`` and its linearisation at the origin is zero: it cannot stabilise a
+    plant whose linearisation has an unstable eigenvalue (Lyapunov's indirect method)."""
+    problem = SynthesisProblem.from_plant(plant, region, recast=kw_recast)
+    a, _ = problem.linearization()
+    eig = np.linalg.eigvals(a)
+    if eig.real.max() > 0:
+        raise SynthesisError(
+            "no RefinedRationalController can stabilise this plant: its output is "
+            "x·Σ z_m² = O(‖z‖²), so the closed loop's linearisation is the open loop's, which "
+            f"has the unstable eigenvalue {eig[eig.real.argmax()]:.4g}; use "
+            "controller='rational' (or method='paper' to reproduce the paper)")
+    raise SynthesisError(
+        "method='sound' synthesises rational controllers u = N/D (controller='rational'); "
+        "the refined network is available with method='paper' only")
 
 
 def _sound(plant, region, kw) -> tuple[nn.Module, Any]:

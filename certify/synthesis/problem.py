@@ -74,6 +74,22 @@ class SynthesisProblem:
         x = self.model.lift(z) if self.model is not None else np.atleast_2d(z)
         return (x - self.center) / self.scale
 
+    def linearization(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, B)`` of ``dξ/dt`` at ξ = 0, û = 0, auxiliary variables at the centre of
+        their boxes (0 without a box)."""
+        point = {v: 0.0 for v in self.states + self.aux}
+        point.update({a: 0.5 * (lo + hi) for a, (lo, hi) in self.domain.boxes.items()})
+
+        def at(p: Polynomial) -> float:
+            if not p.n_terms:
+                return 0.0
+            return float(p.evaluate({v: np.asarray(point[v]) for v in p.vars})) if p.vars \
+                else float(p.coeffs.sum())
+
+        a = np.array([[at(fi.diff(v)) for v in self.states] for fi in self.f0])
+        b = np.array([[at(gij) for gij in row] for row in self.g])
+        return a, b.reshape(self.n_states, self.n_inputs)
+
     @cached_property
     def decrease_sets(self) -> tuple[SemialgebraicSet, list[tuple[list, list]]]:
         """The decrease condition's sets: auxiliary variables that enter the dynamics

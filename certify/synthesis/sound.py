@@ -139,17 +139,7 @@ def initial_lyapunov(problem: SynthesisProblem) -> Polynomial:
     from scipy.linalg import solve_continuous_are
 
     n, m = problem.n_states, problem.n_inputs
-    point = {v: 0.0 for v in problem.states}
-    point.update({a: 0.5 * (lo + hi) for a, (lo, hi) in problem.domain.boxes.items()})
-    for a in problem.aux:
-        point.setdefault(a, 0.0)
-
-    def at(p: Polynomial) -> float:
-        return float(p.evaluate({v: np.asarray(point.get(v, 0.0)) for v in p.vars})) \
-            if p.vars else float(p.coeffs.sum()) if p.n_terms else 0.0
-
-    a = np.array([[at(problem.f0[i].diff(v)) for v in problem.states] for i in range(n)])
-    b = np.array([[at(problem.g[i][j]) for j in range(m)] for i in range(n)])
+    a, b = problem.linearization()
     try:
         p = solve_continuous_are(a, b, np.eye(n), np.eye(m))
     except (np.linalg.LinAlgError, ValueError):
