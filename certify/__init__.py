@@ -9,6 +9,7 @@ from certify.poly import PolyExpr, Polynomial, jacobian, variables
 from certify.reach import ReachResult, reach
 from certify.semialgebraic import SemialgebraicSet
 from certify.sos import Solution, SOSProgram
+from certify.synthesis import synthesize
 
 __all__ = ["errors"]
 __all__ += ["Polynomial", "PolyExpr", "variables", "jacobian"]
@@ -17,3 +18,4 @@ __all__ += ["SemialgebraicSet", "bounds", "encode", "export", "register_encoding
 __all__ += ["Plant", "PolynomialModel", "plants"]
 __all__ += ["Certificate", "certify"]
 __all__ += ["reach", "ReachResult"]
+__all__ += ["synthesize"]

@@ -42,7 +42,7 @@ def synthesize(plant: Any, controller: str | RefinedRationalController = "ration
                coefficient_bound: float = 100.0, max_iterations: int = 3,
                multiplier_degree: int | None = None, denominators: str = "positive",
                solver: str = "clarabel", samples: int = 10_000, simulations: int = 100,
-               seconds: float = 10.0, dt: float = 0.01, seed: int = 0,
+               seconds: float = 20.0, dt: float = 0.01, seed: int = 0,
                recast: bool | None = None, progress: bool = True) -> tuple[nn.Module, Any]:
     """A stabilising rational controller for ``plant`` and its certificate.
 
@@ -71,15 +71,30 @@ def synthesize(plant: Any, controller: str | RefinedRationalController = "ration
     t0 = time.perf_counter()
     if method == "sound":
         if isinstance(controller, RefinedRationalController):
-            raise SynthesisError(
-                "method='sound' synthesises a rational controller u = N/D "
-                "(controller='rational'); the refined network is available with "
-                "method='paper'")
+            _refuse_refined(plant, region, kw_recast=recast)
         module, cert = _sound(plant, region, locals())
     else:
         module, cert = _paper(plant, region, controller, locals())
     cert.timings["total"] = time.perf_counter() - t0
     return module, cert
+
+
+def _refuse_refined(plant, region, kw_recast) -> None:
+    """The refined network of eq. (modifitedrationalNNcont) has ``u = x^ℓ·Σ z_m²``, so
+    ``u = O(‖z‖²)`` and its linearisation at the origin is zero: it cannot stabilise a
+    plant whose linearisation has an unstable eigenvalue (Lyapunov's indirect method)."""
+    problem = SynthesisProblem.from_plant(plant, region, recast=kw_recast)
+    a, _ = problem.linearization()
+    eig = np.linalg.eigvals(a)
+    if eig.real.max() > 0:
+        raise SynthesisError(
+            "no RefinedRationalController can stabilise this plant: its output is "
+            "x·Σ z_m² = O(‖z‖²), so the closed loop's linearisation is the open loop's, which "
+            f"has the unstable eigenvalue {eig[eig.real.argmax()]:.4g}; use "
+            "controller='rational' (or method='paper' to reproduce the paper)")
+    raise SynthesisError(
+        "method='sound' synthesises rational controllers u = N/D (controller='rational'); "
+        "the refined network is available with method='paper' only")
 
 
 def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
@@ -107,8 +122,12 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
     inside = _inside(problem, res.V, res.gamma, points)
     start = points[inside][: kw["simulations"]]
     params, noise, final = _uncertainty(plant, problem, res, len(start), kw["seed"])
+    inside_set = None if res.gamma is None else (
+        lambda z: _inside(problem, res.V, res.gamma * (1 + 1e-6), z)
+        & problem.user_region.contains(z, tol=1e-9))
     report.analysis = analyse(module, problem, points, start, kw["seconds"], kw["dt"],
-                              parameters=params, disturbance=noise, converged_if=final)
+                              parameters=params, disturbance=noise, converged_if=final,
+                              inside=inside_set)
     report.problems = report.analysis.problems(_u_max(plant))
     reasons = []
     if not res.validated:
@@ -119,8 +138,9 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
                                      and res.ultimate < res.gamma):
         reasons.append(f"the ultimate bound {{V ≤ {res.ultimate}}} is not inside the "
                        f"certified set {{V ≤ {res.gamma}}}")
-    if report.problems:  # a validated certificate contradicted by samples is a bug: refuse
-        reasons.append("sampled analysis contradicts it: " + "; ".join(report.problems))
+    wrong = report.analysis.contradictions()
+    if wrong:  # a validated certificate contradicted by samples would be a bug: refuse
+        reasons.append("sampled analysis contradicts it: " + "; ".join(wrong))
     ok = not reasons
     reason = "not certified: " + "; ".join(reasons)
     if ok:
@@ -133,6 +153,8 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
         else:
             reason += (f"V̇ ≤ −α‖ξ‖²/D with α = {res.alpha:.3g}; invariant set "
                        f"{{V ≤ {res.gamma:.4g}}} ∩ region")
+        if report.problems:
+            reason += " (sampled: " + "; ".join(report.problems) + ")"
     cert = _certificate(plant, problem, module, V, ok, reason, res.solutions, res.timings,
                         res.gamma, report)
     return module, cert
