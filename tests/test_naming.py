@@ -90,7 +90,7 @@ def test_exported_set_gives_inputs_and_outputs_as_polynomials() -> None:
     prog = SOSProgram()
     gamma = prog.scalar("gamma")
     (u,) = S.outputs
-    prog.add_nonneg(gamma - u, on=S, degree=2)  # `gamma - S.outputs[0]` is an expression
+    prog.add_nonneg(gamma - u, on=S, degree=4)  # `gamma - S.outputs[0]` is an expression
     prog.minimize(gamma)
     sol = prog.solve()
     assert sol.status == "optimal"
