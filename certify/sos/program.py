@@ -452,7 +452,7 @@ class SOSProgram:
             self._expr(expr).scalar_row(), "maximize objective"), "max"
 
     # -- solving -------------------------------------------------------------------------
-    def solve(self, solver: str = "clarabel", verbose: bool = False, validate: bool = True,
+    def solve(self, solver: str = "auto", verbose: bool = False, validate: bool = True,
               **options: Any):
         """Compile, solve and check; returns a :class:`~certify.sos.solution.Solution`.
 
