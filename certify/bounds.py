@@ -4,19 +4,18 @@
 ``nn.Sequential``, the interval of each neuron before (``pre``) and after (``post``)
 the module, plus the intervals of the module's auxiliary variables (``internal``).
 They become the boxes of the exported set, which tighten every certificate built
-on it (DESIGN.md, "Semi-algebraic encodings").
+on it (docs/export.md, "Interval bounds").
 
-Soundness: every forward value of the network on the input box lies in the
-returned intervals. Monotone activations are evaluated at the endpoints; Rtanh,
-Rsig and the IReLU auxiliary at the endpoints and their closed-form critical
-points (±2, ±4, 0); Padé and rational activations at the endpoints and the real
-roots of the derivative's numerator (and of Q, where |Q| kinks), found by
-``numpy.polynomial.polynomial.polyroots``; rational layers and the refined
-controller by interval arithmetic on monomials, denominators bounded below by
-``max(ε, interval lower bound)``. All work is in float64 and every interval is
-widened outward by ``1e-12·scale`` (closed forms, interval arithmetic) or
-``1e-10·scale`` (root-based bounds) plus the smallest normal float, ``scale``
-being the magnitude of the values involved, to absorb rounding.
+Soundness: every forward value of the network on the input box, in exact arithmetic of
+its float64 parameters, lies in the returned intervals. Affine maps, rational layers and
+the refined controller use float interval arithmetic widened by an a priori bound of its
+rounding (``1e-12·scale·(terms + 1)``, ``scale`` the magnitude of the values involved,
+plus the smallest normal float); ReLU, saturation and LeakyReLU are exact; tanh and
+sigmoid are monotone (endpoints, widened by ``1e-12·scale`` for the libm error); Rtanh,
+Rsig, IReLU, Padé and rational activations are enclosed rigorously by
+:mod:`certify.rigorous` (exact rationals and outward-rounded interval arithmetic, no
+point evaluation), then widened by ``1e-12·(1 + |value|)`` so that torch's own float64
+values of well-conditioned units lie inside too.
 """
 
 from __future__ import annotations
@@ -141,8 +140,14 @@ def flatten(model: nn.Module, root: str = "model") -> list[tuple[str, nn.Module]
     return out
 
 
+_MAX_WEIGHT = 1e150
+
+
 def check_finite(position: str, module: nn.Module) -> None:
-    """Raise :class:`InvalidParameterError` if a parameter or buffer holds NaN or inf."""
+    """Raise :class:`InvalidParameterError` if a parameter or buffer is not float64 (the
+    exported set is the network in exact arithmetic of float64 parameters; the rounding of
+    float32/float16 arithmetic is not modelled), holds NaN or inf, or exceeds 1e150 in
+    magnitude (products of two such weights leave the float64 range)."""
     named = list(module.named_parameters()) + list(module.named_buffers())
     for name, tensor in named:
         if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
@@ -152,6 +157,20 @@ def check_finite(position: str, module: nn.Module) -> None:
                 f"entr{'y' if bad == 1 else 'ies'}; a network with non-finite parameters "
                 "has no semi-algebraic encoding"
             )
+        if tensor.is_floating_point() and tensor.numel():
+            big = float(tensor.detach().abs().max())
+            if big > _MAX_WEIGHT:
+                raise InvalidParameterError(
+                    f"{describe(position, module)}: parameter {name!r} has an entry of magnitude "
+                    f"{big:.3g} > {_MAX_WEIGHT:.0e}; products of such weights leave the float64 "
+                    "range, so the network has no float64 encoding (rescale it)")
+    for name, tensor in named:
+        if tensor.is_floating_point() and tensor.dtype != torch.float64:
+            raise InvalidParameterError(
+                f"{describe(position, module)}: parameter {name!r} is {tensor.dtype}. export "
+                "encodes the network in exact arithmetic of float64 parameters and does not "
+                "model the rounding of lower precision (a float32 network's forward passes can "
+                "lie outside the set by ~1e-7); convert first: model.double()")
 
 
 def register_bounder(module_type: type, bounder: Bounder) -> None:
@@ -193,12 +212,23 @@ def input_box(spec: SemialgebraicSet | Mapping[str, Sequence[float]] | Any) -> t
     elif isinstance(spec, Mapping):
         names, pairs = tuple(spec), list(spec.values())
     else:
-        arr = np.asarray(spec, dtype=np.float64)
-        if arr.ndim != 2 or arr.shape[1] != 2:
+        try:
+            arr = np.asarray(spec, dtype=np.float64)
+        except (TypeError, ValueError):
             raise DimensionError(
-                f"an input box is a sequence of (lo, hi) pairs, got an array of shape {arr.shape}"
-            )
+                f"an input box is a sequence of (lo, hi) pairs, got {spec!r}") from None
+        if arr.ndim != 2 or arr.shape[1] != 2:
+            flat = " (a flat list: pair the bounds, e.g. [(-1, 1), (-1, 1)])" if arr.ndim == 1 \
+                else ""
+            raise DimensionError(
+                f"an input box is a sequence of (lo, hi) pairs, got an array of shape "
+                f"{arr.shape}{flat}")
         names, pairs = tuple(f"x{i}" for i in range(arr.shape[0])), list(arr)
+    for name, p in zip(names, pairs, strict=True):
+        if isinstance(p, (str, bytes)) or not hasattr(p, "__len__") or len(p) != 2:
+            raise DimensionError(
+                f"input variable {name!r} has the bound {p!r}; a box gives each input one "
+                "(lo, hi) pair")
     lo = np.array([float(p[0]) for p in pairs], dtype=np.float64)
     hi = np.array([float(p[1]) for p in pairs], dtype=np.float64)
     for name, a, b in zip(names, lo, hi, strict=True):
@@ -223,8 +253,12 @@ def interval_bounds(model: nn.Module, input_box_spec: Any) -> list[LayerBounds]:
     :class:`UnsupportedModuleError`, :class:`InvalidParameterError` (NaN/inf parameters) or
     :class:`DimensionError` (feature counts that do not chain), each naming the module."""
     _, lo, hi = input_box(input_box_spec)
+    modules = flatten(model)
+    for position, module in modules:  # unsupported modules fail before any work
+        if type(module) not in _BOUNDERS:
+            raise unsupported(position, module)
     records = []
-    for index, (position, module) in enumerate(flatten(model)):
+    for index, (position, module) in enumerate(modules):
         records.append(interval_step(index, position, module, lo, hi))
         lo, hi = records[-1].post
     return records
@@ -238,8 +272,8 @@ def interval_step(index: int, position: str, module: nn.Module, lo: np.ndarray,
     bounder = _BOUNDERS.get(type(module))
     if bounder is None:
         raise unsupported(position, module)
-    check_finite(position, module)
     _check_features(position, module, lo.size)
+    check_finite(position, module)
     try:
         with np.errstate(over="ignore", invalid="ignore"):  # widen() maps NaN to ±inf
             result = bounder(module, lo, hi)
@@ -468,7 +502,9 @@ def _relu(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
 
 def _hardtanh(m: nn.Hardtanh, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, Box]]:
     a, b = float(m.min_val), float(m.max_val)
-    post = widen(np.clip(lo, a, b), np.clip(hi, a, b))
+    if not a < b:
+        raise InvalidParameterError(f"Hardtanh limits must satisfy min_val < max_val, got {a}, {b}")
+    post = np.clip(lo, a, b), np.clip(hi, a, b)  # exact
     aux0 = widen(np.maximum(lo - a, 0.0), np.maximum(hi - a, 0.0), np.abs(lo) + np.abs(hi) + abs(a))
     aux1 = widen(np.maximum(lo - b, 0.0), np.maximum(hi - b, 0.0), np.abs(lo) + np.abs(hi) + abs(b))
     return post, {"aux0": aux0, "aux1": aux1}

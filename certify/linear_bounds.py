@@ -18,7 +18,9 @@ Soundness does not depend on the choice of slopes: for any slope ``a`` the inter
 the exact minimum and maximum of ``f(v) − a·v`` on ``[l, u]``, taken over the endpoints,
 the kinks and every critical point ``f′(v) = a`` (closed forms for tanh, sigmoid and IReLU,
 the real parts of all roots of the polynomial ``P′Q − PQ′ − aQ²`` for Rtanh and Rsig, by
-``numpy.polynomial.polynomial.polyroots``). The slopes are picked among the chord and the
+``numpy.polynomial.polynomial.polyroots``). For Rtanh and Rsig the chosen intercepts are
+then recomputed rigorously as the range of ``(P − a v Q)/Q`` by
+:func:`certify.rigorous.rational_range`. The slopes are picked among the chord and the
 tangents at ``l``, ``u`` and the midpoint (and 0, 1 for the piecewise-linear units) as the
 one whose line is nearest ``f`` at the midpoint, i.e. of least area between line and ``f``.
 

@@ -26,6 +26,8 @@ __all__ = [
     "round_up",
     "sqrt_enclosure",
     "peval",
+    "add_q",
+    "mul_q",
     "UnivariateRange",
     "rational_range",
     "pade_range",
@@ -35,7 +37,6 @@ __all__ = [
 ]
 
 Poly = list[Fraction]
-Enclosure = tuple[Fraction, Fraction]
 _INF = math.inf
 
 
@@ -46,6 +47,12 @@ def exact(x: float | int | Fraction) -> Fraction:
 
 def is_float(q: Fraction) -> bool:
     """Whether ``q`` is exactly a finite float64."""
+    d = q.denominator
+    if d & (d - 1):  # not a power of two: not dyadic
+        return False
+    n = abs(q.numerator)
+    if n and (n >> ((n & -n).bit_length() - 1)).bit_length() > 53:
+        return False
     try:
         f = float(q)
     except OverflowError:
@@ -73,7 +80,7 @@ def round_up(q: Fraction | float) -> float:
     return -round_down(-q)
 
 
-def sqrt_enclosure(q: Fraction) -> Enclosure:
+def sqrt_enclosure(q: Fraction) -> tuple[Fraction, Fraction]:
     """Rationals ``lo ≤ √q ≤ hi`` (floats, checked by exact squaring), ``q ≥ 0``."""
     s = math.sqrt(float(q))
     lo, hi = s, s
@@ -82,6 +89,32 @@ def sqrt_enclosure(q: Fraction) -> Enclosure:
     while Fraction(hi) ** 2 < q:
         hi = math.nextafter(hi, _INF)
     return Fraction(lo), Fraction(hi)
+
+
+def _dyadic(n: int, d: int) -> Fraction:
+    """``n/d`` for a power of two ``d``, reduced by shifts (no gcd)."""
+    if not n:
+        return Fraction(0)
+    z = min((n & -n).bit_length(), d.bit_length()) - 1
+    return Fraction(n >> z, d >> z, _normalize=False)
+
+
+def mul_q(a: Fraction, b: Fraction) -> Fraction:
+    """``a·b``, fast for dyadic rationals (powers of two as denominators)."""
+    da, db = a.denominator, b.denominator
+    if da & (da - 1) or db & (db - 1):
+        return a * b
+    return _dyadic(a.numerator * b.numerator, da * db)
+
+
+def add_q(a: Fraction, b: Fraction) -> Fraction:
+    """``a + b``, fast for dyadic rationals."""
+    da, db = a.denominator, b.denominator
+    if da & (da - 1) or db & (db - 1):
+        return a + b
+    if da >= db:
+        return _dyadic(a.numerator + b.numerator * (da // db), da)
+    return _dyadic(a.numerator * (db // da) + b.numerator, db)
 
 
 # --------------------------------------------------------------------------- polynomials
@@ -99,7 +132,7 @@ def peval(c: Poly, x: Fraction) -> Fraction:
     """``Σ c_k x^k`` exactly (Horner)."""
     out = Fraction(0)
     for ck in reversed(c):
-        out = out * x + ck
+        out = add_q(mul_q(out, x), ck)
     return out
 
 
@@ -127,36 +160,59 @@ def _shift(c: Poly, m: Fraction) -> Poly:
     n = len(d)
     for i in range(n - 1):
         for k in range(n - 2, i - 1, -1):
-            d[k] += m * d[k + 1]
+            d[k] = add_q(d[k], mul_q(m, d[k + 1]))
     return d
 
 
-def _enclose(c: Poly, a: Fraction, b: Fraction) -> Enclosure:
-    """A rigorous enclosure of ``p`` on ``[a, b]`` from its Taylor expansion at the centre."""
-    if len(c) == 1:
-        return c[0], c[0]
-    m, r = (a + b) / 2, (b - a) / 2
-    d = _shift(c, m)
-    lo = hi = d[0]
-    rk = Fraction(1)
-    for k in range(1, len(d)):
-        rk *= r
-        t = abs(d[k]) * rk
-        if k % 2 == 0:  # t^k ∈ [0, r^k]
-            if d[k] > 0:
-                hi += t
-            else:
-                lo -= t
-        else:
-            lo -= t
-            hi += t
-    return lo, hi
+# Float intervals with outward rounding: each operation's result is stepped one ulp
+# outward (round-to-nearest errs by at most half an ulp), so every interval encloses the
+# exact result of the exact operation on its operands.
+
+Interval = tuple[float, float]
 
 
-def _div(n: Enclosure, d: Enclosure) -> Enclosure:
+def _dn(x: float) -> float:
+    return math.nextafter(x, -_INF)
+
+
+def _up(x: float) -> float:
+    return math.nextafter(x, _INF)
+
+
+def _iv(q: Fraction) -> Interval:
+    return round_down(q), round_up(q)
+
+
+def _idiv(n: Interval, d: Interval) -> Interval:
     """Interval quotient, ``d`` of one strict sign."""
     q = [n[0] / d[0], n[0] / d[1], n[1] / d[0], n[1] / d[1]]
-    return min(q), max(q)
+    return _dn(min(q)), _up(max(q))
+
+
+def _isq(d: Interval) -> Interval:
+    """Square of an interval of one strict sign."""
+    a, b = abs(d[0]), abs(d[1])
+    return _dn(min(a, b) ** 2), _up(max(a, b) ** 2)
+
+
+def _enclose(c: Poly, a: Fraction, b: Fraction) -> Interval:
+    """A rigorous enclosure of ``p`` on ``[a, b]`` from its exact Taylor expansion at the
+    centre, summed in outward-rounded float arithmetic."""
+    if len(c) == 1:
+        return _iv(c[0])
+    m, r = (a + b) / 2, round_up((b - a) / 2)
+    d = _shift(c, m)
+    lo, hi = _iv(d[0])
+    down = up = 0.0  # magnitudes to subtract from lo / add to hi
+    rk = 1.0
+    for k in range(1, len(d)):
+        rk = _up(rk * r)
+        t = _up(round_up(abs(d[k])) * rk)
+        if k % 2 == 1 or d[k] < 0:  # t^k ∈ [−r^k, r^k], or [0, r^k] for even k
+            down = _up(down + t)
+        if k % 2 == 1 or d[k] > 0:
+            up = _up(up + t)
+    return _dn(lo - down), _up(hi + up)
 
 
 class _Ratio:
@@ -166,54 +222,53 @@ class _Ratio:
         self.n, self.d = n, d
         self.m = _sub(_mul(_der(n), d), _mul(n, _der(d)))  # (N'D − ND'), R' = m / D²
 
-    def value(self, x: Fraction) -> Fraction:
+    def exact(self, x: Fraction) -> Fraction:
         return peval(self.n, x) / peval(self.d, x)
 
-    def enclose(self, a: Fraction, b: Fraction) -> Enclosure | None:
+    def value(self, x: Fraction) -> float:
+        return float(self.exact(x))
+
+    def enclose(self, a: Fraction, b: Fraction) -> Interval | None:
         den = _enclose(self.d, a, b)
         if den[0] <= 0 <= den[1]:
             return None
-        mid = (a + b) / 2
         slope = _enclose(self.m, a, b)
         if slope[0] >= 0 or slope[1] <= 0:  # monotone: the endpoints are the extrema
-            va, vb = self.value(a), self.value(b)
-            return min(va, vb), max(va, vb)
-        d2 = (min(den[0] ** 2, den[1] ** 2), max(den[0] ** 2, den[1] ** 2))
-        s = _div(slope, d2)
-        r = (b - a) / 2
-        spread = max(abs(s[0]), abs(s[1])) * r
-        v = self.value(mid)
-        naive = _div(_enclose(self.n, a, b), den)
-        return max(v - spread, naive[0]), min(v + spread, naive[1])
+            va, vb = _iv(self.exact(a)), _iv(self.exact(b))
+            return min(va[0], vb[0]), max(va[1], vb[1])
+        s = _idiv(slope, _isq(den))
+        spread = _up(max(abs(s[0]), abs(s[1])) * round_up((b - a) / 2))
+        v = _iv(self.exact((a + b) / 2))
+        naive = _idiv(_enclose(self.n, a, b), den)
+        return max(_dn(v[0] - spread), naive[0]), min(_up(v[1] + spread), naive[1])
 
 
 class UnivariateRange:
     """The range of a univariate function on ``[lo, hi]`` by branch and bound.
 
-    ``value(x)`` is the exact value at a rational point, ``enclose(a, b)`` a rigorous
-    enclosure on ``[a, b]`` (or ``None`` when none is known). The returned bounds are the
-    extremes of the enclosures of a cover of ``[lo, hi]`` (so they are rigorous) and
-    pieces are split until their enclosure is within ``rtol`` of a value attained at an
-    evaluated point (so they are tight)."""
+    ``value(x)`` is (an approximation of) the value at a rational point, ``enclose(a, b)``
+    a rigorous float enclosure on ``[a, b]`` (or ``None`` when none is known). The returned
+    bounds are the extremes of the enclosures of a cover of ``[lo, hi]`` (so they are
+    rigorous) and pieces are split until their enclosure is within ``rtol`` of a value
+    found at an evaluated point (so they are tight)."""
 
-    def __init__(self, value: Callable[[Fraction], Fraction],
-                 enclose: Callable[[Fraction, Fraction], Enclosure | None],
+    def __init__(self, value: Callable[[Fraction], float],
+                 enclose: Callable[[Fraction, Fraction], Interval | None],
                  rtol: float = 1e-12, max_pieces: int = 4000) -> None:
         self.value, self.enclose = value, enclose
-        self.rtol, self.max_pieces = Fraction(rtol), max_pieces
+        self.rtol, self.max_pieces = rtol, max_pieces
 
-    def bounds(self, lo: float, hi: float, candidates: Sequence[float] = ()) -> Enclosure:
+    def bounds(self, lo: float, hi: float, candidates: Sequence[float] = ()) -> Interval:
         lo, hi = float(lo), float(hi)
         points = sorted({lo, hi, *(float(c) for c in candidates if lo < c < hi)})
         values = [self.value(Fraction(p)) for p in points]
         pieces = list(zip(points[:-1], points[1:], strict=True)) or [(lo, hi)]
-        low = self._extreme(pieces, min(values), -1)
-        high = self._extreme(pieces, max(values), 1)
-        return low, high
+        return self._extreme(pieces, min(values), -1), self._extreme(pieces, max(values), 1)
 
-    def _extreme(self, cover: list[tuple[float, float]], best: Fraction, sign: int) -> Fraction:
+    def _extreme(self, cover: list[tuple[float, float]], best: float, sign: int) -> float:
         """The rigorous max (sign 1) or min (sign −1) over the pieces of ``cover``, split
-        at the candidate points."""
+        at the candidate points. Point values only steer the search; the result is the
+        extreme of enclosures (and of point values, which cannot make it less sound)."""
         stack = list(cover)
         result = best
         pieces = 0
@@ -235,7 +290,6 @@ class UnivariateRange:
             v = self.value(Fraction(m))
             if sign * (v - best) > 0:
                 best = v
-                result = v if sign * (v - result) > 0 else result
             stack += [(a, m), (m, b)]
         return result
 
@@ -255,13 +309,9 @@ def _float_roots(c: Poly) -> list[float]:
     return [float(x) for x in r.real[np.isfinite(r.real)]]
 
 
-def _to_floats(e: Enclosure) -> tuple[float, float]:
-    return round_down(e[0]), round_up(e[1])
-
-
-def _guard(run: Callable[[], Enclosure]) -> tuple[float, float]:
+def _guard(run: Callable[[], Interval]) -> tuple[float, float]:
     try:
-        return _to_floats(run())
+        return run()
     except _NoEnclosure:
         return -_INF, _INF
 
@@ -286,17 +336,17 @@ def pade_range(p: Sequence, q: Sequence, lo: float, hi: float) -> tuple[float, f
     pos = _Ratio(pp, _sub(one, [-c for c in qq]))  # P/(1 + Q)
     neg = _Ratio(pp, _sub(one, qq))  # P/(1 − Q)
 
-    def value(x: Fraction) -> Fraction:
-        return peval(pp, x) / (1 + abs(peval(qq, x)))
+    def value(x: Fraction) -> float:
+        return float(peval(pp, x) / (1 + abs(peval(qq, x))))
 
-    def enclose(a: Fraction, b: Fraction) -> Enclosure | None:
+    def enclose(a: Fraction, b: Fraction) -> Interval | None:
         e = _enclose(qq, a, b)
         if e[0] > 0:
             return pos.enclose(a, b)
         if e[1] < 0:
             return neg.enclose(a, b)
         mag = max(abs(e[0]), abs(e[1]))
-        return _div(_enclose(pp, a, b), (Fraction(1), 1 + mag))
+        return _idiv(_enclose(pp, a, b), (1.0, _up(1 + mag)))
 
     cands = _float_roots(pos.m) + _float_roots(neg.m) + _float_roots(qq)
     return _guard(lambda: UnivariateRange(value, enclose).bounds(lo, hi, cands))
@@ -309,16 +359,16 @@ def abs_poly_range(q: Sequence, lo: float, hi: float) -> tuple[float, float]:
     qq = poly(q)
     plain = _Ratio(qq, [Fraction(1)])
 
-    def enclose(a: Fraction, b: Fraction) -> Enclosure | None:
+    def enclose(a: Fraction, b: Fraction) -> Interval | None:
         e = plain.enclose(a, b)
         if e[0] >= 0:
             return e
         if e[1] <= 0:
             return -e[1], -e[0]
-        return Fraction(0), max(-e[0], e[1])
+        return 0.0, max(-e[0], e[1])
 
     cands = _float_roots(_der(qq)) + _float_roots(qq)
-    low, high = _guard(lambda: UnivariateRange(lambda x: abs(peval(qq, x)), enclose)
+    low, high = _guard(lambda: UnivariateRange(lambda x: float(abs(peval(qq, x))), enclose)
                        .bounds(lo, hi, cands))
     return max(low, 0.0), high
 
@@ -341,16 +391,16 @@ def clamped_ratio_range(p: Sequence, q: Sequence, eps: float, lo: float,
     above = _Ratio(pp, qq)
     below = _Ratio(pp, [e])
 
-    def value(x: Fraction) -> Fraction:
-        return peval(pp, x) / max(peval(qq, x), e)
+    def value(x: Fraction) -> float:
+        return float(peval(pp, x) / max(peval(qq, x), e))
 
-    def enclose(a: Fraction, b: Fraction) -> Enclosure | None:
+    def enclose(a: Fraction, b: Fraction) -> Interval | None:
         d = _enclose(qq, a, b)
-        if d[0] >= e:
+        if d[0] >= eps:
             return above.enclose(a, b)
-        if d[1] <= e:
+        if d[1] <= eps:
             return below.enclose(a, b)
-        return _div(_enclose(pp, a, b), (e, max(d[1], e)))
+        return _idiv(_enclose(pp, a, b), (float(eps), max(d[1], float(eps))))
 
     cands = _float_roots(above.m) + _float_roots(_sub(qq, [e]))
     return _guard(lambda: UnivariateRange(value, enclose).bounds(lo, hi, cands))

@@ -57,23 +57,41 @@ def _used(p: Polynomial) -> tuple[str, ...]:
 
 
 def _interval(name: str, box: Sequence[float]) -> Interval:
+    if isinstance(box, (str, bytes)) or not hasattr(box, "__len__") or len(box) != 2:
+        raise DimensionError(
+            f"variable {name!r} has the box {box!r}; a box is one (lo, hi) pair per variable"
+            + (" (a flat list of bounds? pair them: [(-1, 1), (-1, 1)])"
+               if isinstance(box, (int, float)) else ""))
     lo, hi = (float(b) for b in box)
     if math.isnan(lo) or math.isnan(hi):
         raise EmptySetError(f"variable {name!r} has a NaN bound in its box [{lo}, {hi}]")
-    if lo > hi:
+    if lo > hi or lo == math.inf or hi == -math.inf:
         raise EmptySetError(f"variable {name!r} has the empty box [{lo}, {hi}]")
     return lo, hi
 
 
 def box_inequalities(boxes: Mapping[str, tuple[float, float]]) -> list[Polynomial]:
     """Boxes as inequalities ``g ≥ 0``: ``(x − lo)(hi − x)`` for a finite box, ``x − lo`` or
-    ``hi − x`` for a half-bounded one, nothing for ``(−inf, inf)``."""
+    ``hi − x`` for a half-bounded one, nothing for ``(−inf, inf)``.
+
+    The product ``−x² + (lo + hi) x − lo·hi`` is expanded exactly; where ``lo + hi`` or
+    ``lo·hi`` is not a float64 number, the linear coefficient is rounded to nearest and the
+    constant rounded up past the rounding error, so the encoded ``g̃ ≥ g`` on the box: the
+    set ``g̃ ≥ 0`` contains the box (an assumption of a Psatz may only grow)."""
+    from fractions import Fraction
+
+    from certify.rigorous import round_up
+
     out = []
     for v, (lo, hi) in boxes.items():
         x = Polynomial.variable(v)
         lo, hi = float(lo), float(hi)
         if math.isfinite(lo) and math.isfinite(hi):
-            out.append((x - lo) * (hi - x))
+            total = Fraction(lo) + Fraction(hi)
+            near = float(total)
+            err = abs(total - Fraction(near)) * Fraction(max(abs(lo), abs(hi)))
+            const = round_up(-Fraction(lo) * Fraction(hi) + err)
+            out.append(Polynomial.from_terms([v], [[2], [1], [0]], [-1.0, near, const]))
         elif math.isfinite(lo):
             out.append(x - lo)
         elif math.isfinite(hi):

@@ -200,9 +200,12 @@ def test_propagation_errors_name_the_module():
     with pytest.raises(InvalidParameterError, match=r"model\[0\] \(nn.Linear\).*'bias'"):
         interval_bounds(nn.Sequential(lin), [(0, 1)] * 2)
     with pytest.raises(DimensionError, match=r"model\[2\].*expects 3 .* receives 2"):
-        interval_bounds(nn.Sequential(nn.Linear(1, 2), nn.ReLU(), nn.Linear(3, 1)), [(0, 1)])
+        interval_bounds(nn.Sequential(nn.Linear(1, 2), nn.ReLU(), nn.Linear(3, 1)).double(),
+                        [(0, 1)])
     with pytest.raises(UnsupportedModuleError, match="training mode"):
-        interval_bounds(nn.BatchNorm1d(1), [(0, 1)])
+        interval_bounds(nn.BatchNorm1d(1).double(), [(0, 1)])
+    with pytest.raises(InvalidParameterError, match=r"torch.float32.*model\.double\(\)"):
+        interval_bounds(nn.Sequential(nn.Linear(1, 1)), [(0, 1)])
 
 
 def test_overflowing_bounds_become_infinite_never_nan():

@@ -287,7 +287,9 @@ def test_docs_examples_run_and_show_real_output(monkeypatch, capsys):
     exec(code[0], ns)
     assert capsys.readouterr().out.strip() == shown[0].strip()
     assert str(export(ns["model"], [(-1, 1), (-1, 1)], linear="equality")) == shown[1].strip()
+    exec(code[1], ns)  # a traced controller
+    assert capsys.readouterr().out.strip() == shown[2].strip()
     private_registries(monkeypatch)
-    exec(code[1], ns)
+    exec(code[2], ns)
     s = export(nn.Sequential(nn.Linear(2, 2), ns["Square"]()).double(), BOX)
     assert s.equality_labels == ["layer1.neuron0: square", "layer1.neuron1: square"]

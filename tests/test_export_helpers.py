@@ -26,8 +26,9 @@ from torch_ratnn.monomials import monomial_exponents
 KINDS = (
     "linear", "identity", "batchnorm", "relu", "hardtanh", "relu6", "tanh", "sigmoid",
     "rtanh", "rsig", "irelu", "pade", "rational_activation", "rational_layer", "refined",
+    "leaky_relu",
 )
-RELAXED = ("tanh", "sigmoid")
+RELAXED = ("tanh", "sigmoid", "batchnorm", "refined")  # enclosures, not exact (docs/export.md)
 EXACT = tuple(k for k in KINDS if k not in RELAXED)
 
 
@@ -53,6 +54,8 @@ def make_module(kind: str, n_in: int, seed: int) -> tuple[nn.Module, int]:
         bn.running_mean.copy_(torch.randn(n_in, generator=gen, dtype=torch.float64))
         bn.running_var.copy_(torch.rand(n_in, generator=gen, dtype=torch.float64) + 0.5)
         return bn.eval(), n_in
+    if kind == "leaky_relu":
+        return nn.LeakyReLU(float(rng.choice([0.01, 0.25, -0.5, 2.0]))), n_in
     if kind == "hardtanh":
         a = float(rng.uniform(-1.5, 0.5))
         return nn.Hardtanh(a, a + float(rng.uniform(0.1, 2))), n_in
@@ -146,6 +149,18 @@ def trace(model: nn.Module, names: tuple[str, ...], x: np.ndarray,
             q = np.broadcast_to(q, (an.shape[1], q.shape[-1]))
             extra = {f"neuron{i}.aux": np.abs(npoly.polyval(an[:, i], q[i]))
                      for i in range(an.shape[1])}
+            extra |= {f"neuron{i}.q": npoly.polyval(an[:, i], q[i]) for i in range(an.shape[1])}
+        elif isinstance(m, RationalActivation):
+            q = m.denominator_coefficients().detach().numpy()
+            q = np.broadcast_to(q, (an.shape[1], q.shape[-1]))
+            for i in range(an.shape[1]):
+                extra[f"neuron{i}.den"] = npoly.polyval(an[:, i], q[i])
+                extra[f"neuron{i}.clamp"] = np.maximum(extra[f"neuron{i}.den"],
+                                                       m.denominator_lower_bound)
+        elif isinstance(m, nn.LeakyReLU):
+            for i in range(an.shape[1]):
+                extra[f"neuron{i}.aux0"] = np.maximum(an[:, i], 0)
+                extra[f"neuron{i}.aux1"] = np.maximum(-an[:, i], 0)
         elif isinstance(m, nn.Hardtanh):
             for i in range(an.shape[1]):
                 extra[f"neuron{i}.aux0"] = np.maximum(an[:, i] - m.min_val, 0)

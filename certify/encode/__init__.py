@@ -1,4 +1,4 @@
-"""Export of networks to semi-algebraic sets (DESIGN.md, "Semi-algebraic encodings").
+"""Export of networks to semi-algebraic sets (docs/export.md).
 
 :func:`export` (``certify.export(model, input_set)``) returns a
 :class:`~certify.semialgebraic.SemialgebraicSet`; :func:`register_encoding`

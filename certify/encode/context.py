@@ -23,7 +23,6 @@ from certify.bounds import Box, LayerBounds
 from certify.encode.exact import ExactPoly
 from certify.errors import DimensionError, InvalidParameterError
 from certify.poly import Polynomial
-from certify.rigorous import round_up
 
 __all__ = ["EncodingContext", "NeedsBinding", "SetBuilder", "variable_name"]
 
@@ -141,7 +140,7 @@ class EncodingContext:
         err = h.rounding_error(self._builder.bounds)
         if err is None:
             raise self._unbounded(label)
-        e = round_up(err)
+        e = err
         near = ExactPoly.of(h.polynomial())
         self.inequality(near + e, f"{label} (≥ −{e:.3g}, float64 rounding of an equality)")
         self.inequality(e - near, f"{label} (≤ {e:.3g}, float64 rounding of an equality)")

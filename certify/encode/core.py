@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from torch import nn
 
 from certify.bounds import (
@@ -19,7 +20,8 @@ from certify.bounds import (
 from certify.encode.context import EncodingContext, NeedsBinding, SetBuilder, variable_name
 from certify.encode.exact import ExactPoly
 from certify.encode.registry import encoder_for
-from certify.errors import DimensionError
+from certify.encode.trace import as_chain
+from certify.errors import DimensionError, InvalidParameterError
 from certify.poly import Polynomial
 from certify.semialgebraic import SemialgebraicSet
 
@@ -77,7 +79,9 @@ def export(
     if isinstance(bounds, str) and bounds not in _BOUNDS_MODES:
         raise ValueError(f"bounds must be True, False or one of {_BOUNDS_MODES}, got {bounds!r}")
     add_boxes = isinstance(bounds, str) or bool(bounds)
+    model = as_chain(model)
     base = _as_set(input_set)
+    _check_set(base)
     names, lo, hi = input_box(base)
     modules = flatten(model)
     need = in_features(modules[0][1]) if modules else None
@@ -107,6 +111,17 @@ def export(
         layers={"input": names, **builder.layers},
         equality_labels=builder.equality_labels, inequality_labels=builder.inequality_labels)
     return base.intersect(network)
+
+
+def _check_set(base: SemialgebraicSet) -> None:
+    """Every constraint of the input set has finite coefficients."""
+    for kind, polys, labels in (("equality", base.equalities, base.equality_labels),
+                                ("inequality", base.inequalities, base.inequality_labels)):
+        for j, (p, label) in enumerate(zip(polys, labels, strict=True)):
+            if not np.isfinite(p.coeffs).all():
+                raise InvalidParameterError(
+                    f"{kind} {j}{f' ({label})' if label else ''} of the input set has NaN or "
+                    "infinite coefficients")
 
 
 def _encode(builder: SetBuilder, rec: Any, position: str, module: nn.Module, signals: list,

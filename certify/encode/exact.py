@@ -13,6 +13,7 @@ rigour").
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from fractions import Fraction
 from numbers import Number
@@ -21,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from certify.poly import Polynomial
-from certify.rigorous import is_float, round_up
+from certify.rigorous import add_q, is_float, mul_q, round_up
 
 __all__ = ["ExactPoly"]
 
@@ -100,7 +101,7 @@ class ExactPoly:
             return NotImplemented
         out = dict(self.terms)
         for k, c in o.terms.items():
-            out[k] = out.get(k, Fraction(0)) + c
+            out[k] = add_q(out[k], c) if k in out else c
         return ExactPoly(out)
 
     __radd__ = __add__
@@ -124,7 +125,8 @@ class ExactPoly:
         for ka, ca in self.terms.items():
             for kb, cb in o.terms.items():
                 k = _times(ka, kb)
-                out[k] = out.get(k, Fraction(0)) + ca * cb
+                c = mul_q(ca, cb)
+                out[k] = add_q(out[k], c) if k in out else c
         return ExactPoly(out)
 
     __rmul__ = __mul__
@@ -177,26 +179,31 @@ class ExactPoly:
         return self._polynomial(float(c) for c in self.terms.values())
 
     def rounding_error(self, bounds: Mapping[str, tuple[float, float]],
-                       keep_constant: bool = False) -> Fraction | None:
-        """``Σ_β |c_β − fl(c_β)| · max |x^β|`` over the box ``bounds``: a bound on
-        ``|p − p.polynomial()|`` there (``None`` if a variable involved has no finite
-        bound); with ``keep_constant`` the constant term is left out."""
-        total = Fraction(0)
+                       keep_constant: bool = False) -> float | None:
+        """A float ``≥ Σ_β |c_β − fl(c_β)| · max |x^β|`` over the box ``bounds``, which
+        bounds ``|p − p.polynomial()|`` there (``None`` if a variable involved has no
+        finite bound); with ``keep_constant`` the constant term is left out. Each
+        ``|c − fl(c)|`` is at most half an ulp of ``fl(c)``; the float sum of these
+        non-negative terms is raised by ``4k`` units of rounding (k operations)."""
+        total, ops = 0.0, 0
         for k, c in self.terms.items():
-            if keep_constant and not k:
+            if (keep_constant and not k) or is_float(c):
                 continue
-            err = abs(c - Fraction(float(c)))
-            if not err:
-                continue
-            size = Fraction(1)
+            term = math.ulp(abs(float(c))) / 2
             for v, e in k:
-                lo, hi = bounds.get(v, (-np.inf, np.inf))
+                lo, hi = bounds.get(v, (-math.inf, math.inf))
                 m = max(abs(lo), abs(hi))
-                if not np.isfinite(m):
+                if not math.isfinite(m):
                     return None
-                size *= Fraction(m) ** e
-            total += err * size
-        return total
+                term *= m ** e
+                ops += e + 1
+            total += term
+            ops += 1
+        if not math.isfinite(total):
+            return None
+        if not total:
+            return 0.0
+        return math.nextafter(total * (1 + 4 * (ops + 1) * 2.0**-53), math.inf) + 2.0**-1074
 
     def upper_polynomial(self, bounds: Mapping[str, tuple[float, float]]) -> Polynomial | None:
         """A float64 polynomial ``g̃ ≥ self`` on the box ``bounds``: non-constant
@@ -205,7 +212,7 @@ class ExactPoly:
         err = self.rounding_error(bounds, keep_constant=True)
         if err is None:
             return None
-        const = round_up(self.terms.get((), Fraction(0)) + err)
+        const = round_up(self.terms.get((), Fraction(0)) + Fraction(err))
         coeffs = [const if not k else float(c) for k, c in self.terms.items()]
         out = self._polynomial(coeffs)
         return out if () in self.terms else out + const

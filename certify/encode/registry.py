@@ -24,7 +24,7 @@ from certify.poly import Polynomial
 if TYPE_CHECKING:
     from certify.encode.context import EncodingContext
 
-__all__ = ["Encoder", "register_encoding", "encoder_for"]
+__all__ = ["Encoder", "register_encoding", "encoder_for", "is_registered"]
 
 Encoder = Callable[[nn.Module, "EncodingContext"], Sequence[Polynomial]]
 """``encoder(module, ctx)`` adds the module's variables and constraints through ``ctx`` and
@@ -59,3 +59,8 @@ def encoder_for(position: str, module: nn.Module) -> Encoder:
         return _ENCODERS[type(module)]
     except KeyError:
         raise unsupported(position, module) from None
+
+
+def is_registered(module_type: type) -> bool:
+    """Whether ``module_type`` (exactly) has an encoding."""
+    return module_type in _ENCODERS

@@ -1,5 +1,5 @@
 """Sound polynomial relaxations of tanh and sigmoid on an interval (they are not
-semi-algebraic, so their graph is over-approximated; DESIGN.md, "Semi-algebraic encodings").
+semi-algebraic, so their graph is over-approximated; docs/export.md).
 
 For a neuron φ = tanh(v) with v ∈ [l, u] three inequalities hold:
 
