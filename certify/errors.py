@@ -1,5 +1,5 @@
-"""Exceptions of ``certify``: each names the offending piece (DESIGN.md, "Errors name the
-offending piece"). Add a new class here rather than raising a bare ValueError."""
+"""Exceptions of ``certify``: each names the offending piece. Add a new class here rather
+than raising a bare ValueError."""
 
 from __future__ import annotations
 
@@ -59,3 +59,8 @@ class SolutionWarning(UserWarning):
 class ProgramTooLargeError(CertifyError, MemoryError):
     """An SOS program whose Gram blocks or solver data would not fit in memory; the message
     names its size and what to change (cliques, a lower degree)."""
+
+
+class PlantError(CertifyError, ValueError):
+    """A plant does not fit the analysis asked of it (e.g. a continuous-time plant given to
+    ``certify.reach``, which needs z⁺ = F(z, u))."""

@@ -20,4 +20,6 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     "output_bound": ("certify.experiments.output_bound",
                      "certified output range of an Rtanh network (export + SOS)"),
     "roa": ("certify.experiments.roa", "regions of attraction, tanh vs Rtanh (Fig. ROA*)"),
+    "synthesis": ("certify.experiments.synthesis", "controller synthesis, sound vs the paper's "
+                  "programs (Figs. OneDSymsStates, 3DSymsStates, IPrationalSymsStates)"),
 }

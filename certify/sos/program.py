@@ -9,6 +9,7 @@ conic form (:mod:`certify.sos.compile`) only stacks those rows.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -342,6 +343,9 @@ class SOSProgram:
         free_plans = [(mv := self._mult_vars(h, all_vars, clique_list),
                        all_monomials(len(mv), k)) for h, k in zip(data.equalities, free_deg,
                                                                    strict=True)]
+        for c in clique_list or [all_vars]:  # σ₀'s candidate basis, before Newton's reduction
+            self._guard_block(math.comb(len(c) + top // 2, top // 2), tuple(c),
+                              f"{label}: the SOS part (candidate basis of a clique)")
         staged = Staged(KeyCoder(all_vars, top))
         self._guard_multipliers(plans, data, free_plans, staged.coder.n_words, label,
                                 clique_list)
@@ -394,7 +398,16 @@ class SOSProgram:
         if isinstance(cliques, str) or not isinstance(cliques, Sequence):
             raise DimensionError(f"cliques must be None, 'auto', 'dense', False or lists of "
                                  f"variable names, got {cliques!r}")
-        return "given", [_names(c) for c in cliques]
+        given = [_names(c) for c in cliques]
+        labels = data.inequality_labels + data.equality_labels
+        for p, lab in zip(data.inequalities + data.equalities, labels, strict=True):
+            need = set(_used_vars(p))
+            if given and smallest_clique(need, given) is None:
+                raise DimensionError(
+                    f"no clique holds the variables {sorted(need)} of the constraint {lab!r}, "
+                    "so its multiplier would have no place (layer cliques miss every neuron "
+                    "equality, which spans two layers); use cliques='auto'")
+        return "given", given
 
     def _guard_multipliers(self, plans, data: PsatzData, free_plans, words: int, label: str,
                            cliques: list[tuple[str, ...]] | None) -> None:
@@ -421,11 +434,9 @@ class SOSProgram:
 
     @staticmethod
     def _mult_vars(g: Polynomial, all_vars: tuple[str, ...], cliques) -> tuple[str, ...]:
-        if cliques is None:
+        if not cliques:
             return all_vars
-        need = {v for v, u in zip(g.vars, g.exponents.any(axis=0), strict=False) if u}
-        best = smallest_clique(need, cliques)
-        return all_vars if best is None else best
+        return smallest_clique(_used_vars(g), cliques) or all_vars
 
     # -- objective -----------------------------------------------------------------------
     @_timed
@@ -441,7 +452,7 @@ class SOSProgram:
             self._expr(expr).scalar_row(), "maximize objective"), "max"
 
     # -- solving -------------------------------------------------------------------------
-    def solve(self, solver: str = "clarabel", verbose: bool = False, validate: bool = True,
+    def solve(self, solver: str = "auto", verbose: bool = False, validate: bool = True,
               **options: Any):
         """Compile, solve and check; returns a :class:`~certify.sos.solution.Solution`.
 
