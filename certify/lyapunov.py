@@ -208,10 +208,46 @@ def _affine_range(p: Polynomial, boxes: dict[str, tuple[float, float]]) -> tuple
     return lo - s, hi + s
 
 
-def _derived_sectors(S: SemialgebraicSet) -> list[tuple[Polynomial, str]]:
+def _exact_sector(phi: Polynomial, v: Polynomial, a: float, b: float
+                  ) -> tuple[Polynomial, Polynomial]:
+    """(φ − a v)(b v − φ) expanded in exact rationals and rounded to float64, with the
+    rounding error's coefficient bounds (charged to the certificate's margin)."""
+    vars_ = tuple(dict.fromkeys(phi.vars + v.vars))
+    p1, p2 = (phi - v * a).with_vars(vars_), (v * b - phi).with_vars(vars_)
+    acc: dict[tuple[int, ...], Fraction] = {}
+    for r1, c1 in zip(p1.exponents.tolist(), p1.coeffs.tolist(), strict=True):
+        for r2, c2 in zip(p2.exponents.tolist(), p2.coeffs.tolist(), strict=True):
+            key = tuple(x + y for x, y in zip(r1, r2, strict=True))
+            acc[key] = acc.get(key, Fraction(0)) + Fraction(c1) * Fraction(c2)
+    rows, coeffs, errs = [], [], []
+    for key, val in acc.items():
+        if val == 0:
+            continue
+        f = float(val)
+        rows.append(key)
+        coeffs.append(f)
+        errs.append(math.nextafter(float(abs(val - Fraction(f))), math.inf)
+                    if Fraction(f) != val else 0.0)
+    exps = np.array(rows, dtype=np.int64)
+    return (Polynomial.from_terms(vars_, exps, coeffs),
+            Polynomial.from_terms(vars_, exps, errs))
+
+
+def _derived_sectors(S: SemialgebraicSet) -> list[tuple[Polynomial, Polynomial, str]]:
     """Local sector inequalities implied by the exact Rtanh and saturation encodings on the
-    exported box: Rtanh(v)/v ∈ [4/(m² + 4), 1], sat(v)/v ∈ [α, 1]."""
+    exported box: tanh(v)/v ∈ [tanh(m)/m, 1] (when v is a ``.pre`` variable, i.e.
+    ``linear="equality"``), Rtanh(v)/v ∈ [4/(m² + 4), 1], sat(v)/v ∈ [α, 1]; each expanded
+    in exact rationals, its rounding charged to the margin."""
     out = []
+    for label in S.inequality_labels:
+        if label.endswith(": tanh sector") and label.split(":")[0] + ".pre" in S.boxes:
+            stem = label.split(":")[0]
+            lo, hi = S.boxes[stem + ".pre"]
+            m = math.nextafter(max(abs(lo), abs(hi)), math.inf)
+            a = math.nextafter(math.tanh(m) / m * (1 - 1e-12), 0.0) if m > 0 else 1.0
+            out.append((*_exact_sector(Polynomial.variable(stem + ".post"),
+                                       Polynomial.variable(stem + ".pre"), a, 1.0),
+                        f"{stem}: tanh sector [{a:.4g}, 1] (derived)"))
     for h, label in zip(S.equalities, S.equality_labels, strict=True):
         if label.endswith(": Rtanh"):
             phi_name = label.removesuffix(": Rtanh") + ".post"
@@ -224,7 +260,7 @@ def _derived_sectors(S: SemialgebraicSet) -> list[tuple[Polynomial, str]]:
             lo, hi = _affine_range(v, S.boxes)
             m = max(abs(lo), abs(hi))
             a = math.nextafter(4.0 / (m * m + 4.0), 0.0) * (1 - 1e-12)
-            out.append(((phi - a * v) * (v - phi), f"{label} sector [{a:.3g}, 1] (derived)"))
+            out.append((*_exact_sector(phi, v, a, 1.0), f"{label} sector [{a:.3g}, 1] (derived)"))
         elif ": saturation" in label:
             stem = label.split(":")[0]
             aux0, post = f"{stem}.aux0", f"{stem}.post"
@@ -244,8 +280,10 @@ def _derived_sectors(S: SemialgebraicSet) -> list[tuple[Polynomial, str]]:
             if lo_v < a:
                 alpha = min(alpha, a / lo_v)
             alpha = math.nextafter(alpha, 0.0) * (1 - 1e-12)
-            u = Polynomial.variable(post)
-            out.append(((u - alpha * v) * (v - u),
+            if Fraction(_const(v)) != Fraction(_const(Polynomial.variable(aux0) - g0)) + \
+                    Fraction(a):
+                continue  # the pre-activation is not recovered exactly
+            out.append((*_exact_sector(Polynomial.variable(post), v, alpha, 1.0),
                         f"{stem}: saturation sector [{alpha:.3g}, 1] (derived)"))
     return out
 
@@ -275,11 +313,12 @@ class _Loop:
     """The closed loop in centred coordinates."""
 
     def __init__(self, net: nn.Module, plant: Any, region: SemialgebraicSet,
-                 box: dict[str, tuple[float, float]], taylor_degree: int, bounds: str) -> None:
+                 box: dict[str, tuple[float, float]], taylor_degree: int, bounds: str,
+                 linear: str = "substitute") -> None:
         self.plant = plant
         self.box = box
         self.net = _with_saturation(net, plant, box)
-        self.S = export(self.net, SemialgebraicSet.box(box), bounds=bounds)
+        self.S = export(self.net, SemialgebraicSet.box(box), bounds=bounds, linear=linear)
         pm = plant.polynomial_model(box=box, taylor_degree=taylor_degree)
         self.model = pm
         self.states = pm.states
@@ -309,8 +348,7 @@ class _Loop:
         ineqs: list[tuple[Polynomial, str]] = list(zip(self.S.inequalities,
                                                        self.S.inequality_labels, strict=True))
         derived = _derived_sectors(self.S)
-        self.sectors = {lab.split(":")[0] for _, lab in derived if "saturation" in lab}
-        ineqs += derived
+        self.sectors = {lab.split(":")[0] for _, _, lab in derived if "saturation" in lab}
         boxes = dict(self.S.boxes)
         mc = pm.constraints
         eqs += list(zip(mc.equalities, mc.equality_labels, strict=True))
@@ -327,6 +365,10 @@ class _Loop:
                                  zip(mc.equalities, mc.equality_labels, strict=True)]
         self.equalities = [(*_shift_err(h, self.center), lab) for h, lab in eqs]
         self.inequalities = [(*_shift_err(g, self.center), lab) for g, lab in ineqs]
+        for g, err, lab in derived:  # their variables are centred at 0 (checked)
+            if any(self.center.get(v, 0.0) for v in _used(g)):
+                continue
+            self.inequalities.append((g, err, lab))
         self.box_ineqs = [(*_shift_err(g, self.center), lab) for g, lab in self.box_ineqs]
         self.region_ineqs = [(_shift(g, self.center), lab) for g, lab in
                              zip(region.inequalities, region.inequality_labels, strict=True)]
@@ -672,7 +714,8 @@ def _centred_box(loop: _Loop, v: str) -> tuple[float, float]:
 def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degree: int = 2,
             multiplier_degree: int | None = None, region: Any = None, solver: str = "auto",
             *, epsilon: float = 1e-6, taylor_degree: int = 2, bounds: str = "interval",
-            cliques: Any = None, verbose: bool = False) -> Certificate:
+            cliques: Any = None, linear: str = "substitute", verbose: bool = False
+            ) -> Certificate:
     """Certify the loop ``plant`` + ``model`` (module docstring): ``task="stability"``
     proves a Lyapunov function on the region's box (Prop. nflstability), ``"roa"`` also
     the largest level set {V ≤ γ} inside the box and the region (eq. (sosroa)).
@@ -682,7 +725,9 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
     :class:`SemialgebraicSet` over the states or a box (default ``plant.region``; its box
     is where the network is exported); ``epsilon``: the decrease margin ΔV ≤ −ε‖z‖²;
     ``bounds``: the export's neuron bounds ("linear" or "interval"); ``cliques``: passed
-    to the SOS engine for the decrease constraint. ``certified`` is True only when every
+    to the SOS engine for the decrease constraint; ``linear``: the export's mode
+    (``"equality"`` gives pre-activation variables, and tanh neurons local sectors that
+    quadratic programs can use). ``certified`` is True only when every
     SOS constraint was validated. Raises :class:`DimensionError` (network and plant do not
     match), :class:`EmptySetError` (no bounded region), :class:`InvalidParameterError`
     (a float32 model), :class:`NotPolynomialError` (a plant term that cannot be handled).
@@ -703,7 +748,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
         return cert
     try:
         t0 = time.perf_counter()
-        loop = _Loop(model, plant, reg, box, taylor_degree, bounds)
+        loop = _Loop(model, plant, reg, box, taylor_degree, bounds, linear)
         cert.model = loop.model
         cert.states = loop.states
         vertices = _parameter_vertices(loop, lyapunov_degree)
