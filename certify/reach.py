@@ -20,10 +20,8 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -363,20 +361,63 @@ class _Step:
 
     F: list[Polynomial]          # z⁺ as polynomials over states, network variables, aux
     region: SemialgebraicSet     # the Psatz set
-    cliques: list[list[str]] | None
+    cliques: str                 # "auto" (correlative sparsity) or "dense"
     states: tuple[str, ...] = ()  # the variables the controller lines are affine in
     outputs: tuple[str, ...] = ()
     lines: Any = None             # controller_lines over the step's box (None: none)
+    slopes: list[tuple[float, list[Polynomial]]] = field(default_factory=list)
+    # (w, ∂F/∂κ) per coefficient parameter κ ∈ [κ⁻, κ⁻ + w]: F holds κ = κ⁻, and
+    # cᵀF(κ) ≤ cᵀF(κ⁻) + w·max(0, cᵀ∂F/∂κ) bounds the rest (F is affine in κ)
 
 
 def _model(plant: Any, box: dict[str, tuple[float, float]]) -> Any:
-    pm = plant.polynomial_model(box)
+    """The plant's polynomial model on the hull of ``box`` and the equilibrium: a Taylor
+    enclosure about the equilibrium x* has its Lagrange point ξ between x* and x, so its
+    remainder constants are taken over that hull (the network's own box stays ``box``)."""
+    eq = getattr(plant, "equilibrium", None) or {}
+    hull = {v: (min(lo, float(eq.get(v, lo))), max(hi, float(eq.get(v, hi))))
+            for v, (lo, hi) in box.items()}
+    pm = plant.polynomial_model(hull)
     if tuple(pm.states) != tuple(plant.states):
         raise PlantError(
             f"the plant's polynomial model has the states {tuple(pm.states)} (recast from "
             f"{tuple(plant.states)}); reach needs a discrete-time model over the plant's own "
             "states (non-polynomial terms as Taylor polynomials with boxed remainders)")
     return pm
+
+
+def _pinned(pm: Any, sub: Mapping[str, Polynomial]) -> tuple[
+        list[Polynomial], list[tuple[float, list[Polynomial]]], SemialgebraicSet]:
+    """``F`` with every coefficient parameter ``κ`` (an exact coefficient bracketed by two
+    floats, ``pm.coefficients``) pinned to its lower end and the inputs replaced by ``sub``;
+    the slopes ``(w, ∂F/∂κ)`` that bound the rest; the constraints without the ``κ``."""
+    coeffs = dict(getattr(pm, "coefficients", {}) or {})
+    F = [Polynomial.constant(0.0) + f.subs(sub) for f in pm.f]
+    slopes = []
+    for k, (lo, hi) in coeffs.items():
+        d = [Polynomial.constant(0.0) + f.diff(k) if k in f.vars else Polynomial.constant(0.0)
+             for f in F]
+        w = float(np.nextafter(hi - lo, math.inf))
+        slopes.append((w, d))
+    if coeffs:
+        F = [f.subs({k: lo for k, (lo, _) in coeffs.items()}) for f in F]
+    c = pm.constraints
+    keep = [v for v in c.variables if v not in coeffs]
+    cons = SemialgebraicSet(keep, c.equalities, c.inequalities,
+                            {v: b for v, b in c.boxes.items() if v not in coeffs},
+                            equality_labels=c.equality_labels,
+                            inequality_labels=c.inequality_labels)
+    return F, slopes, cons
+
+
+def _slope_margin(slopes: list[tuple[float, list[Polynomial]]], c: np.ndarray,
+                  boxes: Mapping[str, tuple[float, float]]) -> float:
+    """``Σ_κ w·max(0, sup cᵀ∂F/∂κ)`` over the boxes (rounded up)."""
+    total = 0.0
+    for w, d in slopes:
+        g, _ = _support(d, c)
+        total += w * max(0.0, _interval_bound(g, boxes))
+    return float(np.nextafter(total * (1 + 4 * _EPS), math.inf)) if total else 0.0
 
 
 def _lines_set(lines: Any, states: Sequence[str], outputs: Sequence[str]) -> SemialgebraicSet:
@@ -402,7 +443,13 @@ def _step(net: nn.Module, plant: Any, prev: Polytope, extra: SemialgebraicSet | 
     box = prev.box()
     pm = _model(plant, box)
     network = export(net, box, bounds="linear")
-    region = network.intersect(pm.constraints)
+    outs = network.output_vars
+    if len(outs) != len(plant.inputs):
+        raise DimensionError(f"the controller has {len(outs)} outputs, the plant "
+                             f"{len(plant.inputs)} inputs {tuple(plant.inputs)}")
+    F, slopes, cons = _pinned(pm, {u: Polynomial.variable(o)
+                                   for u, o in zip(plant.inputs, outs, strict=True)})
+    region = network.intersect(cons)
     if extra is not None:
         region = region.intersect(extra)
     facets = prev.inequalities()
@@ -410,17 +457,17 @@ def _step(net: nn.Module, plant: Any, prev: Polytope, extra: SemialgebraicSet | 
         region = region.intersect(SemialgebraicSet(prev.states, inequalities=facets,
                                                    inequality_labels=["template facet"] *
                                                    len(facets)))
-    outs = network.output_vars
-    if len(outs) != len(plant.inputs):
-        raise DimensionError(f"the controller has {len(outs)} outputs, the plant "
-                             f"{len(plant.inputs)} inputs {tuple(plant.inputs)}")
     lines = _lines(net, box)
     if cuts and lines is not None:
         region = region.intersect(_lines_set(lines, prev.states, outs))
-    sub = {u: Polynomial.variable(o) for u, o in zip(plant.inputs, outs, strict=True)}
-    F = [Polynomial.constant(0.0) + f.subs(sub) for f in pm.f]
-    cliques = _layer_cliques(region, prev.states, outs) if sparse else None
-    return _Step(F, region, cliques, prev.states, tuple(outs), lines)
+    return _Step(F, region, _cliques(sparse), prev.states, tuple(outs), lines, slopes)
+
+
+def _cliques(sparse: bool) -> str:
+    """``"auto"``: one Gram block per clique of the chordal extension of the constraints'
+    variable graph, which for a network is its layered structure (ref. mnew3); ``"dense"``:
+    one block over all variables."""
+    return "auto" if sparse else "dense"
 
 
 def _lines(net: nn.Module, box: Mapping[str, tuple[float, float]]) -> Any:
@@ -429,22 +476,6 @@ def _lines(net: nn.Module, box: Mapping[str, tuple[float, float]]) -> Any:
         return controller_lines(net, box)
     except DimensionError:
         return None
-
-
-def _layer_cliques(region: SemialgebraicSet, states: Sequence[str],
-                   outputs: Sequence[str]) -> list[list[str]]:
-    """Consecutive-layer cliques ``layer_{k−1} ∪ layer_k`` of the exported network (the
-    correlative sparsity of ref. mnew3); the states, outputs and every variable outside the
-    network's layers (remainders, parameters) join the first clique."""
-    layers = [list(v) for k, v in region.layers.items() if k != "input" and v]
-    placed = {v for layer in layers for v in layer}
-    first = list(states) + [v for v in region.variables
-                            if v not in placed and v not in states] + list(outputs)
-    if not layers:
-        return [list(dict.fromkeys(first))]
-    cliques = [list(dict.fromkeys(first + layers[0]))]
-    cliques += [list(dict.fromkeys(a + b)) for a, b in zip(layers, layers[1:], strict=False)]
-    return cliques
 
 
 def _support(F: Sequence[Polynomial], c: np.ndarray) -> tuple[Polynomial, Polynomial]:
@@ -464,6 +495,7 @@ def _interval_bound(p: Polynomial, boxes: Mapping[str, tuple[float, float]]) -> 
     """Sound upper bound of ``p`` over the boxes of its variables (inf if one is unboxed)."""
     if not p.n_terms:
         return 0.0
+    p = p.with_vars([v for v, u in zip(p.vars, p.exponents.any(axis=0), strict=True) if u])
     if any(v not in boxes for v in p.vars):
         return math.inf
     lo = np.array([boxes[v][0] for v in p.vars])
@@ -472,11 +504,12 @@ def _interval_bound(p: Polynomial, boxes: Mapping[str, tuple[float, float]]) -> 
 
 
 def _rounding(a: Polynomial, n: int, boxes: Mapping[str, tuple[float, float]]) -> float:
-    """Bound on ``|cᵀF − fl(cᵀF)|`` over the boxes: ``2(n + 1)ε · max Σ|c_i||F_i|``."""
+    """Bound on ``|cᵀF − fl(cᵀF)|`` (and on the rounding of pinning ``κ``) over the boxes:
+    ``2(n + 2)ε · max Σ|c_i||F_i|``."""
     if not a.n_terms:
         return 0.0
     m = {v: (-max(abs(lo), abs(hi)), max(abs(lo), abs(hi))) for v, (lo, hi) in boxes.items()}
-    return 2 * (n + 1) * _EPS * _interval_bound(a, m)
+    return 2 * (n + 2) * _EPS * _interval_bound(a, m)
 
 
 @dataclass
@@ -485,45 +518,71 @@ class _FacetTask:
     direction: np.ndarray
     objective: Polynomial
     region: SemialgebraicSet
-    cliques: list[list[str]] | None
+    cliques: str
     degree: int
+    multiplier_degrees: dict[str, int] | None
     solver: str
     margin: float
     interval: float
     unrolled: bool = False
 
 
-def _solve_facet(task: _FacetTask) -> FacetRecord:
-    """Build and solve ``min γ s.t. γ − cᵀF ≥ 0 on the region``; the bound used is the
-    validated one (plus the rounding margin of ``cᵀF``) or the interval fallback."""
+def _program(task: _FacetTask) -> Any:
+    """``min γ s.t. γ − cᵀF ≥ 0 on the region`` (eq. (psatz) via ``add_nonneg``)."""
     from certify.sos import SOSProgram
 
-    t0 = time.perf_counter()
     prog = SOSProgram()
     gamma = prog.scalar("gamma")
     prog.add_nonneg(gamma - task.objective, on=task.region, degree=task.degree,
-                    cliques=task.cliques)
+                    cliques=task.cliques, multiplier_degrees=task.multiplier_degrees)
     prog.minimize(gamma)
-    status, objective, validated, sos, validation = "failed", None, False, None, None
-    try:
-        sol = prog.solve(solver=task.solver)
+    return prog
+
+
+def _record(task: _FacetTask, prog: Any, sol: Any) -> FacetRecord:
+    """The facet's bound: the validated one (plus the rounding margin of ``cᵀF``), or the
+    fallback when there is none (``sol`` may be the exception a failed solve raised) or the
+    fallback is tighter. An unvalidated solver value is recorded, never used."""
+    status, objective, validated, sos, validation, secs = "failed", None, False, None, None, 0.0
+    if isinstance(sol, BaseException):
+        status = f"failed: {type(sol).__name__}: {sol}"
+    else:
         status, objective, validation = sol.status, sol.objective, sol.validation
+        secs = float(sum(sol.timings.values()))
         validated = bool(sol.validated) and sol.validated_bound is not None and \
             math.isfinite(sol.validated_bound)
         if validated:
             sos = float(sol.validated_bound) + task.margin
             sos = float(np.nextafter(sos, math.inf)) if task.margin else sos
-    except Exception as err:  # a failed solve falls back to the interval bound; recorded
-        status = f"failed: {type(err).__name__}: {err}"
     use_sos = sos is not None and sos <= task.interval
     return FacetRecord(
         task.step, task.direction, sos if use_sos else task.interval,
         "sos" if use_sos else "interval", status, validated, sos, task.interval, objective,
-        time.perf_counter() - t0, len(prog.blocks), max(prog.block_sizes, default=0),
-        validation, task.unrolled)
+        secs, len(prog.blocks), max(prog.block_sizes, default=0), validation, task.unrolled)
 
 
-def _tasks(step: int, s: _Step, directions: np.ndarray, degree: int, solver: str,
+def _solve(programs: list, executor: Any, solver: str) -> list:
+    """Solutions (or the exception of a failed solve) of the facet programs of a step, in
+    parallel by :func:`certify.sos.solve_many` unless ``executor == "serial"``."""
+    from certify.sos import solve_many
+
+    if executor != "serial" and len(programs) > 1:
+        try:
+            return solve_many(programs, executor=executor, solver=solver)
+        except Exception as err:  # one failed solve: redo them one by one, keep the others
+            log.warning("solve_many failed (%s: %s); solving the facets one by one",
+                        type(err).__name__, err)
+    out = []
+    for prog in programs:
+        try:
+            out.append(prog.solve(solver=solver))
+        except Exception as err:  # recorded; the facet falls back to a sound bound
+            out.append(err)
+    return out
+
+
+def _tasks(step: int, s: _Step, directions: np.ndarray, degree: int,
+           multiplier_degrees: dict[str, int] | None, solver: str,
            unrolled: bool = False) -> list[_FacetTask]:
     n = len(s.F)
     out = []
@@ -534,8 +593,11 @@ def _tasks(step: int, s: _Step, directions: np.ndarray, degree: int, solver: str
         if s.lines is not None:
             fallback = min(fallback, _bound_component(g, s.states, s.outputs, s.region.boxes,
                                                       s.lines)[1])
-        out.append(_FacetTask(step, c, g, s.region, s.cliques, d, solver,
-                              _rounding(a, n, s.region.boxes), fallback, unrolled))
+        margin = _rounding(a, n, s.region.boxes) + _slope_margin(s.slopes, c, s.region.boxes)
+        if margin:
+            fallback = float(np.nextafter(fallback + margin, math.inf))
+        out.append(_FacetTask(step, c, g, s.region, s.cliques, d, multiplier_degrees, solver,
+                              margin, fallback, unrolled))
     return out
 
 
@@ -548,55 +610,71 @@ def _renamed(p: Polynomial, names: Mapping[str, str]) -> Polynomial:
 
 def _unrolled(net: nn.Module, plant: Any, polytopes: list[Polytope], initial: SemialgebraicSet,
               t: int, sparse: bool, cuts: bool) -> _Step:
-    """The exact ``t``-step unrolling: ``z_s = F(z_{s−1}, π(z_{s−1}))`` as equalities, one
+    """The exact ``t``-step unrolling: ``z_s = F(z_{s−1}, π(z_{s−1}))`` as equalities (or,
+    with pinned coefficient parameters, as the two inequalities of their sound slack), one
     exported network per step over the step's (already sound) bounding box, ``z_0`` in the
     initial set; ``F`` of the returned step is ``z_t`` as polynomials in the last step's
     variables."""
     states = tuple(plant.states)
-    region = SemialgebraicSet.box({f"{v}@0": initial.boxes[v] for v in states})
-    if initial.equalities or initial.inequalities:
-        names = {v: f"{v}@0" for v in states}
-        region = region.intersect(SemialgebraicSet(
-            [names.get(v, v) for v in initial.variables],
-            [_renamed(h, names) for h in initial.equalities],
-            [_renamed(g, names) for g in initial.inequalities],
-            {names.get(v, v): b for v, b in initial.boxes.items()}))
-    cliques: list[list[str]] = []
+    names = {v: f"{v}@0" for v in states}
+    region = _renamed_set(initial, names)
     F: list[Polynomial] = []
+    slopes: list[tuple[float, list[Polynomial]]] = []
+    outs: tuple[str, ...] = ()
     for s in range(t):
         box = polytopes[s].box()
         names = {v: f"{v}@{s}" for v in states}
         pm = _model(plant, box)
         network = export(net, {names[v]: box[v] for v in states}, bounds="linear",
                          name_prefix=f"step{s}.layer")
-        aux = {a: f"{a}@{s}" for a in pm.aux}
-        ren = {**names, **aux}
-        cons = pm.constraints
-        region = region.intersect(network).intersect(SemialgebraicSet(
-            [ren.get(v, v) for v in cons.variables],
-            [_renamed(h, ren) for h in cons.equalities],
-            [_renamed(g, ren) for g in cons.inequalities],
-            {ren.get(v, v): b for v, b in cons.boxes.items()}))
+        outs = tuple(network.output_vars)
+        coeffs = getattr(pm, "coefficients", {}) or {}
+        ren = {**names, **{a: f"{a}@{s}" for a in pm.aux if a not in coeffs}}
+        Fs, slopes_s, cons = _pinned(pm, {u: Polynomial.variable(o)
+                                          for u, o in zip(plant.inputs, outs, strict=True)})
+        Fs = [_renamed(f, ren) for f in Fs]
+        slopes_s = [(w, [_renamed(d, ren) for d in ds]) for w, ds in slopes_s]
+        region = region.intersect(network).intersect(_renamed_set(cons, ren))
         lines = _lines(net, box) if cuts else None
         if lines is not None:
-            region = region.intersect(_lines_set(lines, [names[v] for v in states],
-                                                 network.output_vars))
-        sub = {**{k: Polynomial.variable(v) for k, v in ren.items()},
-               **{u: Polynomial.variable(o)
-                  for u, o in zip(plant.inputs, network.output_vars, strict=True)}}
+            region = region.intersect(_lines_set(lines, list(names.values()), outs))
         if s:  # z_s = F(z_{s−1}, u_{s−1})
-            link = [Polynomial.variable(names[v]) - f for v, f in zip(states, F, strict=True)]
-            region = region.intersect(SemialgebraicSet(
-                list(names.values()) + list(dict.fromkeys(x for f in F for x in f.vars)),
-                link, equality_labels=[f"step {s} dynamics"] * len(link)))
-            cliques.append(list(dict.fromkeys(list(names.values()) +
-                                              [x for f in F for x in f.vars])))
-        F = [Polynomial.constant(0.0) + f.subs(sub) for f in pm.f]
-        if sparse:
-            step_region = SemialgebraicSet(network.variables, layers=network.layers)
-            cliques += _layer_cliques(step_region, list(names.values()) + list(aux.values()),
-                                      network.output_vars)
-    return _Step(F, region, cliques if sparse else None)
+            region = region.intersect(_link(names, states, F, slopes, region.boxes))
+        F, slopes = Fs, slopes_s
+    last = tuple(f"{v}@{t - 1}" for v in states)
+    return _Step(F, region, _cliques(sparse), last, outs, None, slopes)
+
+
+def _renamed_set(c: SemialgebraicSet, ren: Mapping[str, str]) -> SemialgebraicSet:
+    return SemialgebraicSet([ren.get(v, v) for v in c.variables],
+                            [_renamed(h, ren) for h in c.equalities],
+                            [_renamed(g, ren) for g in c.inequalities],
+                            {ren.get(v, v): b for v, b in c.boxes.items()},
+                            equality_labels=c.equality_labels,
+                            inequality_labels=c.inequality_labels)
+
+
+def _link(names: Mapping[str, str], states: Sequence[str], F: list[Polynomial],
+          slopes: list[tuple[float, list[Polynomial]]],
+          boxes: Mapping[str, tuple[float, float]]) -> SemialgebraicSet:
+    """``z_s − F = 0``, or ``−lo ≤ z_s − F ≤ hi`` with the slack of pinned coefficients
+    (``Σ w·max(0, ±∂F/∂κ)`` plus the rounding of the pinning)."""
+    eqs, ineqs = [], []
+    for i, v in enumerate(states):
+        diff = Polynomial.variable(names[v]) - F[i]
+        if not slopes:
+            eqs.append(diff)
+            continue
+        a = Polynomial.from_terms(F[i].vars, F[i].exponents, np.abs(F[i].coeffs))
+        r = _rounding(a, 1, boxes)
+        hi = r + sum(w * max(0.0, _interval_bound(d[i], boxes)) for w, d in slopes)
+        lo = r + sum(w * max(0.0, _interval_bound(-d[i], boxes)) for w, d in slopes)
+        hi, lo = (float(np.nextafter(x * (1 + 4 * _EPS), math.inf)) for x in (hi, lo))
+        ineqs += [hi - diff, diff + lo]
+    used = list(names.values()) + list(dict.fromkeys(x for f in F for x in f.vars))
+    return SemialgebraicSet(list(dict.fromkeys(used)), eqs, ineqs,
+                            equality_labels=["dynamics"] * len(eqs),
+                            inequality_labels=["dynamics (pinned coefficients)"] * len(ineqs))
 
 
 # --------------------------------------------------------------------------- the driver
@@ -606,28 +684,16 @@ def _solver(solver: str) -> str:
     """``"auto"`` where the engine does not know it yet means Clarabel."""
     import inspect
 
-    from certify.sos import SOSProgram
+    from certify.sos.solve import solve_program
 
-    default = inspect.signature(SOSProgram.solve).parameters["solver"].default
+    default = inspect.signature(solve_program).parameters["solver"].default
     return "clarabel" if solver == "auto" and default != "auto" else solver
-
-
-def _mapper(executor: Any, n_tasks: int) -> tuple[Callable, Any]:
-    """A ``map(fn, tasks)`` and the pool to close (``None`` when the caller owns it)."""
-    if executor == "serial" or (executor is None and (n_tasks < 2 or (os.cpu_count() or 1) < 2)):
-        return map, None
-    if executor is None:
-        pool = ProcessPoolExecutor(max_workers=min(n_tasks, os.cpu_count() or 1))
-        return pool.map, pool
-    if not hasattr(executor, "map"):
-        raise TypeError(f"executor must be None, 'serial' or have .map (a "
-                        f"concurrent.futures.Executor, Dask's or Ray's), got {executor!r}")
-    return executor.map, None
 
 
 def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, steps: int,
           template: str | int | Any = "box", degree: int = 2, sparse: bool = True,
           executor: Any = None, solver: str = "auto", unroll: int = 0, cuts: bool = True,
+          multiplier_degrees: dict[str, int] | None = None,
           progress: bool = True) -> ReachResult:
     """Over-approximate the reachable sets ``X_1 … X_steps`` of ``z⁺ = F(z, sat(model(z)))``
     from ``initial_set`` (a :class:`SemialgebraicSet` over the plant's states or a box of
@@ -636,16 +702,20 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
 
     ``template``: ``"box"``, ``k`` directions (2 states) or an array of directions; the axis
     directions are always included. ``degree``: the Psatz degree (raised to the degree the
-    objective needs). ``sparse``: consecutive-layer cliques (one Gram block per clique);
-    ``False`` for the dense program. ``executor``: ``None`` (a local process pool when there
-    is more than one core), ``"serial"``, or any executor with ``.map`` (e.g. Dask's
-    ``client.get_executor()``); the facet programs of a step run in parallel. ``unroll``:
-    steps ``2 … unroll`` are also bounded by the exact multi-step unrolling from the initial
-    set (:func:`_unrolled`), and the tighter bound of each facet is kept (recorded as
-    ``FacetRecord.unrolled``). ``cuts``: add the controller's CROWN lines
-    (:func:`controller_lines`) to the Psatz set as valid inequalities, so that every facet is
-    at least as tight as the Reach-LP bound up to the certificate's back-off. A facet whose
-    certificate does not validate uses the better of the interval and Reach-LP bounds.
+    objective needs; Rtanh's cubic equality needs 4). ``sparse``: correlative sparsity
+    (``add_nonneg(..., cliques="auto")``: one Gram block per clique of the network's
+    layered variable graph); ``False`` for the dense program. ``executor``: ``None`` (a
+    local process pool when there is more than one core), ``"serial"``, or any executor
+    with ``.map`` (e.g. Dask's ``client.get_executor()``); the facet programs of a step run
+    in parallel. ``unroll``: steps ``2 … unroll`` are also bounded by the exact multi-step
+    unrolling from the initial set (:func:`_unrolled`), and the tighter bound of each facet
+    is kept (recorded as ``FacetRecord.unrolled``). ``cuts``: add the controller's CROWN
+    lines (:func:`controller_lines`) to the Psatz set as valid inequalities, so that every
+    facet is at least as tight as the Reach-LP bound up to the certificate's back-off. A
+    facet whose certificate does not validate uses the better of the interval and Reach-LP
+    bounds. ``multiplier_degrees`` (as :meth:`SOSProgram.add_nonneg` takes it; default
+    constant multipliers for the boxes and inequalities, ``{"boxes": 0, "inequalities":
+    0}``, which changes nothing at degree 2 and keeps degree 4 affordable).
 
     Raises :class:`PlantError` (continuous-time plant), :class:`DimensionError` (initial set
     of the wrong dimension), :class:`EmptySetError` (an unbounded initial set).
@@ -658,6 +728,8 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     if int(steps) < 1:
         raise ValueError(f"steps must be ≥ 1, got {steps!r}")
     directions = template_directions(len(states), template)
+    if multiplier_degrees is None:
+        multiplier_degrees = {"boxes": 0, "inequalities": 0}
     net = saturated(model, plant)
     n = len(states)
     box0 = init.boxes
@@ -666,35 +738,33 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     polytopes = [Polytope(A0, b0, states)]
     is_box = not (init.equalities or init.inequalities)
     solver = _solver(solver)
-    run, pool = _mapper(executor, len(directions))
+    if not (executor is None or executor == "serial" or hasattr(executor, "map")
+            or hasattr(executor, "submit")):
+        raise TypeError(f"executor must be None, 'serial' or have .map/.submit (a "
+                        f"concurrent.futures executor, Dask's or Ray's), got {executor!r}")
     records: list[FacetRecord] = []
     timings: list[float] = []
-    try:
-        bar = tqdm(range(1, int(steps) + 1), desc="reach steps", disable=not progress)
-        for t in bar:
-            t0 = time.perf_counter()
-            prev = polytopes[-1]
-            s = _step(net, plant, prev, None if (t > 1 or is_box) else init, sparse, cuts)
-            tasks = _tasks(t, s, directions, degree, solver)
-            if 2 <= t <= unroll:
-                u = _unrolled(net, plant, polytopes, init, t, sparse, cuts)
-                tasks += _tasks(t, u, directions, degree, solver, unrolled=True)
-            step_records = list(tqdm(run(_solve_facet, tasks), total=len(tasks),
-                                     desc=f"step {t} facets", leave=False,
-                                     disable=not progress))
-            b = _combine(step_records, len(directions))
-            records += step_records
-            polytopes.append(Polytope(directions, b, states))
-            timings.append(time.perf_counter() - t0)
-            fall = sum(not r.validated for r in step_records)
-            log.info("step %d: %d facets, %d fell back to interval bounds, %.2f s", t,
-                     len(step_records), fall, timings[-1])
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    for t in tqdm(range(1, int(steps) + 1), desc="reach steps", disable=not progress):
+        t0 = time.perf_counter()
+        s = _step(net, plant, polytopes[-1], None if (t > 1 or is_box) else init, sparse, cuts)
+        tasks = _tasks(t, s, directions, degree, multiplier_degrees, solver)
+        if 2 <= t <= unroll:
+            u = _unrolled(net, plant, polytopes, init, t, sparse, cuts)
+            tasks += _tasks(t, u, directions, degree, multiplier_degrees, solver,
+                            unrolled=True)
+        programs = [_program(task) for task in tqdm(tasks, desc=f"step {t}: facet programs",
+                                                     leave=False, disable=not progress)]
+        sols = _solve(programs, executor, solver)
+        step_records = [_record(*x) for x in zip(tasks, programs, sols, strict=True)]
+        records += step_records
+        polytopes.append(Polytope(directions, _combine(step_records, len(directions)), states))
+        timings.append(time.perf_counter() - t0)
+        log.info("step %d: %d facets, %d without a validated bound, %.2f s", t,
+                 len(step_records), sum(not r.validated for r in step_records), timings[-1])
     return ReachResult(polytopes, timings, records, plant, model, init, "sos",
                        {"template": template, "degree": degree, "sparse": sparse,
-                        "solver": solver, "unroll": unroll, "cuts": cuts})
+                        "solver": solver, "unroll": unroll, "cuts": cuts,
+                        "multiplier_degrees": multiplier_degrees})
 
 
 def _combine(records: list[FacetRecord], m: int) -> np.ndarray:
@@ -796,13 +866,20 @@ def propagate(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any,
         pm = _model(plant, box)
         u_box = interval_bounds(net, box)[-1].post if method == "interval" else \
             linear_bounds(net, box)[-1].post
-        boxes = {**pm.constraints.boxes, **box,
+        F, slopes, cons = _pinned(pm, {})
+        boxes = {**cons.boxes, **box,
                  **{u: (float(u_box[0][k]), float(u_box[1][k]))
                     for k, u in enumerate(plant.inputs)}}
         lines = controller_lines(net, box) if method == "linear" else None
         lo, hi = np.empty(n), np.empty(n)
-        for i, f in enumerate(pm.f):
+        for i, f in enumerate(F):
             lo[i], hi[i] = _bound_component(f, states, plant.inputs, boxes, lines)
+            if slopes:
+                e = np.eye(n)[i]
+                r = _rounding(Polynomial.from_terms(f.vars, f.exponents, np.abs(f.coeffs)), 1,
+                              boxes)
+                hi[i] = np.nextafter(hi[i] + r + _slope_margin(slopes, e, boxes), math.inf)
+                lo[i] = np.nextafter(lo[i] - r - _slope_margin(slopes, -e, boxes), -math.inf)
         polytopes.append(Polytope(A0, np.concatenate([hi, -lo]), states))
         timings.append(time.perf_counter() - t0)
     return ReachResult(polytopes, timings, [], plant, model, init, method)
