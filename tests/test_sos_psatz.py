@@ -204,9 +204,11 @@ def test_size_guard_raises_before_allocation():
     prog = SOSProgram()
     prog.add_nonneg(1 - out, on=S, degree=4, cliques="dense")
     info = prog.size()
-    assert info["largest_block"] == 210 and info["memory"]["kkt"] > 10 * 2**30
+    assert info["largest_block"] == 210 and info["memory"]["clarabel"] > 10 * 2**30
     with pytest.raises(ProgramTooLargeError, match="GiB with solver 'clarabel'"):
-        prog.solve(max_memory=2**30)
+        prog.solve(solver="clarabel", max_memory=2**30)
+    with pytest.raises(ProgramTooLargeError, match="GiB with solver 'auto'"):
+        prog.solve(max_memory=min(info["memory"]["clarabel"], info["memory"]["qics"]) / 2)
 
 
 def test_reprs_stay_short():

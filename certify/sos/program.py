@@ -470,38 +470,43 @@ class SOSProgram:
                              **options)
 
     def size(self) -> dict[str, Any]:
-        """What a solve holds: Gram blocks, their largest size and triangle entries, the
-        coefficient-matching equality rows, the decision variables, and a conservative
-        memory estimate per kind of back end (bytes): ``"kkt"`` (Clarabel's KKT system holds a
-        dense ``T×T`` scaling block per PSD cone of ``T`` triangle entries), ``"schur"`` (a
-        dense ``m×m`` Schur complement over ``m`` equality rows), ``"first_order"`` (SCS:
-        the sparse data)."""
-        tri = np.array([b.size * (b.size + 1) // 2 for b in self.blocks], dtype=np.float64)
-        m = float(sum(r.shape[0] for r in self.eq_rows.rows))
-        nnz = float(sum(r.nnz for r in self.eq_rows.rows + self.ineq_rows.rows)) + tri.sum()
+        """What a solve holds: Gram blocks, the largest one, Gram triangle entries, the
+        coefficient-matching equality rows, the decision variables, and the peak memory
+        (bytes) of each back end, from :func:`certify.sos.backends.estimate_memory`
+        (Clarabel: a dense scaling block per PSD cone; qics: the dense Schur complement
+        of the equality rows; SCS: vectors and the sparse data)."""
+        from certify.sos.backends import estimate_memory
+
+        sizes = self.block_sizes
+        m = int(sum(r.shape[0] for r in self.eq_rows.rows))
+        n_in = int(sum(r.shape[0] for r in self.ineq_rows.rows)) + int(
+            sum(len(i) for i in self.nonneg))
         return {
-            "blocks": len(self.blocks),
-            "largest_block": max(self.block_sizes, default=0),
-            "gram_entries": int(tri.sum()),
-            "equality_rows": int(m),
+            "blocks": len(sizes),
+            "largest_block": max(sizes, default=0),
+            "gram_entries": int(sum(k * (k + 1) // 2 for k in sizes)),
+            "equality_rows": m,
             "decision_variables": self.space.n,
-            "memory": {"kkt": 24.0 * float((tri**2).sum()) + 64.0 * nnz,
-                       "schur": 8.0 * m * m + 64.0 * nnz,
-                       "first_order": 64.0 * nnz},
+            "memory": {s: estimate_memory(sizes, m, s, n_in) for s in ("clarabel", "qics",
+                                                                        "scs")},
         }
 
-    def check_size(self, solver: str = "clarabel", max_memory: float | None = None) -> None:
+    def check_size(self, solver: str = "auto", max_memory: float | None = None) -> None:
         """Raise :class:`~certify.errors.ProgramTooLargeError` when the estimated memory of
-        ``solver`` (:meth:`size`) exceeds ``max_memory`` (default: 80 % of physical memory)."""
-        limit = _physical_memory() * 0.8 if max_memory is None else float(max_memory)
+        ``solver`` (:meth:`size`; ``"auto"``: the smaller of Clarabel's and, when installed,
+        qics's; MOSEK counts as a Schur-complement solver like qics) exceeds ``max_memory``
+        (default: 80 % of physical memory)."""
+        from certify.sos.backends import available, physical_memory
+
+        limit = 0.8 * physical_memory() if max_memory is None else float(max_memory)
         info = self.size()
         mem = info["memory"]
-        kind = {"scs": "first_order", "mosek": "schur", "qics": "schur"}.get(
-            str(solver).lower(), "kkt")
-        need = mem[kind]
-        if str(solver).lower() == "auto":
-            need = min(mem["kkt"], mem["schur"])
-        if need > limit:
+        name = str(solver).lower()
+        if name == "auto":
+            need = min(mem["clarabel"], mem["qics"]) if available("qics") else mem["clarabel"]
+        else:
+            need = mem.get({"mosek": "qics"}.get(name, name))
+        if need is not None and need > limit:
             raise ProgramTooLargeError(
                 f"this program needs about {need / 2**30:,.1f} GiB with solver {solver!r} "
                 f"(limit {limit / 2**30:,.1f} GiB): {info['blocks']} Gram blocks, the largest "
@@ -584,15 +589,6 @@ def _sum(exprs: list[PolyExpr]) -> PolyExpr:
 
 def _clip(s: str, n: int = 80) -> str:
     return s if len(s) <= n else s[: n - 1] + "…"
-
-
-def _physical_memory() -> float:
-    import os
-
-    try:
-        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):  # not POSIX: assume 16 GiB
-        return 16.0 * 2**30
 
 
 def _raise_unknown(what: str):
