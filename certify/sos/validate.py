@@ -292,6 +292,12 @@ def validate(prog, y: np.ndarray, exact: bool = True, faces: dict | None = None,
             trail.append(f"box charge {how}: {v3.reason}")
         elif how:
             trail.append(how)
+    if exact and box and prog.objective is not None and any(  # the exact checks deferred
+            not c.ok and (c.charged_in or (c.charge is not None and c.charge.applicable))
+            for c in v.sos):
+        v4 = _validate(prog, y, exact, faces, box, defer=False)
+        if v4.ok:
+            return v4
     if exact:
         from certify.sos.exact import exact_program
 
@@ -311,20 +317,30 @@ def validate(prog, y: np.ndarray, exact: bool = True, faces: dict | None = None,
     return v
 
 
-def _validate(prog, y, exact, faces, box) -> Validation:
-    sos = []
-    for con in prog.sos:
-        chk = check_sos(con, prog.blocks, y)
-        if not chk.ok and exact:
-            from certify.sos.exact import exact_check
-
-            chk = exact_check(con, prog.blocks, y, chk, faces)
-        sos.append(chk)
+def _validate(prog, y, exact, faces, box, defer: bool = True) -> Validation:
+    """One pass: Weyl checks, the box argument, then the exact check of what still fails.
+    ``defer``: in a program with an objective, a constraint whose box shortfall can be paid
+    skips the (costly) exact check; :func:`validate` runs it if paying fails."""
+    sos = [check_sos(con, prog.blocks, y) for con in prog.sos]
     charged = 0.0
     if box and not all(c.ok for c in sos):
         from certify.sos.boxcharge import charge_all
 
         charged = charge_all(prog, sos, y)
+    if exact and not all(c.ok for c in sos):
+        from certify.sos.exact import exact_check
+
+        payable = box and defer and prog.objective is not None
+        redo = False
+        for i, con in enumerate(prog.sos):
+            c = sos[i]
+            if c.ok or (payable and (c.charged_in is not None or (
+                    c.charge is not None and c.charge.applicable))):
+                continue
+            sos[i] = exact_check(con, prog.blocks, y, c, faces)
+            redo = redo or sos[i].ok
+        if redo and box:
+            charged += charge_all(prog, sos, y)
     viol, linear = linear_failures(prog, y)
     argument = "box-charge" if charged else "Weyl"
     if any(c.method == "exact" for c in sos):
