@@ -198,7 +198,7 @@ def test_size_guard_raises_before_allocation():
     info = prog.size()
     assert info["largest_block"] == 210 and info["memory"]["kkt"] > 10 * 2**30
     with pytest.raises(ProgramTooLargeError, match="GiB with solver 'clarabel'"):
-        prog.solve(max_memory=2**30)
+        prog.solve(solver="clarabel", max_memory=2**30)
 
 
 def test_reprs_stay_short():
