@@ -1,4 +1,5 @@
-"""The built-in encodings, one function per module kind (docs/export.md; paper, section "Rational Approximations" and eqs. (newrationalnn),
+"""The built-in encodings, one function per module kind (docs/export.md; paper, section
+"Rational Approximations" and eqs. (newrationalnn),
 (modifitedrationalNNcont)). Each takes ``(module, ctx)``, adds its variables and
 constraints through the :class:`~certify.encode.context.EncodingContext` and returns its
 outputs. ``v`` is a pre-activation, ``φ`` the neuron's output.
