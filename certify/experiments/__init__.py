@@ -19,4 +19,5 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
                     "Rtanh, Rsig, IReLU against tanh, sigmoid, ReLU; sector constraints"),
     "output_bound": ("certify.experiments.output_bound",
                      "certified output range of an Rtanh network (export + SOS)"),
+    "reach": ("certify.experiments.reach", "reachable sets, tanh vs Rtanh pendulum, Reach-LP"),
 }

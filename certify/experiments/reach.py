@@ -1,0 +1,99 @@
+"""Reachable sets of the paper's discretised pendulum with the 5×5 tanh controller and its
+Rtanh twin (figures ReachTanhAF, ReachRationalAF), and of nfl_veripy's double integrator
+against closed-loop propagation with CROWN-style linear bounds (Reach-LP).
+
+Every set is a template polytope whose facets are validated SOS bounds
+(:func:`certify.reach`); each row also reports how many of 10⁴ sampled trajectories leave a
+set (0 for a sound set) and the area of the last set over the area of the sampled states'
+bounding box.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+import certify
+from certify.benchmarks import load_controller
+from certify.experiments.report import Row
+from certify.reach import ReachResult, propagate
+
+X0_PENDULUM = [(0.4, 0.5), (0.4, 0.5)]
+X0_DI = [(2.5, 3.0), (-0.25, 0.25)]
+
+
+def double_integrator() -> certify.Plant:
+    """nfl_veripy's x⁺ = [[1, 1], [0, 1]] x + [[0.5], [1]] clip(u, −1, 1)."""
+    return certify.Plant(("x0", "x1"), ("u",), ["x0 + x1 + u/2", "x1 + u"], time="discrete",
+                         input_saturation=(-1.0, 1.0), name="double integrator")
+
+
+def _figure(path: Path, result: ReachResult, title: str) -> None:
+    fig = Figure(figsize=(5, 4))
+    ax = fig.subplots()
+    result.plot(ax=ax)
+    ax.set_title(title)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+
+
+def _summary(result: ReachResult, n: int = 10_000) -> dict:
+    bad = len(result.check(n))
+    lo, hi = result.sampled_boxes(n)[-1]
+    return {"validated": result.validated, "escaped": bad,
+            "last_ratio": result.polytopes[-1].area() / float((hi - lo).prod()),
+            "areas": result.areas(), "seconds": sum(result.timings),
+            "boxes": [p.box() for p in result.polytopes]}
+
+
+def _status(s: dict) -> str:
+    return "validated" if s["validated"] and s["escaped"] == 0 else "not certified"
+
+
+def run(out: Path, quick: bool = False) -> list[Row]:
+    """Rows: the pendulum's tanh and Rtanh reachable sets (six steps; quick: two and one)
+    and the double integrator against Reach-LP (five steps); figures
+    ``reach_pendulum_{tanh,rtanh}.png``, ``reach_double_integrator.png`` and ``reach.json``."""
+    out = Path(out)
+    rows, record = [], {}
+    pendulum = certify.plants.pendulum()
+    for act, degree, paper in (("tanh", 2, "Fig. ReachTanhAF"),
+                               ("rtanh", 4, "Fig. ReachRationalAF")):
+        steps = (2 if act == "tanh" else 1) if quick else 6
+        t0 = time.perf_counter()
+        net = load_controller(f"paper-pendulum-{act}")
+        r = certify.reach(net, pendulum, X0_PENDULUM, steps, degree=degree, progress=False)
+        lin = propagate(net, pendulum, X0_PENDULUM, steps)
+        s = _summary(r)
+        s["reach_lp_areas"] = lin.areas()
+        record[f"pendulum_{act}"] = s
+        fig = f"reach_pendulum_{act}.png"
+        _figure(out / fig, r, f"Pendulum, {act} controller: {steps} steps")
+        rows.append(Row(
+            "reach", f"reachable sets, pendulum, {act} controller ({steps} steps)", paper,
+            f"last set {s['last_ratio']:.3g}× the sampled box; area {s['areas'][-1]:.4g} "
+            f"(Reach-LP {lin.areas()[-1]:.4g})", _status(s), time.perf_counter() - t0, fig,
+            f"{s['escaped']} of 10⁴ sampled trajectories leave a set; degree {degree}"))
+    t0 = time.perf_counter()
+    net = load_controller("nfl-veripy-double-integrator")
+    plant = double_integrator()
+    r = certify.reach(net, plant, X0_DI, 5, progress=False)
+    lin = propagate(net, plant, X0_DI, 5)
+    s = _summary(r)
+    s["reach_lp_areas"] = lin.areas()
+    s["reach_lp_seconds"] = sum(lin.timings)
+    record["double_integrator"] = s
+    ratios = [a / b for a, b in zip(s["areas"][1:], lin.areas()[1:], strict=True)]
+    _figure(out / "reach_double_integrator.png", r, "Double integrator: 5 steps")
+    rows.append(Row(
+        "reach", "double integrator (nfl_veripy), area ours / Reach-LP per step",
+        "Reach-SDP 42.6 s, Reach-LP 0.017 s (nfl_veripy docs)",
+        ", ".join(f"{x:.3f}" for x in ratios) + f" ({s['seconds']:.1f} s vs "
+        f"{s['reach_lp_seconds']:.2f} s)", _status(s), time.perf_counter() - t0,
+        "reach_double_integrator.png",
+        f"{s['escaped']} of 10⁴ sampled trajectories leave a set; tighter at every step: "
+        f"{all(x < 1 for x in ratios)}"))
+    (out / "reach.json").write_text(json.dumps(record, indent=1, default=float))
+    return rows
