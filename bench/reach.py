@@ -3,7 +3,7 @@ functions, the paper's "ReachSparsePsatz") against closed-loop propagation with 
 linear bounds (the method of Reach-LP) and with interval bounds.
 
     .venv/bin/python bench/reach.py double-integrator [--unroll 5]
-    .venv/bin/python bench/reach.py pendulum [--steps 6] [--figures docs/figures]
+    .venv/bin/python bench/reach.py pendulum [--steps 6] [--only rtanh] [--figures DIR]
     .venv/bin/python bench/reach.py depth [--max-depth 8] [--dense-max 3]
 
 Per step, the area of each method's set divided by the area of the bounding box of 10⁵
@@ -33,7 +33,17 @@ from torch import nn  # noqa: E402
 
 import certify  # noqa: E402
 from certify.benchmarks import load_controller  # noqa: E402
-from certify.reach import ReachResult, propagate, reach  # noqa: E402
+from certify.reach import (  # noqa: E402
+    Polytope,
+    ReachResult,
+    _program,
+    _record,
+    _step,
+    _tasks,
+    propagate,
+    reach,
+    saturated,
+)
 from torch_ratnn import Rtanh  # noqa: E402
 
 X0_DI = [(2.5, 3.0), (-0.25, 0.25)]
@@ -100,7 +110,7 @@ def bench_double_integrator(args) -> None:
 def bench_pendulum(args) -> None:
     plant = certify.plants.pendulum()
     runs = {}
-    for act in ("tanh", "rtanh"):
+    for act in args.only or ("tanh", "rtanh"):
         net = load_controller(f"paper-pendulum-{act}")
         runs[f"SOS {act}"] = reach(net, plant, X0_PENDULUM, args.steps,
                                    degree=2 if act == "tanh" else 4, executor=args.executor)
@@ -121,9 +131,10 @@ def bench_pendulum(args) -> None:
             fig.savefig(Path(args.figures) / f"reach_pendulum_{act}.png", dpi=120,
                         bbox_inches="tight")
             plt.close(fig)
-    a_t, a_r = runs["SOS tanh"].areas(), runs["SOS rtanh"].areas()
-    print("areas per step, tanh vs Rtanh:", ", ".join(f"{x:.4g}/{y:.4g}" for x, y in
-                                                      zip(a_t[1:], a_r[1:], strict=True)))
+    if "SOS tanh" in runs and "SOS rtanh" in runs:
+        a_t, a_r = runs["SOS tanh"].areas(), runs["SOS rtanh"].areas()
+        print("areas per step, tanh vs Rtanh:", ", ".join(
+            f"{x:.4g}/{y:.4g}" for x, y in zip(a_t[1:], a_r[1:], strict=True)))
 
 
 def rtanh_net(depth: int, seed: int = 0) -> nn.Sequential:
@@ -134,6 +145,21 @@ def rtanh_net(depth: int, seed: int = 0) -> nn.Sequential:
         width = 5
     layers.append(nn.Linear(width, 1, dtype=torch.float64))
     return nn.Sequential(*layers)
+
+
+def facet_seconds(net: nn.Module, plant: certify.Plant, sparse: bool) -> tuple[float, int, bool]:
+    """Build and solve the first step's facet program in the direction (1, 1): seconds,
+    largest Gram block, validated."""
+    n = len(plant.states)
+    box = np.array([hi for _, hi in X0_DI] + [-lo for lo, _ in X0_DI])
+    prev = Polytope(np.vstack([np.eye(n), -np.eye(n)]), box, plant.states)
+    t0 = time.perf_counter()
+    s = _step(saturated(net, plant), plant, prev, None, sparse, True)
+    task = _tasks(1, s, np.array([[1.0, 1.0]]), 4, {"boxes": 0, "inequalities": 0},
+                  "auto")[0]
+    prog = _program(task)
+    rec = _record(task, prog, prog.solve(solver="auto"))
+    return time.perf_counter() - t0, rec.max_block, rec.validated
 
 
 def bench_depth(args) -> None:
@@ -148,13 +174,8 @@ def bench_depth(args) -> None:
             if not sparse and depth > args.dense_max:
                 row += ["not run", "—"]
                 continue
-            t0 = time.perf_counter()
-            r = reach(net, plant, X0_DI, 1, template=np.array([[1.0, 1.0]]), degree=4,
-                      sparse=sparse, executor="serial", progress=False)
-            rec = [f for f in r.records if f.direction.tolist() == [1.0, 1.0]][0]
-            row += [f"{rec.seconds:.2f}" + ("" if rec.validated else " (not validated)"),
-                    str(rec.max_block)]
-            del t0
+            secs, block, ok = facet_seconds(net, plant, sparse)
+            row += [f"{secs:.2f}" + ("" if ok else " (not validated)"), str(block)]
         print("| " + " | ".join(row) + " |", flush=True)
 
 
@@ -166,6 +187,7 @@ def main() -> None:
     p.add_argument("--max-depth", type=int, default=8)
     p.add_argument("--dense-max", type=int, default=3)
     p.add_argument("--figures", default=None)
+    p.add_argument("--only", nargs="*", choices=("tanh", "rtanh"), help="pendulum controllers")
     p.add_argument("--serial", action="store_true", help="no process pool")
     args = p.parse_args()
     args.executor = "serial" if args.serial else None
