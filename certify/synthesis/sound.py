@@ -244,6 +244,25 @@ def level_program(problem: SynthesisProblem, V: Polynomial, opt: SoundOptions):
     return prog, gamma
 
 
+def _largest_set(problem: SynthesisProblem, candidates: list[tuple], opt: SoundOptions):
+    """Of the validated rounds, the one whose ``{V ≤ γ}`` covers most region samples (the
+    decay ``α`` only ranks candidates with equal sets)."""
+    from certify.synthesis.analysis import sample_region
+
+    z = sample_region(problem, 4000, seed=1)
+    xi = problem.scaled(z)
+    scored = []
+    for cand in candidates:
+        prog, _ = level_program(problem, cand[2], opt)
+        gamma = None if prog is None else prog.solve(solver=opt.solver).validated_bound
+        share = 0.0 if gamma is None else float(
+            (np.asarray(cand[2].with_vars(problem.states).evaluate(xi)) <= gamma).mean())
+        log.info("candidate with score %.4g: γ = %s covers %.3g of the region", cand[3], gamma,
+                 share)
+        scored.append((share, cand[3], cand))
+    return max(scored, key=lambda t: (t[0], t[1]))[2]
+
+
 def ultimate_program(problem: SynthesisProblem, V: Polynomial, radius2: float,
                      opt: SoundOptions):
     """Minimise ``γ_u`` with ``V ≤ γ_u`` on the ball ``‖ξ‖² ≤ β/α`` (where ``V̇`` may be
@@ -264,6 +283,7 @@ def synthesize_sound(problem: SynthesisProblem, opt: SoundOptions,
     t0 = time.perf_counter()
     V = V0 if V0 is not None else initial_lyapunov(problem)
     best = None
+    candidates: list[tuple] = []
     history: list[dict] = []
     bar = tqdm(range(opt.max_iterations), desc="synthesis", disable=not opt.progress,
                leave=False)
@@ -280,6 +300,7 @@ def synthesize_sound(problem: SynthesisProblem, opt: SoundOptions,
         Nv, Dv = [sol.value(n, certificate=True) for n in N], sol.value(D, certificate=True)
         history.append({"step": "controller", "iteration": it, "score": a})
         improved = best is None or a > best[3] + opt.tol * abs(best[3])
+        candidates.append((Nv, Dv, V, a))
         if best is None or a > best[3]:
             best = (Nv, Dv, V, a)
         bar.set_postfix(score=f"{a:.3g}")
@@ -294,7 +315,7 @@ def synthesize_sound(problem: SynthesisProblem, opt: SoundOptions,
         history.append({"step": "lyapunov", "iteration": it,
                         "score": sol.value(score_v, certificate=True)})
     search = time.perf_counter() - t0
-    Nv, Dv, V, a = best
+    Nv, Dv, V, a = _largest_set(problem, candidates, opt) if len(candidates) > 1 else best
     # an interior controller for the chosen V: feasibility with half the best score
     prog, N, D, _ = controller_step(problem, V, opt, at_least=_interior(a))
     sol = _solve(prog, "interior controller", opt.solver)
