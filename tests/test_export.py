@@ -172,11 +172,17 @@ def test_unsupported_modules_name_position_and_registry():
     with pytest.raises(UnsupportedModuleError, match=r"model\[1\]\[0\] \(nn.ELU\)"):
         export(nn.Sequential(nn.Identity(), nn.Sequential(nn.ELU())), BOX)
 
-    class MyRtanh(Rtanh):  # a subclass is not silently its parent
+    class MyRtanh(Rtanh):  # a subclass is not silently its parent: its forward is traced
+        def forward(self, x):
+            return torch.sin(x)
+
+    with pytest.raises(UnsupportedModuleError, match=r"MyRtanh.*node 'sin'"):
+        export(MyRtanh(), BOX)
+
+    class SameRtanh(Rtanh):  # the traced forward is the parent's computation
         pass
 
-    with pytest.raises(UnsupportedModuleError, match="MyRtanh"):
-        export(MyRtanh(), BOX)
+    assert export(SameRtanh(), BOX) == export(Rtanh(), BOX)
 
 
 def free_layer(denominator: list[float]) -> RationalLayer:

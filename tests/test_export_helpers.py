@@ -29,7 +29,9 @@ KINDS = (
     "leaky_relu",
 )
 RELAXED = ("tanh", "sigmoid", "batchnorm", "refined")  # enclosures, not exact (docs/export.md)
-EXACT = tuple(k for k in KINDS if k not in RELAXED)
+# exact, with a fibre the helper `fibre` can solve (LeakyReLU's exactness through its
+# positive and negative parts is checked in exact arithmetic in tests/soundness)
+EXACT = tuple(k for k in KINDS if k not in RELAXED + ("leaky_relu",))
 
 
 def _randomize(module: nn.Module, gen: torch.Generator, std: float) -> nn.Module:

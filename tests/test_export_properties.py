@@ -75,6 +75,6 @@ def test_exact_encodings_have_the_forward_pass_as_fibre(kind, box, seed, linear)
 @settings(max_examples=15, deadline=None)
 @given(kinds=st.lists(st.sampled_from(EXACT), min_size=2, max_size=4), box=boxes, seed=seeds,
        linear=modes)
-@example(kinds=["refined", "relu"], box=[(0.0, 1.0)], seed=4565, linear="substitute")
+@example(kinds=["rational_layer", "relu"], box=[(0.0, 1.0)], seed=4565, linear="substitute")
 def test_exact_stacks_have_the_forward_pass_as_fibre(kinds, box, seed, linear):
     check_exact(kinds, box, seed, linear)

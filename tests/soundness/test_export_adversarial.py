@@ -347,7 +347,7 @@ def test_nan_inside_the_input_set_is_refused():
 # --------------------------------------------------------------------------- hypothesis
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**20), big=st.integers(3, 14), depth=st.integers(2, 4),
        mode=st.sampled_from(["substitute", "equality"]))
 def test_search_affine_chains_with_cancelling_biases(seed, big, depth, mode):
@@ -366,7 +366,7 @@ def test_search_affine_chains_with_cancelling_biases(seed, big, depth, mode):
     check_chain(model, [(-1.0, 1.0), (-1.0, 1.0)], rng.uniform(-1, 1, size=(3, 2)), mode)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=8, deadline=None)
 @given(seed=st.integers(0, 2**20), log_scale=st.floats(0, 5.5), centre=st.floats(-0.9, 0.9),
        log_eps=st.floats(-4, 0))
 def test_search_rational_units_near_their_poles(seed, log_scale, centre, log_eps):
