@@ -64,7 +64,8 @@ def run(out: Path, quick: bool = False) -> list[Row]:
         steps = (2 if act == "tanh" else 1) if quick else 6
         t0 = time.perf_counter()
         net = load_controller(f"paper-pendulum-{act}")
-        r = certify.reach(net, pendulum, X0_PENDULUM, steps, degree=degree, progress=False)
+        r = certify.reach(net, pendulum, X0_PENDULUM, steps, degree=degree, executor="serial",
+                          progress=False)
         lin = propagate(net, pendulum, X0_PENDULUM, steps)
         s = _summary(r)
         s["reach_lp_areas"] = lin.areas()
@@ -79,7 +80,7 @@ def run(out: Path, quick: bool = False) -> list[Row]:
     t0 = time.perf_counter()
     net = load_controller("nfl-veripy-double-integrator")
     plant = double_integrator()
-    r = certify.reach(net, plant, X0_DI, 5, progress=False)
+    r = certify.reach(net, plant, X0_DI, 5, executor="serial", progress=False)
     lin = propagate(net, plant, X0_DI, 5)
     s = _summary(r)
     s["reach_lp_areas"] = lin.areas()
