@@ -172,11 +172,17 @@ def test_unsupported_modules_name_position_and_registry():
     with pytest.raises(UnsupportedModuleError, match=r"model\[1\]\[0\] \(nn.ELU\)"):
         export(nn.Sequential(nn.Identity(), nn.Sequential(nn.ELU())), BOX)
 
-    class MyRtanh(Rtanh):  # a subclass is not silently its parent
+    class MyRtanh(Rtanh):  # a subclass is not silently its parent: its forward is traced
+        def forward(self, x):
+            return torch.sin(x)
+
+    with pytest.raises(UnsupportedModuleError, match=r"MyRtanh.*node 'sin'"):
+        export(MyRtanh(), BOX)
+
+    class SameRtanh(Rtanh):  # the traced forward is the parent's computation
         pass
 
-    with pytest.raises(UnsupportedModuleError, match="MyRtanh"):
-        export(MyRtanh(), BOX)
+    assert export(SameRtanh(), BOX) == export(Rtanh(), BOX)
 
 
 def free_layer(denominator: list[float]) -> RationalLayer:
@@ -287,7 +293,9 @@ def test_docs_examples_run_and_show_real_output(monkeypatch, capsys):
     exec(code[0], ns)
     assert capsys.readouterr().out.strip() == shown[0].strip()
     assert str(export(ns["model"], [(-1, 1), (-1, 1)], linear="equality")) == shown[1].strip()
+    exec(code[1], ns)  # a traced controller
+    assert capsys.readouterr().out.strip() == shown[2].strip()
     private_registries(monkeypatch)
-    exec(code[1], ns)
+    exec(code[2], ns)
     s = export(nn.Sequential(nn.Linear(2, 2), ns["Square"]()).double(), BOX)
     assert s.equality_labels == ["layer1.neuron0: square", "layer1.neuron1: square"]

@@ -141,6 +141,14 @@ def test_auto_cliques_follow_the_layers_and_hold_every_constraint():
     assert min(bounds.values()) >= sampled - 1e-6
 
 
+def test_layer_cliques_by_hand_raise_instead_of_misplacing_multipliers():
+    net = _net([1, 2, 1], torch_ratnn.Rtanh)
+    S = certify.export(net, [(-1, 1)])
+    out = Polynomial.variable(S.output_vars[0])
+    with pytest.raises(DimensionError, match="no clique holds.*cliques='auto'"):
+        SOSProgram().add_nonneg(1 - out, on=S, degree=4, cliques=list(S.layers.values()))
+
+
 # ------------------------------------------------------------------ vanishing multipliers
 
 
@@ -196,9 +204,11 @@ def test_size_guard_raises_before_allocation():
     prog = SOSProgram()
     prog.add_nonneg(1 - out, on=S, degree=4, cliques="dense")
     info = prog.size()
-    assert info["largest_block"] == 210 and info["memory"]["kkt"] > 10 * 2**30
+    assert info["largest_block"] == 210 and info["memory"]["clarabel"] > 10 * 2**30
     with pytest.raises(ProgramTooLargeError, match="GiB with solver 'clarabel'"):
-        prog.solve(max_memory=2**30)
+        prog.solve(solver="clarabel", max_memory=2**30)
+    with pytest.raises(ProgramTooLargeError, match="GiB with solver 'auto'"):
+        prog.solve(max_memory=min(info["memory"]["clarabel"], info["memory"]["qics"]) / 2)
 
 
 def test_reprs_stay_short():
