@@ -137,13 +137,8 @@ class EncodingContext:
     def _not_representable(self, h: ExactPoly, label: str) -> None:
         if self._linear == "substitute" and any(variable_name(s) is None for s in self.inputs):
             raise NeedsBinding(label)
-        err = h.rounding_error(self._builder.bounds)
-        if err is None:
-            raise self._unbounded(label)
-        e = err
-        near = ExactPoly.of(h.polynomial())
-        self.inequality(near + e, f"{label} (≥ −{e:.3g}, float64 rounding of an equality)")
-        self.inequality(e - near, f"{label} (≤ {e:.3g}, float64 rounding of an equality)")
+        self.inequality(h, f"{label} (≥ 0, float64 rounding of an equality)")
+        self.inequality(-h, f"{label} (≤ 0, float64 rounding of an equality)")
 
     def _unbounded(self, label: str) -> InvalidParameterError:
         return InvalidParameterError(

@@ -206,16 +206,56 @@ class ExactPoly:
         return math.nextafter(total * (1 + 4 * (ops + 1) * 2.0**-53), math.inf) + 2.0**-1074
 
     def upper_polynomial(self, bounds: Mapping[str, tuple[float, float]]) -> Polynomial | None:
-        """A float64 polynomial ``g̃ ≥ self`` on the box ``bounds``: non-constant
-        coefficients rounded to nearest, the constant raised by their rounding error and
-        rounded up (``None`` without finite bounds where needed)."""
-        err = self.rounding_error(bounds, keep_constant=True)
+        """A float64 polynomial ``g̃ ≥ self`` on the box ``bounds`` that vanishes to second
+        order wherever ``self`` does, up to its degree-1 rounding (``None`` without finite
+        bounds where needed).
+
+        A coefficient of degree ``≥ 2`` that is not a float64 number is rounded to nearest and
+        its error ``δ·|x^β|`` charged to squares: ``|x^β| ≤ M·(x_a² + x_b²)/2`` with ``x_a x_b``
+        dividing ``x^β`` and ``M = max_box |x^β / (x_a x_b)|``; even powers ``x_v^{2k}`` (and
+        the charged squares) have their coefficients rounded up, which only raises ``g̃``.
+        Degree-1 rounding errors raise the constant by their box bound. So the sector and
+        rounded equality constraints of a network whose exact constraints vanish at an
+        equilibrium keep no constant slack beyond that of their linear terms."""
+        charge: dict[Monomial, Fraction] = {}
+        linear: dict[Monomial, Fraction] = {}
+        for k, c in self.terms.items():
+            if not k or is_float(c) or _even_power(k):
+                continue
+            units = [v for v, e in k for _ in range(e)]
+            if len(units) == 1:
+                linear[k] = c
+                continue
+            rest = Fraction(1)
+            for v in units[2:]:
+                lo, hi = bounds.get(v, (-math.inf, math.inf))
+                m = max(abs(lo), abs(hi))
+                if not math.isfinite(m):
+                    return None
+                rest *= Fraction(m)
+            share = abs(c - Fraction(float(c))) * rest / 2
+            for v in units[:2]:
+                charge[((v, 2),)] = charge.get(((v, 2),), Fraction(0)) + share
+        err = ExactPoly(linear).rounding_error(bounds)
         if err is None:
             return None
-        const = round_up(self.terms.get((), Fraction(0)) + Fraction(err))
-        coeffs = [const if not k else float(c) for k, c in self.terms.items()]
-        out = self._polynomial(coeffs)
-        return out if () in self.terms else out + const
+        out: dict[Monomial, Fraction] = {}
+        for k, c in self.terms.items():
+            if k and _even_power(k):
+                out[k] = Fraction(round_up(c + charge.pop(k, Fraction(0))))
+            elif k:
+                out[k] = Fraction(float(c))
+        for k, q in charge.items():
+            out[k] = Fraction(round_up(q))
+        out[()] = Fraction(round_up(self.terms.get((), Fraction(0)) + Fraction(err)))
+        up = ExactPoly(out)
+        return up._polynomial(float(c) for c in up.terms.values()) if up.terms else \
+            Polynomial.constant(0.0)
 
     def __repr__(self) -> str:
         return f"ExactPoly({self.polynomial()!r})"
+
+
+def _even_power(k: Monomial) -> bool:
+    """``x_v^{2j}``: one variable, even exponent (non-negative everywhere)."""
+    return len(k) == 1 and k[0][1] % 2 == 0
