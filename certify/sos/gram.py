@@ -1,6 +1,6 @@
 """Gram bases and the Gram-to-coefficient map (paper, Theorem 1: ``p = (x^𝔹)ᵀ Q x^𝔹``).
 
-Basis selection for an SOS constraint on ``p`` (DESIGN.md, "SOS to SDP"):
+Basis selection for an SOS constraint on ``p`` (docs/sos.md, "Programs"):
 
 * **Newton polytope** — every square ``q_i²`` of an SOS decomposition of ``p`` has
   ``New(q_i) ⊆ ½ New(p)`` (Reznick), so 𝔹 can be limited to ``β`` with ``2β ∈ conv(supp p)``.

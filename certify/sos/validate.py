@@ -1,4 +1,4 @@
-"""Checked certificates (DESIGN.md, "A certificate is a claim we check").
+"""Checked certificates (docs/sos.md, "Checked certificates: the rigour argument").
 
 After a solve, each SOS constraint "``p`` is SOS" is checked without the solver. From the
 returned decision values ``y`` (float64) we recompute the coefficients ``p_α`` of the claimed
