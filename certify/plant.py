@@ -200,11 +200,13 @@ def _enclose(fname: str, arg: Any, center: Any, box: tuple[float, float], degree
             f"the enclosure of {fname}({arg}) needs a bounded box, got [{lo}, {hi}]")
     d = _widen(lo - c, hi - c, 1e-15)
     fact = math.factorial(degree + 1)
-    parts = []  # ξ lies between x* and x: bound each side of x* on its own
-    for side in ((lo, min(c, hi)), (max(c, lo), hi)):
-        if side[0] <= side[1]:
-            deriv = _derivative_range(fname, degree + 1, *side)
-            parts.append(_imul(deriv, _ipow(_widen(side[0] - c, side[1] - c, 1e-15), degree)))
+    parts = []  # ξ lies between x* and x: bound each side of x* on its own; on the side
+    # x ≤ x*, ξ ∈ [lo, x*], on the side x ≥ x*, ξ ∈ [x*, hi] (the hull with x*, also when
+    # the box does not contain x*)
+    for xs, xi in (((lo, min(c, hi)), (lo, c)), ((max(c, lo), hi), (c, hi))):
+        if xs[0] <= xs[1]:
+            deriv = _derivative_range(fname, degree + 1, *xi)
+            parts.append(_imul(deriv, _ipow(_widen(xs[0] - c, xs[1] - c, 1e-15), degree)))
     a, b = _widen(min(p[0] for p in parts) / fact, max(p[1] for p in parts) / fact, 1e-14)
     bound = _up(max(abs(a), abs(b)) * max(abs(d[0]), abs(d[1])) * (1 + 1e-14))
     return Enclosure(f"{fname}({arg})", str(arg), name, sp.expand(taylor.subs(s, arg)), c,

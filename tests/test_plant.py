@@ -154,3 +154,24 @@ def test_paper_pendulum_controllers_stabilise(kind):
     z0 = torch.tensor(np.random.default_rng(0).uniform(-1, 1, (64, 2)))
     tr = plants.pendulum().simulate(net, z0, 200)
     assert tr[:, -1].abs().max() < 1e-6
+
+
+@pytest.mark.parametrize("fname, box, center", [
+    ("sin", (0.4, 0.5), 0.0), ("sin", (-0.9, -0.2), 0.0), ("cos", (0.3, 1.2), 0.0),
+    ("sin", (-1.0, 2.0), 0.0), ("exp", (0.5, 1.5), 0.0), ("sin", (2.0, 3.0), 1.0)])
+def test_enclosure_holds_on_boxes_without_the_equilibrium(fname, box, center) -> None:
+    """The Taylor remainder's ξ lies between the equilibrium and x: on a box that does not
+    contain the equilibrium its derivative must be bounded over the hull of both."""
+    from certify.plant import _enclose
+
+    x = sympy.Symbol("x")
+    for degree in (1, 2, 3):
+        enc = _enclose(fname, x, center, box, degree, "r")
+        t = np.linspace(*box, 2001)
+        taylor = sympy.lambdify(x, enc.taylor, "numpy")(t) * np.ones_like(t)
+        r = getattr(np, fname)(t) - taylor
+        assert np.all(np.abs(r) <= enc.bound), (fname, box, degree)
+        keep = np.abs(t - center) > 1e-9
+        ratio = r[keep] / (t[keep] - center)
+        lo, hi = enc.sector
+        assert np.all(ratio >= lo - 1e-15) and np.all(ratio <= hi + 1e-15), (fname, box, degree)
