@@ -18,6 +18,7 @@ comes back with its ``program`` set to the caller's own program object, so handl
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import os
 from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor
@@ -37,8 +38,9 @@ def solve_many(programs: Iterable, executor: Any = None, **solve_kwargs: Any
                ) -> list[Solution]:
     """``[p.solve(**solve_kwargs) for p in programs]``, in parallel.
 
-    ``executor=None``: a :class:`~concurrent.futures.ProcessPoolExecutor` with
-    ``min(len(programs), os.cpu_count())`` workers (none for a single program). Otherwise
+    ``executor=None``: a :class:`~concurrent.futures.ProcessPoolExecutor` (spawned
+    workers) with ``min(len(programs), os.cpu_count())`` workers (none for a single
+    program). Otherwise
     any object with ``.map(fn, items)`` (a ``concurrent.futures`` executor, Dask's
     ``client.get_executor()``, a ``multiprocessing``/Ray pool) or ``.submit(fn, item)``
     returning futures. Results keep the order of ``programs``."""
@@ -52,7 +54,10 @@ def solve_many(programs: Iterable, executor: Any = None, **solve_kwargs: Any
         if workers <= 1:
             out = [fn(p) for p in progs]
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
+            # spawn, not fork: a forked child of a process whose torch/OpenMP threads hold
+            # locks can deadlock (seen under pytest)
+            with ProcessPoolExecutor(max_workers=workers,
+                                     mp_context=multiprocessing.get_context("spawn")) as pool:
                 out = list(pool.map(fn, progs))
     elif hasattr(executor, "map"):
         out = [_result(r) for r in executor.map(fn, progs)]
