@@ -41,7 +41,7 @@ from certify import plants  # noqa: E402
 from certify.benchmarks import load_controller  # noqa: E402
 
 ANGLE = np.radians(39.0)
-BOX = (0.6, 2.0)  # half-widths of the box in the rotated coordinates (y0 across, y1 along)
+BOX = (0.55, 1.8)  # half-widths of the box in the rotated coordinates (y0 across, y1 along)
 
 
 def true_roa(net: nn.Module, quick: bool) -> dict:
