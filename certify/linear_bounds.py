@@ -259,6 +259,23 @@ def _affine(module: nn.Module) -> tuple[np.ndarray, np.ndarray] | None:
     return None
 
 
+def through_relaxation(r: Relaxation, lam_lo: np.ndarray, c_lo: np.ndarray,
+                       lam_hi: np.ndarray, c_hi: np.ndarray, cmag: np.ndarray,
+                       mag: np.ndarray) -> tuple[np.ndarray, ...]:
+    """One back-substitution step of the lines ``lam·φ + c`` through a neuron relaxation
+    (lower lines take the lower relaxation where ``lam ≥ 0``, upper lines the upper), and
+    the magnitudes ``cmag``, ``mag`` that bound the float rounding of the result."""
+    pos, neg = np.maximum(lam_hi, 0.0), np.minimum(lam_hi, 0.0)
+    c_hi = c_hi + pos @ r.icpt_hi + neg @ r.icpt_lo
+    lam_hi = pos * r.slope_hi + neg * r.slope_lo
+    pos, neg = np.maximum(lam_lo, 0.0), np.minimum(lam_lo, 0.0)
+    c_lo = c_lo + pos @ r.icpt_lo + neg @ r.icpt_hi
+    lam_lo = pos * r.slope_lo + neg * r.slope_hi
+    cmag = cmag + mag @ np.maximum(np.abs(r.icpt_lo), np.abs(r.icpt_hi))
+    mag = mag * np.maximum(np.abs(r.slope_lo), np.abs(r.slope_hi))
+    return lam_lo, c_lo, lam_hi, c_hi, cmag, mag
+
+
 def _back_substitute(w: np.ndarray, b: np.ndarray, chain: list, x_lo: np.ndarray,
                      x_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of ``W z + b`` over the chain's input box, ``z`` being the output of the
@@ -276,15 +293,8 @@ def _back_substitute(w: np.ndarray, b: np.ndarray, chain: list, x_lo: np.ndarray
             mag = mag @ np.abs(sw)
             dims += sw.shape[1] + 1
         else:
-            r: Relaxation = step[1]
-            pos, neg = np.maximum(lam_hi, 0.0), np.minimum(lam_hi, 0.0)
-            c_hi = c_hi + pos @ r.icpt_hi + neg @ r.icpt_lo
-            lam_hi = pos * r.slope_hi + neg * r.slope_lo
-            pos, neg = np.maximum(lam_lo, 0.0), np.minimum(lam_lo, 0.0)
-            c_lo = c_lo + pos @ r.icpt_lo + neg @ r.icpt_hi
-            lam_lo = pos * r.slope_lo + neg * r.slope_hi
-            cmag = cmag + mag @ np.maximum(np.abs(r.icpt_lo), np.abs(r.icpt_hi))
-            mag = mag * np.maximum(np.abs(r.slope_lo), np.abs(r.slope_hi))
+            lam_lo, c_lo, lam_hi, c_hi, cmag, mag = through_relaxation(
+                step[1], lam_lo, c_lo, lam_hi, c_hi, cmag, mag)
             dims += 2
     centre, radius = (x_lo + x_hi) / 2, (x_hi - x_lo) / 2
     low = lam_lo @ centre - np.abs(lam_lo) @ radius + c_lo

@@ -794,7 +794,7 @@ def controller_lines(net: nn.Module, box: Mapping[str, tuple[float, float]]) -> 
     2018; the controller relaxation of Reach-LP), by back-substituting the activations'
     linear relaxations (:func:`certify.linear_bounds.relaxation`) from the output to the
     input. Raises :class:`DimensionError` for a module without a relaxation."""
-    from certify.linear_bounds import relaxation
+    from certify.linear_bounds import relaxation, through_relaxation
 
     records = linear_bounds(net, box)
     mods = flatten(net)
@@ -818,14 +818,8 @@ def controller_lines(net: nn.Module, box: Mapping[str, tuple[float, float]]) -> 
         r = relaxation(module, *rec.pre, rec.post)
         if r is None:
             raise DimensionError(f"{position} has no linear relaxation for the Reach-LP lines")
-        pos, neg = np.maximum(lam_hi, 0.0), np.minimum(lam_hi, 0.0)
-        c_hi = c_hi + pos @ r.icpt_hi + neg @ r.icpt_lo
-        lam_hi = pos * r.slope_hi + neg * r.slope_lo
-        pos, neg = np.maximum(lam_lo, 0.0), np.minimum(lam_lo, 0.0)
-        c_lo = c_lo + pos @ r.icpt_lo + neg @ r.icpt_hi
-        lam_lo = pos * r.slope_lo + neg * r.slope_hi
-        cmag = cmag + mag @ np.maximum(np.abs(r.icpt_lo), np.abs(r.icpt_hi))
-        mag = mag * np.maximum(np.abs(r.slope_lo), np.abs(r.slope_hi))
+        lam_lo, c_lo, lam_hi, c_hi, cmag, mag = through_relaxation(
+            r, lam_lo, c_lo, lam_hi, c_hi, cmag, mag)
         dims += 2
     zmax = np.array([max(abs(lo), abs(hi)) for lo, hi in box.values()])
     slack = 1e-12 * (cmag + mag @ zmax) * dims + np.finfo(np.float64).tiny  # outward rounding
