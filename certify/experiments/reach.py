@@ -53,15 +53,22 @@ def _status(s: dict) -> str:
 
 
 def run(out: Path, quick: bool = False) -> list[Row]:
-    """Rows: the pendulum's tanh and Rtanh reachable sets (six steps; quick: two and one)
-    and the double integrator against Reach-LP (five steps); figures
+    """Rows: the pendulum's tanh and Rtanh reachable sets (six steps; quick: two steps of
+    tanh, Rtanh left out) and the double integrator against Reach-LP (five steps; quick:
+    two); figures
     ``reach_pendulum_{tanh,rtanh}.png``, ``reach_double_integrator.png`` and ``reach.json``."""
     out = Path(out)
     rows, record = [], {}
     pendulum = certify.plants.pendulum()
     for act, degree, paper in (("tanh", 2, "Fig. ReachTanhAF"),
                                ("rtanh", 4, "Fig. ReachRationalAF")):
-        steps = (2 if act == "tanh" else 1) if quick else 6
+        if quick and degree > 2:  # degree-4 facet programs take minutes each on 2 cores
+            rows.append(Row("reach", f"reachable sets, pendulum, {act} controller", paper,
+                            "not run with --quick (degree-4 facet programs take minutes "
+                            "each on two cores); run `ratnn reproduce reach`",
+                            "no certificate", 0.0))
+            continue
+        steps = 2 if quick else 6
         t0 = time.perf_counter()
         net = load_controller(f"paper-pendulum-{act}")
         r = certify.reach(net, pendulum, X0_PENDULUM, steps, degree=degree, executor="serial",
@@ -80,14 +87,15 @@ def run(out: Path, quick: bool = False) -> list[Row]:
     t0 = time.perf_counter()
     net = load_controller("nfl-veripy-double-integrator")
     plant = double_integrator()
-    r = certify.reach(net, plant, X0_DI, 5, executor="serial", progress=False)
-    lin = propagate(net, plant, X0_DI, 5)
+    di_steps = 2 if quick else 5
+    r = certify.reach(net, plant, X0_DI, di_steps, executor="serial", progress=False)
+    lin = propagate(net, plant, X0_DI, di_steps)
     s = _summary(r)
     s["reach_lp_areas"] = lin.areas()
     s["reach_lp_seconds"] = sum(lin.timings)
     record["double_integrator"] = s
     ratios = [a / b for a, b in zip(s["areas"][1:], lin.areas()[1:], strict=True)]
-    _figure(out / "reach_double_integrator.png", r, "Double integrator: 5 steps")
+    _figure(out / "reach_double_integrator.png", r, f"Double integrator: {di_steps} steps")
     rows.append(Row(
         "reach", "double integrator (nfl_veripy), area ours / Reach-LP per step",
         "Reach-SDP 42.6 s, Reach-LP 0.017 s (nfl_veripy docs)",
