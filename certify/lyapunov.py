@@ -147,20 +147,27 @@ def _shift_err(p: Polynomial, center: dict[str, float]) -> tuple[Polynomial, Pol
             terms = new
         for mono, val in terms.items():
             acc[mono] = acc.get(mono, Fraction(0)) + val
-    rows, coeffs, err = [], [], []
-    for mono, val in acc.items():
+    return _rounded(p.vars, acc)
+
+
+def _rounded(vars_: tuple[str, ...], acc: dict[tuple[int, ...], Fraction]
+             ) -> tuple[Polynomial, Polynomial]:
+    """Exact terms (exponent row → rational) as the nearest float64 polynomial and a
+    polynomial of upper bounds on each coefficient's rounding error."""
+    rows, coeffs, errs = [], [], []
+    for key, val in acc.items():
         if val == 0:
             continue
         f = float(val)
-        rows.append(mono)
+        rows.append(key)
         coeffs.append(f)
-        err.append(math.nextafter(float(abs(val - Fraction(f))), math.inf)
-                   if Fraction(f) != val else 0.0)
+        errs.append(math.nextafter(float(abs(val - Fraction(f))), math.inf)
+                    if Fraction(f) != val else 0.0)
     if not rows:
-        return Polynomial.zero(p.vars), Polynomial.zero(p.vars)
+        return Polynomial.zero(vars_), Polynomial.zero(vars_)
     exps = np.array(rows, dtype=np.int64)
-    return (Polynomial.from_terms(p.vars, exps, coeffs),
-            Polynomial.from_terms(p.vars, exps, err))
+    return (Polynomial.from_terms(vars_, exps, coeffs),
+            Polynomial.from_terms(vars_, exps, errs))
 
 
 def _shift(p: Polynomial, center: dict[str, float]) -> Polynomial:
@@ -219,18 +226,7 @@ def _exact_sector(phi: Polynomial, v: Polynomial, a: float, b: float
         for r2, c2 in zip(p2.exponents.tolist(), p2.coeffs.tolist(), strict=True):
             key = tuple(x + y for x, y in zip(r1, r2, strict=True))
             acc[key] = acc.get(key, Fraction(0)) + Fraction(c1) * Fraction(c2)
-    rows, coeffs, errs = [], [], []
-    for key, val in acc.items():
-        if val == 0:
-            continue
-        f = float(val)
-        rows.append(key)
-        coeffs.append(f)
-        errs.append(math.nextafter(float(abs(val - Fraction(f))), math.inf)
-                    if Fraction(f) != val else 0.0)
-    exps = np.array(rows, dtype=np.int64)
-    return (Polynomial.from_terms(vars_, exps, coeffs),
-            Polynomial.from_terms(vars_, exps, errs))
+    return _rounded(vars_, acc)
 
 
 def _derived_sectors(S: SemialgebraicSet) -> list[tuple[Polynomial, Polynomial, str]]:
