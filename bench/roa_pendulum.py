@@ -126,7 +126,7 @@ def iqc_ellipsoid(net: nn.Module, v1_bound: float = 0.1, theta_bound: float = 0.
             "P": pv.tolist(), "seconds": secs, "alpha_sat": alpha3}
 
 
-def ours(net: nn.Module, box: tuple[float, float], n_check: int) -> dict:
+def ours(net: nn.Module, box: tuple[float, float], n_check: int, expand: int = 0) -> dict:
     """certify(..., task="roa") in rotated coordinates (module docstring, (c))."""
     rot = np.array([[np.cos(ANGLE), -np.sin(ANGLE)], [np.sin(ANGLE), np.cos(ANGLE)]])
     plant = plants.yin_pendulum().linear_transform(rot)
@@ -137,7 +137,7 @@ def ours(net: nn.Module, box: tuple[float, float], n_check: int) -> dict:
     t0 = time.perf_counter()
     cert = certify.certify(loop_net, plant, task="roa",
                            region={"y0": (-box[0], box[0]), "y1": (-box[1], box[1])},
-                           bounds="linear")
+                           bounds="linear", expand=expand)
     secs = time.perf_counter() - t0
     out = {"certified": cert.certified, "reason": cert.reason, "gamma": cert.gamma,
            "area": cert.area, "seconds": secs, "box_y": box,

@@ -13,7 +13,9 @@ exact in float64, otherwise the loop is refused.
 The programs (d = ``lyapunov_degree``, D = the Psatz degree):
 
 1. V = Σ_{2≤|β|≤d} c_β z^β with V − (z_i/h_i)² SOS for every state (h_i: distance from z*
-   to the box's faces), so V is positive definite and {V ≤ 1} ⊆ B;
+   to the box's faces), so V is positive definite and {V ≤ 1} ⊆ B; for every affine region
+   inequality b − ℓ(z) ≥ 0 (centred, b > 0) also V − (ℓ/b)² SOS, so {V ≤ 1} ⊆ region. The
+   objective (``task="roa"``) is the mean of V over a sample of B ∩ region;
 2. decrease: −V̇(X) − ε‖z‖² (continuous; V̇ = ∇V·f) or −(V(F(X)) − V(z)) − ε‖z‖²
    (discrete) minus Σ s_i g_i + Σ t_j h_j over the network's, the plant's and the region's
    constraints is SOS. Every multiplier *vanishes at the equilibrium* where its constraint
@@ -22,10 +24,21 @@ The programs (d = ``lyapunov_degree``, D = the Psatz degree):
    constant term). Rtanh neurons and the saturation also get derived local sector
    inequalities (φ − a v)(b v − φ) ≥ 0 valid on the box, so that quadratic programs can
    use them (the exact equalities enter from D = 4);
+   ``expand=k`` (``task="roa"``): k more solves of program 1 whose objective is the mean
+   of V over the last set {V_k ≤ 1} — for quadratic V the linearisation of log det, so
+   the area grows (:func:`_expand`);
 3. ``task="roa"``: eq. (sosroa) with V fixed, γ maximised:
    |z|²(V − γ) + p_k d_k SOS for each face (z_i − lo_i)(hi_i − z_i) of B and each region
    inequality d_k. Then {V ≤ γ} ⊆ B ∩ region, V decreases there, so it is invariant and
    a region of attraction. γ = 1 is already proved by program 1 when the region is a box.
+
+Regions with affine inequalities. A region given as B ∩ {g_k(z) ≥ 0} with affine g_k
+(e.g. a slab |θ| ≤ θ̄ on top of the box) tightens the plant's Taylor enclosures: their
+arguments range over B ∩ polytope (an LP bound made rigorous by duality,
+:meth:`certify.Plant.polynomial_model`), so the remainder sectors hold only there. That
+is sound because the decrease is only used on the certified set, and program 3 (and
+program 1's V − (ℓ/b)²) keep {V ≤ γ} inside B ∩ region. The network is still exported
+on B (its bounds do not use the inequalities: sound, maybe looser).
 
 Coefficient parameters (inexact plant coefficients, see :mod:`certify.plant`) are set to
 their nearest float κ̃; afterwards the certificate is checked to cover every κ in the
@@ -313,9 +326,11 @@ class _Loop:
                  linear: str = "substitute") -> None:
         self.plant = plant
         self.box = box
+        self.region = region
         self.net = _with_saturation(net, plant, box)
         self.S = export(self.net, SemialgebraicSet.box(box), bounds=bounds, linear=linear)
-        pm = plant.polynomial_model(box=box, taylor_degree=taylor_degree)
+        polytope = [g for g in region.inequalities if g.n_terms and g.degree <= 1]
+        pm = plant.polynomial_model(box=box, taylor_degree=taylor_degree, polytope=polytope)
         self.model = pm
         self.states = pm.states
         u_map = {u: Polynomial.variable(o) for u, o in zip(pm.inputs, self.S.output_vars,
@@ -510,21 +525,49 @@ def _decrease(loop: _Loop, V, dyn: list[Polynomial]):
     return -(nxt - V)
 
 
-def _sample_objective(loop: _Loop, basis: np.ndarray, n: int = 400) -> np.ndarray:
-    """Mean of each V monomial over a fixed sample of the box (centred, lifted)."""
+def _sample_objective(loop: _Loop, basis: np.ndarray, n: int = 400,
+                      within: Polynomial | None = None) -> np.ndarray:
+    """Mean of each V monomial over a fixed sample of the box ∩ region (centred, lifted);
+    ``within`` (a centred V): of its set {V ≤ 1} ∩ box ∩ region instead."""
     rng = np.random.default_rng(0)
     lo = np.array([loop.box[s][0] for s in loop.plant.states])
     hi = np.array([loop.box[s][1] for s in loop.plant.states])
-    z = loop.model.lift(rng.uniform(lo, hi, (n, len(lo)))) - loop.z_star
-    mon = np.prod(z[:, None, :] ** basis[None], axis=2)
+    z = rng.uniform(lo, hi, (40 * n, len(lo)))
+    keep = np.ones(len(z), dtype=bool)
+    for g in loop.region.inequalities:  # a sample of the box ∩ region
+        if g.vars:
+            cols = {v: z[:, loop.plant.states.index(v)] for v in g.vars}
+            keep &= np.asarray(g.evaluate(cols), dtype=float) >= 0
+    zl = loop.model.lift(z) - loop.z_star
+    if within is not None:
+        w = within.with_vars(tuple(loop.states))
+        cols = {v: zl[:, i] for i, v in enumerate(loop.states)}
+        inside = keep & (np.asarray(w.evaluate(cols), dtype=float) <= 1.0)
+        keep = inside if inside.sum() >= 10 else keep
+    zl = zl[keep][:n] if keep.sum() >= 10 else zl[:n]
+    mon = np.prod(zl[:, None, :] ** basis[None], axis=2)
     return mon.mean(axis=0)
 
 
 def _lyapunov_program(loop: _Loop, degree: int, D: int | None, eps: float, task: str,
-                      cliques: Any, vertices: list[dict[str, float]]):
+                      cliques: Any, vertices: list[dict[str, float]],
+                      within: Polynomial | None = None):
+    """Program 1 (module docstring). ``within`` (``expand``): the objective is the mean of
+    V over that V's set {V ≤ 1} ∩ box ∩ region instead of the box ∩ region."""
     prog = SOSProgram()
     basis = all_monomials(len(loop.states), degree, 2)
     V = prog.poly(loop.states, monomials=basis)
+    _containment(prog, loop, V, degree)
+    D_used, ledger = _decrease_constraints(prog, loop, V, D, eps, cliques, vertices)
+    if task == "roa":
+        w = _sample_objective(loop, basis, within=within)
+        prog.minimize(_weighted(V, basis, w))
+    return prog, V, D_used, ledger
+
+
+def _containment(prog: SOSProgram, loop: _Loop, V: Any, degree: int) -> None:
+    """V − (z_i/h_i)² SOS for every state (h_i: distance from z* to the box's faces), so V
+    is positive definite and {V ≤ 1} ⊆ B."""
     zc = {s: Polynomial.variable(s) for s in loop.states}
     for s in loop.plant.states:
         lo, hi = loop.box[s]
@@ -536,6 +579,25 @@ def _lyapunov_program(loop: _Loop, degree: int, D: int | None, eps: float, task:
             if t is not None:
                 pos = pos - t
         prog.add_sos(pos, label=f"positivity/normalisation {s}")
+    for g, lab in loop.region_ineqs:  # g = b − ℓ(z), affine, b > 0: V ≥ (ℓ/b)² ⇒ ℓ ≤ b
+        b = _const(g)
+        if g.degree != 1 or not b > 0:
+            continue
+        ell = (g - b) * (-1.0 / b)
+        pos = V - ell * ell
+        for hpoly, _ in loop.state_equalities:
+            t = _multiplied(prog, hpoly, degree, equality=True)
+            if t is not None:
+                pos = pos - t
+        prog.add_sos(pos, label=f"normalisation in region {lab}")
+
+
+def _decrease_constraints(prog: SOSProgram, loop: _Loop, V: Any, D: int | None, eps: float,
+                          cliques: Any, vertices: list[dict[str, float]]
+                          ) -> tuple[int, dict[str, list]]:
+    """The decrease condition at every parameter vertex: −ΔV − ε‖z‖² − Σ multipliers ·
+    constraints SOS (module docstring, program 2)."""
+    zc = {s: Polynomial.variable(s) for s in loop.states}
     norm = sum((zc[s] * zc[s] for s in loop.states), start=Polynomial.zero())
     degrees = []
     ledger: dict[str, list] = {}
@@ -559,10 +621,7 @@ def _lyapunov_program(loop: _Loop, degree: int, D: int | None, eps: float, task:
                     entries.append((m, err))
         prog.add_sos(total, label=f"decrease #{k}", cliques=_cliques(cliques, total, groups))
         ledger[f"decrease #{k}"] = entries
-    if task == "roa":
-        w = _sample_objective(loop, basis)
-        prog.minimize(_weighted(V, basis, w))
-    return prog, V, max(degrees), ledger
+    return max(degrees), ledger
 
 
 def _weighted(V, basis: np.ndarray, w: np.ndarray):
@@ -710,8 +769,8 @@ def _centred_box(loop: _Loop, v: str) -> tuple[float, float]:
 def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degree: int = 2,
             multiplier_degree: int | None = None, region: Any = None, solver: str = "auto",
             *, epsilon: float = 1e-6, taylor_degree: int = 2, bounds: str = "interval",
-            cliques: Any = None, linear: str = "substitute", verbose: bool = False
-            ) -> Certificate:
+            cliques: Any = None, linear: str = "substitute", expand: int = 0,
+            verbose: bool = False) -> Certificate:
     """Certify the loop ``plant`` + ``model`` (module docstring): ``task="stability"``
     proves a Lyapunov function on the region's box (Prop. nflstability), ``"roa"`` also
     the largest level set {V ≤ γ} inside the box and the region (eq. (sosroa)).
@@ -723,7 +782,9 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
     ``bounds``: the export's neuron bounds ("linear" or "interval"); ``cliques``: passed
     to the SOS engine for the decrease constraint; ``linear``: the export's mode
     (``"equality"`` gives pre-activation variables, and tanh neurons local sectors that
-    quadratic programs can use). ``certified`` is True only when every
+    quadratic programs can use); ``expand``: rounds of the log-det re-weighting that
+    enlarges {V ≤ 1} (module docstring; each round is one more program-1 solve, kept only
+    when validated and larger). ``certified`` is True only when every
     SOS constraint was validated. Raises :class:`DimensionError` (network and plant do not
     match), :class:`EmptySetError` (no bounded region), :class:`InvalidParameterError`
     (a float32 model), :class:`NotPolynomialError` (a plant term that cannot be handled).
@@ -769,24 +830,25 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
                        f"{sol.validation.reason if sol.validation else 'not validated'})")
         return cert
     Vc = sol.value(V, certificate=True)
-    ok, why = True, ""
-    for k in range(len(vertices)):
-        ok_k, why = _rounding_margin(loop, Vc, sol, f"decrease #{k}", ledger[f"decrease #{k}"])
-        ok = ok and ok_k
-        if not ok_k:
-            break
+    ok, why = _charged(loop, Vc, sol, vertices, ledger)
     cert.details["coefficients"] = why
     if not ok:
         cert.reason = why
         return cert
+    if task == "roa" and expand:
+        t0 = time.perf_counter()
+        Vc, why = _expand(loop, Vc, why, expand, lyapunov_degree, multiplier_degree, epsilon,
+                          cliques, vertices, solver, verbose, cert)
+        timings["expand"] = time.perf_counter() - t0
     cert.details["V_centered"] = Vc
     cert.details["center"] = {s: loop.center[s] for s in loop.states}
     cert.V = Vc.subs({s: Polynomial.variable(s) - loop.center[s] for s in loop.states
                       if loop.center[s] != 0.0})
     if task == "stability":
         cert.certified = True
+        where = " ∩ region" if loop.region_ineqs else ""
         cert.reason = (f"Lyapunov function of degree {lyapunov_degree} validated on the box "
-                       f"{box} (Prop. nflstability); {why}")
+                       f"{box}{where} (Prop. nflstability); {why}")
         timings["total"] = time.perf_counter() - t_start
         return cert
     gamma = 1.0 if not loop.region_ineqs else None
@@ -812,6 +874,59 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
                    f"(eq. (sosroa)); {why}")
     timings["total"] = time.perf_counter() - t_start
     return cert
+
+
+def _charged(loop: _Loop, Vc: Polynomial, sol, vertices: list, ledger: dict
+             ) -> tuple[bool, str]:
+    """:func:`_rounding_margin` at every parameter vertex."""
+    why = ""
+    for k in range(len(vertices)):
+        ok, why = _rounding_margin(loop, Vc, sol, f"decrease #{k}", ledger[f"decrease #{k}"])
+        if not ok:
+            return False, why
+    return True, why
+
+
+def _expand(loop: _Loop, Vc: Polynomial, why: str, rounds: int, degree: int, D: int | None,
+            eps: float, cliques: Any, vertices: list, solver: str, verbose: bool,
+            cert: Certificate) -> tuple[Polynomial, str]:
+    """``expand`` rounds from the validated V of program 1: each re-solves program 1 with
+    the objective the mean of V over the current set {V_k ≤ 1} ∩ box ∩ region. For a
+    quadratic V = zᵀPz that is trace(M_k P) with M_k ∝ P_k⁻¹ (the second moment of the
+    ellipsoid), the linearisation of log det P at P_k; log det is concave, so minimising
+    its linearisation never increases it (V_k stays feasible): the area of {V ≤ 1} grows
+    (the convex-concave procedure; the sample makes it approximate). These solves relax
+    the optimum by 0.3 % instead of 5 % (:func:`_solve_interior`). A round is kept only
+    when validated, its rounding charged and its set larger (on a fixed sample of the
+    box); otherwise the iteration stops with the last kept V."""
+    rng = np.random.default_rng(1)
+    lo = np.array([loop.box[s][0] for s in loop.plant.states])
+    hi = np.array([loop.box[s][1] for s in loop.plant.states])
+    zl = loop.model.lift(rng.uniform(lo, hi, (20_000, len(lo)))) - loop.z_star
+    cols = {v: zl[:, i] for i, v in enumerate(loop.states)}
+
+    def size(p: Polynomial) -> float:
+        return float(np.mean(np.asarray(p.with_vars(tuple(loop.states)).evaluate(cols),
+                                        dtype=float) <= 1.0))
+
+    best, kept = size(Vc), 0
+    for r in range(rounds):
+        prog, V, _, ledger = _lyapunov_program(loop, degree, D, eps, "roa", cliques,
+                                               vertices, within=Vc)
+        sol = _solve_interior(prog, solver, verbose, slack=0.003)
+        cert.solutions[f"expand #{r}"] = sol
+        if not sol.validated:
+            log.info("expand: round %d not validated (%s); stopping", r, sol.status)
+            break
+        Vn = sol.value(V, certificate=True)
+        ok, note = _charged(loop, Vn, sol, vertices, ledger)
+        new = size(Vn)
+        log.info("expand %d: set fraction %.4g -> %.4g (%s)", r, best, new, note)
+        if not ok or not new > best:
+            break
+        Vc, why, best, kept = Vn, note, new, kept + 1
+    cert.details["expand_rounds"] = kept
+    return Vc, why
 
 
 def _parameter_vertices(loop: _Loop, degree: int) -> list[dict[str, float]]:

@@ -32,6 +32,7 @@ import itertools
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -213,19 +214,72 @@ def _enclose(fname: str, arg: Any, center: Any, box: tuple[float, float], degree
                      box, (a, b), bound, arg)
 
 
-def _affine_box(arg: Any, boxes: dict[str, tuple[float, float]]) -> tuple[float, float]:
-    """The range of an affine expression of states over their boxes, rounded outward."""
+def _affine_box(arg: Any, boxes: dict[str, tuple[float, float]],
+                polytope: Sequence[Polynomial] = ()) -> tuple[float, float]:
+    """The range of an affine expression of states over their boxes, rounded outward;
+    with ``polytope`` (affine g(z) ≥ 0), over the boxes ∩ polytope (:func:`_lp_bound`)."""
     sp = _sympy()
     poly = sp.Poly(arg, *sorted(arg.free_symbols, key=lambda t: t.name))
-    lo = hi = sp.Rational(0)
+    lin: dict[str, Fraction] = {}
+    c0 = Fraction(0)
     for monom, c in poly.terms():
+        q = sp.Rational(c)
         if sum(monom) == 0:
-            lo, hi = lo + c, hi + c
-            continue
-        v = poly.gens[monom.index(1)].name
-        a, b = (sp.Rational(t) for t in boxes[v])
-        lo, hi = lo + min(c * a, c * b), hi + max(c * a, c * b)
+            c0 += Fraction(int(q.p), int(q.q))
+        else:
+            lin[poly.gens[monom.index(1)].name] = Fraction(int(q.p), int(q.q))
+    lo = c0 - _box_max({v: -c for v, c in lin.items()}, boxes)
+    hi = c0 + _box_max(lin, boxes)
+    rows = [g for g in polytope if g.n_terms and g.degree <= 1]
+    if rows:
+        hi = min(hi, c0 + _lp_bound(lin, boxes, rows))
+        lo = max(lo, c0 - _lp_bound({v: -c for v, c in lin.items()}, boxes, rows))
     return _down(float(lo)), _up(float(hi))
+
+
+def _box_max(lin: Mapping[str, Fraction], boxes: dict[str, tuple[float, float]]) -> Fraction:
+    """max of Σ c_v z_v over the boxes, exactly."""
+    out = Fraction(0)
+    for v, c in lin.items():
+        if c:
+            a, b = (Fraction(t) for t in boxes[v])
+            out += max(c * a, c * b)
+    return out
+
+
+def _lp_bound(lin: Mapping[str, Fraction], boxes: dict[str, tuple[float, float]],
+              rows: Sequence[Polynomial]) -> Fraction:
+    """An upper bound of Σ c_v z_v over boxes ∩ {g_k(z) ≥ 0} (g_k affine), from LP duality:
+    with g_k = b_k − a_k·z and any multipliers y ≥ 0 (the LP's duals, clipped at 0),
+    c·z = Σ y_k a_k·z + (c − Σ y_k a_k)·z ≤ Σ y_k b_k + max_box (c − Σ y_k a_k)·z for every
+    z in the set. Evaluated in exact rationals from the float64 data, so the bound is
+    rigorous whatever the LP solver returned (y = 0 gives the box bound)."""
+    from scipy.optimize import linprog
+
+    names = sorted(set(lin) | {v for g in rows for v in g.vars if v in boxes})
+    idx = {v: i for i, v in enumerate(names)}
+    a = np.zeros((len(rows), len(names)))
+    b = np.zeros(len(rows))
+    for k, g in enumerate(rows):
+        for row, c in zip(g.exponents, g.coeffs, strict=True):
+            if row.sum() == 0:
+                b[k] += c
+            else:
+                v = g.vars[int(np.flatnonzero(row)[0])]
+                if v not in idx:
+                    return _box_max(lin, boxes)  # a constraint over an unboxed variable
+                a[k, idx[v]] = -c  # g = b − a·z
+    cvec = np.array([float(lin.get(v, 0)) for v in names])
+    res = linprog(-cvec, A_ub=a, b_ub=b, bounds=[boxes[v] for v in names], method="highs")
+    if res.status != 0 or res.ineqlin is None:
+        return _box_max(lin, boxes)
+    y = [Fraction(max(float(-m), 0.0)) for m in res.ineqlin.marginals]
+    rest = {v: lin.get(v, Fraction(0)) - sum((y[k] * Fraction(a[k, i]) for k in range(len(rows))),
+                                              Fraction(0))
+            for v, i in idx.items()}
+    bound = sum((y[k] * Fraction(b[k]) for k in range(len(rows))), Fraction(0)) + \
+        _box_max(rest, boxes)
+    return min(bound, _box_max(lin, boxes))
 
 
 # ---------------------------------------------------------------- the polynomial model
@@ -431,11 +485,15 @@ class Plant:
 
     # ------------------------------------------------------------ polynomial model
     def polynomial_model(self, box: Any = None, recast: bool | None = None,
-                         taylor_degree: int = 2) -> PolynomialModel:
+                         taylor_degree: int = 2, polytope: Sequence[Polynomial] = ()
+                         ) -> PolynomialModel:
         """The dynamics as polynomials (module docstring): sin/cos of a state recast into new
         states (continuous time, ``recast`` default True) or enclosed by a Taylor polynomial
         of degree ``taylor_degree`` with a remainder variable on ``box`` (name → (lo, hi),
-        default the region's box)."""
+        default the region's box). ``polytope``: affine inequalities g(z) ≥ 0 over the
+        states (others are ignored); an enclosure's argument then ranges over the box ∩
+        polytope (an LP bound, rigorous by duality), so its constraints hold only there —
+        the caller must use the model only on that set."""
         sp = _sympy()
         recast = self.time == "continuous" if recast is None else bool(recast)
         if recast and self.time == "discrete":
@@ -475,7 +533,8 @@ class Plant:
                         raise EmptySetError(
                             f"the enclosure of {atom} needs bounded boxes of {missing}")
                     eq_subs = {sp.Symbol(k): sp.Rational(v) for k, v in self.equilibrium.items()}
-                    enc = _enclose(fname, arg, arg.subs(eq_subs), _affine_box(arg, boxes),
+                    enc = _enclose(fname, arg, arg.subs(eq_subs),
+                                   _affine_box(arg, boxes, polytope),
                                    taylor_degree, f"r_{fname}_{len(enclosures)}")
                     enclosures.append(enc)
                     replace[atom] = enc.taylor + sp.Symbol(enc.remainder)
@@ -496,7 +555,8 @@ class Plant:
                     raise EmptySetError(
                         f"the enclosure of {atom} needs a bounded box of {x}: pass box= or "
                         "give the plant a region")
-                enc = _enclose(fname, arg, sp.Rational(self.equilibrium[x]), boxes[x],
+                rng = _affine_box(arg, boxes, polytope) if polytope else boxes[x]
+                enc = _enclose(fname, arg, sp.Rational(self.equilibrium[x]), rng,
                                taylor_degree, f"r_{fname}_{x}")
                 enclosures.append(enc)
                 replace[atom] = enc.taylor + sp.Symbol(enc.remainder)

@@ -1,0 +1,84 @@
+"""Enlarging certified regions of attraction (issue 8): regions with affine inequalities
+tighten the plant's enclosures soundly, and ``expand`` grows the certified set; unstable
+loops stay refused."""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+import torch
+from torch import nn
+
+import certify
+from certify import plants
+from certify.plant import _affine_box, _box_max, _lp_bound
+from certify.poly import Polynomial
+from certify.semialgebraic import SemialgebraicSet
+
+LQR = [[-1.70411188, -0.78955656]]  # LQR gain of the Euler model of Yin et al.'s pendulum
+th = Polynomial.variable("theta")
+
+
+def linear(weights) -> nn.Linear:
+    w = torch.tensor(weights, dtype=torch.float64)
+    m = nn.Linear(w.shape[1], w.shape[0], bias=False, dtype=torch.float64)
+    with torch.no_grad():
+        m.weight.copy_(w)
+    return m
+
+
+def slab_region(theta_bar: float) -> SemialgebraicSet:
+    return SemialgebraicSet(("theta", "omega"), [], [theta_bar - th, th + theta_bar],
+                            {"theta": (-0.6, 0.6), "omega": (-0.7, 0.7)})
+
+
+def test_lp_bound_is_an_upper_bound_and_tight():
+    rng = np.random.default_rng(3)
+    a, b = Polynomial.variable("a"), Polynomial.variable("b")
+    boxes = {"a": (-1.0, 2.0), "b": (-1.5, 1.0)}
+    rows = [0.7 - a * 0.9 - b * 0.4, 0.5 + a * 0.3 - b, 1.1 - a + b * 0.2]
+    pts = rng.uniform([-1.0, -1.5], [2.0, 1.0], (200_000, 2))
+    feas = np.all([r.evaluate({"a": pts[:, 0], "b": pts[:, 1]}) >= 0 for r in rows], axis=0)
+    for c in ([1.0, 0.0], [-0.3, 1.0], [0.6, -0.8]):
+        lin = {"a": Fraction(c[0]), "b": Fraction(c[1])}
+        bound = float(_lp_bound(lin, boxes, rows))
+        sampled = float((pts[feas] @ np.array(c)).max())
+        assert sampled <= bound <= sampled + 0.02
+        assert bound <= float(_box_max(lin, boxes))
+
+
+def test_slab_tightens_the_enclosure():
+    p = plants.yin_pendulum()
+    box = {"theta": (-0.6, 0.6), "omega": (-0.7, 0.7)}
+    loose = p.polynomial_model(box=box).enclosures[0]
+    tight = p.polynomial_model(box=box, polytope=[0.35 - th, th + 0.35]).enclosures[0]
+    assert loose.box[1] >= 0.6 and 0.35 <= tight.box[1] < 0.35 + 1e-9
+    assert tight.sector[0] > loose.sector[0]  # r/θ ≥ a: a closer to 0
+    import sympy
+
+    assert _affine_box(sympy.Symbol("theta"), box, [0.35 - th])[1] >= 0.35
+
+
+def test_slab_region_certified_inside_the_slab():
+    net = nn.Sequential(linear(LQR))
+    c = certify.certify(net, plants.yin_pendulum(), task="roa", region=slab_region(0.35))
+    assert c.certified, c.reason
+    assert c.model.enclosures[0].box[1] < 0.36
+    z = c.sample(2000)
+    assert len(z) == 2000 and np.abs(z[:, 0]).max() <= 0.35
+    assert 0.6 < c.area < 0.7 * 1.4 and len(c.check(300)) == 0
+
+
+def test_expand_grows_the_area_and_unstable_loops_stay_refused():
+    p = plants.yin_pendulum()
+    net = nn.Sequential(linear(LQR))
+    region = {"theta": (-0.35, 0.35), "omega": (-0.7, 0.7)}
+    base = certify.certify(net, p, task="roa", region=region)
+    grown = certify.certify(net, p, task="roa", region=region, expand=2)
+    assert base.certified and grown.certified, grown.reason
+    assert grown.details["expand_rounds"] >= 1 and grown.area > base.area * 1.005
+    assert len(grown.check(500)) == 0
+    wrong = certify.certify(nn.Sequential(linear([[1.7, 0.79]])), p, task="roa",
+                            region=slab_region(0.35), expand=2)
+    assert not wrong.certified and wrong.reason and wrong.gamma is None
