@@ -15,16 +15,21 @@ Loop: ``certify.benchmarks.load_controller("yin2021-pendulum")`` (2×32 tanh, u 
     [0, 1 − sin(θ̄)/θ̄] on θ − sin θ for |θ| ≤ θ̄ = 0.73, the saturation's local sector,
     E inside {|v¹ᵢ| ≤ 0.1} ∩ {|θ| ≤ θ̄}; minimise trace P. (Their off-by-one IQC is left
     out; the issue quotes 1.75 for this re-expression.)
-(c) **Ours**: ``certify.certify(..., task="roa")`` with a quadratic V. The network's
-    first-layer weights all point along one direction (39°), so the loop is certified in
-    rotated coordinates y = Rᵀz (``Plant.linear_transform``), on a box aligned with it;
-    the rotation keeps areas. ``check(10_000)`` simulates samples of the certified set.
+(c) **Ours**: ``certify.certify(..., task="roa", expand=3)`` with a quadratic V. The
+    network's first layer has rank ≈ 1 (singular values 0.89 and 0.001; direction 39.4°),
+    so the loop is certified in rotated coordinates y = Rᵀz (``Plant.linear_transform``)
+    on the region box ∩ {|θ| ≤ θ̄}: a box aligned with the first layer (|y0| ≤ 0.632 is
+    |v¹| ≤ 0.1 for the largest weight row, as in (b)) cut by the same slab on θ as (b), so
+    that the Taylor enclosure of sin θ is computed for |θ| ≤ θ̄ (``--theta``). The rotation
+    keeps areas. ``expand=3``: log-det re-weighting rounds (docs/certify.md).
+    ``check(10_000)`` simulates samples of the certified set.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -39,9 +44,12 @@ sys.path.insert(0, str(ROOT))
 import certify  # noqa: E402
 from certify import plants  # noqa: E402
 from certify.benchmarks import load_controller  # noqa: E402
+from certify.poly import Polynomial  # noqa: E402
+from certify.semialgebraic import SemialgebraicSet  # noqa: E402
 
-ANGLE = np.radians(39.0)
-BOX = (0.55, 1.8)  # half-widths of the box in the rotated coordinates (y0 across, y1 along)
+BOX = (0.632, 2.0)  # half-widths of the box in the rotated coordinates (y0 along w¹, y1 across)
+THETA_BAR = 0.73  # the slab |θ| ≤ θ̄ of the region, as in (b)
+EXPAND = 3
 
 
 def true_roa(net: nn.Module, quick: bool) -> dict:
@@ -126,22 +134,32 @@ def iqc_ellipsoid(net: nn.Module, v1_bound: float = 0.1, theta_bound: float = 0.
             "P": pv.tolist(), "seconds": secs, "alpha_sat": alpha3}
 
 
-def ours(net: nn.Module, box: tuple[float, float], n_check: int, expand: int = 0) -> dict:
+def ours(net: nn.Module, box: tuple[float, float], n_check: int, theta_bar: float = THETA_BAR,
+         expand: int = EXPAND) -> tuple[dict, certify.Certificate]:
     """certify(..., task="roa") in rotated coordinates (module docstring, (c))."""
-    rot = np.array([[np.cos(ANGLE), -np.sin(ANGLE)], [np.sin(ANGLE), np.cos(ANGLE)]])
+    w1 = next(m for m in net if isinstance(m, nn.Linear)).weight.detach().numpy()
+    d = np.linalg.svd(w1)[2][0]  # the first layer's dominant input direction
+    angle = float(np.arctan2(d[1], d[0]))
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
     plant = plants.yin_pendulum().linear_transform(rot)
     lin = nn.Linear(2, 2, bias=False, dtype=torch.float64)
     with torch.no_grad():
         lin.weight.copy_(torch.tensor(rot))
     loop_net = nn.Sequential(lin, *net)
-    t0 = time.perf_counter()
-    cert = certify.certify(loop_net, plant, task="roa",
-                           region={"y0": (-box[0], box[0]), "y1": (-box[1], box[1])},
-                           bounds="linear", expand=expand)
-    secs = time.perf_counter() - t0
+    y0, y1 = Polynomial.variable("y0"), Polynomial.variable("y1")
+    theta = y0 * float(rot[0, 0]) + y1 * float(rot[0, 1])  # θ = (R y)_0
+    region = SemialgebraicSet(("y0", "y1"), [], [theta * -1.0 + theta_bar, theta + theta_bar],
+                              {"y0": (-box[0], box[0]), "y1": (-box[1], box[1])},
+                              inequality_labels=["θ ≤ θ̄", "−θ ≤ θ̄"])
+    t0, c0 = time.perf_counter(), time.process_time()
+    cert = certify.certify(loop_net, plant, task="roa", region=region, bounds="linear",
+                           expand=expand)
+    secs, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {"certified": cert.certified, "reason": cert.reason, "gamma": cert.gamma,
-           "area": cert.area, "seconds": secs, "box_y": box,
-           "variables": cert.details.get("variables"),
+           "area": cert.area, "seconds": secs, "cpu_seconds": cpu, "box_y": box,
+           "theta_bar": theta_bar, "angle_deg": float(np.degrees(angle)), "expand": expand,
+           "expand_rounds": cert.details.get("expand_rounds"),
+           "timings": cert.timings, "variables": cert.details.get("variables"),
            "gram_blocks": sorted(cert.details.get("blocks", []))[-3:]}
     if cert.certified:
         t1 = time.perf_counter()
@@ -156,24 +174,30 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="coarser grid, fewer checks")
     parser.add_argument("--out", type=Path, default=None, help="write results.json and a plot")
     parser.add_argument("--box", type=float, nargs=2, default=BOX)
+    parser.add_argument("--theta", type=float, default=THETA_BAR, help="the slab |θ| ≤ θ̄")
+    parser.add_argument("--expand", type=int, default=EXPAND)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     net = load_controller("yin2021-pendulum")
-    res = {"machine": "shared 2-core machine (timings indicative)"}
+    res = {"machine": "shared 2-core machine (timings indicative)",
+           "load": os.getloadavg()}
     res["true"] = true_roa(net, args.quick)
     print(f"true ROA (grid {res['true']['grid']}²): area {res['true']['area']:.3g}")
     res["iqc"] = iqc_ellipsoid(net)
     print(f"IQC ellipsoid: area {res['iqc']['area']} ({res['iqc']['status']}, "
           f"{res['iqc']['seconds']:.2f} s)")
-    res["ours"], cert = ours(net, tuple(args.box), 2000 if args.quick else 10_000)
+    res["ours"], cert = ours(net, tuple(args.box), 2000 if args.quick else 10_000,
+                             args.theta, args.expand)
     o = res["ours"]
-    print(f"ours: certified={o['certified']} area {o['area']} ({o['seconds']:.1f} s): "
+    print(f"ours: certified={o['certified']} area {o['area']} ({o['seconds']:.1f} s wall, "
+          f"{o['cpu_seconds']:.1f} s CPU; {o['expand_rounds']} expand rounds kept): "
           f"{o['reason']}")
     if o["certified"]:
         print(f"check({o['check_samples']}): {o['check_failures']} failures")
     if o["area"] and res["iqc"]["area"]:
         res["ratio_ours_to_iqc"] = o["area"] / res["iqc"]["area"]
-        print(f"ratio ours / IQC = {res['ratio_ours_to_iqc']:.2f}; "
+        print(f"certified area: ours {o['area']:.4f}, IQC ellipsoid {res['iqc']['area']:.4f}; "
+              f"ratio ours / IQC = {res['ratio_ours_to_iqc']:.3f}; "
               f"ours / true = {o['area'] / res['true']['area']:.3f}")
     print(json.dumps({k: v for k, v in res.items()}, default=str))
     if args.out:

@@ -117,7 +117,8 @@ class Certificate:
     def plot(self, ax: Any = None, trajectories: int = 20, steps: int | None = None,
              grid: int = 300, seed: int = 0, label: str | None = None) -> Any:
         """The certified set {V ≤ γ} (black) over simulated trajectories (blue) in the plane
-        of the first two user states; returns the axes."""
+        of the first two user states; for a 1-state plant, the trajectories over time and
+        the certified interval as a shaded band. Returns the axes."""
         import matplotlib.pyplot as plt
 
         if ax is None:
@@ -125,11 +126,15 @@ class Certificate:
         s = self.plant.states
         lo = np.array([self.box[v][0] for v in s])
         hi = np.array([self.box[v][1] for v in s])
+        tr = None
         if trajectories and self.controller is not None:
             rng = np.random.default_rng(seed)
             z0 = rng.uniform(lo, hi, (trajectories, len(s)))
             steps = steps or (300 if self.plant.time == "continuous" else 200)
             tr = self.plant.simulate(self.controller, torch.as_tensor(z0), steps).numpy()
+        if len(s) == 1:
+            return self._plot_interval(ax, tr, lo[0], hi[0], grid, label)
+        if tr is not None:
             for t in tr:
                 ax.plot(t[:, 0], t[:, 1], color="tab:blue", lw=0.7, alpha=0.6)
         if self.gamma is not None and len(s) == 2:
@@ -143,7 +148,28 @@ class Certificate:
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_xlabel(s[0])
-        ax.set_ylabel(s[1] if len(s) > 1 else "")
+        ax.set_ylabel(s[1])
+        ax.set_title(f"{self.task}: {'certified' if self.certified else 'not certified'}")
+        return ax
+
+    def _plot_interval(self, ax: Any, tr: np.ndarray | None, lo: float, hi: float,
+                       grid: int, label: str | None) -> Any:
+        """1-state plants: trajectories x(k) over the step k, the certified interval shaded
+        (the grid points of the box with V ≤ γ: an estimate of the set, not its proof)."""
+        name = self.plant.states[0]
+        if tr is not None:
+            for t in tr:
+                ax.plot(np.arange(len(t)), t[:, 0], color="tab:blue", lw=0.7, alpha=0.6)
+        if self.gamma is not None:
+            x = np.linspace(lo, hi, grid)
+            inside = x[self.contains(x[:, None])]
+            if len(inside):
+                ax.axhspan(inside.min(), inside.max(), color="black", alpha=0.12,
+                           label=label or f"{{V ≤ γ}} ≈ [{inside.min():.3g}, {inside.max():.3g}]")
+                ax.legend(loc="upper right", fontsize=8)
+        ax.set_ylim(lo, hi)
+        ax.set_xlabel("step" if self.plant.time == "discrete" else "RK4 step")
+        ax.set_ylabel(name)
         ax.set_title(f"{self.task}: {'certified' if self.certified else 'not certified'}")
         return ax
 

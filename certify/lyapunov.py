@@ -297,6 +297,37 @@ def _derived_sectors(S: SemialgebraicSet) -> list[tuple[Polynomial, Polynomial, 
     return out
 
 
+def _slope_pairs(S: SemialgebraicSet) -> list[tuple[Polynomial, Polynomial, str]]:
+    """Incremental (slope) inequalities between the tanh neurons of one layer (needs
+    ``.pre`` variables, ``linear="equality"``): tanh v_i − tanh v_j = tanh′(ξ)(v_i − v_j)
+    with ξ between v_i and v_j, so |ξ| ≤ m (the larger pre-activation bound of the two)
+    and the slope lies in [1 − tanh²(m), 1]: (Δφ − αΔv)(Δv − Δφ) ≥ 0 with α rounded down.
+    Quadratic and zero at the equilibrium (all centred at 0), so quadratic programs use
+    them with constant multipliers (the repeated-nonlinearity constraints that diagonal
+    sector multipliers lack). Expanded in exact rationals, rounding charged to the margin."""
+    layers: dict[str, list[str]] = {}
+    for label in S.inequality_labels:
+        if label.endswith(": tanh sector") and label.split(":")[0] + ".pre" in S.boxes:
+            stem = label.split(":")[0]
+            layers.setdefault(stem.rsplit(".neuron", 1)[0], []).append(stem)
+    out = []
+    for stems in layers.values():
+        m_of = {t: math.nextafter(max(abs(v) for v in S.boxes[t + ".pre"]), math.inf)
+                for t in stems}
+        for i, a in enumerate(stems):
+            for b in stems[i + 1:]:
+                m = max(m_of[a], m_of[b])
+                t = math.nextafter(math.tanh(m) * (1 + 1e-15), math.inf)
+                alpha = math.nextafter((1.0 - t * t) * (1 - 1e-12), 0.0)
+                if not alpha > 0:
+                    continue
+                dphi = Polynomial.variable(a + ".post") - Polynomial.variable(b + ".post")
+                dv = Polynomial.variable(a + ".pre") - Polynomial.variable(b + ".pre")
+                out.append((*_exact_sector(dphi, dv, alpha, 1.0),
+                            f"{a}, {b}: tanh slope [{alpha:.4g}, 1] (pair)"))
+    return out
+
+
 def _replaced(label: str, saturations: set[str]) -> bool:
     """Whether ``label`` is an exact saturation constraint (or the box of one of its
     auxiliaries) of a neuron that has a derived sector."""
@@ -323,7 +354,7 @@ class _Loop:
 
     def __init__(self, net: nn.Module, plant: Any, region: SemialgebraicSet,
                  box: dict[str, tuple[float, float]], taylor_degree: int, bounds: str,
-                 linear: str = "substitute") -> None:
+                 linear: str = "substitute", slopes: bool = False) -> None:
         self.plant = plant
         self.box = box
         self.region = region
@@ -358,7 +389,7 @@ class _Loop:
                                                      strict=True))
         ineqs: list[tuple[Polynomial, str]] = list(zip(self.S.inequalities,
                                                        self.S.inequality_labels, strict=True))
-        derived = _derived_sectors(self.S)
+        derived = _derived_sectors(self.S) + (_slope_pairs(self.S) if slopes else [])
         self.sectors = {lab.split(":")[0] for _, _, lab in derived if "saturation" in lab}
         boxes = dict(self.S.boxes)
         mc = pm.constraints
@@ -613,6 +644,8 @@ def _decrease_constraints(prog: SOSProgram, loop: _Loop, V: Any, D: int | None, 
                 [(c, True) for c in loop.equalities]:
             if Dk <= 2 and _replaced(lab, loop.sectors):
                 continue  # a quadratic program uses the derived sector instead
+            if Dk > 2 and lab.endswith("(pair)"):
+                continue  # slope pairs serve quadratic programs (constant multipliers)
             m = _multiplier(prog, g, Dk, equality=eq)
             if m is not None:
                 total = total - m * g
@@ -770,7 +803,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
             multiplier_degree: int | None = None, region: Any = None, solver: str = "auto",
             *, epsilon: float = 1e-6, taylor_degree: int = 2, bounds: str = "interval",
             cliques: Any = None, linear: str = "substitute", expand: int = 0,
-            verbose: bool = False) -> Certificate:
+            slopes: bool = False, verbose: bool = False) -> Certificate:
     """Certify the loop ``plant`` + ``model`` (module docstring): ``task="stability"``
     proves a Lyapunov function on the region's box (Prop. nflstability), ``"roa"`` also
     the largest level set {V ≤ γ} inside the box and the region (eq. (sosroa)).
@@ -805,7 +838,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
         return cert
     try:
         t0 = time.perf_counter()
-        loop = _Loop(model, plant, reg, box, taylor_degree, bounds, linear)
+        loop = _Loop(model, plant, reg, box, taylor_degree, bounds, linear, slopes)
         cert.model = loop.model
         cert.states = loop.states
         vertices = _parameter_vertices(loop, lyapunov_degree)

@@ -82,3 +82,21 @@ def test_expand_grows_the_area_and_unstable_loops_stay_refused():
     wrong = certify.certify(nn.Sequential(linear([[1.7, 0.79]])), p, task="roa",
                             region=slab_region(0.35), expand=2)
     assert not wrong.certified and wrong.reason and wrong.gamma is None
+
+
+def test_plot_of_a_one_state_loop_draws_the_interval():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import sympy
+
+    x, u = sympy.symbols("x u")
+    plant = certify.Plant((x,), (u,), [sympy.Rational(6, 5) * x + sympy.Rational(1, 10) * u],
+                          time="discrete", region={"x": (-2.0, 2.0)})
+    c = certify.certify(nn.Sequential(linear([[-5.0]])), plant, task="roa")
+    assert c.certified, c.reason
+    ax = c.plot(trajectories=5, steps=20)
+    assert len(ax.lines) == 5 and ax.get_ylabel() == "x"
+    (band,) = ax.patches
+    y0, y1 = band.get_y(), band.get_y() + band.get_height()
+    assert -2.0 <= y0 < -1.9 and 1.9 < y1 <= 2.0  # the certified [−2, 2]
