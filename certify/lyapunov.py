@@ -233,12 +233,26 @@ def _exact_sector(phi: Polynomial, v: Polynomial, a: float, b: float
     """(φ − a v)(b v − φ) expanded in exact rationals and rounded to float64, with the
     rounding error's coefficient bounds (charged to the certificate's margin)."""
     vars_ = tuple(dict.fromkeys(phi.vars + v.vars))
-    p1, p2 = (phi - v * a).with_vars(vars_), (v * b - phi).with_vars(vars_)
+
+    def exact(p: Polynomial, scale: Fraction) -> dict[tuple[int, ...], Fraction]:
+        q = p.with_vars(vars_)
+        return {tuple(r): Fraction(c) * scale
+                for r, c in zip(q.exponents.tolist(), q.coeffs.tolist(), strict=True)}
+
+    def combine(x: dict, y: dict) -> dict:
+        out = dict(x)
+        for k, c in y.items():
+            out[k] = out.get(k, Fraction(0)) + c
+        return out
+
+    # φ − a v and b v − φ with exact coefficients (a float product a·c_k would round)
+    p1 = combine(exact(phi, Fraction(1)), exact(v, -Fraction(a)))
+    p2 = combine(exact(v, Fraction(b)), exact(phi, Fraction(-1)))
     acc: dict[tuple[int, ...], Fraction] = {}
-    for r1, c1 in zip(p1.exponents.tolist(), p1.coeffs.tolist(), strict=True):
-        for r2, c2 in zip(p2.exponents.tolist(), p2.coeffs.tolist(), strict=True):
+    for r1, c1 in p1.items():
+        for r2, c2 in p2.items():
             key = tuple(x + y for x, y in zip(r1, r2, strict=True))
-            acc[key] = acc.get(key, Fraction(0)) + Fraction(c1) * Fraction(c2)
+            acc[key] = acc.get(key, Fraction(0)) + c1 * c2
     return _rounded(vars_, acc)
 
 
