@@ -256,11 +256,14 @@ def _exact_sector(phi: Polynomial, v: Polynomial, a: float, b: float
     return _rounded(vars_, acc)
 
 
-def _derived_sectors(S: SemialgebraicSet) -> list[tuple[Polynomial, Polynomial, str]]:
+def _derived_sectors(S: SemialgebraicSet, ws: list[tuple[Polynomial, float, float]] = ()
+                     ) -> list[tuple[Polynomial, Polynomial, str]]:
     """Local sector inequalities implied by the exact Rtanh and saturation encodings on the
     exported box: tanh(v)/v ∈ [tanh(m)/m, 1] (when v is a ``.pre`` variable, i.e.
-    ``linear="equality"``), Rtanh(v)/v ∈ [4/(m² + 4), 1], sat(v)/v ∈ [α, 1]; each expanded
-    in exact rationals, its rounding charged to the margin."""
+    ``linear="equality"``), Rtanh(v)/v ∈ [4/(m² + 4), 1], sat(v)/v ∈ [α, 1], and for each
+    saturation the generalised sectors (v − sat v)(sat v − w) ≥ 0 of the gains ``ws``
+    (:func:`_saturation_gains`) that stay inside its limits; each expanded in exact
+    rationals, its rounding charged to the margin."""
     out = []
     for label in S.inequality_labels:
         if label.endswith(": tanh sector") and label.split(":")[0] + ".pre" in S.boxes:
@@ -308,37 +311,73 @@ def _derived_sectors(S: SemialgebraicSet) -> list[tuple[Polynomial, Polynomial, 
                 continue  # the pre-activation is not recovered exactly
             out.append((*_exact_sector(Polynomial.variable(post), v, alpha, 1.0),
                         f"{stem}: saturation sector [{alpha:.3g}, 1] (derived)"))
+            u = Polynomial.variable(post)
+            for k, (w, lo_w, hi_w) in enumerate(ws):
+                if a <= lo_w and hi_w <= b:  # the generalised sector of sat, w ∈ [a, b]
+                    out.append((*_exact_product(v - u, u - w),
+                                f"{stem}: generalised saturation sector #{k} (derived)"))
     return out
 
 
-def _slope_pairs(S: SemialgebraicSet) -> list[tuple[Polynomial, Polynomial, str]]:
-    """Incremental (slope) inequalities between the tanh neurons of one layer (needs
-    ``.pre`` variables, ``linear="equality"``): tanh v_i − tanh v_j = tanh′(ξ)(v_i − v_j)
-    with ξ between v_i and v_j, so |ξ| ≤ m (the larger pre-activation bound of the two)
-    and the slope lies in [1 − tanh²(m), 1]: (Δφ − αΔv)(Δv − Δφ) ≥ 0 with α rounded down.
-    Quadratic and zero at the equilibrium (all centred at 0), so quadratic programs use
-    them with constant multipliers (the repeated-nonlinearity constraints that diagonal
-    sector multipliers lack). Expanded in exact rationals, rounding charged to the margin."""
-    layers: dict[str, list[str]] = {}
-    for label in S.inequality_labels:
-        if label.endswith(": tanh sector") and label.split(":")[0] + ".pre" in S.boxes:
-            stem = label.split(":")[0]
-            layers.setdefault(stem.rsplit(".neuron", 1)[0], []).append(stem)
+def _exact_product(p: Polynomial, q: Polynomial) -> tuple[Polynomial, Polynomial]:
+    """p·q expanded in exact rationals, rounded as :func:`_rounded`."""
+    vars_ = tuple(dict.fromkeys(p.vars + q.vars))
+    p, q = p.with_vars(vars_), q.with_vars(vars_)
+    acc: dict[tuple[int, ...], Fraction] = {}
+    for r1, c1 in zip(p.exponents.tolist(), p.coeffs.tolist(), strict=True):
+        for r2, c2 in zip(q.exponents.tolist(), q.coeffs.tolist(), strict=True):
+            key = tuple(x + y for x, y in zip(r1, r2, strict=True))
+            acc[key] = acc.get(key, Fraction(0)) + Fraction(c1) * Fraction(c2)
+    return _rounded(vars_, acc)
+
+
+def _saturation_gains(net: nn.Module, plant: Any, box: dict[str, tuple[float, float]],
+                      polytope: list[Polynomial]) -> list[tuple[Polynomial, float, float]]:
+    """Linear functions w = G z of the states with a ≤ w ≤ b on the box ∩ polytope (LP
+    bounds, rigorous by duality, checked on w's float coefficients), for the generalised
+    sector of every saturation (``nn.Hardtanh`` or the plant's) with limits [a, b] ⊇ that
+    range: (v − sat v)(sat v − w) ≥ 0 (Tarbouriech et al.: zero where
+    a ≤ v ≤ b; for v > b both factors are ≥ 0 because w ≤ b, for v < a both ≤ 0). G runs
+    over ± each state axis and ± the network's gradient at the equilibrium, each scaled to
+    reach the limits; the program's multipliers pick a G in their convex hull."""
+    from certify.plant import _lp_bound
+
+    hard = [m for _, m in flatten(net) if isinstance(m, nn.Hardtanh)]
+    if plant.input_saturation is not None and len(set(plant.input_saturation)) == 1:
+        a, b = plant.input_saturation[0]
+    elif hard:
+        a, b = hard[-1].min_val, hard[-1].max_val
+    else:
+        return []
+    if any(plant.equilibrium[s] != 0.0 for s in plant.states):
+        return []
+    z = torch.zeros(1, plant.n_states, dtype=torch.float64, requires_grad=True)
+    grad = torch.autograd.grad(net(z).sum(), z)[0][0].numpy()
+    dirs = [np.eye(plant.n_states)[i] for i in range(plant.n_states)] + [grad]
+    rows = [g for g in polytope if g.n_terms and g.degree <= 1]
+
+    def rng(c: np.ndarray) -> tuple[float, float]:  # to nearest: w is checked below
+        lin = {s: Fraction(float(ci)) for s, ci in zip(plant.states, c, strict=True) if ci}
+        return (float(-_lp_bound({k: -v for k, v in lin.items()}, box, rows)),
+                float(_lp_bound(lin, box, rows)))
+
     out = []
-    for stems in layers.values():
-        m_of = {t: math.nextafter(max(abs(v) for v in S.boxes[t + ".pre"]), math.inf)
-                for t in stems}
-        for i, a in enumerate(stems):
-            for b in stems[i + 1:]:
-                m = max(m_of[a], m_of[b])
-                t = math.nextafter(math.tanh(m) * (1 + 1e-15), math.inf)
-                alpha = math.nextafter((1.0 - t * t) * (1 - 1e-12), 0.0)
-                if not alpha > 0:
-                    continue
-                dphi = Polynomial.variable(a + ".post") - Polynomial.variable(b + ".post")
-                dv = Polynomial.variable(a + ".pre") - Polynomial.variable(b + ".pre")
-                out.append((*_exact_sector(dphi, dv, alpha, 1.0),
-                            f"{a}, {b}: tanh slope [{alpha:.4g}, 1] (pair)"))
+    for d in dirs:
+        if not np.any(d):
+            continue
+        lo, hi = rng(d)
+        if not lo < 0 < hi:
+            continue
+        for k in (min(b / hi, a / lo), -min(b / -lo, a / -hi)):  # w = k d, both signs
+            c = d * (k * (1 - 1e-9))
+            lin = {s: Fraction(float(ci)) for s, ci in zip(plant.states, c, strict=True)
+                   if ci}
+            hi_w = _lp_bound(lin, box, rows)
+            lo_w = -_lp_bound({kk: -v for kk, v in lin.items()}, box, rows)
+            if Fraction(a) <= lo_w and hi_w <= Fraction(b):  # exact: w ∈ [a, b] there
+                w = Polynomial.from_terms(tuple(lin), np.eye(len(lin), dtype=np.int64),
+                                          [float(v) for v in lin.values()])
+                out.append((w, a, b))
     return out
 
 
@@ -368,7 +407,7 @@ class _Loop:
 
     def __init__(self, net: nn.Module, plant: Any, region: SemialgebraicSet,
                  box: dict[str, tuple[float, float]], taylor_degree: int, bounds: str,
-                 linear: str = "substitute", slopes: bool = False) -> None:
+                 linear: str = "substitute") -> None:
         self.plant = plant
         self.box = box
         self.region = region
@@ -403,7 +442,8 @@ class _Loop:
                                                      strict=True))
         ineqs: list[tuple[Polynomial, str]] = list(zip(self.S.inequalities,
                                                        self.S.inequality_labels, strict=True))
-        derived = _derived_sectors(self.S) + (_slope_pairs(self.S) if slopes else [])
+        ws = _saturation_gains(net, plant, box, polytope)
+        derived = _derived_sectors(self.S, ws)
         self.sectors = {lab.split(":")[0] for _, _, lab in derived if "saturation" in lab}
         boxes = dict(self.S.boxes)
         mc = pm.constraints
@@ -658,8 +698,6 @@ def _decrease_constraints(prog: SOSProgram, loop: _Loop, V: Any, D: int | None, 
                 [(c, True) for c in loop.equalities]:
             if Dk <= 2 and _replaced(lab, loop.sectors):
                 continue  # a quadratic program uses the derived sector instead
-            if Dk > 2 and lab.endswith("(pair)"):
-                continue  # slope pairs serve quadratic programs (constant multipliers)
             m = _multiplier(prog, g, Dk, equality=eq)
             if m is not None:
                 total = total - m * g
@@ -817,7 +855,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
             multiplier_degree: int | None = None, region: Any = None, solver: str = "auto",
             *, epsilon: float = 1e-6, taylor_degree: int = 2, bounds: str = "interval",
             cliques: Any = None, linear: str = "substitute", expand: int = 0,
-            slopes: bool = False, verbose: bool = False) -> Certificate:
+            verbose: bool = False) -> Certificate:
     """Certify the loop ``plant`` + ``model`` (module docstring): ``task="stability"``
     proves a Lyapunov function on the region's box (Prop. nflstability), ``"roa"`` also
     the largest level set {V ≤ γ} inside the box and the region (eq. (sosroa)).
@@ -852,7 +890,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
         return cert
     try:
         t0 = time.perf_counter()
-        loop = _Loop(model, plant, reg, box, taylor_degree, bounds, linear, slopes)
+        loop = _Loop(model, plant, reg, box, taylor_degree, bounds, linear)
         cert.model = loop.model
         cert.states = loop.states
         vertices = _parameter_vertices(loop, lyapunov_degree)
@@ -912,7 +950,10 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
         return cert
     cert.gamma = gamma
     cert.certified = True
-    size = cert.estimate_size()
+    size = _ellipse_area(Vc, loop, gamma)
+    cert.details["size_method"] = "exact ellipse area πγ/√det P" if size is not None else \
+        "Monte Carlo (Certificate.estimate_size)"
+    size = cert.estimate_size() if size is None else size
     if plant.n_states == 2:
         cert.area = size
     else:
@@ -974,6 +1015,20 @@ def _expand(loop: _Loop, Vc: Polynomial, why: str, rounds: int, degree: int, D: 
         Vc, why, best, kept = Vn, note, new, kept + 1
     cert.details["expand_rounds"] = kept
     return Vc, why
+
+
+def _ellipse_area(Vc: Polynomial, loop: _Loop, gamma: float) -> float | None:
+    """πγ/√det P when the centred V is a quadratic form zᵀPz in two user states (then
+    {V ≤ γ}, proved inside the box, is that ellipse); None otherwise."""
+    if len(loop.states) != 2 or tuple(loop.states) != tuple(loop.plant.states):
+        return None
+    q = Vc.with_vars(tuple(loop.states))
+    if not q.n_terms or np.any(q.exponents.sum(axis=1) != 2):
+        return None
+    p00, p11 = q.coefficient([2, 0]), q.coefficient([0, 2])
+    p01 = 0.5 * q.coefficient([1, 1])
+    det = p00 * p11 - p01 * p01
+    return float(math.pi * gamma / math.sqrt(det)) if p00 > 0 and det > 0 else None
 
 
 def _parameter_vertices(loop: _Loop, degree: int) -> list[dict[str, float]]:

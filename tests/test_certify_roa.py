@@ -84,6 +84,23 @@ def test_expand_grows_the_area_and_unstable_loops_stay_refused():
     assert not wrong.certified and wrong.reason and wrong.gamma is None
 
 
+def test_generalised_saturation_sector_certifies_larger_boxes():
+    """With only the sector sat(v)/v ∈ [α, 1] this box is refused (infeasible, measured);
+    the generalised sectors (v − sat v)(sat v − Gz) ≥ 0 certify it."""
+    net = nn.Sequential(linear(LQR))
+    p = plants.yin_pendulum()
+    c = certify.certify(net, p, task="roa", region={"theta": (-0.6, 0.6), "omega": (-1.2, 1.2)})
+    assert c.certified, c.reason
+    assert any("generalised saturation" in lab for _, _, lab in
+               certify.lyapunov._Loop(net, p, c.region, c.box, 2, "interval").inequalities)
+    assert c.area > 1.5 and len(c.check(1000)) == 0
+    assert c.details["size_method"].startswith("exact")
+    assert abs(c.estimate_size() - c.area) < 0.02 * c.area  # Monte Carlo agrees
+    weak = certify.certify(nn.Sequential(linear([[-0.2, -0.05]])), p, task="roa",
+                           region={"theta": (-0.6, 0.6), "omega": (-1.2, 1.2)})
+    assert not weak.certified and weak.reason  # too weak a gain: θ = 0 is not stabilised
+
+
 def test_plot_of_a_one_state_loop_draws_the_interval():
     import matplotlib
 
