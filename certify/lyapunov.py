@@ -436,6 +436,8 @@ class _Loop:
         self.z_star = np.array([self.center[s] for s in self.states])
         net_vars = tuple(v for v in self.S.variables if v not in plant.states)
         self.remainders = tuple(e.remainder for e in pm.enclosures)
+        self.interface = set(self.states) | set(self.S.output_vars) | set(self.remainders)
+        self.network_degree: int | None = None
         self.vars = tuple(self.states) + net_vars + self.remainders
         # constraints (data polynomials, centred)
         eqs: list[tuple[Polynomial, str]] = list(zip(self.S.equalities, self.S.equality_labels,
@@ -681,7 +683,9 @@ def _decrease_constraints(prog: SOSProgram, loop: _Loop, V: Any, D: int | None, 
                           cliques: Any, vertices: list[dict[str, float]]
                           ) -> tuple[int, dict[str, list]]:
     """The decrease condition at every parameter vertex: −ΔV − ε‖z‖² − Σ multipliers ·
-    constraints SOS (module docstring, program 2)."""
+    constraints SOS (module docstring, program 2). ``loop.network_degree``: the Psatz
+    degree of the constraints that involve a network-internal variable (the others — over
+    the states, the network's outputs and the plant's remainders — keep D)."""
     zc = {s: Polynomial.variable(s) for s in loop.states}
     norm = sum((zc[s] * zc[s] for s in loop.states), start=Polynomial.zero())
     degrees = []
@@ -696,9 +700,12 @@ def _decrease_constraints(prog: SOSProgram, loop: _Loop, V: Any, D: int | None, 
         groups: list[tuple[str, ...]] = []
         for (g, err, lab), eq in [(c, False) for c in loop.inequalities + loop.box_ineqs] + \
                 [(c, True) for c in loop.equalities]:
-            if Dk <= 2 and _replaced(lab, loop.sectors):
+            Dg = Dk
+            if loop.network_degree is not None and not set(_used(g)) <= loop.interface:
+                Dg = min(Dk, loop.network_degree)
+            if Dg <= 2 and _replaced(lab, loop.sectors):
                 continue  # a quadratic program uses the derived sector instead
-            m = _multiplier(prog, g, Dk, equality=eq)
+            m = _multiplier(prog, g, Dg, equality=eq)
             if m is not None:
                 total = total - m * g
                 groups.append(_used(g))
@@ -855,7 +862,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
             multiplier_degree: int | None = None, region: Any = None, solver: str = "auto",
             *, epsilon: float = 1e-6, taylor_degree: int = 2, bounds: str = "interval",
             cliques: Any = None, linear: str = "substitute", expand: int = 0,
-            verbose: bool = False) -> Certificate:
+            network_degree: int | None = None, verbose: bool = False) -> Certificate:
     """Certify the loop ``plant`` + ``model`` (module docstring): ``task="stability"``
     proves a Lyapunov function on the region's box (Prop. nflstability), ``"roa"`` also
     the largest level set {V ≤ γ} inside the box and the region (eq. (sosroa)).
@@ -891,6 +898,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
     try:
         t0 = time.perf_counter()
         loop = _Loop(model, plant, reg, box, taylor_degree, bounds, linear)
+        loop.network_degree = network_degree
         cert.model = loop.model
         cert.states = loop.states
         vertices = _parameter_vertices(loop, lyapunov_degree)
