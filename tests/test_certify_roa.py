@@ -117,3 +117,22 @@ def test_plot_of_a_one_state_loop_draws_the_interval():
     (band,) = ax.patches
     y0, y1 = band.get_y(), band.get_y() + band.get_height()
     assert -2.0 <= y0 < -1.9 and 1.9 < y1 <= 2.0  # the certified [−2, 2]
+
+
+def test_network_degree_keeps_quartic_programs_small():
+    import sympy
+
+    from torch_ratnn import Rtanh
+
+    x, u = sympy.symbols("x u")
+    plant = certify.Plant((x,), (u,), [sympy.Rational(6, 5) * x + sympy.Rational(1, 10) * u],
+                          time="discrete", region={"x": (-1.0, 1.0)})
+    net = nn.Sequential(linear([[1.0], [0.5]]), Rtanh(), linear([[-4.0, -2.0]]))
+    full = certify.certify(net, plant, task="roa", lyapunov_degree=4)
+    small = certify.certify(net, plant, task="roa", lyapunov_degree=4, network_degree=2)
+    assert full.certified and small.certified, (full.reason, small.reason)
+    assert max(small.details["blocks"]) < max(full.details["blocks"])
+    assert small.V.degree == 4 and len(small.check(300)) == 0
+    bad = nn.Sequential(linear([[1.0], [0.5]]), Rtanh(), linear([[0.4, 0.2]]))
+    refused = certify.certify(bad, plant, task="roa", lyapunov_degree=4, network_degree=2)
+    assert not refused.certified and refused.reason
