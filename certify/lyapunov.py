@@ -23,7 +23,11 @@ The programs (d = ``lyapunov_degree``, D = the Psatz degree):
    term quadratic (constraints with g(X*) > 0, e.g. boxes, get multipliers without a
    constant term). Rtanh neurons and the saturation also get derived local sector
    inequalities (φ − a v)(b v − φ) ≥ 0 valid on the box, so that quadratic programs can
-   use them (the exact equalities enter from D = 4);
+   use them (the exact equalities enter from D = 4), and every saturation generalised
+   sectors (v − sat v)(sat v − Gz) ≥ 0 for gains G with Gz inside its limits on the box ∩
+   region (:func:`_saturation_gains`). ``network_degree``: constraints over a
+   network-internal variable get Psatz degree min(D, network_degree), the others
+   (states, network outputs, remainders) D;
    ``expand=k`` (``task="roa"``): k more solves of program 1 whose objective is the mean
    of V over the last set {V_k ≤ 1} — for quadratic V the linearisation of log det, so
    the area grows (:func:`_expand`);
@@ -876,7 +880,10 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
     (``"equality"`` gives pre-activation variables, and tanh neurons local sectors that
     quadratic programs can use); ``expand``: rounds of the log-det re-weighting that
     enlarges {V ≤ 1} (module docstring; each round is one more program-1 solve, kept only
-    when validated and larger). ``certified`` is True only when every
+    when validated and larger); ``network_degree``: the Psatz degree of the constraints
+    over network-internal variables (e.g. 2 with ``lyapunov_degree=4``: the network's
+    sectors keep constant multipliers, the Gram basis grows only by the plant-side
+    quadratic monomials). ``certified`` is True only when every
     SOS constraint was validated. Raises :class:`DimensionError` (network and plant do not
     match), :class:`EmptySetError` (no bounded region), :class:`InvalidParameterError`
     (a float32 model), :class:`NotPolynomialError` (a plant term that cannot be handled).

@@ -7,7 +7,10 @@ Controllers: ``load_controller("paper-pendulum-tanh" | "paper-pendulum-rtanh" |
 the paper's own network is not published). Plant: ``certify.plants.pendulum()`` (Euler,
 Δt = 0.2, μ = 0.5, u_max = 1). Each is certified by ``certify.certify(task="roa")`` on the
 boxes below (the largest certified area is reported); ``quick=True`` uses one box and a
-quadratic V, the full run also tries larger boxes and a quartic V with ``cliques="auto"``.
+quadratic V, the full run also tries more boxes, ``expand=2`` for quadratic V and a
+quartic V with ``network_degree=2`` (the network's constraints keep constant multipliers;
+the paper's full degree-4 Psatz with ``cliques="auto"`` does not finish in 25 minutes
+here, docs/certify.md).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ log = logging.getLogger(__name__)
 KINDS = {"rtanh": ("Rtanh controller", "58"), "tanh": ("tanh controller", "0.94"),
          "rtanh-swap": ("tanh weights with Rtanh swapped in", "—")}
 QUICK_BOXES = [(0.3, 0.6)]
-FULL_BOXES = [(0.3, 0.6), (0.45, 0.9), (0.6, 1.2)]
+FULL_BOXES = [(0.3, 0.6), (0.45, 0.9), (0.5, 1.0), (0.6, 1.2)]
 
 
 def true_area(net: torch.nn.Module, n: int = 61) -> float:
@@ -45,18 +48,20 @@ def true_area(net: torch.nn.Module, n: int = 61) -> float:
 
 
 def best_certificate(net: torch.nn.Module, boxes: list[tuple[float, float]],
-                     degrees: tuple[int, ...]) -> tuple[certify.Certificate | None, list]:
+                     degrees: tuple[int, ...], expand: int = 0
+                     ) -> tuple[certify.Certificate | None, list]:
     """The certified ROA with the largest area over ``boxes`` × ``degrees``, and a log."""
     best, tried = None, []
     for a, b in boxes:
         for d in degrees:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             c = certify.certify(net, plants.pendulum(), task="roa", lyapunov_degree=d,
                                 region={"theta": (-a, a), "omega": (-b, b)},
-                                cliques="auto" if d > 2 else None)
+                                network_degree=2 if d > 2 else None,
+                                expand=expand if d == 2 else 0)
             tried.append({"box": (a, b), "degree": d, "certified": c.certified,
                           "area": c.area, "seconds": time.perf_counter() - t0,
-                          "reason": c.reason})
+                          "cpu_seconds": time.process_time() - c0, "reason": c.reason})
             log.info("roa %s: %s", tried[-1]["box"], c)
             if c.certified and (best is None or c.area > best.area):
                 best = c
@@ -76,7 +81,7 @@ def run(out: Path, quick: bool = False) -> list[Row]:
     for ax, kind in zip(np.atleast_1d(axes), kinds, strict=True):
         t0 = time.perf_counter()
         net = load_controller(f"paper-pendulum-{kind}")
-        cert, tried = best_certificate(net, boxes, degrees)
+        cert, tried = best_certificate(net, boxes, degrees, expand=0 if quick else 2)
         secs = time.perf_counter() - t0
         simulated = None if quick else true_area(net)
         what, paper = KINDS[kind]
