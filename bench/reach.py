@@ -3,14 +3,16 @@ functions, the paper's "ReachSparsePsatz") against closed-loop propagation with 
 linear bounds (the method of Reach-LP) and with interval bounds.
 
     .venv/bin/python bench/reach.py double-integrator [--unroll 5]
-    .venv/bin/python bench/reach.py pendulum [--steps 6] [--only rtanh] [--figures DIR]
-    .venv/bin/python bench/reach.py depth [--max-depth 8] [--dense-max 3]
+    .venv/bin/python bench/reach.py pendulum [--steps 6] [--only rtanh] [--rtanh-degree 2]
+                                             [--figures DIR]
+    .venv/bin/python bench/reach.py depth [--max-depth 8] [--degree 2] [--limit 120]
 
 Per step, the area of each method's set divided by the area of the bounding box of 10⁵
 sampled true states (1 is the limit for a box; a polytope with more facets can go below
-it), and the cumulative runtime. ``depth``: one facet program of the first step for
-networks of 1 … 8 hidden layers of 5 Rtanh neurons on the double integrator, sparse
-(correlative sparsity, ``cliques="auto"``) against dense, at Psatz degree 4. Orientation
+it), and the cumulative runtime. ``depth``: one step of ``reach`` (all four box
+facets) for seeded networks of 1 … 8 hidden layers of 5 Rtanh neurons on the double
+integrator, sparse (correlative sparsity, ``cliques="auto"``) against dense, each run in a
+child process stopped after ``--limit`` seconds (reported as "> limit"). Orientation
 from nfl_veripy's documentation (double integrator, five steps): Reach-SDP 42.6 s (error
 207), Reach-LP 0.017 s (error 1590).
 """
@@ -33,17 +35,7 @@ from torch import nn  # noqa: E402
 
 import certify  # noqa: E402
 from certify.benchmarks import load_controller  # noqa: E402
-from certify.reach import (  # noqa: E402
-    Polytope,
-    ReachResult,
-    _program,
-    _record,
-    _step,
-    _tasks,
-    propagate,
-    reach,
-    saturated,
-)
+from certify.reach import ReachResult, propagate, reach  # noqa: E402
 from torch_ratnn import Rtanh  # noqa: E402
 
 X0_DI = [(2.5, 3.0), (-0.25, 0.25)]
@@ -107,37 +99,45 @@ def bench_double_integrator(args) -> None:
     print(f"\n{verdict}: SOS tighter than Reach-LP at every step (area SOS/Reach-LP: {shown})")
 
 
+PENDULUM_CONTROLLERS = ("tanh", "rtanh", "rtanh-swap")
+
+
 def bench_pendulum(args) -> None:
     plant = certify.plants.pendulum()
-    runs = {}
-    for act in args.only or ("tanh", "rtanh"):
+    ratio = {}
+    for act in args.only or PENDULUM_CONTROLLERS:
         net = load_controller(f"paper-pendulum-{act}")
-        runs[f"SOS {act}"] = reach(net, plant, X0_PENDULUM, args.steps,
-                                   degree=2 if act == "tanh" else 4, executor=args.executor)
-        runs[f"Reach-LP {act}"] = propagate(net, plant, X0_PENDULUM, args.steps)
-        print(f"## pendulum, {act} controller, {args.steps} steps\n")
-        print(table({k: v for k, v in runs.items() if k.endswith(act)}))
+        degree = args.degree if act == "tanh" else args.rtanh_degree
+        c0 = time.process_time()
+        runs = {f"SOS {act} (degree {degree})": reach(net, plant, X0_PENDULUM, args.steps,
+                                                      degree=degree, executor=args.executor),
+                f"Reach-LP {act}": propagate(net, plant, X0_PENDULUM, args.steps)}
+        print(f"## pendulum, {act} controller, {args.steps} steps "
+              f"(CPU {time.process_time() - c0:.1f} s in this process)\n")
+        print(table(runs))
         print()
+        sos = next(iter(runs.values()))
+        ratio[act] = ratios(sos, sos.sampled_boxes(100_000))[1:]
         if args.figures:
-            import matplotlib
+            from matplotlib.figure import Figure
 
-            matplotlib.use("Agg")
-            import matplotlib.pyplot as plt
-
-            fig, ax = plt.subplots(figsize=(5, 4))
-            runs[f"SOS {act}"].plot(ax=ax)
-            ax.set_title(f"Reachable sets, {act} controller ({args.steps} steps)")
+            fig = Figure(figsize=(5, 4))
+            sos.plot(ax=fig.subplots())
+            fig.axes[0].set_title(f"Reachable sets, {act} controller ({args.steps} steps)")
             Path(args.figures).mkdir(parents=True, exist_ok=True)
             fig.savefig(Path(args.figures) / f"reach_pendulum_{act}.png", dpi=120,
                         bbox_inches="tight")
-            plt.close(fig)
-    if "SOS tanh" in runs and "SOS rtanh" in runs:
-        a_t, a_r = runs["SOS tanh"].areas(), runs["SOS rtanh"].areas()
-        print("areas per step, tanh vs Rtanh:", ", ".join(
-            f"{x:.4g}/{y:.4g}" for x, y in zip(a_t[1:], a_r[1:], strict=True)))
+    for other in ("rtanh", "rtanh-swap"):
+        if "tanh" in ratio and other in ratio:
+            q = [b / a for a, b in zip(ratio["tanh"], ratio[other], strict=True)]
+            verdict = "PASS" if all(x <= 1 + 1e-9 for x in q) else "MISS"
+            print(f"{verdict}: {other} sets at least as tight as tanh sets (ratio to the "
+                  "sampled box, per step, {other} / tanh: "
+                  + ", ".join(f"{x:.3f}" for x in q) + ")")
 
 
 def rtanh_net(depth: int, seed: int = 0) -> nn.Sequential:
+    """``depth`` hidden layers of 5 Rtanh neurons, seeded default initialisation."""
     torch.manual_seed(seed)
     layers, width = [], 2
     for _ in range(depth):
@@ -147,36 +147,73 @@ def rtanh_net(depth: int, seed: int = 0) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-def facet_seconds(net: nn.Module, plant: certify.Plant, sparse: bool) -> tuple[float, int, bool]:
-    """Build and solve the first step's facet program in the direction (1, 1): seconds,
-    largest Gram block, validated."""
-    n = len(plant.states)
-    box = np.array([hi for _, hi in X0_DI] + [-lo for lo, _ in X0_DI])
-    prev = Polytope(np.vstack([np.eye(n), -np.eye(n)]), box, plant.states)
-    t0 = time.perf_counter()
-    s = _step(saturated(net, plant), plant, prev, None, sparse, True)
-    task = _tasks(1, s, np.array([[1.0, 1.0]]), 4, {"boxes": 0, "inequalities": 0},
-                  "auto")[0]
-    prog = _program(task)
-    rec = _record(task, prog, prog.solve(solver="auto"))
-    return time.perf_counter() - t0, rec.max_block, rec.validated
+def _one_step(depth: int, sparse: bool, degree: int, queue) -> None:
+    """Child process: one step of ``reach`` (all four box facets) on the double integrator
+    with :func:`rtanh_net`; puts (wall s, CPU s, validated, largest block, escaped)."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    r = reach(rtanh_net(depth), double_integrator(), X0_DI, 1, degree=degree, sparse=sparse,
+              executor="serial", progress=False)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    queue.put((wall, cpu, r.validated, max(x.max_block for x in r.records),
+               len(r.check(10_000))))
+
+
+def timed_step(depth: int, sparse: bool, degree: int, limit: float) -> tuple | None:
+    """:func:`_one_step` in a child process stopped after ``limit`` s (``None`` then)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_one_step, args=(depth, sparse, degree, queue))
+    proc.start()
+    try:
+        return queue.get(timeout=limit)
+    except Exception:  # queue.Empty: over the limit
+        return None
+    finally:
+        if proc.is_alive():
+            proc.terminate()
+        proc.join()
 
 
 def bench_depth(args) -> None:
-    plant = double_integrator()
-    print("## one facet program vs depth (hidden layers of 5 Rtanh neurons), degree 4\n")
-    print("| hidden layers | sparse s | sparse largest block | dense s | dense largest block |")
-    print("|---|---|---|---|---|")
+    limit = args.limit
+    print(f"## one step, all 4 box facets, vs depth (hidden layers of 5 Rtanh neurons), "
+          f"degree {args.degree}, double integrator, time limit {limit:.0f} s per run\n")
+    print("| hidden layers | sparse wall s | sparse CPU s | sparse largest block | "
+          "dense wall s | dense CPU s | dense largest block |")
+    print("|---|---|---|---|---|---|---|")
+    depths, sparse_s = [], []
+    dense_over = False
     for depth in range(1, args.max_depth + 1):
-        net = rtanh_net(depth)
         row = [str(depth)]
         for sparse in (True, False):
-            if not sparse and depth > args.dense_max:
-                row += ["not run", "—"]
+            if not sparse and dense_over:
+                row += [f"> {limit:.0f} (not run: a shallower one was over)", "—", "—"]
                 continue
-            secs, block, ok = facet_seconds(net, plant, sparse)
-            row += [f"{secs:.2f}" + ("" if ok else " (not validated)"), str(block)]
+            res = timed_step(depth, sparse, args.degree, limit)
+            if res is None:
+                row += [f"> {limit:.0f}", "—", "—"]
+                dense_over = dense_over or not sparse
+                continue
+            wall, cpu, ok, block, bad = res
+            note = "" if ok and bad == 0 else f" (validated={ok}, {bad} escaped)"
+            row += [f"{wall:.2f}{note}", f"{cpu:.2f}", str(block)]
+            if sparse:
+                depths.append(depth)
+                sparse_s.append(wall)
         print("| " + " | ".join(row) + " |", flush=True)
+    if len(depths) >= 2:
+        L, t = np.array(depths, float), np.array(sparse_s)
+        slope, icpt = np.polyfit(L, t, 1)
+        expo = np.polyfit(np.log(L), np.log(t), 1)[0]
+        print(f"\nsparse: least-squares line t ≈ {slope:.2f}·L + {icpt:.2f} s; "
+              f"log-log exponent {expo:.2f} (1 = linear); "
+              "per-layer ratios t(L)/(L·t(1)): "
+              + ", ".join(f"{x / (d * t[0]):.2f}" for d, x in zip(depths, t, strict=True)))
+        print(("PASS" if expo <= 1.1 else "MISS") +
+              ": sparse runtime grows at most linearly in the number of layers "
+              f"(exponent {expo:.2f} ≤ 1.1)")
 
 
 def main() -> None:
@@ -185,9 +222,12 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=6)
     p.add_argument("--unroll", type=int, default=0)
     p.add_argument("--max-depth", type=int, default=8)
-    p.add_argument("--dense-max", type=int, default=3)
+    p.add_argument("--degree", type=int, default=2, help="Psatz degree (depth; pendulum tanh)")
+    p.add_argument("--limit", type=float, default=120.0, help="depth: seconds per run")
     p.add_argument("--figures", default=None)
-    p.add_argument("--only", nargs="*", choices=("tanh", "rtanh"), help="pendulum controllers")
+    p.add_argument("--only", nargs="*", choices=PENDULUM_CONTROLLERS,
+                   help="pendulum controllers")
+    p.add_argument("--rtanh-degree", type=int, default=2, help="pendulum: Rtanh's Psatz degree")
     p.add_argument("--serial", action="store_true", help="no process pool")
     args = p.parse_args()
     args.executor = "serial" if args.serial else None

@@ -40,6 +40,7 @@ from certify.bounds import (
 )
 from certify.encode import export
 from certify.errors import DimensionError, EmptySetError, PlantError
+from certify.neuron_cuts import rtanh_cuts, without_cut_equalities
 from certify.poly import Polynomial
 from certify.semialgebraic import SemialgebraicSet
 
@@ -450,6 +451,8 @@ def _step(net: nn.Module, plant: Any, prev: Polytope, extra: SemialgebraicSet | 
     F, slopes, cons = _pinned(pm, {u: Polynomial.variable(o)
                                    for u, o in zip(plant.inputs, outs, strict=True)})
     region = network.intersect(cons)
+    if cuts:
+        region = _with_neuron_cuts(region, network)
     if extra is not None:
         region = region.intersect(extra)
     facets = prev.inequalities()
@@ -461,6 +464,13 @@ def _step(net: nn.Module, plant: Any, prev: Polytope, extra: SemialgebraicSet | 
     if cuts and lines is not None:
         region = region.intersect(_lines_set(lines, prev.states, outs))
     return _Step(F, region, _cliques(sparse), prev.states, tuple(outs), lines, slopes)
+
+
+def _with_neuron_cuts(region: SemialgebraicSet, network: SemialgebraicSet) -> SemialgebraicSet:
+    """``region`` with the Rtanh neurons' lines and local sectors
+    (:func:`certify.neuron_cuts.rtanh_cuts`), valid on the exported network's set."""
+    extra = rtanh_cuts(network)
+    return region if extra is None else region.intersect(extra)
 
 
 def _cliques(sparse: bool) -> str:
@@ -589,6 +599,7 @@ def _tasks(step: int, s: _Step, directions: np.ndarray, degree: int,
     for c in directions:
         g, a = _support(s.F, c)
         d = max(int(degree), g.degree + g.degree % 2)
+        region = without_cut_equalities(s.region, d)
         fallback = _interval_bound(g, s.region.boxes)
         if s.lines is not None:
             fallback = min(fallback, _bound_component(g, s.states, s.outputs, s.region.boxes,
@@ -596,7 +607,7 @@ def _tasks(step: int, s: _Step, directions: np.ndarray, degree: int,
         margin = _rounding(a, n, s.region.boxes) + _slope_margin(s.slopes, c, s.region.boxes)
         if margin:
             fallback = float(np.nextafter(fallback + margin, math.inf))
-        out.append(_FacetTask(step, c, g, s.region, s.cliques, d, multiplier_degrees, solver,
+        out.append(_FacetTask(step, c, g, region, s.cliques, d, multiplier_degrees, solver,
                               margin, fallback, unrolled))
     return out
 
@@ -635,6 +646,8 @@ def _unrolled(net: nn.Module, plant: Any, polytopes: list[Polytope], initial: Se
         Fs = [_renamed(f, ren) for f in Fs]
         slopes_s = [(w, [_renamed(d, ren) for d in ds]) for w, ds in slopes_s]
         region = region.intersect(network).intersect(_renamed_set(cons, ren))
+        if cuts:
+            region = _with_neuron_cuts(region, network)
         lines = _lines(net, box) if cuts else None
         if lines is not None:
             region = region.intersect(_lines_set(lines, list(names.values()), outs))
