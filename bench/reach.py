@@ -3,8 +3,8 @@ functions, the paper's "ReachSparsePsatz") against closed-loop propagation with 
 linear bounds (the method of Reach-LP) and with interval bounds.
 
     .venv/bin/python bench/reach.py double-integrator [--unroll 5]
-    .venv/bin/python bench/reach.py pendulum [--steps 6] [--only rtanh] [--rtanh-degree 2]
-                                             [--figures DIR]
+    .venv/bin/python bench/reach.py pendulum [--steps 6] [--template 8] [--only rtanh]
+                                             [--rtanh-degree 2] [--figures DIR]
     .venv/bin/python bench/reach.py depth [--max-depth 8] [--degree 2] [--limit 120]
 
 Per step, the area of each method's set divided by the area of the bounding box of 10⁵
@@ -110,9 +110,10 @@ def bench_pendulum(args) -> None:
         degree = args.degree if act == "tanh" else args.rtanh_degree
         c0 = time.process_time()
         runs = {f"SOS {act} (degree {degree})": reach(net, plant, X0_PENDULUM, args.steps,
-                                                      degree=degree, executor=args.executor),
+                                                      template=args.template, degree=degree,
+                                                      executor=args.executor),
                 f"Reach-LP {act}": propagate(net, plant, X0_PENDULUM, args.steps)}
-        print(f"## pendulum, {act} controller, {args.steps} steps "
+        print(f"## pendulum, {act} controller, {args.steps} steps, template {args.template} "
               f"(CPU {time.process_time() - c0:.1f} s in this process)\n")
         print(table(runs))
         print()
@@ -132,7 +133,7 @@ def bench_pendulum(args) -> None:
             q = [b / a for a, b in zip(ratio["tanh"], ratio[other], strict=True)]
             verdict = "PASS" if all(x <= 1 + 1e-9 for x in q) else "MISS"
             print(f"{verdict}: {other} sets at least as tight as tanh sets (ratio to the "
-                  "sampled box, per step, {other} / tanh: "
+                  f"sampled box, per step, {other} / tanh: "
                   + ", ".join(f"{x:.3f}" for x in q) + ")")
 
 
@@ -183,7 +184,7 @@ def bench_depth(args) -> None:
     print("| hidden layers | sparse wall s | sparse CPU s | sparse largest block | "
           "dense wall s | dense CPU s | dense largest block |")
     print("|---|---|---|---|---|---|---|")
-    depths, sparse_s = [], []
+    depths, sparse_s, sparse_cpu = [], [], []
     dense_over = False
     for depth in range(1, args.max_depth + 1):
         row = [str(depth)]
@@ -202,18 +203,19 @@ def bench_depth(args) -> None:
             if sparse:
                 depths.append(depth)
                 sparse_s.append(wall)
+                sparse_cpu.append(cpu)
         print("| " + " | ".join(row) + " |", flush=True)
     if len(depths) >= 2:
-        L, t = np.array(depths, float), np.array(sparse_s)
-        slope, icpt = np.polyfit(L, t, 1)
-        expo = np.polyfit(np.log(L), np.log(t), 1)[0]
-        print(f"\nsparse: least-squares line t ≈ {slope:.2f}·L + {icpt:.2f} s; "
-              f"log-log exponent {expo:.2f} (1 = linear); "
-              "per-layer ratios t(L)/(L·t(1)): "
-              + ", ".join(f"{x / (d * t[0]):.2f}" for d, x in zip(depths, t, strict=True)))
-        print(("PASS" if expo <= 1.1 else "MISS") +
-              ": sparse runtime grows at most linearly in the number of layers "
-              f"(exponent {expo:.2f} ≤ 1.1)")
+        L = np.array(depths, float)
+        for what, t in (("wall", np.array(sparse_s)), ("CPU", np.array(sparse_cpu))):
+            slope, icpt = np.polyfit(L, t, 1)
+            expo = np.polyfit(np.log(L), np.log(t), 1)[0]
+            print(f"\nsparse {what} s: least-squares line t ≈ {slope:.2f}·L + {icpt:.2f}; "
+                  f"log-log exponent {expo:.2f} (1 = linear); t(L)/(L·t(1)): "
+                  + ", ".join(f"{x / (d * t[0]):.2f}" for d, x in zip(depths, t, strict=True)))
+        print(("PASS" if expo <= 1.1 else "MISS") + ": sparse CPU time grows at most linearly "
+              f"in the number of layers (log-log exponent {expo:.2f} ≤ 1.1; CPU time, as the "
+              "machine may be shared)")
 
 
 def main() -> None:
@@ -227,6 +229,8 @@ def main() -> None:
     p.add_argument("--figures", default=None)
     p.add_argument("--only", nargs="*", choices=PENDULUM_CONTROLLERS,
                    help="pendulum controllers")
+    p.add_argument("--template", type=lambda t: int(t) if t.isdigit() else t, default=8,
+                   help="pendulum: 'box' or k directions")
     p.add_argument("--rtanh-degree", type=int, default=2, help="pendulum: Rtanh's Psatz degree")
     p.add_argument("--serial", action="store_true", help="no process pool")
     args = p.parse_args()

@@ -37,6 +37,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -230,18 +231,28 @@ def _rigorous_intercepts(pq: tuple[tuple[float, ...], tuple[float, ...]], s_lo: 
     """The exact extrema of ``P/Q − a·v`` = ``(P − a v Q)/Q`` on ``[l, u]`` for a rational
     unit, by :func:`certify.rigorous.rational_range` (rounded outward, then widened by
     ``1e-12·scale`` so that torch's float64 values lie inside too)."""
-    p, q = poly(pq[0]), poly(pq[1])
     out_lo, out_hi = c_lo.copy(), c_hi.copy()
     for i in range(lv.size):
-        for slope, out, side in ((s_lo[i], out_lo, 0), (s_hi[i], out_hi, 1)):
-            a = Fraction(float(slope))
-            num = list(p) + [Fraction(0)] * (len(q) + 1 - len(p))
-            for k, qk in enumerate(q):
-                num[k + 1] -= a * qk
-            out[i] = rational_range(num, q, float(lv[i]), float(uv[i]))[side]
+        out_lo[i] = _exact_intercept(pq, float(s_lo[i]), float(lv[i]), float(uv[i]), 0)
+        out_hi[i] = _exact_intercept(pq, float(s_hi[i]), float(lv[i]), float(uv[i]), 1)
     scale = 1 + np.maximum(np.abs(out_lo), np.abs(out_hi)) + np.maximum(np.abs(s_lo), np.abs(
         s_hi)) * np.maximum(np.abs(lv), np.abs(uv))
     return widen(out_lo, out_hi, scale)
+
+
+@lru_cache(maxsize=1 << 14)
+def _exact_intercept(pq: tuple[tuple[float, ...], tuple[float, ...]], slope: float, lo: float,
+                     hi: float, side: int) -> float:
+    """The outward-rounded minimum (``side`` 0) or maximum (1) of ``(P − a v Q)/Q`` on
+    ``[lo, hi]``; memoised, as the same neurons' lines are asked for by the export's bounds,
+    the controller lines and the neuron cuts of one reach step (a pure function of its
+    arguments)."""
+    p, q = poly(pq[0]), poly(pq[1])
+    a = Fraction(slope)
+    num = list(p) + [Fraction(0)] * (len(q) + 1 - len(p))
+    for k, qk in enumerate(q):
+        num[k + 1] -= a * qk
+    return float(rational_range(num, q, lo, hi)[side])
 
 
 # --------------------------------------------------------------------------- propagation

@@ -1,6 +1,7 @@
-"""Reachable sets of the paper's discretised pendulum with the 5×5 tanh controller and its
-Rtanh twin (figures ReachTanhAF, ReachRationalAF), and of nfl_veripy's double integrator
-against closed-loop propagation with CROWN-style linear bounds (Reach-LP).
+"""Reachable sets of the paper's discretised pendulum with the 5×5 tanh controller, its
+Rtanh twin and the tanh weights with Rtanh (figures ReachTanhAF, ReachRationalAF), and of
+nfl_veripy's double integrator against closed-loop propagation with CROWN-style linear
+bounds (Reach-LP).
 
 Every set is a template polytope whose facets are validated SOS bounds
 (:func:`certify.reach`); each row also reports how many of 10⁴ sampled trajectories leave a
@@ -52,38 +53,58 @@ def _status(s: dict) -> str:
     return "validated" if s["validated"] and s["escaped"] == 0 else "not certified"
 
 
+def _ratios(result: ReachResult, n: int = 100_000) -> list[float]:
+    """Per step ``t ≥ 1``: the set's area over the area of the sampled states' box."""
+    boxes = result.sampled_boxes(n)
+    return [p.area() / float((hi - lo).prod()) for p, (lo, hi) in
+            zip(result.polytopes[1:], boxes[1:], strict=True)]
+
+
 def run(out: Path, quick: bool = False) -> list[Row]:
-    """Rows: the pendulum's tanh and Rtanh reachable sets (six steps; quick: two steps of
-    tanh, Rtanh left out) and the double integrator against Reach-LP (five steps; quick:
-    two); figures
-    ``reach_pendulum_{tanh,rtanh}.png``, ``reach_double_integrator.png`` and ``reach.json``."""
+    """Rows: the pendulum's reachable sets with the tanh controller, its Rtanh twin and the
+    tanh weights with Rtanh (six steps, Psatz degree 2, 8 template directions; quick: two
+    steps, box template, the swap left out), whether the Rtanh sets are at least as tight
+    (area over the sampled box, per step), and the double integrator against Reach-LP (five
+    steps; quick: two); figures ``reach_pendulum_{tanh,rtanh}.png``,
+    ``reach_double_integrator.png`` and ``reach.json``."""
     out = Path(out)
-    rows, record = [], {}
+    rows, record, ratio = [], {}, {}
     pendulum = certify.plants.pendulum()
-    for act, degree, paper in (("tanh", 2, "Fig. ReachTanhAF"),
-                               ("rtanh", 4, "Fig. ReachRationalAF")):
-        if quick and degree > 2:  # degree-4 facet programs take minutes each on 2 cores
-            rows.append(Row("reach", f"reachable sets, pendulum, {act} controller", paper,
-                            "not run with --quick (degree-4 facet programs take minutes "
-                            "each on two cores); run `ratnn reproduce reach`",
-                            "no certificate", 0.0))
-            continue
-        steps = 2 if quick else 6
+    steps, template = (2, "box") if quick else (6, 8)
+    paper = {"tanh": "Fig. ReachTanhAF", "rtanh": "Fig. ReachRationalAF",
+             "rtanh-swap": "Fig. ReachRationalAF"}
+    for act in ("tanh", "rtanh") if quick else ("tanh", "rtanh", "rtanh-swap"):
         t0 = time.perf_counter()
         net = load_controller(f"paper-pendulum-{act}")
-        r = certify.reach(net, pendulum, X0_PENDULUM, steps, degree=degree, executor="serial",
-                          progress=False)
+        r = certify.reach(net, pendulum, X0_PENDULUM, steps, template=template, degree=2,
+                          executor="serial", progress=False)
         lin = propagate(net, pendulum, X0_PENDULUM, steps)
         s = _summary(r)
         s["reach_lp_areas"] = lin.areas()
+        s["ratios"] = ratio[act] = _ratios(r)
         record[f"pendulum_{act}"] = s
-        fig = f"reach_pendulum_{act}.png"
-        _figure(out / fig, r, f"Pendulum, {act} controller: {steps} steps")
+        fig = f"reach_pendulum_{act}.png" if act != "rtanh-swap" else None
+        if fig:
+            _figure(out / fig, r, f"Pendulum, {act} controller: {steps} steps")
         rows.append(Row(
-            "reach", f"reachable sets, pendulum, {act} controller ({steps} steps)", paper,
-            f"last set {s['last_ratio']:.3g}× the sampled box; area {s['areas'][-1]:.4g} "
-            f"(Reach-LP {lin.areas()[-1]:.4g})", _status(s), time.perf_counter() - t0, fig,
-            f"{s['escaped']} of 10⁴ sampled trajectories leave a set; degree {degree}"))
+            "reach", f"reachable sets, pendulum, {act} controller ({steps} steps)", paper[act],
+            "area / sampled box per step: " + ", ".join(f"{x:.3g}" for x in ratio[act])
+            + f"; last area {s['areas'][-1]:.4g} (Reach-LP {lin.areas()[-1]:.4g})",
+            _status(s), time.perf_counter() - t0, fig,
+            f"{s['escaped']} of 10⁴ sampled trajectories leave a set; Psatz degree 2, "
+            f"template {template}"
+            + (" with the Rtanh lines and sectors (certify.neuron_cuts)" if act != "tanh"
+               else "")))
+    for other in ("rtanh", "rtanh-swap"):
+        if other not in ratio:
+            continue
+        q = [b / a for a, b in zip(ratio["tanh"], ratio[other], strict=True)]
+        tight = all(x <= 1 + 1e-9 for x in q)
+        rows.append(Row(
+            "reach", f"{other} sets at least as tight as tanh sets (area / sampled box, "
+            f"{other} over tanh, per step)", "Rtanh tighter (Figs. ReachTanhAF, "
+            "ReachRationalAF)", ", ".join(f"{x:.3f}" for x in q), "no certificate", 0.0,
+            None, f"{'holds' if tight else 'does not hold'} at every step"))
     t0 = time.perf_counter()
     net = load_controller("nfl-veripy-double-integrator")
     plant = double_integrator()
