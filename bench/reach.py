@@ -5,7 +5,8 @@ linear bounds (the method of Reach-LP) and with interval bounds.
     .venv/bin/python bench/reach.py double-integrator [--unroll 5]
     .venv/bin/python bench/reach.py pendulum [--steps 6] [--template 8] [--only rtanh]
                                              [--rtanh-degree 2] [--figures DIR]
-    .venv/bin/python bench/reach.py depth [--max-depth 8] [--degree 2] [--limit 120]
+    .venv/bin/python bench/reach.py depth [--min-depth 1] [--max-depth 8] [--degree 2]
+                                          [--limit 120]
 
 Per step, the area of each method's set divided by the area of the bounding box of 10⁵
 sampled true states (1 is the limit for a box; a polytope with more facets can go below
@@ -186,7 +187,7 @@ def bench_depth(args) -> None:
     print("|---|---|---|---|---|---|---|")
     depths, sparse_s, sparse_cpu = [], [], []
     dense_over = False
-    for depth in range(1, args.max_depth + 1):
+    for depth in range(args.min_depth, args.max_depth + 1):
         row = [str(depth)]
         for sparse in (True, False):
             if not sparse and dense_over:
@@ -223,6 +224,7 @@ def main() -> None:
     p.add_argument("part", choices=("double-integrator", "pendulum", "depth"))
     p.add_argument("--steps", type=int, default=6)
     p.add_argument("--unroll", type=int, default=0)
+    p.add_argument("--min-depth", type=int, default=1)
     p.add_argument("--max-depth", type=int, default=8)
     p.add_argument("--degree", type=int, default=2, help="Psatz degree (depth; pendulum tanh)")
     p.add_argument("--limit", type=float, default=120.0, help="depth: seconds per run")

@@ -715,7 +715,9 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
 
     ``template``: ``"box"``, ``k`` directions (2 states) or an array of directions; the axis
     directions are always included. ``degree``: the Psatz degree (raised to the degree the
-    objective needs; Rtanh's cubic equality needs 4). ``sparse``: correlative sparsity
+    objective needs). Rtanh's exact cubic equality enters from degree 4; below that (with
+    ``cuts``) it is left out and its neuron is bounded by the lines and local sector of
+    :func:`certify.neuron_cuts.rtanh_cuts`. ``sparse``: correlative sparsity
     (``add_nonneg(..., cliques="auto")``: one Gram block per clique of the network's
     layered variable graph); ``False`` for the dense program. ``executor``: ``None`` (a
     local process pool when there is more than one core), ``"serial"``, or any executor
@@ -724,7 +726,8 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     unrolling from the initial set (:func:`_unrolled`), and the tighter bound of each facet
     is kept (recorded as ``FacetRecord.unrolled``). ``cuts``: add the controller's CROWN
     lines (:func:`controller_lines`) to the Psatz set as valid inequalities, so that every
-    facet is at least as tight as the Reach-LP bound up to the certificate's back-off. A
+    facet is at least as tight as the Reach-LP bound up to the certificate's back-off, and
+    every Rtanh neuron's lines and local sector (:mod:`certify.neuron_cuts`). A
     facet whose certificate does not validate uses the better of the interval and Reach-LP
     bounds. ``multiplier_degrees`` (as :meth:`SOSProgram.add_nonneg` takes it; default
     constant multipliers for the boxes and inequalities, ``{"boxes": 0, "inequalities":

@@ -92,7 +92,7 @@ def test_unvalidated_facets_fall_back_to_interval_bounds(double_integrator, monk
     assert not r.validated and len(r.fallbacks) == 4
     assert all(f.source == "interval" and f.sos_bound is None for f in r.fallbacks)
     assert np.all(r.polytopes[1].b >= lin.polytopes[1].b - 1e-9)  # the Reach-LP bound
-    assert r.check(2_000).size == 0
+    assert r.check(10_000).size == 0
 
 
 def _rtanh_loop():
