@@ -185,7 +185,7 @@ def bench_depth(args) -> None:
     print("| hidden layers | sparse wall s | sparse CPU s | sparse largest block | "
           "dense wall s | dense CPU s | dense largest block |")
     print("|---|---|---|---|---|---|---|")
-    depths, sparse_s, sparse_cpu = [], [], []
+    depths, sparse_s, sparse_cpu, dense = [], [], [], []
     dense_over = False
     for depth in range(args.min_depth, args.max_depth + 1):
         row = [str(depth)]
@@ -205,6 +205,8 @@ def bench_depth(args) -> None:
                 depths.append(depth)
                 sparse_s.append(wall)
                 sparse_cpu.append(cpu)
+            else:
+                dense.append((depth, cpu))
         print("| " + " | ".join(row) + " |", flush=True)
     if len(depths) >= 2:
         L = np.array(depths, float)
@@ -212,8 +214,14 @@ def bench_depth(args) -> None:
             slope, icpt = np.polyfit(L, t, 1)
             expo = np.polyfit(np.log(L), np.log(t), 1)[0]
             print(f"\nsparse {what} s: least-squares line t ≈ {slope:.2f}·L + {icpt:.2f}; "
-                  f"log-log exponent {expo:.2f} (1 = linear); t(L)/(L·t(1)): "
-                  + ", ".join(f"{x / (d * t[0]):.2f}" for d, x in zip(depths, t, strict=True)))
+                  f"log-log exponent {expo:.2f} (1 = linear); t(L)·L₀/(L·t(L₀)): "
+                  + ", ".join(f"{x * L[0] / (d * t[0]):.2f}" for d, x in zip(depths, t,
+                                                                      strict=True)))
+        if len(dense) >= 2:
+            d = np.array(dense, float)
+            print(f"\ndense CPU s: log-log exponent "
+                  f"{np.polyfit(np.log(d[:, 0]), np.log(d[:, 1]), 1)[0]:.2f} over L = "
+                  f"{int(d[0, 0])} … {int(d[-1, 0])} (the runs within the limit)")
         print(("PASS" if expo <= 1.1 else "MISS") + ": sparse CPU time grows at most linearly "
               f"in the number of layers (log-log exponent {expo:.2f} ≤ 1.1; CPU time, as the "
               "machine may be shared)")
