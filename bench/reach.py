@@ -3,8 +3,8 @@ functions, the paper's "ReachSparsePsatz") against closed-loop propagation with 
 linear bounds (the method of Reach-LP) and with interval bounds.
 
     .venv/bin/python bench/reach.py double-integrator [--unroll 5]
-    .venv/bin/python bench/reach.py pendulum [--steps 6] [--template 8] [--only rtanh]
-                                             [--rtanh-degree 2] [--figures DIR]
+    .venv/bin/python bench/reach.py pendulum [--steps 6] [--template 8] [--unroll 0]
+                                             [--only rtanh] [--rtanh-degree 2] [--figures DIR]
     .venv/bin/python bench/reach.py depth [--min-depth 1] [--max-depth 8] [--degree 2]
                                           [--limit 120]
 
@@ -112,9 +112,11 @@ def bench_pendulum(args) -> None:
         c0 = time.process_time()
         runs = {f"SOS {act} (degree {degree})": reach(net, plant, X0_PENDULUM, args.steps,
                                                       template=args.template, degree=degree,
+                                                      unroll=args.unroll,
                                                       executor=args.executor),
                 f"Reach-LP {act}": propagate(net, plant, X0_PENDULUM, args.steps)}
-        print(f"## pendulum, {act} controller, {args.steps} steps, template {args.template} "
+        print(f"## pendulum, {act} controller, {args.steps} steps, template {args.template}, "
+              f"unroll {args.unroll} "
               f"(CPU {time.process_time() - c0:.1f} s in this process)\n")
         print(table(runs))
         print()
