@@ -10,13 +10,14 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
+import certify
 import certify.sos.solve as solve_mod
 from certify import SOSProgram, variables
 from certify.errors import SolverError
 from certify.sos import solve_many
 from certify.sos.backends import Raw, choose, estimate_memory, flops, normalize
 from certify.sos.backends.primal import to_standard
-from certify.sos.backends.qics import status_of
+from certify.sos.backends.qics import block_schur, status_of
 from certify.sos.compile import compile_program
 from certify.sos.validate import validate
 
@@ -67,6 +68,58 @@ def test_qics_agrees_with_clarabel_and_validates():
     ref, got = prog.solve(solver="clarabel"), prog.solve(solver="qics")
     assert ref.validated and got.validated
     assert abs(got.value(a) - ref.value(a)) < 1e-5 and abs(got.value(b) - ref.value(b)) < 1e-5
+
+
+def psatz_program():
+    """A Psatz bound with many small multiplier blocks, each touching a few rows, and a
+    nonnegative scalar (a cone of the nonnegative orthant)."""
+    x, y, z = variables("x y z")
+    prog = SOSProgram("x y z")
+    g = prog.scalar("g")
+    lam = prog.scalar("lam", nonneg=True)
+    S = certify.SemialgebraicSet.box({"x": (-1, 2), "y": (-1, 1), "z": (0, 1)})
+    prog.add_nonneg(x**3 - x * y**2 + y * z - g - lam * (1 - x * y), on=S, degree=4)
+    prog.add(lam <= 1)
+    prog.maximize(g)
+    return prog
+
+
+def _qics_pair(std, iters: int):
+    import qics
+
+    out = []
+    for block in (False, True):
+        cones = ([qics.cones.NonNegOrthant(std.n_nonneg)] if std.n_nonneg else []) + \
+            [qics.cones.PosSemidefinite(k) for k in std.psd]
+        model = qics.Model(c=std.c.reshape(-1, 1), A=std.A, b=std.b.reshape(-1, 1),
+                           cones=cones, offset=std.offset)
+        solver = qics.Solver(model, verbose=0, max_iter=iters)
+        if block:
+            assert block_schur(solver)
+        solver.solve()
+        out.append((model, solver))
+    return out
+
+
+def test_block_schur_complement_equals_qics_own_assembly():
+    from qics._stepper.kktsolver import blk_invhess_congruence
+
+    std = to_standard(compile_program(psatz_program()))
+    assert len(std.psd) > 3 and std.n_nonneg
+    (ma, sa), (mb, sb) = _qics_pair(std, iters=4)
+    full = blk_invhess_congruence(ma.A_invG_views, ma)
+    ours = sb.stepper.kktsolver.schur(mb)
+    assert np.allclose(np.triu(ours), np.triu(full), rtol=1e-9, atol=1e-9 * abs(full).max())
+    groups = sb.stepper.kktsolver.blocks
+    assert any(flat is not None and len(flat) < std.n_eq**2 for flat, _ in groups)
+
+
+def test_block_schur_solves_like_qics_and_validates():
+    prog = psatz_program()
+    sol = prog.solve(solver="qics")
+    assert sol.status == "optimal" and sol.validated
+    ref = prog.solve(solver="clarabel")
+    assert abs(sol.value("g") - ref.value("g")) < 1e-5
 
 
 def test_qics_lyapunov_certificate_validates():
