@@ -14,6 +14,7 @@ DegreeError and are listed "n/a"), the gap to the sampled range, and the time of
     .venv/bin/python bench/network_bounds.py                    # 24 networks, degrees 2 4
     .venv/bin/python bench/network_bounds.py --networks 6 --degrees 2 --json out/nb.json
     .venv/bin/python bench/network_bounds.py --degrees 4 --only net00 net18   # a subset
+    .venv/bin/python bench/network_bounds.py --degrees 4 --only mixed   # Rtanh>Rsig>ReLU, 14 vars
 """
 
 from __future__ import annotations
@@ -57,10 +58,18 @@ class Case:
         torch.manual_seed(self.seed)
         sizes = (2, *self.widths, 1)
         layers: list[nn.Module] = []
-        for a, b in zip(sizes[:-1], sizes[1:], strict=True):
-            layers += [nn.Linear(a, b), activation(self.kind)]
+        kinds = self.kind.split(">")  # one kind, or one per hidden layer ("Rtanh>Rsig>ReLU")
+        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            layers += [nn.Linear(a, b), activation(kinds[min(i, len(kinds) - 1)])]
         net = nn.Sequential(*layers[:-1]).double().eval()
         return net, [(-self.half_width, self.half_width)] * 2
+
+
+MIXED = Case("mixed", "Rtanh>Rsig>ReLU", (2, 2, 3), 1.0, 0)
+"""A 14-variable Rtanh → Rsig → ReLU network like the one of the issue's degree-4 timing
+(which names only the activations and the count): 2 → Rtanh(2) → Rsig(2) → ReLU(3) → 1 on
+[−1, 1]², 14 variables (inputs, pre- and post-activations of the rational units, ReLU
+outputs, output). ``--only mixed``; not one of the ``--networks`` suite."""
 
 
 def cases(n: int, seed: int) -> list[Case]:
@@ -89,7 +98,7 @@ def sampled_range(net: nn.Module, box, samples: int, seed: int) -> tuple[float, 
 
 def bound(S, sense: str, degree: int, solver: str) -> dict:
     """One bound: ``sense`` is "upper" or "lower"."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     prog = SOSProgram()
     gamma = prog.scalar("gamma")
     u = Polynomial.variable(S.output_vars[0])
@@ -107,7 +116,8 @@ def bound(S, sense: str, degree: int, solver: str) -> dict:
         return {"status": "too large", "validated": False, "bound": None,
                 "time": time.perf_counter() - t0, "blocks": max(prog.block_sizes, default=0),
                 "note": str(e)[:120]}
-    return {"status": sol.status, "validated": bool(sol.validated),
+    return {"status": sol.status, "validated": bool(sol.validated), "solver": sol.solver,
+            "cpu": time.process_time() - c0,
             "bound": sol.validated_bound, "value": sol.value(gamma) if sol.status == "optimal"
             else None, "time": time.perf_counter() - t0,
             "blocks": max(prog.block_sizes, default=0)}
@@ -118,7 +128,8 @@ def run(n: int, degrees: list[int], seed: int, samples: int, solver: str,
     rows = []
     chosen = cases(n, seed)
     if only:
-        chosen = sorted((c for c in chosen if c.name in only), key=lambda c: only.index(c.name))
+        chosen = sorted((c for c in [*chosen, MIXED] if c.name in only),
+                        key=lambda c: only.index(c.name))
     for case in chosen:
         net, box = case.build()
         S = certify.export(net, box)
@@ -143,9 +154,14 @@ def _line(r: dict) -> str:
     gap = "" if r["gap"] is None else f"gap {r['gap']:.2e}"
     flag = " FALSE" if r["false"] else ""
     return (f"{r['name']} {r['kind']:5s} {str(r['widths']):10s} ±{r['half_width']:<4} "
-            f"{r['variables']:3d} vars  d={r['degree']} {r['sense']:5s} {r['status']:10s} "
+            f"{r['variables']:3d} vars {r.get('solver', ''):8s} d={r['degree']} {r['sense']:5s} "
+            f"{r['status']:10s} "
             f"valid={r['validated']!s:5s} bound {b} sampled {r['sampled']:+.5f} {gap} "
-            f"block {r['blocks']:3d} {r['time']:6.1f}s{flag}")
+            f"block {r['blocks']:3d} {r['time']:6.1f}s{_cpu(r)}{flag}")
+
+
+def _cpu(r: dict) -> str:
+    return f" ({r['cpu']:.1f}s CPU)" if "cpu" in r else ""
 
 
 def summary(rows: list[dict]) -> str:
@@ -173,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--degrees", type=int, nargs="+", default=[2, 4])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--samples", type=int, default=100_000)
-    ap.add_argument("--solver", default="clarabel")
+    ap.add_argument("--solver", default="auto")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--only", nargs="+", default=None, help="these networks, in this order")
     args = ap.parse_args(argv)
