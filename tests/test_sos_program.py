@@ -54,6 +54,25 @@ def test_newton_and_diagonal_reduction_and_switches():
     # Newton keeps 1, xy, x²y, xy²; xy has no x²y² in p and no cross term: dropped
 
 
+def test_term_sparsity_splits_blocks_and_keeps_the_bound():
+    x, y = variables("x y")
+    out = {}
+    for terms in ("full", "sparse"):
+        prog = SOSProgram("x y")
+        g = prog.scalar("g")
+        prog.add_sos(x**4 - 2 * x**2 + y**4 + 3 - g, terms=terms)
+        prog.maximize(g)
+        sol = prog.solve()
+        assert sol.validated and abs(sol.validated_bound - 2.0) < 1e-4
+        out[terms] = sorted(prog.block_sizes), int(compile_program(prog).n_zero)
+    # full: one block {1, x, y, x², xy, y²}; sparse: {1, x², y²} (1·x² = x², x²·y² = (xy)²),
+    # and x, y, xy alone (x·1 = x, x·y = xy, ... are neither in the support nor doubles)
+    assert out["full"][0] == [6] and out["sparse"][0] == [1, 1, 1, 3]
+    assert out["sparse"][1] < out["full"][1]
+    with pytest.raises(DegreeError, match="terms"):
+        SOSProgram("x y").add_sos(x**2, terms="dense")
+
+
 def test_scalar_linear_constraints_and_objective():
     x, y = variables("x y")
     prog = SOSProgram("x y")

@@ -11,6 +11,11 @@ Basis selection for an SOS constraint on ``p`` (docs/sos.md, "Programs"):
   must sum to zero, so (being ``≥ 0``) they vanish with their rows: drop ``β`` and repeat.
 * **Cliques** (correlative sparsity) — one Gram block per clique of variables, each over the
   monomials of that clique only.
+* **Term sparsity** (opt-in, ``terms="sparse"``; the first step of TSSOS, Wang, Magron and
+  Lasserre 2021) — within each block, the graph joining ``β, γ`` when ``β + γ`` is in the
+  support (or ``β = γ``); one block per connected component. This is a *restriction*: a
+  certificate over the split blocks is one over the whole block with zeros between the
+  components, so whatever validates is still proved; the relaxation may only get weaker.
 """
 
 from __future__ import annotations
@@ -96,10 +101,37 @@ def diagonal_filter(blocks: list[np.ndarray], support: np.ndarray) -> list[np.nd
         blocks = [b[k] for b, k in zip(blocks, keep, strict=False)]
 
 
+def term_filter(blocks: list[np.ndarray], support: np.ndarray) -> list[np.ndarray]:
+    """Split each block along the connected components of its term-sparsity graph: ``β ~ γ``
+    when ``β + γ`` is in the support or is ``2δ`` for a basis element ``δ`` (module
+    docstring)."""
+    from scipy.sparse.csgraph import connected_components
+
+    doubles = [2 * b for b in blocks]
+    pairs = [np.triu_indices(len(b), k=1) for b in blocks]
+    sums = [b[i] + b[j] for b, (i, j) in zip(blocks, pairs, strict=True)]
+    ids = A.row_ids(support, *doubles, *sums)
+    known = np.zeros(int(max(x.max(initial=-1) for x in ids)) + 1, dtype=bool)
+    for x in ids[: 1 + len(blocks)]:
+        known[x] = True
+    out = []
+    for b, (i, j), sid in zip(blocks, pairs, ids[1 + len(blocks):], strict=True):
+        hit = known[sid]
+        graph = sp.coo_matrix((np.ones(int(hit.sum())), (i[hit], j[hit])),
+                              shape=(len(b), len(b)))
+        n, label = connected_components(graph, directed=False)
+        out += [b[label == c] for c in range(n)]
+    return out
+
+
 def select_blocks(vars: tuple[str, ...], support: np.ndarray, basis, cliques,
-                  newton: bool = True, diagonal: bool = True, guard=None) -> list[np.ndarray]:
+                  newton: bool = True, diagonal: bool = True, guard=None,
+                  terms: str = "full") -> list[np.ndarray]:
     """Gram bases for an SOS constraint on a polynomial with the given (possible) support;
-    ``guard(size)`` is called on each block size before the quadratic diagonal step."""
+    ``guard(size)`` is called on each block size before the quadratic diagonal step;
+    ``terms="sparse"``: split by term sparsity (:func:`term_filter`)."""
+    if terms not in ("full", "sparse"):
+        raise DegreeError(f"terms must be 'full' or 'sparse', got {terms!r}")
     if len(support) == 0:
         return []
     if basis is not None and not isinstance(basis, str):
@@ -118,6 +150,10 @@ def select_blocks(vars: tuple[str, ...], support: np.ndarray, basis, cliques,
             guard(len(b))
     if diagonal:
         blocks = diagonal_filter(blocks, support)
+    if terms == "sparse":
+        blocks = term_filter([b for b in blocks if len(b)], support)
+        if diagonal:
+            blocks = diagonal_filter(blocks, support)
     return [b for b in blocks if len(b)]
 
 

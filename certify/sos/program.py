@@ -221,20 +221,23 @@ class SOSProgram:
     # -- constraints ---------------------------------------------------------------------
     @_timed
     def add_sos(self, expr: Any, basis: Any = None, cliques: Sequence[Sequence[str]] | None = None,
-                newton: bool = True, diagonal: bool = True, label: str | None = None
-                ) -> SOSConstraint:
+                newton: bool = True, diagonal: bool = True, label: str | None = None,
+                terms: str = "full") -> SOSConstraint:
         """Constrain ``expr`` to be SOS: ``expr = Σ_k (x^{𝔹_k})ᵀ Q_k x^{𝔹_k}``, ``Q_k ⪰ 0``.
 
         ``basis``: ``None``/``"newton"`` (Newton polytope + diagonal consistency, the default),
         ``"full"``, or explicit monomials (exponent rows or monomial Polynomials, used as is).
         ``cliques``: lists of variable names, one Gram block each (correlative sparsity).
+        ``terms="sparse"``: each block split further by term sparsity (a restriction, sound;
+        :func:`certify.sos.gram.term_filter`): fewer coefficient-matching rows, possibly a
+        weaker relaxation.
         """
         e, cliques = self._expr(expr), _cliques(cliques)
         require_finite(e, f"add_sos({label or 'expression'})")
-        return self._add_sos(e, basis, cliques, newton, diagonal, label)
+        return self._add_sos(e, basis, cliques, newton, diagonal, label, terms)
 
     def _add_sos(self, e: PolyExpr, basis, cliques, newton: bool, diagonal: bool,
-                 label: str | None) -> SOSConstraint:
+                 label: str | None, terms: str = "full") -> SOSConstraint:
         used = _used_vars(e)
         if cliques is not None:
             used = A.merged_vars(used, tuple(v for c in cliques for v in c if v in e.vars))
@@ -246,7 +249,8 @@ class SOSProgram:
             return con
         bases = select_blocks(used, e.exponents, basis, cliques, newton, diagonal,
                               guard=lambda b: self._guard_block(b, used, f"SOS constraint "
-                                                                        f"{label!r}"))
+                                                                        f"{label!r}"),
+                              terms=terms)
         ids, grams = [], []
         for b in bases:
             k, g = self._new_block(used, b)
@@ -290,7 +294,8 @@ class SOSProgram:
                    cliques: str | bool | Sequence[Sequence[str]] | None = None,
                    vanish_at: Mapping[str, float] | str | None = None,
                    multiplier_degrees: Mapping[str, int] | None = None,
-                   label: str | None = None, margin: Any = None) -> PsatzMultipliers:
+                   label: str | None = None, margin: Any = None, terms: str = "full"
+                   ) -> PsatzMultipliers:
         """``expr >= 0`` on the semi-algebraic set ``on`` via eq. (psatz):
         ``expr − Σ_i s_i g_i + Σ_j t_j h_j`` SOS with ``s_i`` SOS and ``t_j`` free.
 
@@ -314,6 +319,7 @@ class SOSProgram:
         ``expr − margin`` instead, and validation may spend up to half of the margin on
         residuals over the set's box (:mod:`certify.sos.boxcharge`); the claim proved is
         ``expr >= margin / 2`` on ``on``.
+        ``terms="sparse"``: the SOS part's blocks split by term sparsity (see :meth:`add_sos`).
         """
         e, cliques = self._expr(expr), _cliques(cliques)
         mp, eps = margin_terms(margin)
@@ -378,7 +384,7 @@ class SOSProgram:
             staged.product(mv, mono, np.arange(len(idx)), 1 + idx, np.ones(len(idx)), h, 1.0)
         exps, coeffs = staged.assemble(1 + self.space.n)
         total = PolyExpr._raw(all_vars, exps, coeffs, self.space)
-        con = self._add_sos(total, None, clique_list, True, True, label)
+        con = self._add_sos(total, None, clique_list, True, True, label, terms)
         con.psatz = psatz_info(data.boxes, data.inequalities, sos_mult, eps)
         return PsatzMultipliers(sos_mult, data.inequalities, free_mult, data.equalities, con,
                                 mode, clique_list)

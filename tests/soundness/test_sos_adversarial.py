@@ -309,3 +309,27 @@ def test_network_bound_on_its_box_validates(seed):
     with torch.no_grad():
         top = float(model(torch.rand(20_000, 2, dtype=torch.float64) * 2 - 1).max())
     assert sol.validated_bound >= top
+
+
+@pytest.mark.parametrize("terms", ["full", "sparse"])
+def test_motzkin_is_not_validated_with_or_without_term_sparsity(terms):
+    x, y = variables("x y")
+    prog = SOSProgram("x y")
+    prog.add_sos(x**4 * y**2 + x**2 * y**4 - 3 * x**2 * y**2 + 1, terms=terms)
+    assert not prog.solve().validated
+
+
+def test_term_sparse_bound_never_beats_the_true_minimum():
+    """A restriction can only weaken a bound: the term-sparse lower bound of a polynomial
+    whose minimum is known stays below it."""
+    x, y = variables("x y")
+    prog = SOSProgram("x y")
+    g = prog.scalar("g")
+    p = (x**2 - 0.5) ** 2 + x * y + y**2 + 0.5
+    prog.add_sos(p - g, terms="sparse")
+    prog.maximize(g)
+    sol = prog.solve()
+    grid = np.linspace(-2, 2, 801)
+    X, Y = np.meshgrid(grid, grid)
+    true_min = float(((X**2 - 0.5) ** 2 + X * Y + Y**2 + 0.5).min())
+    assert sol.validated_bound is None or sol.validated_bound <= true_min + 1e-9
