@@ -148,6 +148,9 @@ def test_auto_picks_clarabel_for_small_and_qics_for_large_blocks():
     big = lyapunov_chain(5)  # Gram blocks of 20 and 55
     conic = compile_program(big)
     assert flops(conic, solver="qics") < flops(conic, solver="clarabel")
+    m = conic._standard.n_eq  # the estimate counts the rows left after eliminations
+    assert m < conic.n_zero and flops(conic, solver="qics") < flops(
+        list(conic.psd), conic.n_zero, solver="qics")
     assert choose(conic) == "qics"
     sol = big.solve(solver="Auto")
     assert sol.solver == "qics" and sol.validated

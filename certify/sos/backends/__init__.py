@@ -33,7 +33,7 @@ __all__ = ["Raw", "run", "choose", "normalize", "estimate_memory", "flops", "reg
 log = logging.getLogger(__name__)
 
 SOLVERS = ("auto", "clarabel", "scs", "qics", "mosek")
-QICS_ADVANTAGE = 4.0  # qics is chosen when its estimate is this many times smaller
+QICS_ADVANTAGE = 2.0  # qics is chosen when its estimate is this many times smaller
 SMALL_FLOPS = 2e8  # below this (well under a second) Clarabel is always used
 LOG_SECONDS = 3.0  # solves estimated or measured longer than this are logged at INFO
 
@@ -79,13 +79,14 @@ def flops(conic: Conic | Sequence[int], n_eq: int | None = None, solver: str = "
 
     Clarabel: the dense scaling blocks, ``Σ_k d_k³/3`` with ``d_k = k(k+1)/2``, plus the
     sparse rest. qics: the Schur complement of the ``m`` equality rows of the standard form
-    (coefficient matching plus one per scalar inequality), ``m³/3``, and its assembly,
+    (coefficient matching plus one per scalar inequality; for a compiled ``conic``, the
+    rows left after the standard form's eliminations), ``m³/3``, and its assembly,
     ``Σ_k m k²`` (each row meets a block in about ``k`` entries)."""
     sizes, n_zero, n_in = _sizes(conic, n_eq, n_nonneg)
     d = np.array([k * (k + 1) / 2 for k in sizes], dtype=np.float64)
     k = np.array(sizes, dtype=np.float64)
     if solver == "qics":
-        m = float(n_zero + n_in)
+        m = float(standard(conic).n_eq) if isinstance(conic, Conic) else float(n_zero + n_in)
         return m**3 / 3 + float(np.sum(m * k**2 + k**3))
     if solver == "scs":
         return float(np.sum(k**3)) + float(d.sum()) * 10
@@ -133,6 +134,18 @@ def choose(conic: Conic | Sequence[int], n_eq: int | None = None, n_nonneg: int 
     if cl < SMALL_FLOPS:
         return "clarabel"
     return "qics" if flops(conic, n_eq, "qics", n_nonneg) * QICS_ADVANTAGE < cl else "clarabel"
+
+
+def standard(conic: Conic):
+    """The standard primal form of ``conic`` (:func:`~certify.sos.backends.primal.
+    to_standard`), computed once per compiled program and kept on it."""
+    std = getattr(conic, "_standard", None)
+    if std is None:
+        from certify.sos.backends.primal import to_standard
+
+        std = to_standard(conic)
+        conic._standard = std
+    return std
 
 
 def physical_memory() -> float:

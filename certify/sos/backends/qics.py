@@ -22,8 +22,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from certify.errors import SolverError
+from certify.sos.backends import standard
 from certify.sos.backends.base import Raw
-from certify.sos.backends.primal import to_standard
 from certify.sos.compile import Conic
 
 # qics' (sol_status, exit_status) → ours. Only a finished "optimal" is optimal; near-optimal
@@ -52,7 +52,7 @@ def run(conic: Conic, verbose: bool, **options: Any) -> Raw:
     if bad:
         raise SolverError(f"qics has no setting {bad[0]!r} (settings: {sorted(allowed)})")
     t0 = time.perf_counter()
-    std = to_standard(conic)
+    std = standard(conic)
     if std.inconsistent > INCONSISTENT_TOL:
         return Raw("failed", f"an equality reduces to 0 = {std.inconsistent:.3g}", None,
                    time.perf_counter() - t0)
