@@ -33,7 +33,10 @@ __all__ = ["Raw", "run", "choose", "normalize", "estimate_memory", "flops", "reg
 log = logging.getLogger(__name__)
 
 SOLVERS = ("auto", "clarabel", "scs", "qics", "mosek")
-QICS_ADVANTAGE = 2.0  # qics is chosen when its estimate is this many times smaller
+# qics is chosen when QICS_ADVANTAGE × its estimate is below Clarabel's: a flop of qics' dense
+# Cholesky (BLAS-3) is cheaper than one of Clarabel's sparse KKT factorisation; measured on
+# degree-4 network bounds (docs/benchmarks.md), qics wins at estimate ratios up to 1.2, loses at 2
+QICS_ADVANTAGE = 0.7
 SMALL_FLOPS = 2e8  # below this (well under a second) Clarabel is always used
 LOG_SECONDS = 3.0  # solves estimated or measured longer than this are logged at INFO
 
@@ -121,7 +124,7 @@ def estimate_memory(conic: Conic | Sequence[int], n_eq: int | None = None,
 def choose(conic: Conic | Sequence[int], n_eq: int | None = None, n_nonneg: int = 0,
            max_memory: float | None = None) -> str:
     """The back end for ``solver="auto"``: Clarabel unless the problem is large and the qics
-    estimate of :func:`flops` is :data:`QICS_ADVANTAGE` times smaller (and qics installed);
+    estimate of :func:`flops`, times :data:`QICS_ADVANTAGE`, is smaller (and qics installed);
     a back end whose :func:`estimate_memory` exceeds ``max_memory`` (default 80 % of this
     machine's memory) is passed over when the other one fits."""
     limit = 0.8 * physical_memory() if max_memory is None else float(max_memory)
