@@ -88,7 +88,12 @@ def block_schur(solver) -> bool:
     from qics._stepper.kktsolver import KKTSolver
 
     kkt = getattr(getattr(solver, "stepper", None), "kktsolver", None)
-    if type(kkt) is not KKTSolver or not hasattr(kkt, "solve_sys_3"):
+    model = getattr(kkt, "model", None)
+    if type(kkt) is not KKTSolver or not all(
+            hasattr(kkt, a) for a in ("solve_sys_3", "solve_sys_3_ir", "c_xyz", "cbh", "ir",
+                                      "use_invhess")) or not all(
+            hasattr(model, a) for a in ("A_invG_views", "use_G", "use_A", "p", "cones",
+                                        "issymmetric")):
         return False
     kkt.__class__ = _block_schur_class()
     kkt.blocks = None
