@@ -442,6 +442,7 @@ class _Loop:
         self.remainders = tuple(e.remainder for e in pm.enclosures)
         self.interface = set(self.states) | set(self.S.output_vars) | set(self.remainders)
         self.network_degree: int | None = None
+        self.terms = "full"
         self.vars = tuple(self.states) + net_vars + self.remainders
         # constraints (data polynomials, centred)
         eqs: list[tuple[Polynomial, str]] = list(zip(self.S.equalities, self.S.equality_labels,
@@ -715,7 +716,8 @@ def _decrease_constraints(prog: SOSProgram, loop: _Loop, V: Any, D: int | None, 
                 groups.append(_used(g))
                 if err.n_terms and np.any(err.coeffs):
                     entries.append((m, err))
-        prog.add_sos(total, label=f"decrease #{k}", cliques=_cliques(cliques, total, groups))
+        prog.add_sos(total, label=f"decrease #{k}", cliques=_cliques(cliques, total, groups),
+                     terms=loop.terms)
         ledger[f"decrease #{k}"] = entries
     return max(degrees), ledger
 
@@ -866,7 +868,8 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
             multiplier_degree: int | None = None, region: Any = None, solver: str = "auto",
             *, epsilon: float = 1e-6, taylor_degree: int = 2, bounds: str = "interval",
             cliques: Any = None, linear: str = "substitute", expand: int = 0,
-            network_degree: int | None = None, verbose: bool = False) -> Certificate:
+            network_degree: int | None = None, terms: str = "full", verbose: bool = False
+            ) -> Certificate:
     """Certify the loop ``plant`` + ``model`` (module docstring): ``task="stability"``
     proves a Lyapunov function on the region's box (Prop. nflstability), ``"roa"`` also
     the largest level set {V ≤ γ} inside the box and the region (eq. (sosroa)).
@@ -883,7 +886,10 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
     when validated and larger); ``network_degree``: the Psatz degree of the constraints
     over network-internal variables (e.g. 2 with ``lyapunov_degree=4``: the network's
     sectors keep constant multipliers, the Gram basis grows only by the plant-side
-    quadratic monomials). ``certified`` is True only when every
+    quadratic monomials); ``terms="sparse"``: the decrease constraint's Gram blocks split by
+    term sparsity (:meth:`certify.SOSProgram.add_sos`; a sound restriction that makes the
+    paper's full quartic Psatz over deep networks tractable). ``certified`` is True only
+    when every
     SOS constraint was validated. Raises :class:`DimensionError` (network and plant do not
     match), :class:`EmptySetError` (no bounded region), :class:`InvalidParameterError`
     (a float32 model), :class:`NotPolynomialError` (a plant term that cannot be handled).
@@ -906,6 +912,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", lyapunov_degr
         t0 = time.perf_counter()
         loop = _Loop(model, plant, reg, box, taylor_degree, bounds, linear)
         loop.network_degree = network_degree
+        loop.terms = terms
         cert.model = loop.model
         cert.states = loop.states
         vertices = _parameter_vertices(loop, lyapunov_degree)

@@ -136,3 +136,27 @@ def test_network_degree_keeps_quartic_programs_small():
     bad = nn.Sequential(linear([[1.0], [0.5]]), Rtanh(), linear([[0.4, 0.2]]))
     refused = certify.certify(bad, plant, task="roa", lyapunov_degree=4, network_degree=2)
     assert not refused.certified and refused.reason
+
+
+def test_term_sparse_decrease_is_smaller_and_still_refuses_unstable_loops():
+    import sympy
+
+    from torch_ratnn import Rtanh
+
+    x, u = sympy.symbols("x u")
+    plant = certify.Plant((x,), (u,), [sympy.Rational(6, 5) * x + sympy.Rational(1, 10) * u],
+                          time="discrete", region={"x": (-1.0, 1.0)})
+
+    def net(out: list[list[float]]) -> nn.Sequential:
+        return nn.Sequential(linear([[1.0], [0.5]]), Rtanh(), linear([[1.0, 0.5], [0.3, 1.0]]),
+                             Rtanh(), linear(out))
+
+    full = certify.certify(net([[-3.0, -2.0]]), plant, task="roa", lyapunov_degree=4)
+    sparse = certify.certify(net([[-3.0, -2.0]]), plant, task="roa", lyapunov_degree=4,
+                             terms="sparse")
+    assert full.certified and sparse.certified, (full.reason, sparse.reason)
+    assert max(sparse.details["blocks"]) < max(full.details["blocks"])
+    assert len(sparse.check(300)) == 0
+    refused = certify.certify(net([[0.4, 0.2]]), plant, task="roa", lyapunov_degree=4,
+                              terms="sparse")
+    assert not refused.certified and refused.reason

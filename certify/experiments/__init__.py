@@ -21,6 +21,8 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
                      "certified output range of an Rtanh network (export + SOS)"),
     "reach": ("certify.experiments.reach", "reachable sets, tanh vs Rtanh pendulum, Reach-LP"),
     "roa": ("certify.experiments.roa", "regions of attraction, tanh vs Rtanh (Fig. ROA*)"),
+    "published": ("certify.experiments.published", "Yin et al.'s published loop: our ROA vs "
+                  "their QC ellipsoid"),
     "synthesis": ("certify.experiments.synthesis", "controller synthesis, sound vs the paper's "
                   "programs (Figs. OneDSymsStates, 3DSymsStates, IPrationalSymsStates)"),
 }
