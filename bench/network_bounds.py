@@ -66,8 +66,8 @@ class Case:
 
 
 MIXED = Case("mixed", "Rtanh>Rsig>ReLU", (2, 2, 3), 1.0, 0)
-"""A 14-variable Rtanh → Rsig → ReLU network like the one of the issue's degree-4 timing
-(which names only the activations and the count): 2 → Rtanh(2) → Rsig(2) → ReLU(3) → 1 on
+"""A 14-variable Rtanh → Rsig → ReLU network, as in an earlier degree-4 timing that named
+only the activations and the variable count: 2 → Rtanh(2) → Rsig(2) → ReLU(3) → 1 on
 [−1, 1]², 14 variables (inputs, pre- and post-activations of the rational units, ReLU
 outputs, output). ``--only mixed``; not one of the ``--networks`` suite."""
 
