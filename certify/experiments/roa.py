@@ -31,7 +31,8 @@ from certify.experiments.report import Row
 
 log = logging.getLogger(__name__)
 
-KINDS = {"rtanh": ("Rtanh controller", "58"), "tanh": ("tanh controller", "0.94"),
+KINDS = {"rtanh": ("Rtanh controller", "58 (Fig. ROARationalAF)"),
+         "tanh": ("tanh controller", "0.94 (Fig. ROATanhAF)"),
          "rtanh-swap": ("tanh weights with Rtanh swapped in", "—")}
 QUICK_BOXES = [(0.3, 0.6)]
 FULL_BOXES = [(0.3, 0.6), (0.45, 0.9), (0.5, 1.0), (0.6, 1.2)]

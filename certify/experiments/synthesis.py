@@ -38,16 +38,17 @@ class Case:
     refined: tuple | None = None  # (hidden widths, num_degree, den_degree) for the paper's NN
 
 
+ONE_D = "stabilising controller (Figs. OneDSymsStates, OneDSymsControl)"
 CASES = [
     Case("1-D", "sound, rational (3, 2)", "one_dimensional",
-         {"region": {"z": (-9.5, 9.5)}}, "stabilising controller (Fig. OneDSymsStates)"),
+         {"region": {"z": (-9.5, 9.5)}}, ONE_D),
     Case("1-D", "paper, rational, q − ε SOS", "one_dimensional", {"method": "paper"},
-         "stabilising controller (Fig. OneDSymsStates)"),
+         ONE_D),
     Case("1-D", "paper, refined 1×1, q free", "one_dimensional",
          {"method": "paper", "denominators": "free"},
-         "stabilising controller (Fig. OneDSymsStates)", refined=((1,), 3, 2)),
+         ONE_D, refined=((1,), 3, 2)),
     Case("1-D", "paper, refined 1×1, q − ε SOS", "one_dimensional", {"method": "paper"},
-         "stabilising controller (Fig. OneDSymsStates)", quick=False, refined=((1,), 3, 2)),
+         ONE_D, quick=False, refined=((1,), 3, 2)),
     Case("3-D", "sound, rational (3, 2)", "three_dimensional", {"max_iterations": 2},
          "stabilising controller (Fig. 3DSymsStates)"),
     Case("3-D", "paper, rational, q − ε SOS", "three_dimensional", {"method": "paper"},
@@ -89,13 +90,18 @@ def _ours(cert, seconds: float) -> str:
 
 
 def _plot(example: str, results: list, out: Path) -> str:
+    """The state trajectories of each case's controller (and, for the 1-D example, its
+    saturated input u(t) below them, as the paper's Fig. OneDSymsControl)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(results), figsize=(4 * len(results), 3.2), squeeze=False)
-    for ax, (case, module, cert) in zip(axes[0], results, strict=True):
+    inputs = example == "1-D"
+    fig, axes = plt.subplots(2 if inputs else 1, len(results),
+                             figsize=(4 * len(results), 5.6 if inputs else 3.2), squeeze=False)
+    for j, (case, module, cert) in enumerate(results):
+        ax = axes[0, j]
         ax.set_title(f"{case.label}\n{'certified' if cert.certified else 'not certified'}",
                      fontsize=8)
         ax.set_xlabel("t [s]")
@@ -119,6 +125,13 @@ def _plot(example: str, results: list, out: Path) -> str:
             ax.plot(t, traj[:, :, k].T, lw=0.8, color=f"C{k}", alpha=0.7)
         ax.set_ylim(np.clip(np.nanmin(traj), lo.min() * 2, None),
                     np.clip(np.nanmax(traj), None, hi.max() * 2))
+        if inputs:
+            with torch.no_grad():
+                flat = torch.as_tensor(traj.reshape(-1, traj.shape[2]))
+                u = plant.saturate(module(flat)).numpy().reshape(traj.shape[0], traj.shape[1], -1)
+            axes[1, j].plot(t, u[:, :, 0].T, lw=0.8, color="C1", alpha=0.7)
+            axes[1, j].set_xlabel("t [s]")
+            axes[1, j].set_ylabel("u")
     fig.tight_layout()
     name = f"synthesis_{example.lower().replace(' ', '_')}.png"
     fig.savefig(out / name, dpi=110)
