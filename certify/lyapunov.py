@@ -592,6 +592,16 @@ def _multiplied(prog: SOSProgram, g: Polynomial, D: int, equality: bool):
     return None if m is None else m * g
 
 
+def _on_state_equalities(prog: SOSProgram, loop: Any, expr: Any, degree: int) -> Any:
+    """``expr`` minus a free multiplier times each of the plant model's state equalities
+    (e.g. sin² + cos² − 1 of a recast), so that its SOS condition need only hold on them."""
+    for hpoly, _ in loop.state_equalities:
+        t = _multiplied(prog, hpoly, degree, equality=True)
+        if t is not None:
+            expr = expr - t
+    return expr
+
+
 def _cliques(cliques: Any, total: Any, groups: list[tuple[str, ...]]):
     """``"auto"``: correlative sparsity (:mod:`certify.sos.sparsity`) of the decrease
     polynomial and the constraints whose multipliers it carries; None: one dense block."""
@@ -666,22 +676,16 @@ def _containment(prog: SOSProgram, loop: _Loop, V: Any, degree: int) -> None:
         c = loop.center[s]
         h = min(hi - c, c - lo)
         pos = V - zc[s] * zc[s] * (1.0 / (h * h))
-        for hpoly, _ in loop.state_equalities:
-            t = _multiplied(prog, hpoly, degree, equality=True)
-            if t is not None:
-                pos = pos - t
-        prog.add_sos(pos, label=f"positivity/normalisation {s}")
+        prog.add_sos(_on_state_equalities(prog, loop, pos, degree),
+                     label=f"positivity/normalisation {s}")
     for g, lab in loop.region_ineqs:  # g = b − ℓ(z), affine, b > 0: V ≥ (ℓ/b)² ⇒ ℓ ≤ b
         b = _const(g)
         if g.degree != 1 or not b > 0:
             continue
         ell = (g - b) * (-1.0 / b)
         pos = V - ell * ell
-        for hpoly, _ in loop.state_equalities:
-            t = _multiplied(prog, hpoly, degree, equality=True)
-            if t is not None:
-                pos = pos - t
-        prog.add_sos(pos, label=f"normalisation in region {lab}")
+        prog.add_sos(_on_state_equalities(prog, loop, pos, degree),
+                     label=f"normalisation in region {lab}")
 
 
 def _decrease_constraints(prog: SOSProgram, loop: _Loop, V: Any, D: int | None, eps: float,
@@ -759,11 +763,8 @@ def _level_program(loop: _Loop, V: Polynomial, degree: int):
             continue
         p = prog.sos_poly(loop.states, k)
         expr = expr + p * d
-        for hpoly, _ in loop.state_equalities:
-            t = _multiplied(prog, hpoly, degree + 2, equality=True)
-            if t is not None:
-                expr = expr - t
-        prog.add_sos(expr, label=f"level set in {lab}")
+        prog.add_sos(_on_state_equalities(prog, loop, expr, degree + 2),
+                     label=f"level set in {lab}")
     prog.maximize(gamma)
     return prog, gamma
 
