@@ -36,7 +36,7 @@ from torch import nn  # noqa: E402
 
 import certify  # noqa: E402
 from certify.benchmarks import load_controller  # noqa: E402
-from certify.reach import ReachResult, propagate, reach  # noqa: E402
+from certify.loops.reach import ReachResult, propagate, reach  # noqa: E402
 from torch_ratnn import Rtanh  # noqa: E402
 
 X0_DI = [(2.5, 3.0), (-0.25, 0.25)]
@@ -104,7 +104,7 @@ PENDULUM_CONTROLLERS = ("tanh", "rtanh", "rtanh-swap")
 
 
 def bench_pendulum(args) -> None:
-    plant = certify.plants.pendulum()
+    plant = certify.loops.plants.pendulum()
     ratio = {}
     for act in args.only or PENDULUM_CONTROLLERS:
         net = load_controller(f"paper-pendulum-{act}")

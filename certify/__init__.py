@@ -1,13 +1,15 @@
-"""Sum-of-Squares certificates for (rational) neural-network feedback loops."""
+"""Sum-of-Squares certificates for (rational) neural-network feedback loops.
 
-from certify import bounds, encode, errors, plants
-from certify.certificate import Certificate
+The layers, each importing only those below it (docs/api.md):
+``poly`` → ``sets`` → ``sos`` (with ``sos.check``) → ``bounds`` → ``encode`` →
+``loops`` → ``synthesis`` → ``experiments``, ``cli``.
+"""
+
+from certify import bounds, encode, errors
 from certify.encode import export, register_encoding
-from certify.lyapunov import certify
-from certify.plant import Plant, PolynomialModel
+from certify.loops import Certificate, Plant, PolynomialModel, ReachResult, certify, plants, reach
 from certify.poly import PolyExpr, Polynomial, jacobian, variables
-from certify.reach import ReachResult, reach
-from certify.semialgebraic import SemialgebraicSet
+from certify.sets import SemialgebraicSet
 from certify.sos import Solution, SOSProgram
 from certify.synthesis import synthesize
 

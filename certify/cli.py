@@ -63,7 +63,7 @@ def _parser() -> argparse.ArgumentParser:
     cer.add_argument("model", type=Path, metavar="MODEL.pt",
                      help="a module saved with torch.save(model, path)")
     cer.add_argument("--plant", required=True, metavar="NAME|FILE.py",
-                     help="a plant of certify.plants, or a Python file defining `plant` "
+                     help="a plant of certify.loops.plants, or a Python file defining `plant` "
                           "(a certify.Plant, or a function of no arguments returning one)")
     cer.add_argument("--task", choices=("stability", "roa"), default="stability")
     cer.add_argument("--lyapunov-degree", type=int, default=2)
@@ -94,7 +94,7 @@ def _list(args: argparse.Namespace) -> int:
     plants = _plant_factories()
     print("plants (ratnn certify MODEL.pt --plant NAME):")
     if plants is None:
-        print("  (none in this version: certify.plants is not available)")
+        print("  (none in this version: certify.loops.plants is not available)")
     for name, factory in (plants or {}).items():
         print(f"  {name:<19} {_first_line(factory)}")
     print("published controllers (certify.benchmarks.load_controller(NAME)):")
@@ -110,7 +110,7 @@ def _certify(args: argparse.Namespace) -> int:
     if not callable(run) or _plant_factories() is None:
         raise CommandError(
             "not available in this version: it needs certify.certify(model, plant) and "
-            "certify.plants, which are not installed")
+            "certify.loops.plants, which are not installed")
     model = _load_model(args.model)
     plant = _load_plant(args.plant)
     cert = run(model, plant, task=args.task, lyapunov_degree=args.lyapunov_degree,
@@ -165,7 +165,7 @@ def _load_plant(spec: str) -> Any:
 
 
 def _plant_factories() -> dict[str, Any] | None:
-    """The public plant functions of ``certify.plants`` (None if it is not installed)."""
+    """The public plant functions of ``certify.loops.plants`` (None if it is not installed)."""
     try:
         from certify import plants
     except ImportError:

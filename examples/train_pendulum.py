@@ -1,6 +1,6 @@
 """Train the paper's pendulum controllers (section "Rational Approximation of Tanh"):
 5 hidden layers × 5 neurons, tanh and its Rtanh twin, by imitation of the LQR law of the
-linearised Euler pendulum (Δt = 0.2, μ = 0.5, u_max = 1; ``certify.plants.pendulum()``).
+linearised Euler pendulum (Δt = 0.2, μ = 0.5, u_max = 1; ``certify.loops.plants.pendulum()``).
 
     python -m examples.train_pendulum [--out certify/data/paper-pendulum]
 

@@ -1,4 +1,4 @@
-"""certify.bounds: interval bound propagation, and the tanh/sigmoid relaxations built on it."""
+"""certify.bounds.interval: interval bound propagation, and the tanh/sigmoid relaxations on it."""
 
 from __future__ import annotations
 
@@ -11,7 +11,13 @@ from test_export_helpers import make_module, make_stack, sample_box, trace
 from torch import nn
 
 import certify
-from certify.bounds import affine_bounds, flatten, input_box, interval_bounds, polynomial_bounds
+from certify.bounds.interval import (
+    affine_bounds,
+    flatten,
+    input_box,
+    interval_bounds,
+    polynomial_bounds,
+)
 from certify.encode.relaxations import sigmoid_relaxation, tanh_relaxation
 from certify.errors import (
     DimensionError,
@@ -19,7 +25,7 @@ from certify.errors import (
     InvalidParameterError,
     UnsupportedModuleError,
 )
-from certify.semialgebraic import SemialgebraicSet
+from certify.sets.semialgebraic import SemialgebraicSet
 from torch_ratnn import IReLU, Rsig, Rtanh
 
 ELEMENTWISE = ("relu", "hardtanh", "relu6", "tanh", "sigmoid", "rtanh", "rsig", "irelu",

@@ -12,9 +12,9 @@ from torch import nn
 
 import certify
 from certify import plants
-from certify.plant import _affine_box, _box_max, _lp_bound
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.loops.plant import _affine_box, _box_max, _lp_bound
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 
 LQR = [[-1.70411188, -0.78955656]]  # LQR gain of the Euler model of Yin et al.'s pendulum
 th = Polynomial.variable("theta")
@@ -92,7 +92,7 @@ def test_generalised_saturation_sector_certifies_larger_boxes():
     c = certify.certify(net, p, task="roa", region={"theta": (-0.6, 0.6), "omega": (-1.2, 1.2)})
     assert c.certified, c.reason
     assert any("generalised saturation" in lab for _, _, lab in
-               certify.lyapunov._Loop(net, p, c.region, c.box, 2, "interval").inequalities)
+               certify.loops.lyapunov._Loop(net, p, c.region, c.box, 2, "interval").inequalities)
     assert c.area > 1.5 and len(c.check(1000)) == 0
     assert c.details["size_method"].startswith("exact")
     assert abs(c.estimate_size() - c.area) < 0.02 * c.area  # Monte Carlo agrees

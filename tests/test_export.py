@@ -15,7 +15,7 @@ from torch import nn
 import certify
 from certify import encode
 from certify.benchmarks import load_controller
-from certify.bounds import widen
+from certify.bounds.interval import widen
 from certify.encode import export
 from certify.errors import (
     DimensionError,
@@ -23,8 +23,8 @@ from certify.errors import (
     InvalidParameterError,
     UnsupportedModuleError,
 )
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 from torch_ratnn import IReLU, RationalLayer, RefinedRationalController, Rsig, Rtanh
 
 BOX = [(-1.0, 1.0), (-0.5, 2.0)]
@@ -81,7 +81,7 @@ def test_linear_as_equalities_adds_pre_activation_variables():
 def test_boxes_are_the_interval_bounds_and_can_be_left_out():
     model = rtanh_net()
     s = export(model, BOX, linear="equality")
-    recs = certify.bounds.interval_bounds(model, BOX)
+    recs = certify.bounds.interval.interval_bounds(model, BOX)
     assert s.boxes["layer1.neuron2.post"] == (recs[1].post[0][2], recs[1].post[1][2])
     assert s.boxes["layer3.neuron1.pre"] == (recs[3].pre[0][1], recs[3].pre[1][1])
     bare = export(model, BOX, bounds=False)

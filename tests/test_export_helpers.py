@@ -9,9 +9,9 @@ import torch
 from numpy.polynomial import polynomial as npoly
 from torch import nn
 
-from certify.bounds import flatten
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.bounds.interval import flatten
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 from torch_ratnn import (
     IReLU,
     PadeActivation,

@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from test_export_helpers import assert_satisfies, sample_box, trace
 from torch import nn
 
-from certify.bounds import interval_bounds
+from certify.bounds.interval import interval_bounds
 from certify.encode import export
 from certify.errors import UnsupportedModuleError
 from torch_ratnn import Rtanh

@@ -18,7 +18,7 @@ from test_export_helpers import (
     trace,
 )
 
-from certify.bounds import interval_bounds
+from certify.bounds.interval import interval_bounds
 from certify.encode import export
 
 boxes = st.lists(st.tuples(st.floats(-3, 2), st.floats(0, 3)), min_size=1, max_size=3).map(

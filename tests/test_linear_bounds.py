@@ -1,4 +1,4 @@
-"""certify.bounds.linear_bounds: CROWN-style backward linear bounds (Zhang et al. 2018)."""
+"""certify.bounds.linear: CROWN-style backward linear bounds (Zhang et al. 2018)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from torch import nn
 
 import certify
 from certify.benchmarks import load_controller
-from certify.bounds import interval_bounds, linear_bounds
-from certify.linear_bounds import relaxation
+from certify.bounds.interval import interval_bounds
+from certify.bounds.linear import linear_bounds, relaxation
 
 ACTIVATIONS = ("relu", "relu6", "hardtanh", "tanh", "sigmoid", "rtanh", "rsig", "irelu")
 AFFINE = ("linear", "batchnorm", "identity")

@@ -1,4 +1,4 @@
-"""certify.Plant and certify.plants (issue 8, item 1): recast, sound enclosures, rigorous
+"""certify.Plant and certify.loops.plants (issue 8, item 1): recast, sound enclosures, rigorous
 coefficient brackets, simulation, linearisation, errors that name the offending piece."""
 
 from __future__ import annotations
@@ -162,7 +162,7 @@ def test_paper_pendulum_controllers_stabilise(kind):
 def test_enclosure_holds_on_boxes_without_the_equilibrium(fname, box, center) -> None:
     """The Taylor remainder's ξ lies between the equilibrium and x: on a box that does not
     contain the equilibrium its derivative must be bounded over the hull of both."""
-    from certify.plant import _enclose
+    from certify.loops.plant import _enclose
 
     x = sympy.Symbol("x")
     for degree in (1, 2, 3):

@@ -1,4 +1,4 @@
-"""certify.poly: polynomials as arrays."""
+"""certify.poly.polynomial: polynomials as arrays."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from certify.errors import (
     NotPolynomialError,
     UndeclaredVariableError,
 )
-from certify.poly import DecisionSpace, PolyExpr, Polynomial, jacobian, variables
+from certify.poly.polynomial import DecisionSpace, PolyExpr, Polynomial, jacobian, variables
 from torch_ratnn.monomials import monomial_exponents
 
 

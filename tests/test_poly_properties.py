@@ -7,7 +7,7 @@ import sympy
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from certify.poly import Polynomial
+from certify.poly.polynomial import Polynomial
 
 VARS = ("x", "y", "z")
 SYMS = sympy.symbols(VARS)

@@ -15,7 +15,7 @@ import certify
 from certify import SemialgebraicSet
 from certify.benchmarks import load_controller
 from certify.errors import DimensionError, EmptySetError, PlantError
-from certify.reach import Polytope, propagate, reach, saturated, template_directions
+from certify.loops.reach import Polytope, propagate, reach, saturated, template_directions
 from torch_ratnn import Rtanh
 
 X0 = [(2.5, 3.0), (-0.25, 0.25)]
@@ -181,7 +181,7 @@ def test_pendulum_with_sin_enclosure_is_sound():
     with its 5×5 tanh controller: the Reach-LP propagation over six steps and one validated
     SOS step contain every sampled trajectory (the enclosure is taken about the equilibrium,
     over the hull of the box and θ = 0)."""
-    plant = certify.plants.pendulum()
+    plant = certify.loops.plants.pendulum()
     net = load_controller("paper-pendulum-tanh")
     x0 = [(0.4, 0.5), (0.4, 0.5)]
     assert propagate(net, plant, x0, 6).check(10_000).size == 0

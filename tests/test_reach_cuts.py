@@ -1,4 +1,4 @@
-"""Rtanh neurons' lines and local sectors (certify.neuron_cuts) and the degree-2 reachable
+"""Rtanh neurons' lines and local sectors (certify.bounds.neuron_cuts) and the degree-2 reachable
 sets they allow (the paper's pendulum with its Rtanh controller, Fig. ReachRationalAF)."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ from torch import nn
 
 import certify
 from certify.benchmarks import load_controller
+from certify.bounds.neuron_cuts import rtanh_cuts, without_cut_equalities
 from certify.encode import export
-from certify.neuron_cuts import rtanh_cuts, without_cut_equalities
-from certify.reach import propagate, reach
+from certify.loops.reach import propagate, reach
 from torch_ratnn import Rtanh
 
 
@@ -78,7 +78,7 @@ def test_equalities_are_dropped_only_below_their_degree():
 def test_paper_pendulum_rtanh_at_degree_two_is_sound_and_beats_reach_lp():
     """One step of the paper's pendulum with the trained Rtanh controller at Psatz degree 2:
     every facet validated, 10⁴ sampled trajectories inside, tighter than Reach-LP."""
-    plant = certify.plants.pendulum()
+    plant = certify.loops.plants.pendulum()
     net = load_controller("paper-pendulum-rtanh")
     x0 = [(0.4, 0.5), (0.4, 0.5)]
     r = reach(net, plant, x0, 1, degree=2, executor="serial", progress=False)

@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from certify.errors import DimensionError, EmptySetError, UndeclaredVariableError
-from certify.poly import Polynomial, variables
-from certify.semialgebraic import SemialgebraicSet
+from certify.poly.polynomial import Polynomial, variables
+from certify.sets.semialgebraic import SemialgebraicSet
 
 
 def disc() -> SemialgebraicSet:

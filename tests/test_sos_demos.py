@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import pytest
 
 from certify import SOSProgram, variables
-from certify.poly import Polynomial
+from certify.poly.polynomial import Polynomial
 
 
 @dataclass

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 import certify
-import certify._hull as hull
+import certify.poly.hull as hull
 import torch_ratnn
 from certify import Polynomial, SemialgebraicSet, SOSProgram, variables
 from certify.errors import DegreeError, DimensionError, ProgramTooLargeError

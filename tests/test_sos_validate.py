@@ -8,7 +8,7 @@ import pytest
 from certify import SOSProgram, variables
 from certify.errors import InvalidParameterError
 from certify.sos import check_sos, validate
-from certify.sos.validate import EIG_C, EPS
+from certify.sos.check.validate import EIG_C, EPS
 
 
 def _demo1():
@@ -103,7 +103,7 @@ def test_exact_support_false_claim_never_validates():
 
 
 def test_exact_support_tampered_repair_fails(monkeypatch):
-    import certify.sos.support as support
+    import certify.sos.check.support as support
 
     prog = _halfline(0.5)
     sol = prog.solve()

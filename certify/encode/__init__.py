@@ -1,7 +1,7 @@
 """Export of networks to semi-algebraic sets (docs/export.md).
 
 :func:`export` (``certify.export(model, input_set)``) returns a
-:class:`~certify.semialgebraic.SemialgebraicSet`; :func:`register_encoding`
+:class:`~certify.sets.semialgebraic.SemialgebraicSet`; :func:`register_encoding`
 (``certify.register_encoding``) adds an encoding for a module type of your own.
 """
 

@@ -10,7 +10,7 @@ from fractions import Fraction
 import numpy as np
 
 from certify.encode.exact import ExactPoly
-from certify.poly import Polynomial
+from certify.poly.polynomial import Polynomial
 
 __all__ = ["affine_map", "compose", "univariate"]
 

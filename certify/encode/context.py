@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from certify.bounds import Box, LayerBounds
+from certify.bounds.interval import Box, LayerBounds
 from certify.encode.exact import ExactPoly
 from certify.errors import DimensionError, InvalidParameterError
-from certify.poly import Polynomial
+from certify.poly.polynomial import Polynomial
 
 __all__ = ["EncodingContext", "NeedsBinding", "SetBuilder", "variable_name"]
 
@@ -83,7 +83,7 @@ class EncodingContext:
     """The context of one module at flattened position ``index`` (``name`` is e.g.
     ``"layer3"``): ``inputs`` are its input features as polynomials in earlier variables
     (bare variables, or exact affine expressions of substituted linear maps), ``bounds``
-    its :class:`~certify.bounds.LayerBounds`."""
+    its :class:`~certify.bounds.interval.LayerBounds`."""
 
     def __init__(self, builder: SetBuilder, bounds: LayerBounds,
                  inputs: Sequence[Polynomial | ExactPoly], name: str, linear: str,

@@ -9,21 +9,21 @@ from typing import Any
 import numpy as np
 from torch import nn
 
-from certify.bounds import (
+from certify.bounds.interval import (
     describe,
     flatten,
     in_features,
     input_box,
     interval_bounds,
-    linear_bounds,
 )
+from certify.bounds.linear import linear_bounds
 from certify.encode.context import EncodingContext, NeedsBinding, SetBuilder, variable_name
 from certify.encode.exact import ExactPoly
 from certify.encode.registry import encoder_for
 from certify.encode.trace import as_chain
 from certify.errors import DimensionError, InvalidParameterError
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["export"]
 
@@ -64,8 +64,8 @@ def export(
     folded into the adjacent linear map. Outputs that are not already variables get
     ``….post`` variables of the last module; ``output_vars`` lists them. With
     ``bounds=True`` or ``"interval"`` every new variable gets its interval box from interval
-    bound propagation (:func:`certify.bounds.interval_bounds`), with ``"linear"`` from the
-    tighter CROWN-style linear bounds (:func:`certify.bounds.linear_bounds`); with
+    bound propagation (:func:`certify.bounds.interval.interval_bounds`), with ``"linear"`` from the
+    tighter CROWN-style linear bounds (:func:`certify.bounds.linear.linear_bounds`); with
     ``False`` no boxes are added (interval bounds still feed the relaxations).
 
     The set is exact (its fibre over an input is the forward pass) for every built-in

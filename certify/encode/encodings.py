@@ -12,20 +12,20 @@ from fractions import Fraction
 import numpy as np
 from torch import nn
 
-from certify.bounds import (
+from certify.bounds.interval import (
     BUILTIN_BOUNDERS,
     as_numpy,
     batchnorm_affine,
     denominator_bounds,
     per_feature,
 )
+from certify.bounds.rigorous import sqrt_enclosure
 from certify.encode.algebra import affine_map, compose, univariate
 from certify.encode.context import EncodingContext
 from certify.encode.exact import ExactPoly
 from certify.encode.registry import register_encoding
 from certify.encode.relaxations import SShapeRelaxation, sigmoid_relaxation, tanh_relaxation
-from certify.poly import Polynomial
-from certify.rigorous import sqrt_enclosure
+from certify.poly.polynomial import Polynomial
 from torch_ratnn import (
     IReLU,
     PadeActivation,

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from certify.poly import Polynomial
-from certify.rigorous import add_q, is_float, mul_q, round_up
+from certify.bounds.rigorous import add_q, is_float, mul_q, round_up
+from certify.poly.polynomial import Polynomial
 
 __all__ = ["ExactPoly"]
 
@@ -59,7 +59,7 @@ def _number(x: Any) -> Fraction | None:
 class ExactPoly:
     """``Σ_β c_β x^β`` over named variables with :class:`~fractions.Fraction`
     coefficients; ``+``, ``−``, ``*`` and integer powers with numbers,
-    :class:`~certify.poly.Polynomial` and each other, all exact."""
+    :class:`~certify.poly.polynomial.Polynomial` and each other, all exact."""
 
     __slots__ = ("terms",)
     __array_ufunc__ = None  # numpy scalars defer to the reflected operators

@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING
 
 from torch import nn
 
-from certify.bounds import Bounder, register_bounder, unsupported
-from certify.poly import Polynomial
+from certify.bounds.interval import Bounder, register_bounder, unsupported
+from certify.poly.polynomial import Polynomial
 
 if TYPE_CHECKING:
     from certify.encode.context import EncodingContext
@@ -37,7 +37,7 @@ def register_encoding(
     module_type: type, encoder: Encoder | None = None, *, bounder: Bounder
 ) -> Callable[[Encoder], Encoder] | Encoder:
     """Register ``encoder`` and ``bounder`` (see :data:`Encoder`,
-    :data:`certify.bounds.Bounder`) for modules of exactly ``module_type``; replaces an
+    :data:`certify.bounds.interval.Bounder`) for modules of exactly ``module_type``; replaces an
     earlier registration. Without ``encoder``, returns a decorator."""
     if not isinstance(module_type, type):
         raise TypeError(f"module_type must be a class, got {module_type!r}")

@@ -48,7 +48,7 @@ def run(out: Path, quick: bool = False) -> list[Row]:
     model = network()
     S = certify.export(model, BOX)
     hi, lo = certified_bound(S, upper=True), certified_bound(S, upper=False)
-    ibp = certify.bounds.interval_bounds(model, BOX)[-1].post
+    ibp = certify.bounds.interval.interval_bounds(model, BOX)[-1].post
     n = 20_000 if quick else 200_000
     x = torch.rand(n, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
     with torch.no_grad():

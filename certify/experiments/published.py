@@ -4,7 +4,7 @@ the paper argues against (section "Stability of Neural Feedback Loops using Sum 
 Squares"), and the true region estimated by simulation.
 
 Loop: ``certify.benchmarks.load_controller("yin2021-pendulum")`` (2×32 tanh, u saturated at
-±0.7) on ``certify.plants.yin_pendulum()`` (Euler, Δt = 0.02).
+±0.7) on ``certify.loops.plants.yin_pendulum()`` (Euler, Δt = 0.02).
 
 (a) **True ROA**: a grid of initial states simulated for 40 s; converged when the final
     state is within 1e-3 of the origin; area = grid cell area × count.
@@ -39,8 +39,8 @@ import certify
 from certify import plants
 from certify.benchmarks import load_controller
 from certify.experiments.report import Row
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 
 BOX = (0.632, 2.0)  # half-widths of the box in the rotated coordinates (y0 along w¹, y1 across)
 THETA_BAR = 0.73  # the slab |θ| ≤ θ̄ of the region, as in (b)

@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 import certify
 from certify.benchmarks import load_controller
 from certify.experiments.report import Row
-from certify.reach import ReachResult, propagate
+from certify.loops.reach import ReachResult, propagate
 
 X0_PENDULUM = [(0.4, 0.5), (0.4, 0.5)]
 X0_DI = [(2.5, 3.0), (-0.25, 0.25)]
@@ -69,7 +69,7 @@ def run(out: Path, quick: bool = False) -> list[Row]:
     ``reach_double_integrator.png`` and ``reach.json``."""
     out = Path(out)
     rows, record, ratio = [], {}, {}
-    pendulum = certify.plants.pendulum()
+    pendulum = certify.loops.plants.pendulum()
     steps, template = (2, "box") if quick else (6, 8)
     paper = {"tanh": "Fig. ReachTanhAF", "rtanh": "Fig. ReachRationalAF",
              "rtanh-swap": "Fig. ReachRationalAF"}
@@ -93,7 +93,7 @@ def run(out: Path, quick: bool = False) -> list[Row]:
             _status(s), time.perf_counter() - t0, fig,
             f"{s['escaped']} of 10⁴ sampled trajectories leave a set; Psatz degree 2, "
             f"template {template}"
-            + (" with the Rtanh lines and sectors (certify.neuron_cuts)" if act != "tanh"
+            + (" with the Rtanh lines and sectors (certify.bounds.neuron_cuts)" if act != "tanh"
                else "")))
     for other in ("rtanh", "rtanh-swap"):
         if other not in ratio:

@@ -4,7 +4,7 @@ for tanh and 58 for Rtanh with a quartic V).
 
 Controllers: ``load_controller("paper-pendulum-tanh" | "paper-pendulum-rtanh" |
 "paper-pendulum-rtanh-swap")`` (5 × 5 neurons, trained by ``examples/train_pendulum.py``;
-the paper's own network is not published). Plant: ``certify.plants.pendulum()`` (Euler,
+the paper's own network is not published). Plant: ``certify.loops.plants.pendulum()`` (Euler,
 Δt = 0.2, μ = 0.5, u_max = 1). Each is certified by ``certify.certify(task="roa")`` on the
 boxes below (the largest certified area is reported); ``quick=True`` uses one box and a
 quadratic V, the full run also tries more boxes, ``expand=2`` for quadratic V and a

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from certify import _arrays as A
+from certify.poly import arrays as A
 from certify.sos.gram import triangle
 
 SQRT2 = float(np.sqrt(2.0))

@@ -66,8 +66,8 @@ class CvxpyModel:
         result as :meth:`SOSProgram.solve` does (the extra constraints are the user's)."""
         import cvxpy as cp
 
-        from certify.sos.solve import _objective
-        from certify.sos.validate import validate
+        from certify.sos.check.validate import validate
+        from certify.sos.outcome import objective as objective_at
 
         if solver is not None and solver.upper() not in cp.installed_solvers():
             raise SolverError(f"solver {solver} is not installed for cvxpy (installed: "
@@ -83,10 +83,10 @@ class CvxpyModel:
         status = _STATUS.get(prob.status, "failed")
         y = None if self.y.value is None else np.asarray(self.y.value, dtype=np.float64)
         sol = Solution(self.program, status, f"cvxpy/{solver or 'default'}", str(prob.status),
-                       y, _objective(self.program, y),
+                       y, objective_at(self.program, y),
                        {"build": self.program.build_time, "solve": secs})
         if status == "optimal" and y is not None and np.all(np.isfinite(y)):
-            from certify.sos.solve import set_certificate
+            from certify.sos.outcome import set_certificate
 
             v = validate(self.program, y)
             sol.validation, sol.certificate_y, sol.certificate_status = v, y, status

@@ -30,8 +30,8 @@ kernel does not depend on it. This module finds the face and solves again on it:
 3. **Bound**: on the face, maximise (minimise) the objective again, then back it off by
    ``δ`` as in :mod:`certify.sos.solve`. Each back-off is a feasibility solve, then a
    max-margin solve with ``G − tI ⪰ 0``.
-4. **Validate**: every certificate is checked by :func:`certify.sos.validate.validate`.
-   For a reduced block, the exact check of :mod:`certify.sos.exact` is given the rational
+4. **Validate**: every certificate is checked by :func:`certify.sos.check.validate.validate`.
+   For a reduced block, the exact check of :mod:`certify.sos.check.exact` is given the rational
    ``W``. It rounds ``G`` to rationals, solves *exactly* for the pivot entries of the
    coefficient-matching equations ``Σ_k coeff(m_kᵀ W_k G_k W_kᵀ m_k) = p`` (``p_α`` the
    exact rational value of ``C_α·[1, y]``), and verifies ``G_k ≻ 0`` by an exact LDLᵀ.
@@ -55,12 +55,13 @@ from math import gcd, lcm
 import numpy as np
 import scipy.sparse as sp
 
-from certify import _arrays as A
+from certify.poly import arrays as A
+from certify.sos.backends import run
+from certify.sos.check.exact import MAX_SIZE, _nullspace, _rref, float_rref
+from certify.sos.check.validate import validate
 from certify.sos.compile import compile_program
-from certify.sos.exact import MAX_SIZE, _nullspace, _rref, float_rref
 from certify.sos.gram import triangle
-from certify.sos.solve import BACKOFF, _objective, objective_cut, run, set_certificate
-from certify.sos.validate import validate
+from certify.sos.outcome import BACKOFF, objective, objective_cut, set_certificate
 
 SMALL = 1e-4  # kernel eigenvalues of a slice: at most SMALL · its largest eigenvalue
 GAP = 1e3  # ... and at least GAP times below the next eigenvalue
@@ -358,7 +359,7 @@ def facial_certify(sol, delta: float | None, order: str, verbose: bool,
     if prog.objective is not None:
         raw = solve(red, False, None, None)
         if raw.x is not None and raw.status in ("optimal", "inaccurate"):
-            best = _objective(prog, red.lift(raw.x))
+            best = objective(prog, red.lift(raw.x))
             if raw.status == "optimal" and _accept(sol, face, raw, "face optimum"):
                 return True
         tries = [(f"face back-off δ={d * (1 + abs(best)):.3g}", m,

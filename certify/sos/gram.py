@@ -27,9 +27,9 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.sparse as sp
 
-from certify import _arrays as A
-from certify._hull import in_hull
 from certify.errors import DegreeError, UndeclaredVariableError
+from certify.poly import arrays as A
+from certify.poly.hull import in_hull
 
 
 def all_monomials(n_vars: int, max_deg: int, min_deg: int = 0) -> np.ndarray:
@@ -158,7 +158,7 @@ def select_blocks(vars: tuple[str, ...], support: np.ndarray, basis, cliques,
 
 
 def _explicit(basis, vars: tuple[str, ...]) -> np.ndarray:
-    from certify.poly import Polynomial
+    from certify.poly.polynomial import Polynomial
 
     if isinstance(basis, np.ndarray) or (isinstance(basis, Sequence) and basis
                                          and not isinstance(basis[0], Polynomial)):

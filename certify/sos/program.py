@@ -19,14 +19,14 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from certify import _arrays as A
 from certify.errors import (
     DegreeError,
     DimensionError,
     ProgramTooLargeError,
     UndeclaredVariableError,
 )
-from certify.poly import (
+from certify.poly import arrays as A
+from certify.poly.polynomial import (
     DecisionSpace,
     LinearConstraint,
     PolyExpr,
@@ -35,7 +35,7 @@ from certify.poly import (
     _is_scalar,
     _names,
 )
-from certify.sos.boxcharge import margin_terms, psatz_info
+from certify.sos.check.boxcharge import margin_terms, psatz_info
 from certify.sos.finite import require_finite
 from certify.sos.gram import all_monomials, gram_map, select_blocks, triangle
 from certify.sos.psatz import (
@@ -317,7 +317,7 @@ class SOSProgram:
         multiplier forces a kernel on the Gram matrices.
         ``margin = Σ_v ε_v v²`` (e.g. a strict decrease ``ε‖z‖²``): the program constrains
         ``expr − margin`` instead, and validation may spend up to half of the margin on
-        residuals over the set's box (:mod:`certify.sos.boxcharge`); the claim proved is
+        residuals over the set's box (:mod:`certify.sos.check.boxcharge`); the claim proved is
         ``expr >= margin / 2`` on ``on``.
         ``terms="sparse"``: the SOS part's blocks split by term sparsity (see :meth:`add_sos`).
         """

@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from certify import _arrays as A
 from certify.errors import (
     DegreeError,
     DimensionError,
@@ -22,8 +21,9 @@ from certify.errors import (
     ProgramTooLargeError,
     UndeclaredVariableError,
 )
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet, box_inequalities
+from certify.poly import arrays as A
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet, box_inequalities
 from certify.sos.gram import gram_map
 
 MAX_STAGED_BYTES = 2 * 2**30  # exponent rows staged for the Psatz expression

@@ -13,25 +13,17 @@ import numpy as np
 import scipy.sparse as sp
 
 from certify.sos.backends import Raw, choose, normalize, run
+from certify.sos.check.validate import validate
 from certify.sos.compile import Conic, compile_program
-from certify.sos.rational import objective_bound
+from certify.sos.outcome import BACKOFF, objective, objective_cut, set_certificate
 from certify.sos.solution import Solution
-from certify.sos.validate import Validation, validate
 
 log = logging.getLogger(__name__)
 
-BACKOFF = (1e-7, 1e-5, 1e-4, 1e-3)  # relative objective back-offs tried for a strict certificate
 RESOLVE_ITERS = 20_000  # SCS iteration budget of one re-solve
 RESOLVE_TIME = (10.0, 3.0)  # one re-solve: at most max(10 s, 3 × the first solve's time)
 RESOLVE_TOTAL = (30.0, 10.0)  # all re-solves: at most max(30 s, 10 × the first solve's time)
 RAY_TOL = 1e-7  # relative residual below which a solver's unboundedness ray is believed
-
-
-def _objective(prog, y: np.ndarray | None) -> float | None:
-    if prog.objective is None or y is None:
-        return None
-    row = prog.objective.toarray().ravel()
-    return float(row[0] + row[1:] @ y[: len(row) - 1])
 
 
 def solve_program(prog, solver: str = "auto", verbose: bool = False,
@@ -55,7 +47,7 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
         raw = run(conic, solver, verbose, **options)
         raw.seconds += spent
     y = raw.x[: prog.space.n] if raw.x is not None else None
-    sol = Solution(prog, raw.status, solver, raw.solver_status, y, _objective(prog, y),
+    sol = Solution(prog, raw.status, solver, raw.solver_status, y, objective(prog, y),
                    {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds})
     review_status(sol, conic, raw)
     if validate:
@@ -133,18 +125,6 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         t0 = time.perf_counter()
         facial_certify(sol, targets[-1], order, verbose, opts)
         sol.timings["facial"] = time.perf_counter() - t0
-
-
-def set_certificate(sol: Solution, v: Validation, y: np.ndarray, status: str) -> None:
-    """Record a validated certificate on ``sol``: its values (a repair's or the exact
-    rational point's, when one was found) and the objective there, rounded outward."""
-    sol.validation, sol.certificate_status = v, status
-    if v.exact_y is not None:
-        sol.certificate_y = np.array([float(q) for q in v.exact_y])
-        sol.validated_bound = objective_bound(sol.program, v.exact_y)
-    else:
-        sol.certificate_y = _checked_y(v, y)
-        sol.validated_bound = objective_bound(sol.program, sol.certificate_y)
 
 
 def resolve_options(sol: Solution, options: dict) -> dict:
@@ -231,20 +211,7 @@ def diagnose_failure(conic: Conic, raw: Raw) -> str:
             f"certificate (‖Aᵀz‖ = {res:.2g} at bᵀz = −1): ill-posed, not shown infeasible")
 
 
-def objective_cut(prog, value: float, delta: float) -> sp.csr_matrix:
-    """The row ``objective >= value − δ`` (maximise) or ``objective <= value + δ``
-    (minimise), as ``r·[1, y] >= 0``."""
-    obj = sp.csr_matrix(prog.objective)
-    sign, shift = (1.0, delta - value) if prog.sense == "max" else (-1.0, value + delta)
-    return sp.csr_matrix(sign * obj + sp.csr_matrix(([shift], ([0], [0])), shape=obj.shape))
-
-
 def _margin_failure(v) -> bool:
     """Only Gram eigenvalue margins or linear rows failed (not residual support): a strictly
     feasible re-solve may help."""
     return all(c.ok or (c.outside_max == 0.0 and c.blocks) for c in v.sos)
-
-
-def _checked_y(v, y: np.ndarray) -> np.ndarray:
-    """The decision values a validation checked: ``y``, or its exact-support repair."""
-    return v.y if v.y is not None else y

@@ -13,6 +13,7 @@ import logging
 from collections.abc import Callable
 
 from certify.sos import SOSProgram
+from certify.synthesis.psatz import bound_coefficients
 
 __all__ = ["slack_diagnosis"]
 
@@ -26,14 +27,13 @@ def slack_diagnosis(build: Callable, bound: float, solver: str = "clarabel",
     """``build(prog, t)`` adds the relaxed conditions and returns the unknown polynomials
     (bounded here by ``B = bound·factor``). Returns a sentence. The slack values are the
     solver's estimates (a diagnosis, not a proof: nothing is validated)."""
-    from certify.synthesis.sound import _bound
 
     found = []
     for f in factors:
         prog = SOSProgram()
         t = prog.scalar("slack")
         for p in build(prog, t):
-            _bound(prog, p, bound * f)
+            bound_coefficients(prog, p, bound * f)
         prog.add(t <= 1e3)
         prog.add(t >= -1.0)
         prog.minimize(t)

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from certify.poly import Polynomial
+from certify.poly.polynomial import Polynomial
 from torch_ratnn import RationalLayer, monomial_exponents
 
 __all__ = ["coefficient_vector", "rational_module", "rational_parts", "polynomial_from"]

@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from certify.poly import PolyExpr, Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.poly.polynomial import PolyExpr, Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 from certify.sos import SOSProgram
 from certify.synthesis.problem import SynthesisProblem
 from certify.synthesis.psatz import nonneg

@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from certify.errors import DimensionError, SynthesisError
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["SynthesisProblem", "power_of_two"]
 

@@ -11,12 +11,14 @@ exact and leaves the Gram matrices free to be strictly positive definite.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
-from certify.semialgebraic import SemialgebraicSet, box_inequalities
+from certify.poly.polynomial import LinearConstraint, PolyExpr
+from certify.sets.semialgebraic import SemialgebraicSet, box_inequalities
 from certify.sos import SOSProgram
 from certify.sos.gram import all_monomials
 
-__all__ = ["nonneg"]
+__all__ = ["bound_coefficients", "nonneg"]
 
 
 def nonneg(prog: SOSProgram, expr, on: SemialgebraicSet, states: tuple[str, ...],
@@ -47,3 +49,21 @@ def _used(e) -> tuple[str, ...]:
     if not e.n_terms:
         return ()
     return tuple(v for v, u in zip(e.vars, e.exponents.any(axis=0), strict=True) if u)
+
+
+def bound_coefficients(prog: SOSProgram, p: PolyExpr, bound: float) -> None:
+    """``|c| ≤ bound`` for every unknown coefficient of ``p``."""
+    if not isinstance(p, PolyExpr):
+        return
+    m = p.matrix.tocsr()
+    unknown = m[:, 1:]
+    rows = unknown[np.diff(unknown.indptr) > 0]
+    if not rows.shape[0]:
+        return
+    const = sp.csr_matrix((np.full(rows.shape[0], bound), (np.arange(rows.shape[0]),
+                                                           np.zeros(rows.shape[0], int))),
+                          shape=(rows.shape[0], 1))
+    for sign in (1.0, -1.0):
+        block = sp.hstack([const, -sign * rows], format="csr")
+        for r in range(block.shape[0]):
+            prog.add(LinearConstraint(block[r], ">="))

@@ -29,11 +29,11 @@ import numpy as np
 import scipy.sparse as sp
 from tqdm.auto import tqdm
 
-from certify.poly import LinearConstraint, PolyExpr, Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.poly.polynomial import PolyExpr, Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 from certify.sos import Solution, SOSProgram
 from certify.synthesis.problem import SynthesisProblem
-from certify.synthesis.psatz import nonneg
+from certify.synthesis.psatz import bound_coefficients, nonneg
 
 __all__ = ["SoundOptions", "SoundResult", "synthesize_sound", "initial_lyapunov"]
 
@@ -82,24 +82,6 @@ class SoundResult:
     @property
     def validated(self) -> bool:
         return bool(self.solutions) and all(s.validated for s in self.solutions.values())
-
-
-def _bound(prog: SOSProgram, p: PolyExpr, bound: float) -> None:
-    """``|c| ≤ bound`` for every unknown coefficient of ``p``."""
-    if not isinstance(p, PolyExpr):
-        return
-    m = p.matrix.tocsr()
-    unknown = m[:, 1:]
-    rows = unknown[np.diff(unknown.indptr) > 0]
-    if not rows.shape[0]:
-        return
-    const = sp.csr_matrix((np.full(rows.shape[0], bound), (np.arange(rows.shape[0]),
-                                                           np.zeros(rows.shape[0], int))),
-                          shape=(rows.shape[0], 1))
-    for sign in (1.0, -1.0):
-        block = sp.hstack([const, -sign * rows], format="csr")
-        for r in range(block.shape[0]):
-            prog.add(LinearConstraint(block[r], ">="))
 
 
 def _decrease(problem: SynthesisProblem, V, N, D, f0, g):
@@ -167,7 +149,7 @@ def controller_step(problem: SynthesisProblem, V: Polynomial, opt: SoundOptions,
     N = [prog.poly(fb, opt.num_degree, min_degree=1) for _ in problem.inputs]
     D = _denominator(prog, fb, opt.den_degree)
     for p in [*N, D]:
-        _bound(prog, p, opt.coefficient_bound)
+        bound_coefficients(prog, p, opt.coefficient_bound)
     deg = opt.multiplier_degree
     nonneg(prog, D - opt.epsilon, problem.region, problem.states, deg)
     if problem.u_bounds is not None:
@@ -204,7 +186,7 @@ def lyapunov_step(problem: SynthesisProblem, N, D, opt: SoundOptions):
     ``Σ_i [ξ_i²]V = n`` and bounded coefficients. Returns (program, V, score)."""
     prog = SOSProgram(problem.states + problem.aux)
     V = prog.poly(problem.states, opt.lyapunov_degree, min_degree=1)
-    _bound(prog, V, opt.coefficient_bound)
+    bound_coefficients(prog, V, opt.coefficient_bound)
     diag = [_coefficient(V, problem.states, i) for i in range(problem.n_states)]
     prog.add(sum(diag[1:], diag[0]) == float(problem.n_states))
     nonneg(prog, V - opt.lyapunov_epsilon * problem.norm2(), problem.region, problem.states,

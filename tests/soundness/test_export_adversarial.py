@@ -18,11 +18,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch import nn
 
-from certify.bounds import interval_bounds
+from certify.bounds.interval import interval_bounds
 from certify.encode import export
 from certify.errors import DimensionError, EmptySetError, InvalidParameterError
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet, box_inequalities
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet, box_inequalities
 from torch_ratnn import PadeActivation, RationalActivation, Rsig, Rtanh
 
 mpmath.mp.dps = 60

@@ -16,7 +16,7 @@ import pytest
 
 from certify import SOSProgram, variables
 from certify.errors import DegreeError, InvalidParameterError, SolutionWarning
-from certify.semialgebraic import SemialgebraicSet
+from certify.sets.semialgebraic import SemialgebraicSet
 from certify.sos import validate
 from certify.sos.compile import compile_program
 from certify.sos.solve import diagnose_failure, resolve_options, run

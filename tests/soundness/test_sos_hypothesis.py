@@ -12,9 +12,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from certify import SOSProgram, variables
-from certify.semialgebraic import SemialgebraicSet
+from certify.sets.semialgebraic import SemialgebraicSet
 from certify.sos import validate
-from certify.sos.rational import objective_bound
+from certify.sos.check.rational import objective_bound
 
 (x,) = variables("x")
 SETTINGS = settings(max_examples=12, deadline=None,

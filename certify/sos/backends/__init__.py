@@ -10,7 +10,7 @@
 * ``"scs"`` — first-order splitting (:mod:`.scs`); cheap iterations, low accuracy.
 
 ``"auto"`` compares these estimates (:func:`choose`). Every answer, whichever back end gave
-it, goes through the same independent validation (:mod:`certify.sos.validate`).
+it, goes through the same independent validation (:mod:`certify.sos.check.validate`).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import numpy as np
 
 from certify.errors import SolverError
 from certify.sos.backends.base import Raw
+from certify.sos.backends.primal import standard
 from certify.sos.compile import Conic
 
 __all__ = ["Raw", "run", "choose", "normalize", "estimate_memory", "flops", "register",
@@ -137,18 +138,6 @@ def choose(conic: Conic | Sequence[int], n_eq: int | None = None, n_nonneg: int 
     if cl < SMALL_FLOPS:
         return "clarabel"
     return "qics" if flops(conic, n_eq, "qics", n_nonneg) * QICS_ADVANTAGE < cl else "clarabel"
-
-
-def standard(conic: Conic):
-    """The standard primal form of ``conic`` (:func:`~certify.sos.backends.primal.
-    to_standard`), computed once per compiled program and kept on it."""
-    std = getattr(conic, "_standard", None)
-    if std is None:
-        from certify.sos.backends.primal import to_standard
-
-        std = to_standard(conic)
-        conic._standard = std
-    return std
 
 
 def physical_memory() -> float:

@@ -11,7 +11,7 @@ PSD variables and coefficient matching becomes the equality rows (the paper's Th
 of ``V`` in ``V − ε‖x‖² SOS``) are eliminated by that row, repeatedly; the rest are split,
 ``y = u⁺ − u⁻`` with ``u± >= 0``. Nothing is approximated: the returned ``y`` is recovered
 exactly from ``v`` by back substitution, in the program's variable order, and checked
-independently afterwards (:mod:`certify.sos.validate`).
+independently afterwards (:mod:`certify.sos.check.validate`).
 
 PSD variables are full ``n × n`` matrices flattened by rows (each symmetric pair of entries
 carries half of an off-diagonal coefficient), the layout of ``qics``.
@@ -195,3 +195,13 @@ def _expansion(sizes: list[int]) -> sp.csr_matrix:
 
 def _svec(v: np.ndarray, sizes: list[int]) -> np.ndarray:
     return _expansion(sizes) @ v if sizes else np.zeros(0)
+
+
+def standard(conic: Conic):
+    """The standard primal form of ``conic`` (:func:`to_standard`), computed once per
+    compiled program and kept on it."""
+    std = getattr(conic, "_standard", None)
+    if std is None:
+        std = to_standard(conic)
+        conic._standard = std
+    return std

@@ -22,8 +22,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from certify.errors import SolverError
-from certify.sos.backends import standard
 from certify.sos.backends.base import Raw
+from certify.sos.backends.primal import standard
 from certify.sos.compile import Conic
 
 # qics' (sol_status, exit_status) → ours. Only a finished "optimal" is optimal; near-optimal

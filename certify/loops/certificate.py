@@ -13,8 +13,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["Certificate"]
 

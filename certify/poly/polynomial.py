@@ -20,7 +20,6 @@ from typing import Any, TypeAlias
 import numpy as np
 import scipy.sparse as sp
 
-from certify import _arrays as A
 from certify.errors import (
     DimensionError,
     InvalidParameterError,
@@ -28,6 +27,7 @@ from certify.errors import (
     NotPolynomialError,
     UndeclaredVariableError,
 )
+from certify.poly import arrays as A
 
 __all__ = [
     "Polynomial",
@@ -409,7 +409,7 @@ class Polynomial(_Base):
 
     def newton_polytope(self) -> np.ndarray:
         """Vertices (exponent rows) of the convex hull of the support."""
-        from certify._hull import hull_vertices
+        from certify.poly.hull import hull_vertices
 
         return self.exponents[hull_vertices(self.exponents)]
 
@@ -469,7 +469,7 @@ class Polynomial(_Base):
     def to_sympy(self, symbols: Any = None) -> Any:
         """A sympy expression; ``symbols``: a dict name → Symbol or a sequence aligned with
         ``vars`` (default ``sympy.Symbol(name)``)."""
-        from certify._sympy import to_sympy
+        from certify.poly.sympy_edge import to_sympy
 
         return to_sympy(self, symbols)
 
@@ -478,9 +478,9 @@ class Polynomial(_Base):
         """Read a sympy expression (or string); raises :class:`NotPolynomialError` naming the
         first non-polynomial sub-term, :class:`UndeclaredVariableError` for a symbol outside
         ``vars``."""
-        from certify._sympy import from_sympy
+        from certify.poly.sympy_edge import from_sympy
 
-        return from_sympy(expr, None if vars is None else _names(vars))
+        return from_sympy(expr, None if vars is None else _names(vars), cls)
 
     def __repr__(self) -> str:
         return self._terms_repr(self._c)

@@ -29,20 +29,20 @@ import numpy as np
 import torch
 from torch import nn
 
-from certify.bounds import (
+from certify.bounds.interval import (
     as_numpy,
     batchnorm_affine,
     flatten,
     interval_bounds,
-    linear_bounds,
     polynomial_bounds,
     widen,
 )
+from certify.bounds.linear import linear_bounds
+from certify.bounds.neuron_cuts import rtanh_cuts, without_cut_equalities
 from certify.encode import export
 from certify.errors import DimensionError, EmptySetError, PlantError
-from certify.neuron_cuts import rtanh_cuts, without_cut_equalities
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["FacetRecord", "Polytope", "ReachResult", "propagate", "reach", "template_directions"]
 
@@ -308,7 +308,7 @@ def _check_plant(plant: Any) -> None:
         raise PlantError(
             f"certify.reach needs a discrete-time plant (z⁺ = F(z, u)); this one has "
             f"time={getattr(plant, 'time', None)!r}: discretise it first (e.g. "
-            "certify.plants.pendulum(dt=...))")
+            "certify.loops.plants.pendulum(dt=...))")
 
 
 def saturated(model: nn.Module, plant: Any) -> nn.Module:
@@ -468,7 +468,7 @@ def _step(net: nn.Module, plant: Any, prev: Polytope, extra: SemialgebraicSet | 
 
 def _with_neuron_cuts(region: SemialgebraicSet, network: SemialgebraicSet) -> SemialgebraicSet:
     """``region`` with the Rtanh neurons' lines and local sectors
-    (:func:`certify.neuron_cuts.rtanh_cuts`), valid on the exported network's set."""
+    (:func:`certify.bounds.neuron_cuts.rtanh_cuts`), valid on the exported network's set."""
     extra = rtanh_cuts(network)
     return region if extra is None else region.intersect(extra)
 
@@ -717,7 +717,7 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     directions are always included. ``degree``: the Psatz degree (raised to the degree the
     objective needs). Rtanh's exact cubic equality enters from degree 4; below that (with
     ``cuts``) it is left out and its neuron is bounded by the lines and local sector of
-    :func:`certify.neuron_cuts.rtanh_cuts`. ``sparse``: correlative sparsity
+    :func:`certify.bounds.neuron_cuts.rtanh_cuts`. ``sparse``: correlative sparsity
     (``add_nonneg(..., cliques="auto")``: one Gram block per clique of the network's
     layered variable graph); ``False`` for the dense program. ``executor``: ``None`` (a
     local process pool when there is more than one core), ``"serial"``, or any executor
@@ -727,7 +727,7 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     is kept (recorded as ``FacetRecord.unrolled``). ``cuts``: add the controller's CROWN
     lines (:func:`controller_lines`) to the Psatz set as valid inequalities, so that every
     facet is at least as tight as the Reach-LP bound up to the certificate's back-off, and
-    every Rtanh neuron's lines and local sector (:mod:`certify.neuron_cuts`). A
+    every Rtanh neuron's lines and local sector (:mod:`certify.bounds.neuron_cuts`). A
     facet whose certificate does not validate uses the better of the interval and Reach-LP
     bounds. ``multiplier_degrees`` (as :meth:`SOSProgram.add_nonneg` takes it; default
     constant multipliers for the boxes and inequalities, ``{"boxes": 0, "inequalities":
@@ -808,9 +808,9 @@ def controller_lines(net: nn.Module, box: Mapping[str, tuple[float, float]]) -> 
         np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """CROWN-style lines ``Λ_lo z + c_lo ≤ net(z) ≤ Λ_hi z + c_hi`` on the box (Zhang et al.
     2018; the controller relaxation of Reach-LP), by back-substituting the activations'
-    linear relaxations (:func:`certify.linear_bounds.relaxation`) from the output to the
+    linear relaxations (:func:`certify.bounds.linear.relaxation`) from the output to the
     input. Raises :class:`DimensionError` for a module without a relaxation."""
-    from certify.linear_bounds import relaxation, through_relaxation
+    from certify.bounds.linear import relaxation, through_relaxation
 
     records = linear_bounds(net, box)
     mods = flatten(net)

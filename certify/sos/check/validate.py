@@ -20,20 +20,20 @@ The rounding of the residual itself is covered by replacing ``|r_α|`` with
 two dot products). A residual term outside ``∪_k (𝔹_k + 𝔹_k)`` fails the check unless it
 is exactly zero: ``|r̂_α| > δ_α`` fails at once, the others are recomputed in exact
 rationals from the float64 data and ``y`` (a computed zero proves nothing). Such terms
-left by the solver are repaired by :mod:`certify.sos.support` (``validate(support=True)``).
+left by the solver are repaired by :mod:`certify.sos.check.support` (``validate(support=True)``).
 
 Scalar linear constraints, plain identities (``add_eq``) and ``nonneg`` scalars are checked
 exactly: a row whose float value is farther from its bound than its rounding bound ``δ`` is
 decided by the float value, every other row is evaluated in exact rationals
-(:mod:`certify.sos.rational`). No absolute tolerance enters. A violated row is repaired
-(:mod:`certify.sos.support`: equalities and violated inequalities solved exactly) and
+(:mod:`certify.sos.check.rational`). No absolute tolerance enters. A violated row is repaired
+(:mod:`certify.sos.check.support`: equalities and violated inequalities solved exactly) and
 everything is checked again at the repaired values.
 
 On a set whose variables are boxed, a residual that no Gram margin absorbs is charged
-against the constraint (:mod:`certify.sos.boxcharge`); a shortfall is paid by moving one
+against the constraint (:mod:`certify.sos.check.boxcharge`); a shortfall is paid by moving one
 scalar of the objective, and everything is checked again there. A small program that fails
 all of this gets an exact rational certificate of the whole program, if it has one
-(:func:`certify.sos.exact.exact_program`).
+(:func:`certify.sos.check.exact.exact_program`).
 
 The certified object is the polynomial whose float64 coefficients the program holds, at the
 float64 decision values ``y`` (or at the exact rational values of ``Validation.exact_y``).
@@ -42,102 +42,24 @@ float64 decision values ``y`` (or at the exact rational values of ``Validation.e
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
-from fractions import Fraction
-from typing import Any
 
 import numpy as np
 
-from certify import _arrays as A
+from certify.poly import arrays as A
+from certify.sos.check.records import (  # noqa: F401  (re-exported: the records of a check)
+    BlockCheck,
+    Residual,
+    SOSCheck,
+    Validation,
+    failing_rows,
+    linear_failures,
+    linear_rows,
+)
 from certify.sos.finite import require_finite_values
 
 EPS = float(np.finfo(np.float64).eps)
 EIG_C = 10.0
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class BlockCheck:
-    size: int
-    min_eig: float
-    eig_error: float
-    residual_norm: float
-    margin: float  # min_eig − eig_error − residual_norm; >= 0 proves the block
-
-
-@dataclass
-class Residual:
-    """``r = p − Σ m_kᵀ Q_k m_k`` per monomial (``exps`` over ``vars``): computed ``r`` and
-    rounding bounds ``delta`` (``|r_exact − r| <= delta``)."""
-
-    vars: tuple[str, ...]
-    exps: np.ndarray
-    r: np.ndarray
-    delta: np.ndarray
-
-
-@dataclass
-class SOSCheck:
-    """The record of one SOS constraint's check."""
-
-    label: str
-    ok: bool
-    reason: str
-    residual_max: float  # max |r_α| (computed)
-    outside_max: float  # max |r_α| over monomials outside ∪(𝔹+𝔹)
-    blocks: list[BlockCheck] = field(default_factory=list, repr=False)
-    method: str = "float"  # "float" (Weyl bound above) or "exact" (rational, see exact.py);
-    # prefixed "exact-support" when checked at the repaired y' of certify/sos/support.py;
-    # "box-charge" when the residual is charged on a box (certify/sos/boxcharge.py)
-    support_ok: bool = True  # False: a coefficient outside ∪(𝔹+𝔹) is not exactly zero
-    charge: Any = None  # a boxcharge.Charge when the box argument was tried
-    charged_in: str | None = None  # a multiplier: the label of the constraint charging it
-    residual: Residual | None = field(default=None, repr=False)
-
-    @property
-    def min_margin(self) -> float:
-        return min((b.margin for b in self.blocks), default=0.0)
-
-
-@dataclass
-class Validation:
-    """All checks of one solution. ``ok`` iff every SOS constraint is proved and every
-    linear constraint holds exactly.
-
-    ``y``: the decision values checked, when a repair moved them; ``exact_y``: exact
-    rational decision values of a whole-program certificate (then they are the
-    certificate). ``argument`` names what proved it; ``charged`` is the total amount the
-    box argument charged (0 when none)."""
-
-    ok: bool
-    reason: str
-    sos: list[SOSCheck]
-    linear_violation: float = 0.0  # largest float violation of a linear row (information)
-    linear: list[str] = field(default_factory=list)  # the rows that fail, exactly checked
-    y: np.ndarray | None = None
-    exact_y: list[Fraction] | None = None
-    argument: str = "Weyl"
-    charged: float = 0.0
-
-    @property
-    def linear_ok(self) -> bool:
-        return not self.linear
-
-    def __repr__(self) -> str:
-        bad = [c for c in self.sos if not c.ok]
-        lines = [f"Validation(ok={self.ok}, argument={self.argument!r}, "
-                 f"{len(self.sos) - len(bad)}/{len(self.sos)} SOS proved, "
-                 f"charged={self.charged:.3g}, reason={_short(self.reason)!r})"]
-        for c in (bad or self.sos)[:3]:
-            lines.append(f"  {c.label}: ok={c.ok} margin={c.min_margin:.3g} "
-                         f"residual={c.residual_max:.3g} ({c.method}) {_short(c.reason)}")
-        if len(bad or self.sos) > 3:
-            lines.append(f"  ... {len(bad or self.sos) - 3} more")
-        return "\n".join(lines)
-
-
-def _short(s: str, n: int = 160) -> str:
-    return s if len(s) <= n else s[: n - 3] + "..."
 
 
 def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None) -> SOSCheck:
@@ -155,7 +77,7 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
     bl = [blocks[k] for k in con.blocks]
     qs = grams if grams is not None else [b.matrix(y) for b in bl]
     if not bl:
-        from certify.sos.support import exact_coefficient
+        from certify.sos.check.support import exact_coefficient
 
         bad = float(np.abs(p).max(initial=0.0))
         mc = m.tocsr()
@@ -227,7 +149,7 @@ def _outside_zero(con, blocks, y, r, delta, outside) -> bool:
     ro = r[outside]
     if not np.all(np.isfinite(ro)) or np.any(np.abs(ro) > delta[outside]):
         return False
-    from certify.sos.support import exact_coefficient, outside_rows
+    from certify.sos.check.support import exact_coefficient, outside_rows
 
     m = con.expr.matrix.tocsr()
     try:
@@ -242,15 +164,15 @@ def validate(prog, y: np.ndarray, exact: bool = True, faces: dict | None = None,
 
     ``y`` must be finite (else :class:`~certify.errors.InvalidParameterError`).
     ``exact=True`` retries a failing small constraint with the exact rational check of
-    :mod:`certify.sos.exact` (Gram matrices forced onto the boundary of the PSD cone), and a
+    :mod:`certify.sos.check.exact` (Gram matrices forced onto the boundary of the PSD cone), and a
     small program that fails everything else with an exact certificate of the whole program.
     ``faces`` (block number → exact rational face basis ``W``, from
     :mod:`certify.sos.facial`) tells that check which face a block lies on.
     ``support=True``: if a coefficient outside ``∪(𝔹+𝔹)`` is not exactly zero or a linear
-    row fails, repair ``y`` (:func:`certify.sos.support.repair`) and check everything again
+    row fails, repair ``y`` (:func:`certify.sos.check.support.repair`) and check everything again
     at the repaired values; on success the result records them as ``y`` and the method as
     ``"exact-support"``. ``box=True``: charge unabsorbed residuals of constraints on boxed
-    sets (:mod:`certify.sos.boxcharge`), paying a shortfall with a scalar of the objective."""
+    sets (:mod:`certify.sos.check.boxcharge`), paying a shortfall with a scalar of the objective."""
     require_finite_values(y)
     y = np.asarray(y, dtype=np.float64)
     v = _validate(prog, y, exact, faces, box)
@@ -258,7 +180,7 @@ def validate(prog, y: np.ndarray, exact: bool = True, faces: dict | None = None,
         return v
     trail = []
     if support and (v.linear or not all(c.support_ok for c in v.sos)):
-        from certify.sos.support import repair
+        from certify.sos.check.support import repair
 
         y2 = repair(prog, y)
         if y2 is None:
@@ -278,7 +200,7 @@ def validate(prog, y: np.ndarray, exact: bool = True, faces: dict | None = None,
             if not v2.linear and all(c.support_ok for c in v2.sos):
                 v = v2
     if box:
-        from certify.sos.boxcharge import pay
+        from certify.sos.check.boxcharge import pay
 
         y0 = v.y if v.y is not None else y
         y3, how = pay(prog, y0, v)
@@ -299,7 +221,7 @@ def validate(prog, y: np.ndarray, exact: bool = True, faces: dict | None = None,
         if v4.ok:
             return v4
     if exact:
-        from certify.sos.exact import exact_program
+        from certify.sos.check.exact import exact_program
 
         ex, why = exact_program(prog, y, faces)
         if ex is not None:
@@ -324,11 +246,11 @@ def _validate(prog, y, exact, faces, box, defer: bool = True) -> Validation:
     sos = [check_sos(con, prog.blocks, y) for con in prog.sos]
     charged = 0.0
     if box and not all(c.ok for c in sos):
-        from certify.sos.boxcharge import charge_all
+        from certify.sos.check.boxcharge import charge_all
 
         charged = charge_all(prog, sos, y)
     if exact and not all(c.ok for c in sos):
-        from certify.sos.exact import exact_check
+        from certify.sos.check.exact import exact_check
 
         payable = box and defer and prog.objective is not None
         redo = False
@@ -355,48 +277,3 @@ def _validate(prog, y, exact, faces, box, defer: bool = True) -> Validation:
                           sos, viol, linear, argument=argument, charged=charged)
     return Validation(True, f"{len(sos)} SOS constraints proved", sos, viol, linear,
                       argument=argument, charged=charged)
-
-
-def linear_rows(prog):
-    """``(kind, matrix)`` for every linear row block: ``"inequality"`` rows ``>= 0``,
-    ``"identity"``/``"equality"`` rows ``== 0``."""
-    out = [("inequality", m) for m in prog.ineq_rows.rows]
-    out += [("identity", e.matrix) for e in prog.identities]
-    out += [("equality", m) for m in prog.linear_eq_rows]
-    return out
-
-
-def failing_rows(prog, y) -> tuple[float, list[tuple[str, Any, int, Fraction]]]:
-    """The linear rows that fail at ``y``, decided exactly: ``(kind, matrix, row, exact
-    value)``; ``kind`` ``"nonneg"`` marks a scalar declared ``>= 0`` (matrix: its index).
-    Also the largest float violation. A row whose float value clears its rounding bound is
-    decided by it; every other row is evaluated in exact rationals."""
-    from certify.sos.rational import certain_sign, row_values
-
-    worst, out = 0.0, []
-    for kind, m in linear_rows(prog):
-        v, d = certain_sign(m, y)
-        if kind == "inequality":
-            worst = max(worst, float(np.maximum(-v, 0.0).max(initial=0.0)))
-            unsure = np.flatnonzero(v <= d)
-            vals = row_values(m, y, unsure.tolist())
-            out += [(kind, m, int(t), q) for t, q in zip(unsure, vals, strict=True) if q < 0]
-        else:
-            worst = max(worst, float(np.abs(v).max(initial=0.0)))
-            out += [(kind, m, int(t), Fraction(float(v[t]))) for t in np.flatnonzero(
-                np.abs(v) > d)]
-            unsure = np.flatnonzero(np.abs(v) <= d)
-            vals = row_values(m, y, unsure.tolist())
-            out += [(kind, m, int(t), q) for t, q in zip(unsure, vals, strict=True) if q != 0]
-    for idx in prog.nonneg:
-        neg = idx[y[idx] < 0]
-        worst = max(worst, float(-y[neg].min(initial=0.0)))
-        out += [("nonneg", int(j), 0, Fraction(float(y[j]))) for j in neg]
-    return worst, out
-
-
-def linear_failures(prog, y) -> tuple[float, list[str]]:
-    """Largest float violation and a description of each failing linear row."""
-    worst, rows = failing_rows(prog, y)
-    return worst, [f"{kind} row {t}: {float(q):.3g}" if kind != "nonneg" else
-                   f"scalar y[{m}] = {float(q):.3g} < 0" for kind, m, t, q in rows]

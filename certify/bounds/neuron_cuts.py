@@ -7,7 +7,7 @@ neuron would be bounded by its box alone. On the exported box ``v ∈ [l, u]`` o
 pre-activation, two kinds of inequalities hold on that graph and are at most quadratic:
 
 1. **lines** ``φ − (a_lo v + b_lo) ≥ 0`` and ``(a_hi v + b_hi) − φ ≥ 0``: the neuron's
-   CROWN relaxation (:func:`certify.linear_bounds.relaxation`, whose Rtanh intercepts are
+   CROWN relaxation (:func:`certify.bounds.linear.relaxation`, whose Rtanh intercepts are
    computed rigorously); the coefficients ``1, a, b`` enter as they are, so the polynomials
    are exact.
 2. **local sector** ``(φ − α v)(β v − φ) ≥ 0`` with ``α ≤ 4/(M² + 4)``, ``β ≥ 4/(m² + 4)``,
@@ -20,7 +20,7 @@ pre-activation, two kinds of inequalities hold on that graph and are at most qua
 
 Both hold at every point of the exported set (the pre-activation's box is sound), so adding
 them changes no certificate's validity, only its tightness. The same sector is derived for
-Lyapunov programs in :mod:`certify.lyapunov`.
+Lyapunov programs in :mod:`certify.loops.lyapunov`.
 """
 
 from __future__ import annotations
@@ -29,9 +29,9 @@ import math
 
 import numpy as np
 
-from certify.linear_bounds import relaxation
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.bounds.linear import relaxation
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 from torch_ratnn import Rtanh
 
 __all__ = ["rtanh_cuts"]

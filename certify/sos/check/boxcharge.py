@@ -5,7 +5,7 @@ A Positivstellensatz constraint (:meth:`SOSProgram.add_nonneg`, eq. (psatz)) cla
 
     e − margin − Σ_i s_i g_i + Σ_j t_j h_j = p = Σ_k m_kᵀ Q_k m_k + r.
 
-When the Weyl check of :mod:`certify.sos.validate` cannot absorb the residual ``r`` (terms
+When the Weyl check of :mod:`certify.sos.check.validate` cannot absorb the residual ``r`` (terms
 outside ``𝔹+𝔹``, a Gram eigenvalue deficit), we bound everything on ``B`` instead. With
 ``λ_k = λ̂_min(Q_k) − e_k`` a rigorous lower bound of ``λ_min(Q_k)`` and ``M_α = max_B |x^α|``
 (exact rationals, from the box ends):
@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from certify.errors import DegreeError
-from certify.sos.rational import up
+from certify.sos.check.rational import up
 
 EPS = float(np.finfo(np.float64).eps)
 MARGIN_SHARE = Fraction(1, 2)  # at most this share of the margin may pay residuals
@@ -75,7 +75,7 @@ class Charge:
 def margin_terms(margin: Any) -> tuple[Any, dict[str, Fraction]]:
     """Check ``margin = Σ_v ε_v v²`` (finite ``ε_v > 0``); returns it as a Polynomial and
     ``{v: ε_v}``. Raises :class:`~certify.errors.DegreeError` for any other form."""
-    from certify.poly import Polynomial
+    from certify.poly.polynomial import Polynomial
 
     if margin is None:
         return None, {}
@@ -233,7 +233,7 @@ def pay(prog, y: np.ndarray, v) -> tuple[np.ndarray | None, str]:
     for b in prog.blocks:
         gram[b.index + 1] = True
     plain = set()
-    from certify.sos.validate import linear_rows
+    from certify.sos.check.records import linear_rows
 
     for kind, m in linear_rows(prog):
         if kind != "inequality":

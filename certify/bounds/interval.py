@@ -13,7 +13,7 @@ rounding (``1e-12·scale·(terms + 1)``, ``scale`` the magnitude of the values i
 plus the smallest normal float); ReLU, saturation and LeakyReLU are exact; tanh and
 sigmoid are monotone (endpoints, widened by ``1e-12·scale`` for the libm error); Rtanh,
 Rsig, IReLU, Padé and rational activations are enclosed rigorously by
-:mod:`certify.rigorous` (exact rationals and outward-rounded interval arithmetic, no
+:mod:`certify.bounds.rigorous` (exact rationals and outward-rounded interval arithmetic, no
 point evaluation), then widened by ``1e-12·(1 + |value|)`` so that torch's own float64
 values of well-conditioned units lie inside too.
 """
@@ -30,13 +30,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from certify.errors import (
-    DimensionError,
-    EmptySetError,
-    InvalidParameterError,
-    UnsupportedModuleError,
-)
-from certify.rigorous import (
+from certify.bounds.rigorous import (
     abs_poly_range,
     clamped_ratio_range,
     pade_range,
@@ -45,6 +39,12 @@ from certify.rigorous import (
     round_down,
     round_up,
     sqrt_enclosure,
+)
+from certify.errors import (
+    DimensionError,
+    EmptySetError,
+    InvalidParameterError,
+    UnsupportedModuleError,
 )
 from torch_ratnn import (
     IReLU,
@@ -58,7 +58,7 @@ from torch_ratnn import (
 from torch_ratnn.monomials import monomial_exponents
 
 if TYPE_CHECKING:
-    from certify.semialgebraic import SemialgebraicSet
+    from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = [
     "BUILTIN_BOUNDERS",
@@ -76,7 +76,6 @@ __all__ = [
     "input_box",
     "interval_bounds",
     "interval_step",
-    "linear_bounds",
     "monomial_bounds",
     "per_feature",
     "polynomial_bounds",
@@ -200,11 +199,11 @@ def input_box(spec: SemialgebraicSet | Mapping[str, Sequence[float]] | Any) -> t
 ]:
     """Names and finite bounds of the inputs described by ``spec``.
 
-    ``spec`` is a :class:`~certify.semialgebraic.SemialgebraicSet` (its ``input_vars``, or
+    ``spec`` is a :class:`~certify.sets.semialgebraic.SemialgebraicSet` (its ``input_vars``, or
     all its variables, with their boxes), a mapping ``name → (lo, hi)``, or a sequence of
     ``(lo, hi)`` pairs (inputs named ``x0, x1, …``). Raises :class:`EmptySetError` naming
     the variable whose interval is empty, non-finite or NaN."""
-    from certify.semialgebraic import SemialgebraicSet
+    from certify.sets.semialgebraic import SemialgebraicSet
 
     if isinstance(spec, SemialgebraicSet):
         names = spec.input_vars or spec.variables
@@ -284,15 +283,6 @@ def interval_step(index: int, position: str, module: nn.Module, lo: np.ndarray,
             np.nan_to_num(np.asarray(post[1], np.float64), nan=np.inf))
     return LayerBounds(index, position, describe(position, module), (lo, hi), post, internal)
 
-
-def linear_bounds(model: nn.Module, input_box_spec: Any) -> list[LayerBounds]:
-    """CROWN-style linear bounds (:mod:`certify.linear_bounds`): the records of
-    :func:`interval_bounds`, each interval intersected with the bound found by substituting
-    linear relaxations of the activations backward to the input box. Never looser than
-    :func:`interval_bounds`; same arguments and errors."""
-    from certify.linear_bounds import linear_bounds as _linear_bounds
-
-    return _linear_bounds(model, input_box_spec)
 
 
 def in_features(module: nn.Module) -> int | None:
@@ -527,7 +517,7 @@ def _sigmoid(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
 def _rational_unit(p: Sequence[float], q: Sequence[float], critical: Sequence[float],
                    whole: tuple[float, float], lo: np.ndarray, hi: np.ndarray) -> Box:
     """Rigorous bounds of a fixed rational unit ``P/Q`` (Q > 0 on ℝ, range ``whole``) on
-    each ``[lo_i, hi_i]``, split at its critical points (:func:`certify.rigorous.
+    each ``[lo_i, hi_i]``, split at its critical points (:func:`certify.bounds.rigorous.
     rational_range`)."""
     out = [rational_range(p, q, a, b, critical) if np.isfinite(a) and np.isfinite(b) else whole
            for a, b in zip(lo.tolist(), hi.tolist(), strict=True)]
@@ -576,7 +566,7 @@ def _irelu(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str,
 
 
 def _pade(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, Box]]:
-    """P/(1 + |Q|) and |Q| by :func:`certify.rigorous.pade_range` / ``abs_poly_range``."""
+    """P/(1 + |Q|) and |Q| by :func:`certify.bounds.rigorous.pade_range` / ``abs_poly_range``."""
     p = per_feature(m.numerator_coefficients(), lo.size)
     q = per_feature(m.denominator_coefficients(), lo.size)
     post = np.array([pade_range(p[i], q[i], lo[i], hi[i])
@@ -587,7 +577,7 @@ def _pade(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, 
 
 def _rational_activation(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[
         Box, dict[str, Box]]:
-    """P/max(Q, ε) (what the kernel evaluates) by :func:`certify.rigorous.
+    """P/max(Q, ε) (what the kernel evaluates) by :func:`certify.bounds.rigorous.
     clamped_ratio_range`; ``internal["den"]`` is the range of Q (the encoding checks
     whether the clamp can be active)."""
     p = per_feature(m.numerator_coefficients(), lo.size)

@@ -1,5 +1,8 @@
-"""The sympy edge of :mod:`certify.poly`: reading and printing polynomials. sympy is imported
-here only, inside the functions (sympy is for the edges: input and printing)."""
+"""The sympy edge of :mod:`certify.poly.polynomial`: reading and printing polynomials. sympy is
+imported here only, inside the functions (sympy is for the edges: input and printing).
+
+This module never imports :mod:`certify.poly.polynomial` (which calls it): printing reads a
+polynomial's arrays, and reading builds through the polynomial class it is handed."""
 
 from __future__ import annotations
 
@@ -10,10 +13,11 @@ import numpy as np
 from certify.errors import NotPolynomialError, UndeclaredVariableError
 
 if TYPE_CHECKING:
-    from certify.poly import Polynomial
+    from certify.poly.polynomial import Polynomial
 
 
 def to_sympy(p: Polynomial, symbols: Any = None) -> Any:
+    """``p`` as a sympy expression in ``symbols`` (default: symbols named as ``p.vars``)."""
     import sympy
 
     if symbols is None:
@@ -29,10 +33,9 @@ def to_sympy(p: Polynomial, symbols: Any = None) -> Any:
     return sympy.Add(*terms)
 
 
-def from_sympy(expr: Any, vars: tuple[str, ...] | None) -> Polynomial:
+def from_sympy(expr: Any, vars: tuple[str, ...] | None, Polynomial: type[Polynomial]) -> Polynomial:
+    """``expr`` as a ``Polynomial`` (the class passed in) in ``vars``, or a clear error."""
     import sympy
-
-    from certify.poly import Polynomial
 
     expr = sympy.sympify(expr)
     if vars is None:

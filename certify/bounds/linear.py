@@ -1,8 +1,8 @@
 """CROWN-style backward linear bounds (Zhang et al. 2018, "Efficient neural network
 robustness certification with general activation functions").
 
-``linear_bounds(model, input_box)`` returns the same :class:`~certify.bounds.LayerBounds`
-records as :func:`~certify.bounds.interval_bounds`, never looser and usually tighter after
+``linear_bounds(model, input_box)`` returns the same :class:`~certify.bounds.interval.LayerBounds`
+records as :func:`~certify.bounds.interval.interval_bounds`, never looser and usually tighter after
 the second affine layer. Each elementwise activation with a linear relaxation gets, per
 neuron and on its pre-activation interval ``[l, u]``, two lines
 
@@ -20,7 +20,7 @@ the kinks and every critical point ``f′(v) = a`` (closed forms for tanh, sigmo
 the real parts of all roots of the polynomial ``P′Q − PQ′ − aQ²`` for Rtanh and Rsig, by
 ``numpy.polynomial.polynomial.polyroots``). For Rtanh and Rsig the chosen intercepts are
 then recomputed rigorously as the range of ``(P − a v Q)/Q`` by
-:func:`certify.rigorous.rational_range`. The slopes are picked among the chord and the
+:func:`certify.bounds.rigorous.rational_range`. The slopes are picked among the chord and the
 tangents at ``l``, ``u`` and the midpoint (and 0, 1 for the piecewise-linear units) as the
 one whose line is nearest ``f`` at the midpoint, i.e. of least area between line and ``f``.
 
@@ -29,7 +29,7 @@ activations, registered modules) are bounded by interval arithmetic and start a 
 whose input box is their output box. Everything is float64; intercepts are widened outward
 by ``1e-10·scale`` and concretised bounds by ``1e-12·scale·(dimensions + 1)``, ``scale``
 being the magnitude of the values involved (products of absolute values), as in
-:func:`~certify.bounds.widen`.
+:func:`~certify.bounds.interval.widen`.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ import numpy as np
 from numpy.polynomial import polynomial as npoly
 from torch import nn
 
-from certify.bounds import (
+from certify.bounds.interval import (
     Box,
     LayerBounds,
     _logistic,
@@ -56,7 +56,7 @@ from certify.bounds import (
     interval_step,
     widen,
 )
-from certify.rigorous import poly, rational_range
+from certify.bounds.rigorous import poly, rational_range
 from torch_ratnn import IReLU, Rsig, Rtanh
 
 __all__ = ["Relaxation", "linear_bounds", "relaxation"]
@@ -229,7 +229,7 @@ def _rigorous_intercepts(pq: tuple[tuple[float, ...], tuple[float, ...]], s_lo: 
                          s_hi: np.ndarray, lv: np.ndarray, uv: np.ndarray, c_lo: np.ndarray,
                          c_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The exact extrema of ``P/Q − a·v`` = ``(P − a v Q)/Q`` on ``[l, u]`` for a rational
-    unit, by :func:`certify.rigorous.rational_range` (rounded outward, then widened by
+    unit, by :func:`certify.bounds.rigorous.rational_range` (rounded outward, then widened by
     ``1e-12·scale`` so that torch's float64 values lie inside too)."""
     out_lo, out_hi = c_lo.copy(), c_hi.copy()
     for i in range(lv.size):
@@ -315,7 +315,7 @@ def _back_substitute(w: np.ndarray, b: np.ndarray, chain: list, x_lo: np.ndarray
 
 
 def linear_bounds(model: nn.Module, input_box_spec: Any) -> list[LayerBounds]:
-    """Like :func:`~certify.bounds.interval_bounds` (same arguments, records and errors),
+    """Like :func:`~certify.bounds.interval.interval_bounds` (same arguments, records and errors),
     with CROWN-style linear bounds on the outputs of affine modules, intersected with the
     interval bounds: every interval is contained in the one ``interval_bounds`` gives."""
     _, lo, hi = input_box(input_box_spec)

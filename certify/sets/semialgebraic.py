@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from certify.errors import DimensionError, EmptySetError, UndeclaredVariableError
-from certify.poly import Polynomial, Variables, _names, _var_name
+from certify.poly.polynomial import Polynomial, Variables, _names, _var_name
 
 __all__ = ["SemialgebraicSet", "box_inequalities"]
 
@@ -61,7 +61,7 @@ def box_inequalities(boxes: Mapping[str, tuple[float, float]]) -> list[Polynomia
     set ``g̃ ≥ 0`` contains the box (an assumption of a Psatz may only grow)."""
     from fractions import Fraction
 
-    from certify.rigorous import round_up
+    from certify.poly.rounding import round_up
 
     out = []
     for v, (lo, hi) in boxes.items():

@@ -1,7 +1,7 @@
 """Exact rational check for certificates on the boundary of the PSD cone.
 
 When ``p`` has real zeros, every Gram matrix of ``p`` is singular (``Q m(x₀) = 0``), so the
-floating-point bound of :mod:`certify.sos.validate` cannot prove it. For small constraints we
+floating-point bound of :mod:`certify.sos.check.validate` cannot prove it. For small constraints we
 then follow Peyrl & Parrilo (2008) with one step of facial reduction:
 
 1. take the numerical kernel of each ``Q_k`` and round a reduced-echelon basis of it to small
@@ -27,8 +27,8 @@ from fractions import Fraction
 import numpy as np
 import scipy.sparse as sp
 
+from certify.sos.check.records import SOSCheck
 from certify.sos.gram import triangle
-from certify.sos.validate import SOSCheck
 
 MAX_SIZE = 20  # total Gram dimension handled exactly (pure-Python rationals)
 KERNEL_TOL = 1e-6
@@ -162,7 +162,7 @@ def exact_check(con, blocks, y: np.ndarray, chk: SOSCheck,
     as ``W G Wᵀ`` directly instead of by rounding its numerical kernel. Soundness does not
     depend on where ``W`` comes from: any rational ``W`` works, ``W G Wᵀ ⪰ 0`` when
     ``G ≻ 0``."""
-    from certify import _arrays as A
+    from certify.poly import arrays as A
     from certify.sos.gram import triangle
 
     bl = [blocks[k] for k in con.blocks]
@@ -308,10 +308,10 @@ def exact_program(prog, y: np.ndarray, faces: dict | None = None
     chosen: each SOS constraint's coefficients ``p(y*) = Σ_k coeff(m_kᵀ Q_k m_k)`` exactly,
     ``G_k ≻ 0`` by exact LDLᵀ, every linear row and ``nonneg`` scalar exactly. The objective
     is held at its value at ``y`` (rounded to float64 first), so the bound is not moved."""
-    from certify import _arrays as A
+    from certify.poly import arrays as A
+    from certify.sos.check.rational import row_values
+    from certify.sos.check.records import linear_rows
     from certify.sos.gram import gram_map
-    from certify.sos.rational import row_values
-    from certify.sos.validate import linear_rows
 
     n_y = prog.space.n
     total = sum(b.size for b in prog.blocks)
@@ -349,7 +349,7 @@ def exact_program(prog, y: np.ndarray, faces: dict | None = None
         meta.append((start, r, w))
     eq = sp.csr_matrix(prog.eq_rows.stack(1 + n_y))
     if prog.objective is not None:  # keep the objective value: the bound is that of y
-        from certify.sos.rational import objective_value
+        from certify.sos.check.rational import objective_value
 
         o = sp.csr_matrix(A.pad(sp.csr_matrix(prog.objective), 1 + n_y))
         shift = sp.csr_matrix(([-float(objective_value(prog, y))], ([0], [0])), shape=o.shape)

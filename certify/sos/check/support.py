@@ -6,7 +6,7 @@ rows, and makes violated linear inequalities exactly active.
 For "``p`` is SOS" with Gram blocks ``𝔹_k``, a monomial ``α`` of ``p`` outside
 ``∪_k (𝔹_k + 𝔹_k)`` gets no Gram contribution, so its coefficient ``p_α = C_α · [1, y]``
 must be *exactly* zero. A solver leaves ``~1e-15`` there, and no margin can absorb it
-(:mod:`certify.sos.validate`). :func:`repair` proposes decision values ``y'`` close to ``y``
+(:mod:`certify.sos.check.validate`). :func:`repair` proposes decision values ``y'`` close to ``y``
 on which those affine equations hold exactly for every SOS constraint at once:
 
 1. stack the equations ``C_α · [1, y] = 0`` in exact rationals (``Fraction`` of the float64
@@ -18,7 +18,7 @@ on which those affine equations hold exactly for every SOS constraint at once:
    pivot variables from the others, exactly; the pivots are rounded to float64.
 
 This only *chooses* ``y'``. The proof is the ordinary check at ``y'``
-(:func:`certify.sos.validate.check_sos`), which verifies every outside coefficient that is
+(:func:`certify.sos.check.validate.check_sos`), which verifies every outside coefficient that is
 not obviously nonzero exactly in rationals from the float64 values, and bounds the inside
 residual by the Weyl margin. If rounding the pivots to float64 breaks an equation, that
 check fails: a failure, never a wrong claim.
@@ -30,8 +30,8 @@ from fractions import Fraction
 
 import numpy as np
 
-from certify import _arrays as A
-from certify.sos.exact import pivot_step
+from certify.poly import arrays as A
+from certify.sos.check.exact import pivot_step
 
 MAX_WORK = 2_000_000  # (equations)² × (variables involved) for the exact elimination
 GRID_BITS = 50
@@ -114,7 +114,7 @@ def repair(prog, y: np.ndarray, rounds: int = 3) -> np.ndarray | None:
     (and ``nonneg`` scalar) exactly active (module docstring); inequalities broken by the
     move are made active in the next round. None when there is nothing to repair, the
     system is too large, or it has no solution."""
-    from certify.sos.validate import failing_rows, linear_rows
+    from certify.sos.check.records import failing_rows, linear_rows
 
     if not np.all(np.isfinite(y)):
         return None

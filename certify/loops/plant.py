@@ -39,8 +39,8 @@ import numpy as np
 import torch
 
 from certify.errors import DimensionError, EmptySetError, NotPolynomialError
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["Plant", "PolynomialModel"]
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from certify.plant import Plant
-from certify.semialgebraic import SemialgebraicSet
+from certify.loops.plant import Plant
+from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["pendulum", "pendulum_synthesis", "yin_pendulum", "one_dimensional",
            "three_dimensional"]
@@ -89,7 +89,7 @@ def three_dimensional(u_max: float = 10.0, radius: float = 1.0) -> Plant:
     import sympy
 
     z1, z2, z3, u = sympy.symbols("z1 z2 z3 u")
-    from certify.poly import variables
+    from certify.poly.polynomial import variables
 
     p1, p2, p3 = variables("z1 z2 z3")
     r = float(radius)

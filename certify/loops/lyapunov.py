@@ -44,7 +44,7 @@ is sound because the decrease is only used on the certified set, and program 3 (
 program 1's V − (ℓ/b)²) keep {V ≤ γ} inside B ∩ region. The network is still exported
 on B (its bounds do not use the inequalities: sound, maybe looser).
 
-Coefficient parameters (inexact plant coefficients, see :mod:`certify.plant`) are set to
+Coefficient parameters (inexact plant coefficients, see :mod:`certify.loops.plant`) are set to
 their nearest float κ̃; afterwards the certificate is checked to cover every κ in the
 bracket: the change of the decrease polynomial, Δ(X, e) = D(X, κ̃ + e) − D(X, κ̃) with
 |e_k| ≤ η_k, is bounded on the box by Σ|c|η^γ W^{|β|−2}‖X‖², which must not exceed the
@@ -64,8 +64,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from certify.bounds import flatten, in_features, interval_bounds
-from certify.certificate import Certificate
+from certify.bounds.interval import flatten, in_features, interval_bounds
 from certify.encode import export
 from certify.errors import (
     DimensionError,
@@ -73,8 +72,9 @@ from certify.errors import (
     InvalidParameterError,
     SolverError,
 )
-from certify.poly import Polynomial
-from certify.semialgebraic import SemialgebraicSet, box_inequalities
+from certify.loops.certificate import Certificate
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet, box_inequalities
 from certify.sos import SOSProgram
 from certify.sos.gram import all_monomials
 
@@ -116,7 +116,7 @@ def _solve_interior(prog: SOSProgram, solver: str, verbose: bool, slack: float =
     to J* + slack·|J*| and no objective, whose interior-point solution is strictly feasible
     and so validates at once (instead of back-off re-solves on the boundary of the PSD
     cone). If that relaxed program is not validated, plain feasibility (no objective)."""
-    from certify.poly import PolyExpr
+    from certify.poly.polynomial import PolyExpr
 
     first = _solve(prog, solver, verbose, validate=False)
     row, sense = prog.objective, prog.sense
@@ -344,7 +344,7 @@ def _saturation_gains(net: nn.Module, plant: Any, box: dict[str, tuple[float, fl
     a ≤ v ≤ b; for v > b both factors are ≥ 0 because w ≤ b, for v < a both ≤ 0). G runs
     over ± each state axis and ± the network's gradient at the equilibrium, each scaled to
     reach the limits; the program's multipliers pick a G in their convex hull."""
-    from certify.plant import _lp_bound
+    from certify.loops.plant import _lp_bound
 
     hard = [m for _, m in flatten(net) if isinstance(m, nn.Hardtanh)]
     if plant.input_saturation is not None and len(set(plant.input_saturation)) == 1:
@@ -543,7 +543,7 @@ def _region_and_box(region: Any, plant: Any) -> tuple[SemialgebraicSet,
             f"certify needs a bounded region of the states {plant.states} (the network's "
             "constraints hold only on the box it is exported on): pass region=")
     if not isinstance(reg, SemialgebraicSet):
-        from certify.plant import _box_pairs
+        from certify.loops.plant import _box_pairs
 
         reg = SemialgebraicSet.box(_box_pairs(reg, plant.states, "region"))
     bad = [v for v in reg.variables if v not in plant.states]
@@ -728,7 +728,7 @@ def _decrease_constraints(prog: SOSProgram, loop: _Loop, V: Any, D: int | None, 
 
 def _weighted(V, basis: np.ndarray, w: np.ndarray):
     """Σ_β w_β c_β for V = Σ c_β z^β (a scalar affine expression)."""
-    from certify.poly import PolyExpr
+    from certify.poly.polynomial import PolyExpr
 
     m = V.matrix.tocsr()
     exps = V.exponents

@@ -17,7 +17,7 @@ __all__ = ["CONTROLLERS", "load_controller"]
 
 CONTROLLERS = ("yin2021-pendulum", "nfl-veripy-double-integrator", "paper-pendulum-tanh",
                "paper-pendulum-rtanh", "paper-pendulum-rtanh-swap")
-_DATA = Path(__file__).parent / "data"
+_DATA = Path(__file__).parent.parent / "data"
 
 
 def _csv(name: str, file: str) -> torch.Tensor:
@@ -44,7 +44,7 @@ def load_controller(name: str) -> nn.Sequential:
       controller of the paper's pendulum and its Rtanh twin, trained the same way by
       ``examples/train_pendulum.py``; ``"paper-pendulum-rtanh-swap"``: the tanh weights with
       tanh replaced by Rtanh. No biases; the plant saturates u at ±1
-      (``certify.plants.pendulum()``).
+      (``certify.loops.plants.pendulum()``).
     """
     if name == "yin2021-pendulum":
         w = [_csv(name, f"W{i}.csv") for i in (1, 2, 3)]

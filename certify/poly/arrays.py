@@ -1,4 +1,4 @@
-"""Array kernels behind :mod:`certify.poly`: exponent rows, their order, their reduction.
+"""Array kernels behind :mod:`certify.poly.polynomial`: exponent rows, their order, their reduction.
 
 Polynomials are arrays: an int64 exponent matrix ``(T, n)`` plus coefficients,
 either a float vector ``(T,)`` (data) or a sparse matrix ``(T, K)`` onto decision variables

@@ -1,0 +1,116 @@
+"""Where independent cells run: in this process, on a local process pool, or on a Dask cluster.
+
+Refinement of a region of attraction (docs/certify.md, "Refinement") and partitioned reach
+(docs/reach.md, "Partitioned initial sets") prove many cells that do not depend on each
+other. They hand each batch to :func:`run_cells`, which returns the results in the order of
+the cells whatever ran them, so a certificate never depends on the executor, the number of
+workers or the machine's load.
+
+``executor`` is one of
+
+- ``"serial"`` (or ``None`` where a caller's default is serial): in this process;
+- ``"process"``: a local :class:`concurrent.futures.ProcessPoolExecutor` with one worker per
+  core (``workers=`` to choose), started once per :class:`Cells` and reused across batches;
+- an ``int`` ``k``: a local process pool of ``k`` workers;
+- any :class:`concurrent.futures.Executor` the caller owns (not shut down here);
+- a Dask ``distributed.Client`` (optional extra ``torch-ratnn[distributed]``): batches go
+  through ``client.map`` and ``client.gather``; the same call runs on a cluster by creating
+  the client from ``dask_jobqueue`` or ``dask_kubernetes`` instead of ``LocalCluster``.
+
+The function and the cells must be picklable (module-level functions and plain data) for
+every executor but ``"serial"``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from typing import Any
+
+from certify.errors import InvalidParameterError
+
+__all__ = ["Cells", "describe_executor", "run_cells"]
+
+log = logging.getLogger(__name__)
+
+
+def _is_dask_client(x: Any) -> bool:
+    return type(x).__name__ == "Client" and hasattr(x, "gather") and hasattr(x, "map")
+
+
+def describe_executor(executor: Any) -> str:
+    """A short name of ``executor`` for logs and certificates."""
+    if executor is None or executor == "serial":
+        return "serial"
+    if executor == "process" or isinstance(executor, int) and not isinstance(executor, bool):
+        return "process pool"
+    if _is_dask_client(executor):
+        return "dask"
+    return type(executor).__name__
+
+
+class Cells:
+    """A reusable runner of cell batches on one executor (a context manager: a process pool
+    it started is shut down on exit)."""
+
+    def __init__(self, executor: Any = "serial", workers: int | None = None):
+        self._owned: Executor | None = None
+        self._client = None
+        self._pool: Executor | None = None
+        self.workers = 1
+        self.kind = describe_executor(executor)
+        if executor is None or executor == "serial":
+            pass
+        elif executor == "process" or (isinstance(executor, int) and not isinstance(
+                executor, bool)):
+            n = executor if isinstance(executor, int) else (workers or os.cpu_count() or 1)
+            if n < 1:
+                raise InvalidParameterError(f"executor={executor!r}: a process pool needs at "
+                                            "least one worker")
+            self.workers = n
+        elif _is_dask_client(executor):
+            self._client = executor
+        elif isinstance(executor, Executor):
+            self._pool = executor
+        else:
+            raise InvalidParameterError(
+                f"executor={executor!r} is not one of 'serial', 'process', a number of "
+                "processes, a concurrent.futures.Executor or a dask.distributed.Client")
+
+    def map(self, fn: Callable[[Any], Any], cells: Sequence[Any]) -> list[Any]:
+        """``[fn(c) for c in cells]``, computed on the executor, in the order of ``cells``."""
+        cells = list(cells)
+        if not cells:
+            return []
+        if self._client is not None:
+            return list(self._client.gather(self._client.map(fn, cells, pure=False)))
+        if self.kind == "process pool":
+            if len(cells) == 1:
+                return [fn(cells[0])]
+            if self._owned is None:
+                self._owned = ProcessPoolExecutor(max_workers=self.workers)
+            chunk = max(1, len(cells) // (4 * self.workers))
+            return list(self._owned.map(fn, cells, chunksize=chunk))
+        if self._pool is not None:
+            return list(self._pool.map(fn, cells))
+        return [fn(c) for c in cells]
+
+    def close(self) -> None:
+        if self._owned is not None:
+            self._owned.shutdown()
+            self._owned = None
+
+    def __enter__(self) -> Cells:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def run_cells(fn: Callable[[Any], Any], cells: Iterable[Any], executor: Any = "serial",
+              workers: int | None = None) -> list[Any]:
+    """One batch: ``[fn(c) for c in cells]`` on ``executor`` (see the module docstring)."""
+    with Cells(executor, workers) as runner:
+        return runner.map(fn, list(cells))
