@@ -45,17 +45,13 @@ from numpy.polynomial import polynomial as npoly
 from torch import nn
 
 from certify.bounds.interval import (
-    Box,
-    LayerBounds,
     _logistic,
     as_numpy,
     batchnorm_affine,
-    flatten,
-    input_box,
     interval_bounds,
     interval_step,
-    widen,
 )
+from certify.bounds.model import Box, LayerBounds, flatten, input_box, widen
 from certify.bounds.rigorous import poly, rational_range
 from torch_ratnn import IReLU, Rsig, Rtanh
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from certify.bounds.interval import Box, LayerBounds
+from certify.bounds.model import Box, LayerBounds
 from certify.encode.exact import ExactPoly
 from certify.errors import DimensionError, InvalidParameterError
 from certify.poly.polynomial import Polynomial

@@ -9,14 +9,9 @@ from typing import Any
 import numpy as np
 from torch import nn
 
-from certify.bounds.interval import (
-    describe,
-    flatten,
-    in_features,
-    input_box,
-    interval_bounds,
-)
+from certify.bounds.interval import interval_bounds
 from certify.bounds.linear import linear_bounds
+from certify.bounds.model import describe, flatten, in_features, input_box
 from certify.encode.context import EncodingContext, NeedsBinding, SetBuilder, variable_name
 from certify.encode.exact import ExactPoly
 from certify.encode.registry import encoder_for

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 from torch import nn
 
-from certify.bounds.interval import Bounder, register_bounder, unsupported
+from certify.bounds.model import Bounder, register_bounder, unsupported
 from certify.poly.polynomial import Polynomial
 
 if TYPE_CHECKING:

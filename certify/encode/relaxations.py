@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from certify.bounds.interval import widen
+from certify.bounds.model import widen
 
 __all__ = ["SShapeRelaxation", "tanh_relaxation", "sigmoid_relaxation"]
 

@@ -64,7 +64,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from certify.bounds.interval import flatten, in_features, interval_bounds
+from certify.bounds.interval import interval_bounds
+from certify.bounds.model import flatten, in_features
 from certify.encode import export
 from certify.errors import (
     DimensionError,
