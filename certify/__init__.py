@@ -7,7 +7,16 @@ The layers, each importing only those below it (docs/api.md):
 
 from certify import bounds, encode, errors
 from certify.encode import export, register_encoding
-from certify.loops import Certificate, Plant, PolynomialModel, ReachResult, certify, plants, reach
+from certify.loops import (
+    Certificate,
+    CertifyOptions,
+    Plant,
+    PolynomialModel,
+    ReachResult,
+    certify,
+    plants,
+    reach,
+)
 from certify.poly import PolyExpr, Polynomial, jacobian, variables
 from certify.sets import SemialgebraicSet
 from certify.sos import Solution, SOSProgram
@@ -18,6 +27,6 @@ __all__ += ["Polynomial", "PolyExpr", "variables", "jacobian"]
 __all__ += ["SOSProgram", "Solution"]
 __all__ += ["SemialgebraicSet", "bounds", "encode", "export", "register_encoding"]
 __all__ += ["Plant", "PolynomialModel", "plants"]
-__all__ += ["Certificate", "certify"]
+__all__ += ["Certificate", "CertifyOptions", "certify"]
 __all__ += ["reach", "ReachResult"]
 __all__ += ["synthesize"]

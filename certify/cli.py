@@ -113,8 +113,8 @@ def _certify(args: argparse.Namespace) -> int:
             "certify.loops.plants, which are not installed")
     model = _load_model(args.model)
     plant = _load_plant(args.plant)
-    cert = run(model, plant, task=args.task, lyapunov_degree=args.lyapunov_degree,
-               solver=args.solver)
+    options = certify.CertifyOptions(lyapunov_degree=args.lyapunov_degree, solver=args.solver)
+    cert = run(model, plant, task=args.task, options=options)
     print(f"{args.task} of {args.model.name} with plant {args.plant}: "
           f"{'certified' if cert.certified else 'NOT certified'} ({cert.reason})")
     for label, value in (("gamma", cert.gamma), ("area", cert.area), ("volume", cert.volume)):

@@ -12,7 +12,8 @@ from torch import nn
 
 import certify
 from certify import plants
-from certify.loops.plant import _affine_box, _box_max, _lp_bound
+from certify.loops.enclosure import affine_box, box_max, lp_bound
+from certify.loops.loop import Loop
 from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
@@ -42,10 +43,10 @@ def test_lp_bound_is_an_upper_bound_and_tight():
     feas = np.all([r.evaluate({"a": pts[:, 0], "b": pts[:, 1]}) >= 0 for r in rows], axis=0)
     for c in ([1.0, 0.0], [-0.3, 1.0], [0.6, -0.8]):
         lin = {"a": Fraction(c[0]), "b": Fraction(c[1])}
-        bound = float(_lp_bound(lin, boxes, rows))
+        bound = float(lp_bound(lin, boxes, rows))
         sampled = float((pts[feas] @ np.array(c)).max())
         assert sampled <= bound <= sampled + 0.02
-        assert bound <= float(_box_max(lin, boxes))
+        assert bound <= float(box_max(lin, boxes))
 
 
 def test_slab_tightens_the_enclosure():
@@ -57,7 +58,7 @@ def test_slab_tightens_the_enclosure():
     assert tight.sector[0] > loose.sector[0]  # r/θ ≥ a: a closer to 0
     import sympy
 
-    assert _affine_box(sympy.Symbol("theta"), box, [0.35 - th])[1] >= 0.35
+    assert affine_box(sympy.Symbol("theta"), box, [0.35 - th])[1] >= 0.35
 
 
 def test_slab_region_certified_inside_the_slab():
@@ -75,12 +76,13 @@ def test_expand_grows_the_area_and_unstable_loops_stay_refused():
     net = nn.Sequential(linear(LQR))
     region = {"theta": (-0.35, 0.35), "omega": (-0.7, 0.7)}
     base = certify.certify(net, p, task="roa", region=region)
-    grown = certify.certify(net, p, task="roa", region=region, expand=2)
+    grown = certify.certify(net, p, task="roa", region=region,
+                            options=certify.CertifyOptions(expand=2))
     assert base.certified and grown.certified, grown.reason
     assert grown.details["expand_rounds"] >= 1 and grown.area > base.area * 1.005
     assert len(grown.check(500)) == 0
     wrong = certify.certify(nn.Sequential(linear([[1.7, 0.79]])), p, task="roa",
-                            region=slab_region(0.35), expand=2)
+                            region=slab_region(0.35), options=certify.CertifyOptions(expand=2))
     assert not wrong.certified and wrong.reason and wrong.gamma is None
 
 
@@ -92,7 +94,7 @@ def test_generalised_saturation_sector_certifies_larger_boxes():
     c = certify.certify(net, p, task="roa", region={"theta": (-0.6, 0.6), "omega": (-1.2, 1.2)})
     assert c.certified, c.reason
     assert any("generalised saturation" in lab for _, _, lab in
-               certify.loops.lyapunov._Loop(net, p, c.region, c.box, 2, "interval").inequalities)
+               Loop(net, p, c.region, c.box, 2, "interval").inequalities)
     assert c.area > 1.5 and len(c.check(1000)) == 0
     assert c.details["size_method"].startswith("exact")
     assert abs(c.estimate_size() - c.area) < 0.02 * c.area  # Monte Carlo agrees
@@ -128,13 +130,16 @@ def test_network_degree_keeps_quartic_programs_small():
     plant = certify.Plant((x,), (u,), [sympy.Rational(6, 5) * x + sympy.Rational(1, 10) * u],
                           time="discrete", region={"x": (-1.0, 1.0)})
     net = nn.Sequential(linear([[1.0], [0.5]]), Rtanh(), linear([[-4.0, -2.0]]))
-    full = certify.certify(net, plant, task="roa", lyapunov_degree=4)
-    small = certify.certify(net, plant, task="roa", lyapunov_degree=4, network_degree=2)
+    full = certify.certify(net, plant, task="roa",
+                           options=certify.CertifyOptions(lyapunov_degree=4))
+    small = certify.certify(net, plant, task="roa",
+                            options=certify.CertifyOptions(lyapunov_degree=4, network_degree=2))
     assert full.certified and small.certified, (full.reason, small.reason)
     assert max(small.details["blocks"]) < max(full.details["blocks"])
     assert small.V.degree == 4 and len(small.check(300)) == 0
     bad = nn.Sequential(linear([[1.0], [0.5]]), Rtanh(), linear([[0.4, 0.2]]))
-    refused = certify.certify(bad, plant, task="roa", lyapunov_degree=4, network_degree=2)
+    refused = certify.certify(bad, plant, task="roa",
+                              options=certify.CertifyOptions(lyapunov_degree=4, network_degree=2))
     assert not refused.certified and refused.reason
 
 
@@ -151,12 +156,13 @@ def test_term_sparse_decrease_is_smaller_and_still_refuses_unstable_loops():
         return nn.Sequential(linear([[1.0], [0.5]]), Rtanh(), linear([[1.0, 0.5], [0.3, 1.0]]),
                              Rtanh(), linear(out))
 
-    full = certify.certify(net([[-3.0, -2.0]]), plant, task="roa", lyapunov_degree=4)
-    sparse = certify.certify(net([[-3.0, -2.0]]), plant, task="roa", lyapunov_degree=4,
-                             terms="sparse")
+    full = certify.certify(net([[-3.0, -2.0]]), plant, task="roa",
+                           options=certify.CertifyOptions(lyapunov_degree=4))
+    sparse = certify.certify(net([[-3.0, -2.0]]), plant, task="roa",
+                             options=certify.CertifyOptions(lyapunov_degree=4, terms="sparse"))
     assert full.certified and sparse.certified, (full.reason, sparse.reason)
     assert max(sparse.details["blocks"]) < max(full.details["blocks"])
     assert len(sparse.check(300)) == 0
-    refused = certify.certify(net([[0.4, 0.2]]), plant, task="roa", lyapunov_degree=4,
-                              terms="sparse")
+    refused = certify.certify(net([[0.4, 0.2]]), plant, task="roa",
+                              options=certify.CertifyOptions(lyapunov_degree=4, terms="sparse"))
     assert not refused.certified and refused.reason

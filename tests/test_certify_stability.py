@@ -45,8 +45,8 @@ def test_small_rtanh_network_discrete():
     c = certify.certify(net, discrete_scalar(), task="roa", region={"x": (-1.0, 1.0)})
     assert c.certified, c.reason
     assert len(c.check(500)) == 0
-    exact = certify.certify(net, discrete_scalar(), multiplier_degree=4,
-                            region={"x": (-1.0, 1.0)})
+    exact = certify.certify(net, discrete_scalar(), region={"x": (-1.0, 1.0)},
+                            options=certify.CertifyOptions(multiplier_degree=4))
     assert exact.certified, exact.reason and exact.details["program_degree"] == 4
 
 

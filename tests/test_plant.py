@@ -162,11 +162,11 @@ def test_paper_pendulum_controllers_stabilise(kind):
 def test_enclosure_holds_on_boxes_without_the_equilibrium(fname, box, center) -> None:
     """The Taylor remainder's ξ lies between the equilibrium and x: on a box that does not
     contain the equilibrium its derivative must be bounded over the hull of both."""
-    from certify.loops.plant import _enclose
+    from certify.loops.enclosure import enclose
 
     x = sympy.Symbol("x")
     for degree in (1, 2, 3):
-        enc = _enclose(fname, x, center, box, degree, "r")
+        enc = enclose(fname, x, center, box, degree, "r")
         t = np.linspace(*box, 2001)
         taylor = sympy.lambdify(x, enc.taylor, "numpy")(t) * np.ones_like(t)
         r = getattr(np, fname)(t) - taylor

@@ -1,7 +1,7 @@
 """CROWN-style backward linear bounds (Zhang et al. 2018, "Efficient neural network
 robustness certification with general activation functions").
 
-``linear_bounds(model, input_box)`` returns the same :class:`~certify.bounds.interval.LayerBounds`
+``linear_bounds(model, input_box)`` returns the same :class:`~certify.bounds.model.LayerBounds`
 records as :func:`~certify.bounds.interval.interval_bounds`, never looser and usually tighter after
 the second affine layer. Each elementwise activation with a linear relaxation gets, per
 neuron and on its pre-activation interval ``[l, u]``, two lines
@@ -29,7 +29,7 @@ activations, registered modules) are bounded by interval arithmetic and start a 
 whose input box is their output box. Everything is float64; intercepts are widened outward
 by ``1e-10·scale`` and concretised bounds by ``1e-12·scale·(dimensions + 1)``, ``scale``
 being the magnitude of the values involved (products of absolute values), as in
-:func:`~certify.bounds.interval.widen`.
+:func:`~certify.bounds.model.widen`.
 """
 
 from __future__ import annotations

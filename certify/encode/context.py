@@ -83,7 +83,7 @@ class EncodingContext:
     """The context of one module at flattened position ``index`` (``name`` is e.g.
     ``"layer3"``): ``inputs`` are its input features as polynomials in earlier variables
     (bare variables, or exact affine expressions of substituted linear maps), ``bounds``
-    its :class:`~certify.bounds.interval.LayerBounds`."""
+    its :class:`~certify.bounds.model.LayerBounds`."""
 
     def __init__(self, builder: SetBuilder, bounds: LayerBounds,
                  inputs: Sequence[Polynomial | ExactPoly], name: str, linear: str,

@@ -37,7 +37,7 @@ def register_encoding(
     module_type: type, encoder: Encoder | None = None, *, bounder: Bounder
 ) -> Callable[[Encoder], Encoder] | Encoder:
     """Register ``encoder`` and ``bounder`` (see :data:`Encoder`,
-    :data:`certify.bounds.interval.Bounder`) for modules of exactly ``module_type``; replaces an
+    :data:`certify.bounds.model.Bounder`) for modules of exactly ``module_type``; replaces an
     earlier registration. Without ``encoder``, returns a decorator."""
     if not isinstance(module_type, type):
         raise TypeError(f"module_type must be a class, got {module_type!r}")

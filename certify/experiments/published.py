@@ -14,14 +14,14 @@ Loop: ``certify.benchmarks.load_controller("yin2021-pendulum")`` (2×32 tanh, u 
     [0, 1 − sin(θ̄)/θ̄] on θ − sin θ for |θ| ≤ θ̄ = 0.73, the saturation's local sector,
     E inside {|v¹ᵢ| ≤ 0.1} ∩ {|θ| ≤ θ̄}; minimise trace P. (Their off-by-one IQC is left
     out.)
-(c) **Ours**: ``certify.certify(..., task="roa", expand=3)`` with a quadratic V. The
-    network's first layer has rank ≈ 1 (singular values 0.89 and 0.001; direction 39.4°),
-    so the loop is certified in rotated coordinates y = Rᵀz (``Plant.linear_transform``)
-    on the region box ∩ {|θ| ≤ θ̄}: a box aligned with the first layer (|y0| ≤ 0.632 is
-    |v¹| ≤ 0.1 for the largest weight row, as in (b)) cut by the same slab on θ as (b), so
-    that the Taylor enclosure of sin θ is computed for |θ| ≤ θ̄ (``theta_bar``). The rotation
-    keeps areas. ``expand=3``: log-det re-weighting rounds (docs/certify.md).
-    ``check(10_000)`` simulates samples of the certified set.
+(c) **Ours**: ``certify.certify(..., task="roa", options=CertifyOptions(expand=3))`` with a
+    quadratic V. The network's first layer has rank ≈ 1 (singular values 0.89 and 0.001;
+    direction 39.4°), so the loop is certified in rotated coordinates y = Rᵀz
+    (``Plant.linear_transform``) on the region box ∩ {|θ| ≤ θ̄}: a box aligned with the
+    first layer (|y0| ≤ 0.632 is |v¹| ≤ 0.1 for the largest weight row, as in (b)) cut by
+    the same slab on θ as (b), so that the Taylor enclosure of sin θ is computed for |θ| ≤
+    θ̄ (``theta_bar``). The rotation keeps areas. ``expand=3``: log-det re-weighting rounds
+    (docs/certify.md). ``check(10_000)`` simulates samples of the certified set.
 """
 
 from __future__ import annotations
@@ -147,8 +147,8 @@ def certified_roa(net: nn.Module, box: tuple[float, float], n_check: int,
                               {"y0": (-box[0], box[0]), "y1": (-box[1], box[1])},
                               inequality_labels=["θ ≤ θ̄", "−θ ≤ θ̄"])
     t0, c0 = time.perf_counter(), time.process_time()
-    cert = certify.certify(loop_net, plant, task="roa", region=region, bounds="linear",
-                           expand=expand)
+    cert = certify.certify(loop_net, plant, task="roa", region=region,
+                           options=certify.CertifyOptions(bounds="linear", expand=expand))
     secs, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {"certified": cert.certified, "reason": cert.reason, "gamma": cert.gamma,
            "area": cert.area, "seconds": secs, "cpu_seconds": cpu, "box_y": box,

@@ -56,10 +56,11 @@ def best_certificate(net: torch.nn.Module, boxes: list[tuple[float, float]],
     for a, b in boxes:
         for d in degrees:
             t0, c0 = time.perf_counter(), time.process_time()
-            c = certify.certify(net, plants.pendulum(), task="roa", lyapunov_degree=d,
+            c = certify.certify(net, plants.pendulum(), task="roa",
                                 region={"theta": (-a, a), "omega": (-b, b)},
-                                network_degree=2 if d > 2 else None,
-                                expand=expand if d == 2 else 0)
+                                options=certify.CertifyOptions(
+                                    lyapunov_degree=d, network_degree=2 if d > 2 else None,
+                                    expand=expand if d == 2 else 0))
             tried.append({"box": (a, b), "degree": d, "certified": c.certified,
                           "area": c.area, "seconds": time.perf_counter() - t0,
                           "cpu_seconds": time.process_time() - c0, "reason": c.reason})

@@ -1,12 +1,19 @@
-"""Closed loops: the plant (:mod:`~certify.loops.plant`, shipped ones in
-:mod:`~certify.loops.plants`), the Lyapunov and region-of-attraction programs
-(:mod:`~certify.loops.lyapunov`, the paper's Propositions 1-2 and its ROA programs),
-reachable sets (:mod:`~certify.loops.reach`) and the :class:`Certificate` they return."""
+"""Closed loops: the plant (:mod:`~certify.loops.plant`, its polynomial model
+:mod:`~certify.loops.polynomial_model` and Taylor enclosures :mod:`~certify.loops.enclosure`,
+shipped plants in :mod:`~certify.loops.plants`); :func:`certify` (:mod:`~certify.loops.stability`,
+options :class:`CertifyOptions`) built from the loop model (:mod:`~certify.loops.loop`,
+:mod:`~certify.loops.sectors`, :mod:`~certify.loops.centring`), the Lyapunov program
+(:mod:`~certify.loops.lyapunov`, Prop. nflstability), the rounding margin
+(:mod:`~certify.loops.margin`), the enlargement (:mod:`~certify.loops.enlarge`) and the
+level set (:mod:`~certify.loops.level_set`, eq. (sosroa)); reachable sets
+(:mod:`~certify.loops.reach`), the :class:`Certificate` and the cell executor."""
 
 from certify.loops import plants
 from certify.loops.certificate import Certificate
-from certify.loops.lyapunov import certify
+from certify.loops.options import CertifyOptions
 from certify.loops.plant import Plant, PolynomialModel
 from certify.loops.reach import ReachResult, reach
+from certify.loops.stability import certify
 
-__all__ = ["Certificate", "Plant", "PolynomialModel", "ReachResult", "certify", "plants", "reach"]
+__all__ = ["Certificate", "CertifyOptions", "Plant", "PolynomialModel", "ReachResult", "certify",
+           "plants", "reach"]

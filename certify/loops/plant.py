@@ -28,24 +28,21 @@ on its box when it holds at the box's two ends; :func:`certify.certify` uses exa
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
-from fractions import Fraction
 from typing import Any
 
 import numpy as np
 import torch
 
-from certify.errors import DimensionError, EmptySetError, NotPolynomialError
+from certify.errors import DimensionError, EmptySetError
+from certify.loops.polynomial_model import PolynomialModel, box_pairs, polynomial_model
 from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["Plant", "PolynomialModel"]
 
 _TIMES = ("continuous", "discrete")
-_ENCLOSABLE = ("sin", "cos", "exp")
 
 
 def _sympy():
@@ -84,268 +81,36 @@ def _exact(expr: Any) -> Any:
     return e.xreplace({f: sp.Rational(f) for f in floats}) if floats else e
 
 
-def _box_pairs(box: Any, names: tuple[str, ...], what: str) -> dict[str, tuple[float, float]]:
-    if box is None:
-        return {}
-    if isinstance(box, SemialgebraicSet):
-        return dict(box.boxes)
-    if isinstance(box, Mapping):
-        return {str(k): (float(v[0]), float(v[1])) for k, v in box.items()}
-    pairs = list(box)
-    if len(pairs) != len(names):
-        raise DimensionError(f"{what}: {len(pairs)} intervals for the {len(names)} states {names}")
-    return {n: (float(lo), float(hi)) for n, (lo, hi) in zip(names, pairs, strict=True)}
 
 
-def _down(x: float) -> float:
-    return math.nextafter(x, -math.inf)
 
 
-def _up(x: float) -> float:
-    return math.nextafter(x, math.inf)
 
 
-def _bracket(c: Any) -> tuple[float, float]:
-    """Two floats around the real number ``c`` (a sympy number), rounded outward."""
-    sp = _sympy()
-    if c.is_Rational:
-        f = float(c)
-        lo, hi = (f, f) if sp.Rational(f) == c else (_down(f), _up(f))
-        if sp.Rational(lo) > c:
-            lo = _down(lo)
-        if sp.Rational(hi) < c:
-            hi = _up(hi)
-        return lo, hi
-    f = float(sp.N(c, 40))
-    return _down(_down(f)), _up(_up(f))
 
 
-def _is_float(c: Any) -> bool:
-    sp = _sympy()
-    return bool(c.is_Rational) and math.isfinite(float(c)) and sp.Rational(float(c)) == c
 
 
-# ---------------------------------------------------------------- interval helpers
 
 
-def _widen(lo: float, hi: float, rel: float = 1e-13) -> tuple[float, float]:
-    s = max(abs(lo), abs(hi), 1e-300)
-    return _down(lo - rel * s), _up(hi + rel * s)
 
 
-def _sin_range(lo: float, hi: float) -> tuple[float, float]:
-    """An enclosure of sin on [lo, hi] (endpoints widened against rounding)."""
-    lo, hi = _widen(lo, hi)
-    if hi - lo >= 2 * math.pi:
-        return -1.0, 1.0
-    vals = [math.sin(lo), math.sin(hi)]
-    k0 = math.floor((lo - math.pi / 2) / (2 * math.pi)) - 1
-    top = any(lo <= math.pi / 2 + 2 * math.pi * k <= hi for k in range(k0, k0 + 4))
-    bottom = any(lo <= -math.pi / 2 + 2 * math.pi * k <= hi for k in range(k0, k0 + 4))
-    a, b = min(vals), max(vals)
-    a, b = _widen(a, b, 1e-15)
-    return (-1.0 if bottom else max(a - 1e-15, -1.0)), (1.0 if top else min(b + 1e-15, 1.0))
 
 
-def _derivative_range(fname: str, order: int, lo: float, hi: float) -> tuple[float, float]:
-    """An enclosure of the ``order``-th derivative of sin/cos/exp on [lo, hi]."""
-    if fname == "exp":
-        return _widen(math.exp(lo), math.exp(hi), 1e-14)
-    shift = (order + (1 if fname == "cos" else 0)) * math.pi / 2
-    return _sin_range(lo + shift, hi + shift)
 
 
-def _imul(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
-    p = [a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]]
-    return _widen(min(p), max(p), 1e-15)
 
 
-def _ipow(a: tuple[float, float], k: int) -> tuple[float, float]:
-    lo, hi = a
-    if k == 0:
-        return 1.0, 1.0
-    cands = [lo**k, hi**k]
-    if k % 2 == 0 and lo <= 0 <= hi:
-        cands.append(0.0)
-    return _widen(min(cands), max(cands), 1e-15)
 
 
-@dataclass(frozen=True)
-class Enclosure:
-    """``r = φ(x) − T(x)`` on ``x ∈ box``: ``a ≤ r/(x − center) ≤ b`` and ``|r| ≤ bound``;
-    ``state`` names the argument x (a state, or an affine expression of states)."""
-
-    term: str
-    state: str
-    remainder: str
-    taylor: Any
-    center: float
-    box: tuple[float, float]
-    sector: tuple[float, float]
-    bound: float
-    argument: Any = None
 
 
-def _enclose(fname: str, arg: Any, center: Any, box: tuple[float, float], degree: int,
-             name: str) -> Enclosure:
-    """The enclosure of fname(arg) for ``arg`` (a state or an affine expression of states)
-    ranging over ``box`` around ``center`` = arg at the equilibrium."""
-    sp = _sympy()
-    s = sp.Dummy("s")
-    fn = getattr(sp, fname)
-    taylor = sp.series(fn(s), s, center, degree + 1).removeO()
-    c = float(center)
-    lo, hi = box
-    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-        raise EmptySetError(
-            f"the enclosure of {fname}({arg}) needs a bounded box, got [{lo}, {hi}]")
-    d = _widen(lo - c, hi - c, 1e-15)
-    fact = math.factorial(degree + 1)
-    parts = []  # ξ lies between x* and x: bound each side of x* on its own; on the side
-    # x ≤ x*, ξ ∈ [lo, x*], on the side x ≥ x*, ξ ∈ [x*, hi] (the hull with x*, also when
-    # the box does not contain x*)
-    for xs, xi in (((lo, min(c, hi)), (lo, c)), ((max(c, lo), hi), (c, hi))):
-        if xs[0] <= xs[1]:
-            deriv = _derivative_range(fname, degree + 1, *xi)
-            parts.append(_imul(deriv, _ipow(_widen(xs[0] - c, xs[1] - c, 1e-15), degree)))
-    a, b = _widen(min(p[0] for p in parts) / fact, max(p[1] for p in parts) / fact, 1e-14)
-    bound = _up(max(abs(a), abs(b)) * max(abs(d[0]), abs(d[1])) * (1 + 1e-14))
-    return Enclosure(f"{fname}({arg})", str(arg), name, sp.expand(taylor.subs(s, arg)), c,
-                     box, (a, b), bound, arg)
 
 
-def _affine_box(arg: Any, boxes: dict[str, tuple[float, float]],
-                polytope: Sequence[Polynomial] = ()) -> tuple[float, float]:
-    """The range of an affine expression of states over their boxes, rounded outward;
-    with ``polytope`` (affine g(z) ≥ 0), over the boxes ∩ polytope (:func:`_lp_bound`)."""
-    sp = _sympy()
-    poly = sp.Poly(arg, *sorted(arg.free_symbols, key=lambda t: t.name))
-    lin: dict[str, Fraction] = {}
-    c0 = Fraction(0)
-    for monom, c in poly.terms():
-        q = sp.Rational(c)
-        if sum(monom) == 0:
-            c0 += Fraction(int(q.p), int(q.q))
-        else:
-            lin[poly.gens[monom.index(1)].name] = Fraction(int(q.p), int(q.q))
-    lo = c0 - _box_max({v: -c for v, c in lin.items()}, boxes)
-    hi = c0 + _box_max(lin, boxes)
-    rows = [g for g in polytope if g.n_terms and g.degree <= 1]
-    if rows:
-        hi = min(hi, c0 + _lp_bound(lin, boxes, rows))
-        lo = max(lo, c0 - _lp_bound({v: -c for v, c in lin.items()}, boxes, rows))
-    return _down(float(lo)), _up(float(hi))
 
 
-def _box_max(lin: Mapping[str, Fraction], boxes: dict[str, tuple[float, float]]) -> Fraction:
-    """max of Σ c_v z_v over the boxes, exactly."""
-    out = Fraction(0)
-    for v, c in lin.items():
-        if c:
-            a, b = (Fraction(t) for t in boxes[v])
-            out += max(c * a, c * b)
-    return out
 
 
-def _lp_bound(lin: Mapping[str, Fraction], boxes: dict[str, tuple[float, float]],
-              rows: Sequence[Polynomial]) -> Fraction:
-    """An upper bound of Σ c_v z_v over boxes ∩ {g_k(z) ≥ 0} (g_k affine), from LP duality:
-    with g_k = b_k − a_k·z and any multipliers y ≥ 0 (the LP's duals, clipped at 0),
-    c·z = Σ y_k a_k·z + (c − Σ y_k a_k)·z ≤ Σ y_k b_k + max_box (c − Σ y_k a_k)·z for every
-    z in the set. Evaluated in exact rationals from the float64 data, so the bound is
-    rigorous whatever the LP solver returned (y = 0 gives the box bound)."""
-    from scipy.optimize import linprog
-
-    names = sorted(set(lin) | {v for g in rows for v in g.vars if v in boxes})
-    idx = {v: i for i, v in enumerate(names)}
-    a = np.zeros((len(rows), len(names)))
-    b = np.zeros(len(rows))
-    for k, g in enumerate(rows):
-        for row, c in zip(g.exponents, g.coeffs, strict=True):
-            if row.sum() == 0:
-                b[k] += c
-            else:
-                v = g.vars[int(np.flatnonzero(row)[0])]
-                if v not in idx:
-                    return _box_max(lin, boxes)  # a constraint over an unboxed variable
-                a[k, idx[v]] = -c  # g = b − a·z
-    cvec = np.array([float(lin.get(v, 0)) for v in names])
-    res = linprog(-cvec, A_ub=a, b_ub=b, bounds=[boxes[v] for v in names], method="highs")
-    if res.status != 0 or res.ineqlin is None:
-        return _box_max(lin, boxes)
-    y = [Fraction(max(float(-m), 0.0)) for m in res.ineqlin.marginals]
-    rest = {v: lin.get(v, Fraction(0)) - sum((y[k] * Fraction(a[k, i]) for k in range(len(rows))),
-                                              Fraction(0))
-            for v, i in idx.items()}
-    bound = sum((y[k] * Fraction(b[k]) for k in range(len(rows))), Fraction(0)) + \
-        _box_max(rest, boxes)
-    return min(bound, _box_max(lin, boxes))
-
-
-# ---------------------------------------------------------------- the polynomial model
-
-
-@dataclass
-class PolynomialModel:
-    """The plant as polynomials (see the module docstring): ``f`` over ``states + inputs +
-    aux`` (ż = f or z⁺ = f), ``constraints`` over ``states + aux`` that every
-    Positivstellensatz must include, ``equilibrium`` in model states."""
-
-    states: tuple[str, ...]
-    inputs: tuple[str, ...]
-    f: list[Polynomial]
-    aux: tuple[str, ...]
-    constraints: SemialgebraicSet
-    equilibrium: dict[str, float]
-    exact: bool
-    time: str = "continuous"
-    dt: float | None = None
-    user_states: tuple[str, ...] = ()
-    parameters: dict[str, tuple[float, float]] = field(default_factory=dict)
-    disturbances: dict[str, tuple[float, float]] = field(default_factory=dict)
-    coefficients: dict[str, tuple[float, float]] = field(default_factory=dict)
-    enclosures: list[Enclosure] = field(default_factory=list)
-    recast: dict[str, tuple[str, str]] = field(default_factory=dict)
-    box: dict[str, tuple[float, float]] = field(default_factory=dict)
-
-    @property
-    def variables(self) -> tuple[str, ...]:
-        return self.states + self.inputs + self.aux
-
-    def lift(self, z: Any) -> np.ndarray:
-        """User states ``(N, n)`` → model states ``(N, len(states))`` (sin/cos appended)."""
-        z = np.atleast_2d(np.asarray(z, dtype=np.float64))
-        if z.shape[1] != len(self.user_states):
-            raise DimensionError(
-                f"lift takes ({len(self.user_states)}) user states {self.user_states}, got "
-                f"shape {z.shape}")
-        cols = {v: z[:, i] for i, v in enumerate(self.user_states)}
-        for s, (fname, x) in self.recast.items():
-            cols[s] = np.sin(cols[x]) if fname == "sin" else np.cos(cols[x])
-        return np.stack([cols[v] for v in self.states], axis=1)
-
-    def vertices(self, names: Iterable[str] | None = None) -> list[dict[str, float]]:
-        """Every combination of box ends of the coefficient parameters ``names`` (default
-        all of :attr:`coefficients`): substitutions ``{name: value}`` for ``Polynomial.subs``."""
-        names = list(self.coefficients if names is None else names)
-        boxes = {**self.coefficients, **self.parameters}
-        ends = [sorted(set(boxes[n])) for n in names]
-        return [dict(zip(names, pt, strict=True)) for pt in itertools.product(*ends)]
-
-    def nominal(self) -> dict[str, float]:
-        """Coefficient parameters and parameters at their box midpoints, disturbances at 0
-        (or their midpoints when 0 is outside), remainders at 0."""
-        out = {k: 0.5 * (lo + hi) for k, (lo, hi) in {**self.coefficients,
-                                                      **self.parameters}.items()}
-        out.update({k: (0.0 if lo <= 0 <= hi else 0.5 * (lo + hi))
-                    for k, (lo, hi) in self.disturbances.items()})
-        out.update({e.remainder: 0.0 for e in self.enclosures})
-        return out
-
-    def __repr__(self) -> str:
-        kind = "exact" if self.exact else "enclosed"
-        return (f"PolynomialModel({self.time}, states={self.states}, inputs={self.inputs}, "
-                f"aux={self.aux}, {kind}, degree={max((p.degree for p in self.f), default=0)})")
 
 
 # ---------------------------------------------------------------- the plant
@@ -487,132 +252,14 @@ class Plant:
     def polynomial_model(self, box: Any = None, recast: bool | None = None,
                          taylor_degree: int = 2, polytope: Sequence[Polynomial] = ()
                          ) -> PolynomialModel:
-        """The dynamics as polynomials (module docstring): sin/cos of a state recast into new
-        states (continuous time, ``recast`` default True) or enclosed by a Taylor polynomial
-        of degree ``taylor_degree`` with a remainder variable on ``box`` (name → (lo, hi),
-        default the region's box). ``polytope``: affine inequalities g(z) ≥ 0 over the
-        states (others are ignored); an enclosure's argument then ranges over the box ∩
-        polytope (an LP bound, rigorous by duality), so its constraints hold only there —
-        the caller must use the model only on that set."""
-        sp = _sympy()
-        recast = self.time == "continuous" if recast is None else bool(recast)
-        if recast and self.time == "discrete":
-            raise ValueError("recasting sin/cos into states needs continuous time")
-        boxes = dict(self.region.boxes) if self.region is not None else {}
-        boxes.update(_box_pairs(box, self.states, "box"))
-        dyn = list(self.dynamics)
-        equalities = list(self.equalities)
-        model_states = list(self.states)
-        rec: dict[str, tuple[str, str]] = {}
-        equilibrium = dict(self.equilibrium)
-        enclosures: list[Enclosure] = []
-        replace: dict[Any, Any] = {}
-        for e in dyn + equalities:
-            for atom in _nonpolynomial_atoms(e, set(self.states)):
-                fname = type(atom).__name__
-                arg = atom.args[0] if atom.args else None
-                if atom in replace:
-                    continue
-                single = isinstance(arg, sp.Symbol) and arg.name in self.states
-                syms = arg.free_symbols if arg is not None else set()
-                affine = bool(syms) and {v.name for v in syms} <= set(self.states) and \
-                    sp.Poly(arg, *syms).total_degree() <= 1
-                if fname not in _ENCLOSABLE or not (single or affine):
-                    raise NotPolynomialError(
-                        f"the term {atom} in the dynamics of plant {self.name!r} cannot be "
-                        "recast or enclosed: only sin, cos (recast in continuous time) and "
-                        "sin, cos, exp (Taylor enclosure) of a state or an affine expression "
-                        "of states are supported")
-                if not single:
-                    if recast:
-                        raise NotPolynomialError(
-                            f"{atom}: recasting needs a single state as argument; use "
-                            "recast=False for a Taylor enclosure")
-                    missing = [v.name for v in arg.free_symbols if v.name not in boxes]
-                    if missing:
-                        raise EmptySetError(
-                            f"the enclosure of {atom} needs bounded boxes of {missing}")
-                    eq_subs = {sp.Symbol(k): sp.Rational(v) for k, v in self.equilibrium.items()}
-                    enc = _enclose(fname, arg, arg.subs(eq_subs),
-                                   _affine_box(arg, boxes, polytope),
-                                   taylor_degree, f"r_{fname}_{len(enclosures)}")
-                    enclosures.append(enc)
-                    replace[atom] = enc.taylor + sp.Symbol(enc.remainder)
-                    continue
-                x = arg.name
-                if recast and fname in ("sin", "cos"):
-                    s_name, c_name = f"sin_{x}", f"cos_{x}"
-                    if s_name not in rec:
-                        rec[s_name], rec[c_name] = ("sin", x), ("cos", x)
-                        model_states += [s_name, c_name]
-                        equilibrium[s_name] = float(sp.sin(sp.Rational(self.equilibrium[x])))
-                        equilibrium[c_name] = float(sp.cos(sp.Rational(self.equilibrium[x])))
-                        s_sym, c_sym = sp.Symbol(s_name), sp.Symbol(c_name)
-                        equalities.append(s_sym**2 + c_sym**2 - 1)
-                    replace[atom] = sp.Symbol(s_name if fname == "sin" else c_name)
-                    continue
-                if x not in boxes:
-                    raise EmptySetError(
-                        f"the enclosure of {atom} needs a bounded box of {x}: pass box= or "
-                        "give the plant a region")
-                rng = _affine_box(arg, boxes, polytope) if polytope else boxes[x]
-                enc = _enclose(fname, arg, sp.Rational(self.equilibrium[x]), rng,
-                               taylor_degree, f"r_{fname}_{x}")
-                enclosures.append(enc)
-                replace[atom] = enc.taylor + sp.Symbol(enc.remainder)
-        dyn = [sp.expand(e.xreplace(replace)) for e in dyn]
-        equalities = [sp.expand(e.xreplace(replace)) for e in equalities]
-        for fname, x in rec.values():
-            xdot = dyn[self.states.index(x)]
-            other = sp.Symbol(f"cos_{x}" if fname == "sin" else f"sin_{x}")
-            dyn.append(sp.expand((other if fname == "sin" else -other) * xdot))
-        remainders = tuple(e.remainder for e in enclosures)
-        aux_base = tuple(self.parameters) + tuple(self.disturbances) + remainders
-        gens = [sp.Symbol(v) for v in tuple(model_states) + self.inputs + aux_base]
-        coefficients: dict[str, tuple[float, float]] = {}
-        kappa: dict[Any, str] = {}
-        polys_terms = []
-        for e in dyn:
-            terms = sp.Poly(e, *gens).terms() if e != 0 else []
-            row = []
-            for monom, c in terms:
-                if _is_float(c):
-                    row.append((monom, float(c), None))
-                else:
-                    if c not in kappa:
-                        kappa[c] = f"kappa{len(kappa)}"
-                        coefficients[kappa[c]] = _bracket(c)
-                    row.append((monom, 1.0, kappa[c]))
-            polys_terms.append(row)
-        aux = aux_base + tuple(kappa.values())
-        all_vars = tuple(model_states) + self.inputs + aux
-        f = [_poly_from_terms(row, all_vars, len(gens)) for row in polys_terms]
-        cons_vars = tuple(model_states) + aux
-        eq_polys = [Polynomial.from_sympy(h, cons_vars) for h in equalities]
-        ineqs, labels = [], []
-        cboxes: dict[str, tuple[float, float]] = {}
-        for enc in enclosures:
-            r = Polynomial.variable(enc.remainder)
-            d = Polynomial.from_sympy(enc.argument, cons_vars) - enc.center
-            a, b = enc.sector
-            ineqs.append((r - a * d) * (b * d - r))
-            labels.append(f"{enc.term}: remainder sector {a:.3g} ≤ r/(x − x*) ≤ {b:.3g}")
-            cboxes[enc.remainder] = (-enc.bound, enc.bound)
-            if enc.state in self.states:
-                cboxes[enc.state] = enc.box
-        cboxes.update(self.parameters)
-        cboxes.update(self.disturbances)
-        cboxes.update(coefficients)
-        constraints = SemialgebraicSet(
-            cons_vars, eq_polys, ineqs, cboxes,
-            equality_labels=[f"recast/plant equality {i}" for i in range(len(eq_polys))],
-            inequality_labels=labels)
-        return PolynomialModel(
-            tuple(model_states), self.inputs, f, aux, constraints,
-            {s: equilibrium[s] for s in model_states}, not enclosures, self.time,
-            None if self.dt is None else float(self.dt), self.states, dict(self.parameters),
-            dict(self.disturbances), coefficients, enclosures, rec,
-            {k: v for k, v in boxes.items() if k in self.states})
+        """The dynamics as polynomials (:func:`certify.loops.polynomial_model.polynomial_model`):
+        sin/cos of a state recast into new states (continuous time, ``recast`` default True)
+        or enclosed by a Taylor polynomial of degree ``taylor_degree`` with a remainder
+        variable on ``box`` (name → (lo, hi), default the region's box). ``polytope``: affine
+        inequalities g(z) ≥ 0 over the states (others are ignored); an enclosure's argument
+        then ranges over the box ∩ polytope (an LP bound, rigorous by duality), so its
+        constraints hold only there — the caller must use the model only on that set."""
+        return polynomial_model(self, box, recast, taylor_degree, polytope)
 
     # ------------------------------------------------------------ numerics
     def _torch_dynamics(self) -> Callable[..., list[torch.Tensor]]:
@@ -744,7 +391,7 @@ def _region(region: Any, states: tuple[str, ...]) -> SemialgebraicSet | None:
     if region is None:
         return None
     if not isinstance(region, SemialgebraicSet):
-        region = SemialgebraicSet.box(_box_pairs(region, states, "region"))
+        region = SemialgebraicSet.box(box_pairs(region, states, "region"))
     bad = [v for v in region.variables if v not in states]
     if bad:
         raise DimensionError(f"the region uses {bad}, which are not states {states}")
@@ -766,38 +413,5 @@ def _saturation(sat: Any, n_inputs: int) -> tuple[tuple[float, float], ...] | No
     return out
 
 
-def _nonpolynomial_atoms(e: Any, states: set[str]) -> list[Any]:
-    """Sub-terms that keep ``e`` from being a polynomial: function applications and powers
-    with a non-natural exponent of a non-constant base."""
-    sp = _sympy()
-    out = []
-    for sub in sp.preorder_traversal(e):
-        if isinstance(sub, sp.Function) or (isinstance(sub, sp.Pow) and not (
-                sub.exp.is_Integer and int(sub.exp) >= 0) and sub.base.free_symbols):
-            if sub.free_symbols:
-                out.append(sub)
-    seen, uniq = set(), []
-    for s in out:
-        if s not in seen:
-            seen.add(s)
-            uniq.append(s)
-    for s in uniq:
-        if isinstance(s, sp.Pow):
-            raise NotPolynomialError(
-                f"the term {s} (power {s.exp}) is not polynomial; clear denominators or "
-                "introduce a new state with an equality")
-    return uniq
 
 
-def _poly_from_terms(row: list[tuple[tuple[int, ...], float, str | None]],
-                     all_vars: tuple[str, ...], n_gens: int) -> Polynomial:
-    if not row:
-        return Polynomial.zero(all_vars)
-    exps = np.zeros((len(row), len(all_vars)), dtype=np.int64)
-    coeffs = np.zeros(len(row))
-    for t, (monom, c, k) in enumerate(row):
-        exps[t, :n_gens] = monom
-        if k is not None:
-            exps[t, all_vars.index(k)] += 1
-        coeffs[t] = c
-    return Polynomial.from_terms(all_vars, exps, coeffs)

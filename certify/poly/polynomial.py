@@ -8,6 +8,11 @@ same exponent matrix with a sparse matrix ``matrix`` of shape ``(T, 1 + n_decisi
 ``coeffs = matrix @ [1, y]`` for decision values ``y``. Sums, products, powers, derivatives and
 substitution are vectorised numpy; sympy is imported only by :meth:`Polynomial.to_sympy` and
 :meth:`Polynomial.from_sympy`.
+
+One piece: :class:`Polynomial` and :class:`PolyExpr` share one base class whose arithmetic
+returns either kind (data times an expression is an expression, an expression without
+decision columns is data again, comparisons of expressions are :class:`LinearConstraint`),
+so the classes construct each other and a split would be an import circle.
 """
 
 from __future__ import annotations

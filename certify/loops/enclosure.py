@@ -1,0 +1,190 @@
+"""Sound Taylor enclosures of sin, cos and exp (the plant's non-polynomial terms, paper
+section "Non-linear Inverted Pendulum"): φ(x) = T(x) + r with T the Taylor polynomial of
+degree k about the equilibrium and Lagrange's remainder r = φ⁽ᵏ⁺¹⁾(ξ)(x − x*)ᵏ⁺¹/(k+1)!
+bounded on a box of x by |r| ≤ R and the sector a ≤ r/(x − x*) ≤ b, both computed in
+interval arithmetic and rounded outward; and the rigorous range of an affine expression
+over a box ∩ polytope (an LP bound made exact by duality, :func:`lp_bound`)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Any
+
+import numpy as np
+
+from certify.errors import EmptySetError
+from certify.poly.polynomial import Polynomial
+
+__all__ = ["Enclosure", "affine_box", "box_max", "enclose", "lp_bound", "round_down_float",
+           "round_up_float"]
+
+
+def _sympy():
+    import sympy
+
+    return sympy
+
+
+def round_down_float(x: float) -> float:
+    return math.nextafter(x, -math.inf)
+
+
+def round_up_float(x: float) -> float:
+    return math.nextafter(x, math.inf)
+
+
+def _widen(lo: float, hi: float, rel: float = 1e-13) -> tuple[float, float]:
+    s = max(abs(lo), abs(hi), 1e-300)
+    return round_down_float(lo - rel * s), round_up_float(hi + rel * s)
+
+
+def _sin_range(lo: float, hi: float) -> tuple[float, float]:
+    """An enclosure of sin on [lo, hi] (endpoints widened against rounding)."""
+    lo, hi = _widen(lo, hi)
+    if hi - lo >= 2 * math.pi:
+        return -1.0, 1.0
+    vals = [math.sin(lo), math.sin(hi)]
+    k0 = math.floor((lo - math.pi / 2) / (2 * math.pi)) - 1
+    top = any(lo <= math.pi / 2 + 2 * math.pi * k <= hi for k in range(k0, k0 + 4))
+    bottom = any(lo <= -math.pi / 2 + 2 * math.pi * k <= hi for k in range(k0, k0 + 4))
+    a, b = min(vals), max(vals)
+    a, b = _widen(a, b, 1e-15)
+    return (-1.0 if bottom else max(a - 1e-15, -1.0)), (1.0 if top else min(b + 1e-15, 1.0))
+
+
+def _derivative_range(fname: str, order: int, lo: float, hi: float) -> tuple[float, float]:
+    """An enclosure of the ``order``-th derivative of sin/cos/exp on [lo, hi]."""
+    if fname == "exp":
+        return _widen(math.exp(lo), math.exp(hi), 1e-14)
+    shift = (order + (1 if fname == "cos" else 0)) * math.pi / 2
+    return _sin_range(lo + shift, hi + shift)
+
+
+def _imul(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+    p = [a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]]
+    return _widen(min(p), max(p), 1e-15)
+
+
+def _ipow(a: tuple[float, float], k: int) -> tuple[float, float]:
+    lo, hi = a
+    if k == 0:
+        return 1.0, 1.0
+    cands = [lo**k, hi**k]
+    if k % 2 == 0 and lo <= 0 <= hi:
+        cands.append(0.0)
+    return _widen(min(cands), max(cands), 1e-15)
+
+
+@dataclass(frozen=True)
+class Enclosure:
+    """``r = φ(x) − T(x)`` on ``x ∈ box``: ``a ≤ r/(x − center) ≤ b`` and ``|r| ≤ bound``;
+    ``state`` names the argument x (a state, or an affine expression of states)."""
+
+    term: str
+    state: str
+    remainder: str
+    taylor: Any
+    center: float
+    box: tuple[float, float]
+    sector: tuple[float, float]
+    bound: float
+    argument: Any = None
+
+
+def enclose(fname: str, arg: Any, center: Any, box: tuple[float, float], degree: int,
+             name: str) -> Enclosure:
+    """The enclosure of fname(arg) for ``arg`` (a state or an affine expression of states)
+    ranging over ``box`` around ``center`` = arg at the equilibrium."""
+    sp = _sympy()
+    s = sp.Dummy("s")
+    fn = getattr(sp, fname)
+    taylor = sp.series(fn(s), s, center, degree + 1).removeO()
+    c = float(center)
+    lo, hi = box
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+        raise EmptySetError(
+            f"the enclosure of {fname}({arg}) needs a bounded box, got [{lo}, {hi}]")
+    d = _widen(lo - c, hi - c, 1e-15)
+    fact = math.factorial(degree + 1)
+    parts = []  # ξ lies between x* and x: bound each side of x* on its own; on the side
+    # x ≤ x*, ξ ∈ [lo, x*], on the side x ≥ x*, ξ ∈ [x*, hi] (the hull with x*, also when
+    # the box does not contain x*)
+    for xs, xi in (((lo, min(c, hi)), (lo, c)), ((max(c, lo), hi), (c, hi))):
+        if xs[0] <= xs[1]:
+            deriv = _derivative_range(fname, degree + 1, *xi)
+            parts.append(_imul(deriv, _ipow(_widen(xs[0] - c, xs[1] - c, 1e-15), degree)))
+    a, b = _widen(min(p[0] for p in parts) / fact, max(p[1] for p in parts) / fact, 1e-14)
+    bound = round_up_float(max(abs(a), abs(b)) * max(abs(d[0]), abs(d[1])) * (1 + 1e-14))
+    return Enclosure(f"{fname}({arg})", str(arg), name, sp.expand(taylor.subs(s, arg)), c,
+                     box, (a, b), bound, arg)
+
+
+def affine_box(arg: Any, boxes: dict[str, tuple[float, float]],
+                polytope: Sequence[Polynomial] = ()) -> tuple[float, float]:
+    """The range of an affine expression of states over their boxes, rounded outward;
+    with ``polytope`` (affine g(z) ≥ 0), over the boxes ∩ polytope (:func:`lp_bound`)."""
+    sp = _sympy()
+    poly = sp.Poly(arg, *sorted(arg.free_symbols, key=lambda t: t.name))
+    lin: dict[str, Fraction] = {}
+    c0 = Fraction(0)
+    for monom, c in poly.terms():
+        q = sp.Rational(c)
+        if sum(monom) == 0:
+            c0 += Fraction(int(q.p), int(q.q))
+        else:
+            lin[poly.gens[monom.index(1)].name] = Fraction(int(q.p), int(q.q))
+    lo = c0 - box_max({v: -c for v, c in lin.items()}, boxes)
+    hi = c0 + box_max(lin, boxes)
+    rows = [g for g in polytope if g.n_terms and g.degree <= 1]
+    if rows:
+        hi = min(hi, c0 + lp_bound(lin, boxes, rows))
+        lo = max(lo, c0 - lp_bound({v: -c for v, c in lin.items()}, boxes, rows))
+    return round_down_float(float(lo)), round_up_float(float(hi))
+
+
+def box_max(lin: Mapping[str, Fraction], boxes: dict[str, tuple[float, float]]) -> Fraction:
+    """max of Σ c_v z_v over the boxes, exactly."""
+    out = Fraction(0)
+    for v, c in lin.items():
+        if c:
+            a, b = (Fraction(t) for t in boxes[v])
+            out += max(c * a, c * b)
+    return out
+
+
+def lp_bound(lin: Mapping[str, Fraction], boxes: dict[str, tuple[float, float]],
+              rows: Sequence[Polynomial]) -> Fraction:
+    """An upper bound of Σ c_v z_v over boxes ∩ {g_k(z) ≥ 0} (g_k affine), from LP duality:
+    with g_k = b_k − a_k·z and any multipliers y ≥ 0 (the LP's duals, clipped at 0),
+    c·z = Σ y_k a_k·z + (c − Σ y_k a_k)·z ≤ Σ y_k b_k + max_box (c − Σ y_k a_k)·z for every
+    z in the set. Evaluated in exact rationals from the float64 data, so the bound is
+    rigorous whatever the LP solver returned (y = 0 gives the box bound)."""
+    from scipy.optimize import linprog
+
+    names = sorted(set(lin) | {v for g in rows for v in g.vars if v in boxes})
+    idx = {v: i for i, v in enumerate(names)}
+    a = np.zeros((len(rows), len(names)))
+    b = np.zeros(len(rows))
+    for k, g in enumerate(rows):
+        for row, c in zip(g.exponents, g.coeffs, strict=True):
+            if row.sum() == 0:
+                b[k] += c
+            else:
+                v = g.vars[int(np.flatnonzero(row)[0])]
+                if v not in idx:
+                    return box_max(lin, boxes)  # a constraint over an unboxed variable
+                a[k, idx[v]] = -c  # g = b − a·z
+    cvec = np.array([float(lin.get(v, 0)) for v in names])
+    res = linprog(-cvec, A_ub=a, b_ub=b, bounds=[boxes[v] for v in names], method="highs")
+    if res.status != 0 or res.ineqlin is None:
+        return box_max(lin, boxes)
+    y = [Fraction(max(float(-m), 0.0)) for m in res.ineqlin.marginals]
+    rest = {v: lin.get(v, Fraction(0)) - sum((y[k] * Fraction(a[k, i]) for k in range(len(rows))),
+                                              Fraction(0))
+            for v, i in idx.items()}
+    bound = sum((y[k] * Fraction(b[k]) for k in range(len(rows))), Fraction(0)) + \
+        box_max(rest, boxes)
+    return min(bound, box_max(lin, boxes))

@@ -1,0 +1,59 @@
+"""The level-set program of eq. (sosroa) (``task="roa"``): with V fixed, maximise γ with
+|z|²(V − γ) + p_k d_k SOS for each face (z_i − lo_i)(hi_i − z_i) of B and each region
+inequality d_k. Then {V ≤ γ} ⊆ B ∩ region, V decreases there, so it is invariant and a
+region of attraction. γ = 1 is already proved by the Lyapunov program when the region
+is a box."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from certify.loops.loop import Loop
+from certify.loops.lyapunov import on_state_equalities
+from certify.poly.polynomial import Polynomial
+from certify.sos import SOSProgram
+
+__all__ = ["ellipse_area", "level_program"]
+
+
+def level_program(loop: Loop, V: Polynomial, degree: int):
+    """Eq. (sosroa): maximise γ with |z|²(V − γ) + p_k d_k SOS for each face pair and
+    region inequality."""
+    prog = SOSProgram()
+    gamma = prog.scalar("gamma")
+    zc = {s: Polynomial.variable(s) for s in loop.states}
+    norm = sum((zc[s] * zc[s] for s in loop.states), start=Polynomial.zero())
+    faces = []
+    for s in loop.plant.states:
+        lo, hi = loop.box[s]
+        c = loop.center[s]
+        faces.append(((zc[s] - (lo - c)) * ((hi - c) - zc[s]), f"box of {s}"))
+    faces += [(g, f"region {lab}") for g, lab in loop.region_ineqs]
+    for d, lab in faces:
+        expr = norm * (V - gamma)
+        k = degree + 2 - d.degree
+        k -= k % 2
+        if k < 0:
+            continue
+        p = prog.sos_poly(loop.states, k)
+        expr = expr + p * d
+        prog.add_sos(on_state_equalities(prog, loop, expr, degree + 2),
+                     label=f"level set in {lab}")
+    prog.maximize(gamma)
+    return prog, gamma
+
+
+def ellipse_area(Vc: Polynomial, loop: Loop, gamma: float) -> float | None:
+    """πγ/√det P when the centred V is a quadratic form zᵀPz in two user states (then
+    {V ≤ γ}, proved inside the box, is that ellipse); None otherwise."""
+    if len(loop.states) != 2 or tuple(loop.states) != tuple(loop.plant.states):
+        return None
+    q = Vc.with_vars(tuple(loop.states))
+    if not q.n_terms or np.any(q.exponents.sum(axis=1) != 2):
+        return None
+    p00, p11 = q.coefficient([2, 0]), q.coefficient([0, 2])
+    p01 = 0.5 * q.coefficient([1, 1])
+    det = p00 * p11 - p01 * p01
+    return float(math.pi * gamma / math.sqrt(det)) if p00 > 0 and det > 0 else None

@@ -1,0 +1,294 @@
+"""The plant as polynomials (:class:`PolynomialModel`, built by :func:`polynomial_model`):
+sin/cos of a state recast into new states with sin² + cos² − 1 = 0, as the paper does for
+the pendulum (continuous time), or enclosed by sound Taylor polynomials with remainder
+variables (:mod:`certify.loops.enclosure`); inexact coefficients become coefficient
+parameters with float brackets (:mod:`certify.loops.plant`, "Exact coefficients")."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from certify.errors import DimensionError, EmptySetError, NotPolynomialError
+from certify.loops.enclosure import Enclosure, affine_box, enclose, round_down_float, round_up_float
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
+
+__all__ = ["PolynomialModel", "box_pairs", "polynomial_model"]
+
+_ENCLOSABLE = ("sin", "cos", "exp")
+
+
+def _sympy():
+    import sympy
+
+    return sympy
+
+
+def box_pairs(box: Any, names: tuple[str, ...], what: str) -> dict[str, tuple[float, float]]:
+    if box is None:
+        return {}
+    if isinstance(box, SemialgebraicSet):
+        return dict(box.boxes)
+    if isinstance(box, Mapping):
+        return {str(k): (float(v[0]), float(v[1])) for k, v in box.items()}
+    pairs = list(box)
+    if len(pairs) != len(names):
+        raise DimensionError(f"{what}: {len(pairs)} intervals for the {len(names)} states {names}")
+    return {n: (float(lo), float(hi)) for n, (lo, hi) in zip(names, pairs, strict=True)}
+
+
+@dataclass
+class PolynomialModel:
+    """The plant as polynomials (see the module docstring): ``f`` over ``states + inputs +
+    aux`` (ż = f or z⁺ = f), ``constraints`` over ``states + aux`` that every
+    Positivstellensatz must include, ``equilibrium`` in model states."""
+
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    f: list[Polynomial]
+    aux: tuple[str, ...]
+    constraints: SemialgebraicSet
+    equilibrium: dict[str, float]
+    exact: bool
+    time: str = "continuous"
+    dt: float | None = None
+    user_states: tuple[str, ...] = ()
+    parameters: dict[str, tuple[float, float]] = field(default_factory=dict)
+    disturbances: dict[str, tuple[float, float]] = field(default_factory=dict)
+    coefficients: dict[str, tuple[float, float]] = field(default_factory=dict)
+    enclosures: list[Enclosure] = field(default_factory=list)
+    recast: dict[str, tuple[str, str]] = field(default_factory=dict)
+    box: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    @property
+    def variables(self) -> tuple[str, ...]:
+        return self.states + self.inputs + self.aux
+
+    def lift(self, z: Any) -> np.ndarray:
+        """User states ``(N, n)`` → model states ``(N, len(states))`` (sin/cos appended)."""
+        z = np.atleast_2d(np.asarray(z, dtype=np.float64))
+        if z.shape[1] != len(self.user_states):
+            raise DimensionError(
+                f"lift takes ({len(self.user_states)}) user states {self.user_states}, got "
+                f"shape {z.shape}")
+        cols = {v: z[:, i] for i, v in enumerate(self.user_states)}
+        for s, (fname, x) in self.recast.items():
+            cols[s] = np.sin(cols[x]) if fname == "sin" else np.cos(cols[x])
+        return np.stack([cols[v] for v in self.states], axis=1)
+
+    def vertices(self, names: Iterable[str] | None = None) -> list[dict[str, float]]:
+        """Every combination of box ends of the coefficient parameters ``names`` (default
+        all of :attr:`coefficients`): substitutions ``{name: value}`` for ``Polynomial.subs``."""
+        names = list(self.coefficients if names is None else names)
+        boxes = {**self.coefficients, **self.parameters}
+        ends = [sorted(set(boxes[n])) for n in names]
+        return [dict(zip(names, pt, strict=True)) for pt in itertools.product(*ends)]
+
+    def nominal(self) -> dict[str, float]:
+        """Coefficient parameters and parameters at their box midpoints, disturbances at 0
+        (or their midpoints when 0 is outside), remainders at 0."""
+        out = {k: 0.5 * (lo + hi) for k, (lo, hi) in {**self.coefficients,
+                                                      **self.parameters}.items()}
+        out.update({k: (0.0 if lo <= 0 <= hi else 0.5 * (lo + hi))
+                    for k, (lo, hi) in self.disturbances.items()})
+        out.update({e.remainder: 0.0 for e in self.enclosures})
+        return out
+
+    def __repr__(self) -> str:
+        kind = "exact" if self.exact else "enclosed"
+        return (f"PolynomialModel({self.time}, states={self.states}, inputs={self.inputs}, "
+                f"aux={self.aux}, {kind}, degree={max((p.degree for p in self.f), default=0)})")
+
+
+def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
+                     taylor_degree: int = 2, polytope: Sequence[Polynomial] = ()
+                     ) -> PolynomialModel:
+    """The dynamics as polynomials (module docstring): sin/cos of a state recast into new
+    states (continuous time, ``recast`` default True) or enclosed by a Taylor polynomial
+    of degree ``taylor_degree`` with a remainder variable on ``box`` (name → (lo, hi),
+    default the region's box). ``polytope``: affine inequalities g(z) ≥ 0 over the
+    states (others are ignored); an enclosure's argument then ranges over the box ∩
+    polytope (an LP bound, rigorous by duality), so its constraints hold only there —
+    the caller must use the model only on that set."""
+    sp = _sympy()
+    recast = plant.time == "continuous" if recast is None else bool(recast)
+    if recast and plant.time == "discrete":
+        raise ValueError("recasting sin/cos into states needs continuous time")
+    boxes = dict(plant.region.boxes) if plant.region is not None else {}
+    boxes.update(box_pairs(box, plant.states, "box"))
+    dyn = list(plant.dynamics)
+    equalities = list(plant.equalities)
+    model_states = list(plant.states)
+    rec: dict[str, tuple[str, str]] = {}
+    equilibrium = dict(plant.equilibrium)
+    enclosures: list[Enclosure] = []
+    replace: dict[Any, Any] = {}
+    for e in dyn + equalities:
+        for atom in _nonpolynomial_atoms(e, set(plant.states)):
+            fname = type(atom).__name__
+            arg = atom.args[0] if atom.args else None
+            if atom in replace:
+                continue
+            single = isinstance(arg, sp.Symbol) and arg.name in plant.states
+            syms = arg.free_symbols if arg is not None else set()
+            affine = bool(syms) and {v.name for v in syms} <= set(plant.states) and \
+                sp.Poly(arg, *syms).total_degree() <= 1
+            if fname not in _ENCLOSABLE or not (single or affine):
+                raise NotPolynomialError(
+                    f"the term {atom} in the dynamics of plant {plant.name!r} cannot be "
+                    "recast or enclosed: only sin, cos (recast in continuous time) and "
+                    "sin, cos, exp (Taylor enclosure) of a state or an affine expression "
+                    "of states are supported")
+            if not single:
+                if recast:
+                    raise NotPolynomialError(
+                        f"{atom}: recasting needs a single state as argument; use "
+                        "recast=False for a Taylor enclosure")
+                missing = [v.name for v in arg.free_symbols if v.name not in boxes]
+                if missing:
+                    raise EmptySetError(
+                        f"the enclosure of {atom} needs bounded boxes of {missing}")
+                eq_subs = {sp.Symbol(k): sp.Rational(v) for k, v in plant.equilibrium.items()}
+                enc = enclose(fname, arg, arg.subs(eq_subs),
+                               affine_box(arg, boxes, polytope),
+                               taylor_degree, f"r_{fname}_{len(enclosures)}")
+                enclosures.append(enc)
+                replace[atom] = enc.taylor + sp.Symbol(enc.remainder)
+                continue
+            x = arg.name
+            if recast and fname in ("sin", "cos"):
+                s_name, c_name = f"sin_{x}", f"cos_{x}"
+                if s_name not in rec:
+                    rec[s_name], rec[c_name] = ("sin", x), ("cos", x)
+                    model_states += [s_name, c_name]
+                    equilibrium[s_name] = float(sp.sin(sp.Rational(plant.equilibrium[x])))
+                    equilibrium[c_name] = float(sp.cos(sp.Rational(plant.equilibrium[x])))
+                    s_sym, c_sym = sp.Symbol(s_name), sp.Symbol(c_name)
+                    equalities.append(s_sym**2 + c_sym**2 - 1)
+                replace[atom] = sp.Symbol(s_name if fname == "sin" else c_name)
+                continue
+            if x not in boxes:
+                raise EmptySetError(
+                    f"the enclosure of {atom} needs a bounded box of {x}: pass box= or "
+                    "give the plant a region")
+            rng = affine_box(arg, boxes, polytope) if polytope else boxes[x]
+            enc = enclose(fname, arg, sp.Rational(plant.equilibrium[x]), rng,
+                           taylor_degree, f"r_{fname}_{x}")
+            enclosures.append(enc)
+            replace[atom] = enc.taylor + sp.Symbol(enc.remainder)
+    dyn = [sp.expand(e.xreplace(replace)) for e in dyn]
+    equalities = [sp.expand(e.xreplace(replace)) for e in equalities]
+    for fname, x in rec.values():
+        xdot = dyn[plant.states.index(x)]
+        other = sp.Symbol(f"cos_{x}" if fname == "sin" else f"sin_{x}")
+        dyn.append(sp.expand((other if fname == "sin" else -other) * xdot))
+    remainders = tuple(e.remainder for e in enclosures)
+    aux_base = tuple(plant.parameters) + tuple(plant.disturbances) + remainders
+    gens = [sp.Symbol(v) for v in tuple(model_states) + plant.inputs + aux_base]
+    coefficients: dict[str, tuple[float, float]] = {}
+    kappa: dict[Any, str] = {}
+    polys_terms = []
+    for e in dyn:
+        terms = sp.Poly(e, *gens).terms() if e != 0 else []
+        row = []
+        for monom, c in terms:
+            if _is_float(c):
+                row.append((monom, float(c), None))
+            else:
+                if c not in kappa:
+                    kappa[c] = f"kappa{len(kappa)}"
+                    coefficients[kappa[c]] = _bracket(c)
+                row.append((monom, 1.0, kappa[c]))
+        polys_terms.append(row)
+    aux = aux_base + tuple(kappa.values())
+    all_vars = tuple(model_states) + plant.inputs + aux
+    f = [_poly_from_terms(row, all_vars, len(gens)) for row in polys_terms]
+    cons_vars = tuple(model_states) + aux
+    eq_polys = [Polynomial.from_sympy(h, cons_vars) for h in equalities]
+    ineqs, labels = [], []
+    cboxes: dict[str, tuple[float, float]] = {}
+    for enc in enclosures:
+        r = Polynomial.variable(enc.remainder)
+        d = Polynomial.from_sympy(enc.argument, cons_vars) - enc.center
+        a, b = enc.sector
+        ineqs.append((r - a * d) * (b * d - r))
+        labels.append(f"{enc.term}: remainder sector {a:.3g} ≤ r/(x − x*) ≤ {b:.3g}")
+        cboxes[enc.remainder] = (-enc.bound, enc.bound)
+        if enc.state in plant.states:
+            cboxes[enc.state] = enc.box
+    cboxes.update(plant.parameters)
+    cboxes.update(plant.disturbances)
+    cboxes.update(coefficients)
+    constraints = SemialgebraicSet(
+        cons_vars, eq_polys, ineqs, cboxes,
+        equality_labels=[f"recast/plant equality {i}" for i in range(len(eq_polys))],
+        inequality_labels=labels)
+    return PolynomialModel(
+        tuple(model_states), plant.inputs, f, aux, constraints,
+        {s: equilibrium[s] for s in model_states}, not enclosures, plant.time,
+        None if plant.dt is None else float(plant.dt), plant.states, dict(plant.parameters),
+        dict(plant.disturbances), coefficients, enclosures, rec,
+        {k: v for k, v in boxes.items() if k in plant.states})
+
+
+def _bracket(c: Any) -> tuple[float, float]:
+    """Two floats around the real number ``c`` (a sympy number), rounded outward."""
+    sp = _sympy()
+    if c.is_Rational:
+        f = float(c)
+        lo, hi = (f, f) if sp.Rational(f) == c else (round_down_float(f), round_up_float(f))
+        if sp.Rational(lo) > c:
+            lo = round_down_float(lo)
+        if sp.Rational(hi) < c:
+            hi = round_up_float(hi)
+        return lo, hi
+    f = float(sp.N(c, 40))
+    return round_down_float(round_down_float(f)), round_up_float(round_up_float(f))
+
+
+def _is_float(c: Any) -> bool:
+    sp = _sympy()
+    return bool(c.is_Rational) and math.isfinite(float(c)) and sp.Rational(float(c)) == c
+
+
+def _nonpolynomial_atoms(e: Any, states: set[str]) -> list[Any]:
+    """Sub-terms that keep ``e`` from being a polynomial: function applications and powers
+    with a non-natural exponent of a non-constant base."""
+    sp = _sympy()
+    out = []
+    for sub in sp.preorder_traversal(e):
+        if isinstance(sub, sp.Function) or (isinstance(sub, sp.Pow) and not (
+                sub.exp.is_Integer and int(sub.exp) >= 0) and sub.base.free_symbols):
+            if sub.free_symbols:
+                out.append(sub)
+    seen, uniq = set(), []
+    for s in out:
+        if s not in seen:
+            seen.add(s)
+            uniq.append(s)
+    for s in uniq:
+        if isinstance(s, sp.Pow):
+            raise NotPolynomialError(
+                f"the term {s} (power {s.exp}) is not polynomial; clear denominators or "
+                "introduce a new state with an equality")
+    return uniq
+
+
+def _poly_from_terms(row: list[tuple[tuple[int, ...], float, str | None]],
+                     all_vars: tuple[str, ...], n_gens: int) -> Polynomial:
+    if not row:
+        return Polynomial.zero(all_vars)
+    exps = np.zeros((len(row), len(all_vars)), dtype=np.int64)
+    coeffs = np.zeros(len(row))
+    for t, (monom, c, k) in enumerate(row):
+        exps[t, :n_gens] = monom
+        if k is not None:
+            exps[t, all_vars.index(k)] += 1
+        coeffs[t] = c
+    return Polynomial.from_terms(all_vars, exps, coeffs)

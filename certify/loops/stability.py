@@ -1,0 +1,152 @@
+"""``certify(model, plant)``: Lyapunov stability and regions of attraction of a neural
+feedback loop by SOS (paper, section "Stability of Neural Feedback Loops using Sum of
+Squares": Proposition nflstability and eq. (sosroa)).
+
+The pieces, in the order the proof uses them: the closed loop in centred coordinates
+(:mod:`certify.loops.loop`, with the derived sectors of :mod:`certify.loops.sectors`),
+the Lyapunov program (:mod:`certify.loops.lyapunov`), the rounding charged to its margin
+(:mod:`certify.loops.margin`), the enlargement rounds (:mod:`certify.loops.enlarge`) and
+the level set of eq. (sosroa) (:mod:`certify.loops.level_set`)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+from torch import nn
+
+from certify.errors import InvalidParameterError
+from certify.loops.centring import Refused
+from certify.loops.certificate import Certificate
+from certify.loops.enlarge import enlarge
+from certify.loops.level_set import ellipse_area, level_program
+from certify.loops.loop import Loop, check_inputs, parameter_vertices, region_and_box
+from certify.loops.lyapunov import lyapunov_program, solve_interior, solve_program
+from certify.loops.margin import charged
+from certify.loops.options import CertifyOptions, resolve_options
+from certify.poly.polynomial import Polynomial
+
+__all__ = ["certify"]
+
+log = logging.getLogger(__name__)
+_TASKS = ("stability", "roa")
+
+
+def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any = None,
+            options: CertifyOptions | None = None, **deprecated: Any) -> Certificate:
+    """Certify the loop ``plant`` + ``model``: ``task="stability"`` proves a Lyapunov
+    function on the region (Prop. nflstability), ``"roa"`` also the largest level set
+    {V ≤ γ} inside the region, a region of attraction (eq. (sosroa)).
+
+    ``region``: a :class:`SemialgebraicSet` over the states or a box (default
+    ``plant.region``; its box is where the network is exported). ``options``: how to prove
+    it (:class:`CertifyOptions`: degrees, ε, bounds, sparsity, solver; automatic
+    defaults). The keywords of the previous release (``lyapunov_degree=``, ``epsilon=``,
+    ...) still work for one release, with a :class:`DeprecationWarning`.
+
+    ``certified`` is True only when every SOS constraint was validated. Raises
+    :class:`DimensionError` (network and plant do not match), :class:`EmptySetError` (no
+    bounded region), :class:`InvalidParameterError` (a float32 model, a bad option),
+    :class:`DegreeError` (an odd degree), :class:`NotPolynomialError` (a plant term that
+    cannot be handled)."""
+    if task not in _TASKS:
+        raise InvalidParameterError(f"task must be one of {_TASKS}, got {task!r}")
+    if isinstance(region, (int, float)) and not isinstance(region, bool):
+        raise InvalidParameterError(
+            f"region={region!r}: the fourth argument of certify() is the region; pass the "
+            f"Lyapunov degree as options=certify.CertifyOptions(lyapunov_degree={region!r})")
+    opts = resolve_options(options, deprecated)
+    t_start = time.perf_counter()
+    check_inputs(model, plant)
+    reg, box = region_and_box(region, plant)
+    timings: dict[str, float] = {}
+    cert = Certificate(False, "", task, None, None, (), reg, {}, timings, plant, model,
+                       box=box)
+    cert.details["options"] = opts
+    if any(hi > lo for lo, hi in plant.disturbances.values()):
+        cert.reason = ("the plant has disturbances: asymptotic stability of an equilibrium "
+                       "cannot hold under persistent disturbances (use reachability)")
+        return cert
+    try:
+        t0 = time.perf_counter()
+        loop = Loop(model, plant, reg, box, opts.taylor_degree, opts.bounds, opts.linear)
+        loop.network_degree = opts.network_degree
+        loop.terms = opts.terms
+        cert.model = loop.model
+        cert.states = loop.states
+        vertices = parameter_vertices(loop, opts.lyapunov_degree)
+        prog, V, D, ledger = lyapunov_program(loop, opts.lyapunov_degree,
+                                              opts.multiplier_degree, opts.epsilon, task,
+                                              opts.cliques, vertices)
+        timings["build"] = time.perf_counter() - t0
+    except Refused as e:
+        cert.reason = str(e)
+        timings["build"] = time.perf_counter() - t_start
+        return cert
+    cert.details.update(program_degree=D, variables=len(loop.vars),
+                        blocks=prog.block_sizes, saturated=loop.net is not model)
+    log.info("certify: %d variables, Psatz degree %d, Gram blocks %s", len(loop.vars), D,
+             sorted(prog.block_sizes)[-5:])
+    t0 = time.perf_counter()
+    sol = solve_interior(prog, opts.solver, opts.verbose) if task == "roa" else \
+        solve_program(prog, opts.solver, opts.verbose)
+    timings["lyapunov"] = time.perf_counter() - t0
+    cert.solutions["lyapunov"] = sol
+    if not sol.validated:
+        cert.reason = (f"no validated Lyapunov function (solver status {sol.status!r}; "
+                       f"{sol.validation.reason if sol.validation else 'not validated'})")
+        return cert
+    Vc = sol.value(V, certificate=True)
+    ok, why = charged(loop, Vc, sol, vertices, ledger)
+    cert.details["coefficients"] = why
+    if not ok:
+        cert.reason = why
+        return cert
+    if task == "roa" and opts.expand:
+        t0 = time.perf_counter()
+        Vc, why = enlarge(loop, Vc, why, opts, vertices, cert)
+        timings["expand"] = time.perf_counter() - t0
+    cert.details["V_centered"] = Vc
+    cert.details["center"] = {s: loop.center[s] for s in loop.states}
+    cert.V = Vc.subs({s: Polynomial.variable(s) - loop.center[s] for s in loop.states
+                      if loop.center[s] != 0.0})
+    if task == "stability":
+        cert.certified = True
+        where = " ∩ region" if loop.region_ineqs else ""
+        cert.reason = (f"Lyapunov function of degree {opts.lyapunov_degree} validated on the "
+                       f"box {box}{where} (Prop. nflstability); {why}")
+    else:
+        _level_set(cert, loop, Vc, opts, why)
+    timings["total"] = time.perf_counter() - t_start
+    return cert
+
+
+def _level_set(cert: Certificate, loop: Loop, Vc: Polynomial, opts: CertifyOptions,
+               why: str) -> None:
+    """``task="roa"``: γ by eq. (sosroa) (1 when the region is the box, proved by the
+    Lyapunov program's containment), and the size of {V ≤ γ}."""
+    gamma = 1.0 if not loop.region_ineqs else None
+    t0 = time.perf_counter()
+    lprog, _ = level_program(loop, Vc, opts.lyapunov_degree)
+    lsol = solve_program(lprog, opts.solver, opts.verbose)
+    cert.timings["level_set"] = time.perf_counter() - t0
+    cert.solutions["level_set"] = lsol
+    if lsol.validated and lsol.validated_bound is not None and lsol.validated_bound > 0:
+        gamma = max(gamma or 0.0, float(lsol.validated_bound))
+    if gamma is None:
+        cert.reason = (f"the level set inside the region was not validated "
+                       f"({lsol.status}: {lsol.validation.reason if lsol.validation else ''})")
+        return
+    cert.gamma = gamma
+    cert.certified = True
+    size = ellipse_area(Vc, loop, gamma)
+    cert.details["size_method"] = "exact ellipse area πγ/√det P" if size is not None else \
+        "Monte Carlo (Certificate.estimate_size)"
+    size = cert.estimate_size() if size is None else size
+    if loop.plant.n_states == 2:
+        cert.area = size
+    else:
+        cert.volume = size
+    cert.reason = (f"region of attraction {{V ≤ {gamma:.4g}}} validated inside the box "
+                   f"(eq. (sosroa)); {why}")
