@@ -28,7 +28,8 @@ class Certificate:
     model's ``states`` (user states, plus sin/cos states when the plant was recast);
     :meth:`lyapunov` evaluates it at user states. ``box`` is the box of user states on which
     the network was exported and the decrease was proved; ``gamma`` (``task="roa"``) is the
-    certified level: {V ≤ γ} lies in ``box`` and in ``region`` and is a region of attraction.
+    certified level: {V ≤ γ} lies in ``box`` and in ``region`` and is a region of attraction
+    (a region with equalities is refused, so the claimed set is full-dimensional).
     """
 
     certified: bool
@@ -59,7 +60,8 @@ class Certificate:
             if self.V.vars else np.full(len(zs), float(self.V.coeffs.sum()))
 
     def contains(self, z: Any) -> np.ndarray:
-        """Boolean (N,): the user states ``z`` lie in the certified set {V ≤ γ} ∩ box."""
+        """Boolean (N,): the user states ``z`` lie in the certified set {V ≤ γ} ∩ box ∩
+        region, exactly the set the proof covers (:mod:`certify.loops.obligations`)."""
         if self.gamma is None:
             raise ValueError("no certified level set (task='stability' or not certified): "
                              f"{self.reason}")
@@ -67,6 +69,11 @@ class Certificate:
         lo = np.array([self.box[s][0] for s in self.plant.states])
         hi = np.array([self.box[s][1] for s in self.plant.states])
         inside = np.all((z >= lo) & (z <= hi), axis=1)
+        if self.region is not None:
+            cols = {s: z[:, i] for i, s in enumerate(self.plant.states)}
+            for g in self.region.inequalities:
+                inside &= np.asarray(g.evaluate({v: cols[v] for v in g.vars}) if g.vars
+                                     else np.full(len(z), float(g.coeffs.sum())), float) >= 0
         return inside & (self.lyapunov(z) <= self.gamma)
 
     def sample(self, n: int, seed: int = 0, max_tries: int = 200) -> np.ndarray:

@@ -1,8 +1,10 @@
 """The level-set program of eq. (sosroa) (``task="roa"``): with V fixed, maximise γ with
-|z|²(V − γ) + p_k d_k SOS for each face (z_i − lo_i)(hi_i − z_i) of B and each region
-inequality d_k. Then {V ≤ γ} ⊆ B ∩ region, V decreases there, so it is invariant and a
-region of attraction. γ = 1 is already proved by the Lyapunov program when the region
-is a box."""
+|z|^{2m}(V − γ) + p_k d_k SOS, p_k SOS, for each face (z_i − lo_i)(hi_i − z_i) of B and each
+region inequality d_k (:func:`certify.loops.obligations.level_set_faces`: none dropped).
+At a point z ≠ z* with d_k(z) < 0 the identity gives |z|^{2m}(V − γ) ≥ −p_k d_k ≥ 0, so
+{V < γ} ⊆ B ∩ region; V decreases there, so it is invariant and a region of attraction.
+m = 1 as in the paper, larger where d_k's degree exceeds deg V + 2 (so that p_k exists).
+γ = 1 is already proved by the Lyapunov program when the region is a box."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import numpy as np
 
 from certify.loops.loop import Loop
 from certify.loops.lyapunov import on_state_equalities
+from certify.loops.obligations import level_set_faces
 from certify.poly.polynomial import Polynomial
 from certify.sos import SOSProgram
 
@@ -19,28 +22,19 @@ __all__ = ["ellipse_area", "level_program"]
 
 
 def level_program(loop: Loop, V: Polynomial, degree: int):
-    """Eq. (sosroa): maximise γ with |z|²(V − γ) + p_k d_k SOS for each face pair and
-    region inequality."""
+    """Eq. (sosroa) (module docstring): maximise γ with |z|^{2m}(V − γ) + p_k d_k SOS for
+    every face of :func:`~certify.loops.obligations.level_set_faces`."""
     prog = SOSProgram()
     gamma = prog.scalar("gamma")
     zc = {s: Polynomial.variable(s) for s in loop.states}
     norm = sum((zc[s] * zc[s] for s in loop.states), start=Polynomial.zero())
-    faces = []
-    for s in loop.plant.states:
-        lo, hi = loop.box[s]
-        c = loop.center[s]
-        faces.append(((zc[s] - (lo - c)) * ((hi - c) - zc[s]), f"box of {s}"))
-    faces += [(g, f"region {lab}") for g, lab in loop.region_ineqs]
-    for d, lab in faces:
-        expr = norm * (V - gamma)
-        k = degree + 2 - d.degree
+    for d, lab in level_set_faces(loop):
+        m = max(1, -(-(d.degree - degree) // 2))  # 2m + deg V ≥ deg d_k
+        top = degree + 2 * m
+        k = top - d.degree
         k -= k % 2
-        if k < 0:
-            continue
-        p = prog.sos_poly(loop.states, k)
-        expr = expr + p * d
-        prog.add_sos(on_state_equalities(prog, loop, expr, degree + 2),
-                     label=f"level set in {lab}")
+        expr = norm ** m * (V - gamma) + prog.sos_poly(loop.states, k) * d
+        prog.add_sos(on_state_equalities(prog, loop, expr, top), label=f"level set in {lab}")
     prog.maximize(gamma)
     return prog, gamma
 

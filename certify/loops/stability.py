@@ -24,6 +24,7 @@ from certify.loops.level_set import ellipse_area, level_program
 from certify.loops.loop import Loop, check_inputs, parameter_vertices, region_and_box
 from certify.loops.lyapunov import lyapunov_program, solve_interior, solve_program
 from certify.loops.margin import charged
+from certify.loops.obligations import check_claim
 from certify.loops.options import CertifyOptions, resolve_options
 from certify.poly.polynomial import Polynomial
 
@@ -71,6 +72,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any =
     try:
         t0 = time.perf_counter()
         loop = Loop(model, plant, reg, box, opts.taylor_degree, opts.bounds, opts.linear)
+        check_claim(loop)
         loop.network_degree = opts.network_degree
         loop.terms = opts.terms
         cert.model = loop.model
