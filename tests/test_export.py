@@ -232,11 +232,11 @@ def square_bounds(m, lo, hi):
 
 def private_registries(monkeypatch) -> None:
     """Registrations in a test do not outlive it."""
-    from certify import bounds
+    from certify.bounds import interval
     from certify.encode import registry
 
     monkeypatch.setattr(registry, "_ENCODERS", dict(registry._ENCODERS))
-    monkeypatch.setattr(bounds, "_BOUNDERS", dict(bounds._BOUNDERS))
+    monkeypatch.setattr(interval, "_BOUNDERS", dict(interval._BOUNDERS))
 
 
 def test_user_registered_encoding(monkeypatch):

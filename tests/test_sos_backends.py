@@ -18,7 +18,7 @@ from certify.sos import solve_many
 from certify.sos.backends import Raw, choose, estimate_memory, flops, normalize
 from certify.sos.backends.primal import to_standard
 from certify.sos.backends.qics import block_schur, status_of
-from certify.sos.check.validate import validate
+from certify.sos.check.core import validate
 from certify.sos.compile import compile_program
 
 pytest.importorskip("qics")

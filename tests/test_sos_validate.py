@@ -8,7 +8,7 @@ import pytest
 from certify import SOSProgram, variables
 from certify.errors import InvalidParameterError
 from certify.sos import check_sos, validate
-from certify.sos.check.validate import EIG_C, EPS
+from certify.sos.check.core import EIG_C, EPS
 
 
 def _demo1():

@@ -243,7 +243,7 @@ def _float_roots(c: Poly) -> list[float]:
 def _guard(run: Callable[[], Interval]) -> tuple[float, float]:
     try:
         return run()
-    except _NoEnclosure:
+    except (_NoEnclosure, OverflowError):  # no enclosure, or one beyond the float range
         return -_INF, _INF
 
 

@@ -66,7 +66,7 @@ class CvxpyModel:
         result as :meth:`SOSProgram.solve` does (the extra constraints are the user's)."""
         import cvxpy as cp
 
-        from certify.sos.check.validate import validate
+        from certify.sos.check.core import validate
         from certify.sos.outcome import objective as objective_at
 
         if solver is not None and solver.upper() not in cp.installed_solvers():

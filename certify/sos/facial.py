@@ -30,7 +30,7 @@ kernel does not depend on it. This module finds the face and solves again on it:
 3. **Bound**: on the face, maximise (minimise) the objective again, then back it off by
    ``δ`` as in :mod:`certify.sos.solve`. Each back-off is a feasibility solve, then a
    max-margin solve with ``G − tI ⪰ 0``.
-4. **Validate**: every certificate is checked by :func:`certify.sos.check.validate.validate`.
+4. **Validate**: every certificate is checked by :func:`certify.sos.check.core.validate`.
    For a reduced block, the exact check of :mod:`certify.sos.check.exact` is given the rational
    ``W``. It rounds ``G`` to rationals, solves *exactly* for the pivot entries of the
    coefficient-matching equations ``Σ_k coeff(m_kᵀ W_k G_k W_kᵀ m_k) = p`` (``p_α`` the
@@ -57,8 +57,8 @@ import scipy.sparse as sp
 
 from certify.poly import arrays as A
 from certify.sos.backends import run
+from certify.sos.check.core import validate
 from certify.sos.check.exact import MAX_SIZE, _nullspace, _rref, float_rref
-from certify.sos.check.validate import validate
 from certify.sos.compile import compile_program
 from certify.sos.gram import triangle
 from certify.sos.outcome import BACKOFF, objective, objective_cut, set_certificate

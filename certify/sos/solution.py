@@ -10,7 +10,7 @@ import numpy as np
 
 from certify.errors import SolutionWarning, SolverError
 from certify.poly.polynomial import PolyExpr, Polynomial
-from certify.sos.check.validate import Validation
+from certify.sos.check.core import Validation
 
 STATUSES = ("optimal", "infeasible", "unbounded", "inaccurate", "failed")
 
@@ -24,7 +24,7 @@ class Solution:
     to be re-solved for (then ``validated_bound`` is the objective it proves, a little more
     conservative than ``objective``, and ``certificate_status`` is that solve's status).
     ``validated`` is true only if the solve that produced the certificate reported
-    ``optimal`` and its :class:`~certify.sos.check.validate.Validation` passed. ``faces`` is set
+    ``optimal`` and its :class:`~certify.sos.check.core.Validation` passed. ``faces`` is set
     when the certificate lies on a face found by facial reduction (:mod:`certify.sos.facial`):
     block number → exact integer basis ``W`` (list of columns) with ``Q = W G Wᵀ``; the
     certificate is then ``certificate_y`` together with ``faces``

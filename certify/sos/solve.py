@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from certify.sos.backends import Raw, choose, normalize, run
-from certify.sos.check.validate import validate
+from certify.sos.check.core import validate
 from certify.sos.compile import Conic, compile_program
 from certify.sos.outcome import BACKOFF, objective, objective_cut, set_certificate
 from certify.sos.solution import Solution

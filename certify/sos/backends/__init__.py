@@ -10,7 +10,7 @@
 * ``"scs"`` — first-order splitting (:mod:`.scs`); cheap iterations, low accuracy.
 
 ``"auto"`` compares these estimates (:func:`choose`). Every answer, whichever back end gave
-it, goes through the same independent validation (:mod:`certify.sos.check.validate`).
+it, goes through the same independent validation (:mod:`certify.sos.check.core`).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ PSD variables and coefficient matching becomes the equality rows (the paper's Th
 of ``V`` in ``V − ε‖x‖² SOS``) are eliminated by that row, repeatedly; the rest are split,
 ``y = u⁺ − u⁻`` with ``u± >= 0``. Nothing is approximated: the returned ``y`` is recovered
 exactly from ``v`` by back substitution, in the program's variable order, and checked
-independently afterwards (:mod:`certify.sos.check.validate`).
+independently afterwards (:mod:`certify.sos.check.core`).
 
 PSD variables are full ``n × n`` matrices flattened by rows (each symmetric pair of entries
 carries half of an off-diagonal coefficient), the layout of ``qics``.

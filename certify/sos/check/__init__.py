@@ -2,8 +2,8 @@
 entry, :func:`check` (``check(program, y)``), and the records it returns. Nothing here
 imports the solve path: a certificate is checked without the solver that produced it."""
 
+from certify.sos.check.core import check_sos, validate
 from certify.sos.check.records import BlockCheck, Residual, SOSCheck, Validation
-from certify.sos.check.validate import check_sos, validate
 
 check = validate
 

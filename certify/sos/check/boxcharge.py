@@ -5,7 +5,7 @@ A Positivstellensatz constraint (:meth:`SOSProgram.add_nonneg`, eq. (psatz)) cla
 
     e − margin − Σ_i s_i g_i + Σ_j t_j h_j = p = Σ_k m_kᵀ Q_k m_k + r.
 
-When the Weyl check of :mod:`certify.sos.check.validate` cannot absorb the residual ``r`` (terms
+When the Weyl check of :mod:`certify.sos.check.core` cannot absorb the residual ``r`` (terms
 outside ``𝔹+𝔹``, a Gram eigenvalue deficit), we bound everything on ``B`` instead. With
 ``λ_k = λ̂_min(Q_k) − e_k`` a rigorous lower bound of ``λ_min(Q_k)`` and ``M_α = max_B |x^α|``
 (exact rationals, from the box ends):

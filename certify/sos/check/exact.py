@@ -1,7 +1,7 @@
 """Exact rational check for certificates on the boundary of the PSD cone.
 
 When ``p`` has real zeros, every Gram matrix of ``p`` is singular (``Q m(x₀) = 0``), so the
-floating-point bound of :mod:`certify.sos.check.validate` cannot prove it. For small constraints we
+floating-point bound of :mod:`certify.sos.check.core` cannot prove it. For small constraints we
 then follow Peyrl & Parrilo (2008) with one step of facial reduction:
 
 1. take the numerical kernel of each ``Q_k`` and round a reduced-echelon basis of it to small

@@ -1,4 +1,4 @@
-"""The records of a check (:mod:`certify.sos.check.validate`): per Gram block, per SOS
+"""The records of a check (:mod:`certify.sos.check.core`): per Gram block, per SOS
 constraint and per solution, and the exact decision of the program's linear rows."""
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ rows, and makes violated linear inequalities exactly active.
 For "``p`` is SOS" with Gram blocks ``𝔹_k``, a monomial ``α`` of ``p`` outside
 ``∪_k (𝔹_k + 𝔹_k)`` gets no Gram contribution, so its coefficient ``p_α = C_α · [1, y]``
 must be *exactly* zero. A solver leaves ``~1e-15`` there, and no margin can absorb it
-(:mod:`certify.sos.check.validate`). :func:`repair` proposes decision values ``y'`` close to ``y``
+(:mod:`certify.sos.check.core`). :func:`repair` proposes decision values ``y'`` close to ``y``
 on which those affine equations hold exactly for every SOS constraint at once:
 
 1. stack the equations ``C_α · [1, y] = 0`` in exact rationals (``Fraction`` of the float64
@@ -18,7 +18,7 @@ on which those affine equations hold exactly for every SOS constraint at once:
    pivot variables from the others, exactly; the pivots are rounded to float64.
 
 This only *chooses* ``y'``. The proof is the ordinary check at ``y'``
-(:func:`certify.sos.check.validate.check_sos`), which verifies every outside coefficient that is
+(:func:`certify.sos.check.core.check_sos`), which verifies every outside coefficient that is
 not obviously nonzero exactly in rationals from the float64 values, and bounds the inside
 residual by the Weyl margin. If rounding the pivots to float64 breaks an equation, that
 check fails: a failure, never a wrong claim.
