@@ -22,15 +22,16 @@ log = logging.getLogger(__name__)
 
 def enlarge(loop: Loop, Vc: Polynomial, why: str, opts: CertifyOptions, vertices: list,
             cert: Certificate) -> tuple[Polynomial, str]:
-    """``opts.expand`` rounds from the validated V of program 1: each re-solves program 1 with
-    the objective the mean of V over the current set {V_k ≤ 1} ∩ box ∩ region. For a
-    quadratic V = zᵀPz that is trace(M_k P) with M_k ∝ P_k⁻¹ (the second moment of the
-    ellipsoid), the linearisation of log det P at P_k; log det is concave, so minimising
-    its linearisation never increases it (V_k stays feasible): the area of {V ≤ 1} grows
-    (the convex-concave procedure; the sample makes it approximate). These solves relax
-    the optimum by 0.3 % instead of 5 % (:func:`solve_interior`). A round is kept only
-    when validated, its rounding charged and its set larger (on a fixed sample of the
-    box); otherwise the iteration stops with the last kept V."""
+    """``opts.expand`` rounds from the validated V of the Lyapunov program (program 1 of
+    :mod:`certify.loops.lyapunov`): each re-solves it with the objective the mean of V over
+    the current set {V_k ≤ 1} ∩ box ∩ region. For a quadratic V = zᵀPz that is trace(M_k P)
+    with M_k ∝ P_k⁻¹ (the second moment of the ellipsoid), the linearisation of log det P at
+    P_k; log det is concave, so minimising its linearisation never increases it (V_k stays
+    feasible): the area of {V ≤ 1} grows (the convex-concave procedure; the sample makes it
+    approximate). These solves relax the optimum by 0.3 % instead of 5 %
+    (:func:`solve_interior`). A round is kept only when validated, its rounding charged and
+    its set larger (on a fixed sample of the box); otherwise the iteration stops with the
+    last kept V."""
     rng = np.random.default_rng(1)
     lo = np.array([loop.box[s][0] for s in loop.plant.states])
     hi = np.array([loop.box[s][1] for s in loop.plant.states])
