@@ -154,3 +154,106 @@ def test_bad_input():
         synthesize(plants.one_dimensional(), net)  # u = O(z²) cannot stabilise ż = z + u
     with pytest.raises(ValueError, match="method"):
         synthesize(plants.one_dimensional(), method="magic")
+
+
+def test_refuses_a_decay_that_is_not_positive():
+    """ż₁ = 0, ż₂ = −z₂ + u, |u| ≤ 1: z₁ cannot be steered, so no V decreases strictly.
+    The search's best decay is ≈ 0 and the result must be refused; solve_ivp confirms that
+    no trajectory with z₁(0) ≠ 0 converges."""
+    from scipy.integrate import solve_ivp
+
+    z1, z2, u = sympy.symbols("z1 z2 u")
+    plant = certify.Plant((z1, z2), (u,), [sympy.Integer(0), -z2 + u],
+                          region={"z1": (-1.0, 1.0), "z2": (-1.0, 1.0)},
+                          input_saturation=(-1.0, 1.0))
+    module, cert = synthesize(plant, samples=500, simulations=10, progress=False)
+    assert not cert.certified
+    assert "decay" in cert.reason and "α" in cert.reason
+    assert not cert.details["synthesis"].alpha > 1e-6
+    if module is not None:
+        def rhs(t, z):
+            with torch.no_grad():
+                v = float(module(torch.as_tensor(z[None], dtype=torch.float64))[0, 0])
+            return [0.0, -z[1] + float(np.clip(v, -1.0, 1.0))]
+        for z0 in ([0.5, 0.2], [-0.3, -0.4]):
+            sol = solve_ivp(rhs, (0.0, 20.0), z0, rtol=1e-8, atol=1e-10)
+            assert abs(sol.y[0, -1] - z0[0]) < 1e-9  # z₁ stays: the origin is not reached
+
+
+def _damped_pendulum():
+    """A user's own pendulum without disturbances: m = 0.3, l = 0.8, damping 0.2, |u| ≤ 3."""
+    th, om, u = sympy.symbols("theta omega u")
+    m, ln, b, g = (sympy.Rational(v) for v in ("0.3", "0.8", "0.2", "9.81"))
+    acc = (m * g * ln * sympy.sin(th) - b * om + u) / (m * ln**2)
+    plant = certify.Plant((th, om), (u,), [om, sympy.expand(acc)],
+                          region={"theta": (-0.5, 0.5), "omega": (-1.0, 1.0)},
+                          input_saturation=(-3.0, 3.0))
+    return plant, (float(m), float(ln), float(b), float(g))
+
+
+@pytest.fixture(scope="module")
+def pendulum_taylor():
+    plant, consts = _damped_pendulum()
+    module, cert = synthesize(plant, recast=False, num_degree=1, den_degree=0, samples=1000,
+                              simulations=20, progress=False)
+    return plant, consts, module, cert
+
+
+def test_recast_false_without_disturbances(pendulum_taylor):
+    """recast=False (sin θ = Taylor polynomial + a sector-bounded remainder) on a plant
+    without disturbances certifies; trajectories of the true ODE (solve_ivp, sin θ itself)
+    from the certified set stay in the region and converge."""
+    from scipy.integrate import solve_ivp
+
+    plant, (m, ln, b, g), module, cert = pendulum_taylor
+    assert cert.certified, cert.reason
+    assert cert.details["synthesis"].alpha > 1e-6 and cert.gamma > 0
+    rng = np.random.default_rng(3)
+    z = rng.uniform([-0.5, -1.0], [0.5, 1.0], (4000, 2))
+    start = z[cert.contains(z)][:12]
+    assert len(start) >= 12
+
+    def rhs(t, s):
+        with torch.no_grad():
+            v = float(module(torch.as_tensor(s[None], dtype=torch.float64))[0, 0])
+        assert abs(v) <= 3.0 * (1 + 1e-9)
+        return [s[1], (m * g * ln * np.sin(s[0]) - b * s[1] + v) / (m * ln**2)]
+    for z0 in start:
+        sol = solve_ivp(rhs, (0.0, 30.0), z0, rtol=1e-8, atol=1e-10)
+        assert np.all(np.abs(sol.y[0]) <= 0.5 + 1e-6) and np.all(np.abs(sol.y[1]) <= 1 + 1e-6)
+        assert np.abs(sol.y[:, -1]).max() < 1e-3
+
+
+def test_synthesis_certificates_plot(one_d, pendulum_taylor):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for cert in (one_d[2], pendulum_taylor[3]):
+        ax = cert.plot(trajectories=3, steps=50, grid=40)
+        assert ax.get_title().startswith("synthesis")
+        plt.close(ax.figure)
+
+
+@pytest.mark.parametrize("kw", [
+    {"epsilon": 0.0}, {"epsilon": -1e-3}, {"epsilon": float("nan")}, {"epsilon": float("inf")},
+    {"epsilon": 1e-300}, {"lyapunov_degree": 3}, {"lyapunov_degree": 0},
+    {"max_iterations": 0}, {"coefficient_bound": -1.0}, {"multiplier_degree": -2},
+    {"time_limit": 0.0}, {"seconds": float("nan")}])
+def test_refuses_parameters_that_define_no_claim(kw):
+    from certify.errors import InvalidParameterError
+
+    name = next(iter(kw))
+    with pytest.raises(InvalidParameterError, match=name):
+        synthesize(plants.one_dimensional(), progress=False, **kw)
+
+
+def test_time_limit_is_recorded():
+    """A wall-clock limit is the user's explicit choice; when it stops the search, the
+    report's history says so (the result is still proved or refused as usual)."""
+    module, cert = synthesize(plants.one_dimensional(), region={"z": (-9.5, 9.5)},
+                              time_limit=1e-9, samples=500, simulations=10, progress=False)
+    history = cert.details["synthesis"].history
+    assert history[-1] == {"step": "stopped", "reason": "time_limit=1e-09 s spent"}
+    assert sum(h["step"] == "controller" for h in history) == 1

@@ -143,7 +143,8 @@ class Certificate:
             aa, bb = np.meshgrid(a, b)
             vals = self.lyapunov(np.column_stack([aa.ravel(), bb.ravel()])).reshape(aa.shape)
             ax.contour(aa, bb, vals, levels=[self.gamma], colors="black", linewidths=1.5)
-            ax.plot([], [], color="black", label=label or f"{{V ≤ γ}}, area {self.area:.3g}")
+            size = "" if self.area is None else f", area {self.area:.3g}"
+            ax.plot([], [], color="black", label=label or f"{{V ≤ γ}}{size}")
             ax.legend(loc="upper right", fontsize=8)
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])

@@ -4,6 +4,7 @@ Squares"): :func:`synthesize` returns a ``torch_ratnn`` controller and its certi
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -11,7 +12,7 @@ from typing import Any
 import numpy as np
 from torch import nn
 
-from certify.errors import SynthesisError
+from certify.errors import InvalidParameterError, SynthesisError
 from certify.synthesis.analysis import Analysis, analyse, sample_region
 from certify.synthesis.problem import SynthesisProblem
 from torch_ratnn import RefinedRationalController
@@ -19,6 +20,8 @@ from torch_ratnn import RefinedRationalController
 __all__ = ["synthesize", "SynthesisReport"]
 
 log = logging.getLogger(__name__)
+
+MIN_EPSILON = 1e-9  # the least denominator floor D ≥ ε accepted
 
 
 @dataclass
@@ -43,7 +46,8 @@ def synthesize(plant: Any, controller: str | RefinedRationalController = "ration
                multiplier_degree: int | None = None, denominators: str = "positive",
                solver: str = "clarabel", samples: int = 10_000, simulations: int = 100,
                seconds: float = 20.0, dt: float = 0.01, seed: int = 0,
-               recast: bool | None = None, progress: bool = True) -> tuple[nn.Module, Any]:
+               recast: bool | None = None, progress: bool = True,
+               time_limit: float | None = None) -> tuple[nn.Module, Any]:
     """A stabilising rational controller for ``plant`` and its certificate.
 
     ``method="sound"`` (default): ``u = N/D`` with ``D ≥ ε`` proved on the region, strict
@@ -57,8 +61,13 @@ def synthesize(plant: Any, controller: str | RefinedRationalController = "ration
     sectors instead of recasting them into states (see docs/synthesis.md: with θ and sin θ
     both states, the recast model has a curve of equilibria, so no strict Lyapunov function
     exists). Afterwards ``samples`` region points are
-    evaluated and ``simulations`` trajectories of ``seconds`` simulated (from the certified
-    set when there is one, else from the region).
+    evaluated and ``simulations`` trajectories of ``seconds`` of simulated time (step
+    ``dt``) are run (from the certified set when there is one, else from the region).
+
+    The search is bounded by ``max_iterations`` only, so the verdict for the same inputs
+    and ``seed`` does not depend on the machine; ``time_limit`` (wall-clock seconds, off by
+    default) is the one option that may stop it early, between steps, and is recorded in
+    the report's history.
 
     Returns ``(controller, certificate)``; ``certificate.details["synthesis"]`` is a
     :class:`SynthesisReport`.
@@ -68,6 +77,7 @@ def synthesize(plant: Any, controller: str | RefinedRationalController = "ration
     if not (isinstance(controller, RefinedRationalController) or controller == "rational"):
         raise SynthesisError(
             f"controller must be 'rational' or a RefinedRationalController, got {controller!r}")
+    _check_arguments(locals())
     t0 = time.perf_counter()
     if method == "sound":
         if isinstance(controller, RefinedRationalController):
@@ -77,6 +87,36 @@ def synthesize(plant: Any, controller: str | RefinedRationalController = "ration
         module, cert = _paper(plant, region, controller, locals())
     cert.timings["total"] = time.perf_counter() - t0
     return module, cert
+
+
+def _check_arguments(kw: dict) -> None:
+    """Numbers that define the claim or the search: finite and in range, else
+    :class:`InvalidParameterError` naming the argument."""
+    def bad(name, why):
+        raise InvalidParameterError(f"synthesize: {name}={kw[name]!r} {why}")
+
+    for name in ("epsilon", "coefficient_bound", "seconds", "dt"):
+        v = kw[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v <= 0:
+            bad(name, "must be a finite number > 0")
+    if kw["epsilon"] < MIN_EPSILON:
+        bad("epsilon", f"is below {MIN_EPSILON:g}: the floor D ≥ ε would prove nothing "
+            "a rounding error could not undo")
+    for name, least in (("num_degree", 1), ("den_degree", 0), ("lyapunov_degree", 2),
+                        ("max_iterations", 1), ("samples", 0), ("simulations", 0)):
+        v = kw[name]
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
+            bad(name, f"must be an integer ≥ {least}")
+    if kw["lyapunov_degree"] % 2:
+        bad("lyapunov_degree", "must be even (V must be positive definite)")
+    m = kw["multiplier_degree"]
+    if m is not None and (isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 0):
+        bad("multiplier_degree", "must be None or an integer ≥ 0")
+    t = kw["time_limit"]
+    if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float))
+                          or math.isnan(t) or t <= 0):
+        bad("time_limit", "must be None (no wall-clock limit) or a number of seconds > 0")
 
 
 def _refuse_refined(plant, region, kw_recast) -> None:
@@ -99,7 +139,7 @@ def _refuse_refined(plant, region, kw_recast) -> None:
 
 def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
     from certify.synthesis.module import rational_module
-    from certify.synthesis.sound import SoundOptions, synthesize_sound
+    from certify.synthesis.sound import SoundOptions, decay_refusal, synthesize_sound
 
     problem = SynthesisProblem.from_plant(plant, region, recast=kw["recast"])
     opt = SoundOptions(num_degree=kw["num_degree"], den_degree=kw["den_degree"],
@@ -107,7 +147,7 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
                        coefficient_bound=kw["coefficient_bound"],
                        max_iterations=kw["max_iterations"],
                        multiplier_degree=kw["multiplier_degree"], solver=kw["solver"],
-                       progress=kw["progress"])
+                       progress=kw["progress"], time_limit=kw["time_limit"])
     res = synthesize_sound(problem, opt)
     report = SynthesisReport("sound", None, res.alpha, res.beta, history=res.history,
                              block_sizes={k: s.block_sizes for k, s in res.solutions.items()})
@@ -132,6 +172,10 @@ def _sound(plant, region, kw) -> tuple[nn.Module, Any]:
     reasons = []
     if not res.validated:
         reasons.append(f"a proving solve did not validate ({res.reason})")
+    if not problem.disturbances:
+        decay = decay_refusal(res.alpha, opt)
+        if decay:
+            reasons.append(decay)
     if res.gamma is None or res.gamma <= 0:
         reasons.append("no level set of V inside the region was proved")
     if problem.disturbances and not (res.ultimate is not None and res.gamma is not None

@@ -3,9 +3,13 @@
 A condition such as ``−∇V·(f·D + g·N) − α‖ξ‖² ≥ 0`` on ``{d ≥ 0}`` vanishes to second order
 at ``ξ = 0`` where ``d(0) > 0``; every SOS multiplier ``s`` of ``d`` must then vanish there
 too, so a Gram matrix over a basis containing 1 is singular and cannot be validated in
-floating point. With ``vanish=True`` the multipliers' bases are the monomials of degree
-``≥ 1`` in the states (any degree in the auxiliary variables), which makes ``s(0) = 0``
-exact and leaves the Gram matrices free to be strictly positive definite.
+floating point. With ``vanish=True`` the multipliers of such ``d`` have bases of monomials
+of degree ``≥ 1`` in the states (any degree in the auxiliary variables), which makes
+``s(0) = 0`` exact and leaves the Gram matrices free to be strictly positive definite. An
+inequality that itself vanishes at the equilibrium (no constant term, e.g. the sector of a
+Taylor remainder, ``(r − aθ)(bθ − r) ≥ 0``) keeps the full basis: its constant multiplier
+is what matches the condition's terms in the remainder. The basis only decides what can
+be found; any multiplier gives a valid Positivstellensatz.
 """
 
 from __future__ import annotations
@@ -36,13 +40,20 @@ def nonneg(prog: SOSProgram, expr, on: SemialgebraicSet, states: tuple[str, ...]
     for g in gs:
         k = max(0, d - g.degree) // 2
         basis = all_monomials(len(names), k)
-        if vanish:
+        if vanish and _constant(g) != 0.0:
             basis = basis[basis[:, in_states].sum(axis=1) >= 1]
         if len(basis):
             total = total - prog.sos_poly(names, monomials=basis) * g
     for h in hs:
         total = total + prog.poly(names, max(0, d - h.degree)) * h
     return prog.add_sos(total, label=label)
+
+
+def _constant(g) -> float:
+    """The constant coefficient of the data polynomial ``g``."""
+    if not g.n_terms:
+        return 0.0
+    return float(g.coeffs[~g.exponents.any(axis=1)].sum())
 
 
 def _used(e) -> tuple[str, ...]:

@@ -22,6 +22,7 @@ programs in which only the multipliers are unknown; those solutions are the cert
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -46,7 +47,11 @@ class SoundOptions:
     ``epsilon`` (``D(0) = 1``), the bound on every unknown coefficient, the alternation's
     stopping rule (at most ``max_iterations`` rounds, stop when the score — ``α``, or
     ``−β`` with disturbances, where ``α = decay`` — improves by less than ``tol``
-    relatively) and the multiplier degree (None: the Psatz default)."""
+    relatively) and the multiplier degree (None: the Psatz default). ``min_decay``: the
+    least decay ``α`` that counts as a strict decrease (below it the search found none:
+    e.g. a state the input cannot steer). ``time_limit``: wall-clock seconds after which
+    the search stops between steps (None: only ``max_iterations`` bounds it, so that the
+    result does not depend on the machine's load)."""
 
     num_degree: int = 3
     den_degree: int = 2
@@ -61,6 +66,8 @@ class SoundOptions:
     multiplier_degree: int | None = None
     solver: str = "clarabel"
     progress: bool = True
+    min_decay: float = 1e-6
+    time_limit: float | None = None
 
 
 @dataclass
@@ -82,6 +89,16 @@ class SoundResult:
     @property
     def validated(self) -> bool:
         return bool(self.solutions) and all(s.validated for s in self.solutions.values())
+
+
+def decay_refusal(alpha: float, opt: SoundOptions) -> str | None:
+    """Why the decrease proved with ``α`` is not strict (None when it is). ``α`` enters
+    the decrease program as an exact constant, so a validated proof holds with this value;
+    only ``α > min_decay`` makes ``V̇ ≤ −α‖ξ‖²/D`` a strict decrease."""
+    if math.isfinite(alpha) and alpha > opt.min_decay:
+        return None
+    return (f"the best decay found is α = {alpha:.3g} ≤ {opt.min_decay:g}: no strictly "
+            "decreasing V was found (is every state steerable by the input on the region?)")
 
 
 def _decrease(problem: SynthesisProblem, V, N, D, f0, g):
@@ -270,6 +287,8 @@ def synthesize_sound(problem: SynthesisProblem, opt: SoundOptions,
     bar = tqdm(range(opt.max_iterations), desc="synthesis", disable=not opt.progress,
                leave=False)
     for it in bar:
+        if best is not None and _out_of_time(t0, opt, history):
+            break
         prog, N, D, score = controller_step(problem, V, opt)
         sol = _solve(prog, f"controller step {it}", opt.solver)
         if not sol.validated:
@@ -286,7 +305,7 @@ def synthesize_sound(problem: SynthesisProblem, opt: SoundOptions,
         if best is None or a > best[3]:
             best = (Nv, Dv, V, a)
         bar.set_postfix(score=f"{a:.3g}")
-        if not improved or it == opt.max_iterations - 1:
+        if not improved or it == opt.max_iterations - 1 or _out_of_time(t0, opt, history):
             break
         prog, Vexpr, score_v = lyapunov_step(problem, Nv, Dv, opt)
         sol = _solve(prog, f"Lyapunov step {it}", opt.solver)
@@ -309,6 +328,15 @@ def synthesize_sound(problem: SynthesisProblem, opt: SoundOptions,
     result.history, result.timings["search"] = history, search
     result.timings["total"] = time.perf_counter() - t0
     return result
+
+
+def _out_of_time(t0: float, opt: SoundOptions, history: list[dict]) -> bool:
+    """The user's ``time_limit`` is spent (recorded in ``history``); never without one."""
+    if opt.time_limit is None or time.perf_counter() - t0 < opt.time_limit:
+        return False
+    if not history or history[-1].get("step") != "stopped":
+        history.append({"step": "stopped", "reason": f"time_limit={opt.time_limit:g} s spent"})
+    return True
 
 
 def prove(problem: SynthesisProblem, N: list[Polynomial], D: Polynomial, V: Polynomial,
