@@ -11,8 +11,9 @@ file computes itself, never against the library's ``check()``:
 - 1-state continuous loops with a polynomial closed loop: the exact region of attraction
   (from z₀ > 0 the state converges iff ż < 0 on (0, z₀]);
 - states the certificate claims (``contains``, sampled in the box and on the equality
-  manifolds): trajectories of the true loop (``scipy.integrate.solve_ivp``, or the exact
-  map z⁺ = F(z) iterated in float64) must stay in the box and converge;
+  manifolds): trajectories of the true loop (the exact solution e^{Jt}z₀ of a linear loop,
+  ``scipy.integrate.solve_ivp``, or the exact map z⁺ = F(z) iterated in float64) must stay
+  in the box and converge;
 - stability claims on a manifold: trajectories from small perturbations on it converge;
 - ε must be a finite number > 0: a certificate computed with any other ε is a false claim.
 
@@ -78,15 +79,17 @@ class Loop:
             non = " + ".join(f"{q(c)}·" + "·".join(f"{z[j]}^{p}" for j, p in enumerate(ex) if p)
                              for k, c, ex in self.terms if k == i)
             rows.append(" + ".join(t for t in (lin, non, "u" if i == 0 else "") if t) or "0")
+        w1 = [[q(a) for a in r] for r in self.W1]
         ctl = {"zero": "u = 0", "linear": f"u = {[q(k) for k in self.K]}·z",
-               "tanh": f"u = {[q(w) for w in self.w2]}·tanh({[[q(a) for a in r] for r in self.W1]}z)"}
+               "tanh": f"u = {[q(w) for w in self.w2]}·tanh({w1}·z)"}
         dot = "ż" if self.time == "continuous" else "z⁺"
-        return (f"{dot} = ({'; '.join(rows)}), {ctl[self.controller]}"
-                f"{', |u| ≤ 1' if self.saturation else ''}; box {[(q(a), q(b)) for a, b in self.box]}"
-                f"; inequalities {[(k, i, q(c)) for k, i, c in self.inequalities]}; region "
-                f"equality {self.region_equality}; plant equality z{self.plant_equality} = z0²"
-                f" if set ({self.plant_equality}); task={self.task}, epsilon={self.epsilon}, "
-                f"lyapunov_degree={self.lyapunov_degree}, "
+        box = [(q(a), q(b)) for a, b in self.box]
+        sat = ", |u| ≤ 1" if self.saturation else ""
+        peq = f"; plant equality z{self.plant_equality} = z0²" if self.plant_equality else ""
+        return (f"{dot} = ({'; '.join(rows)}), {ctl[self.controller]}{sat}; box {box}; "
+                f"inequalities {[(k, i, q(c)) for k, i, c in self.inequalities]}; region "
+                f"equality {self.region_equality}{peq}; task={self.task}, "
+                f"epsilon={self.epsilon}, lyapunov_degree={self.lyapunov_degree}, "
                 f"multiplier_degree={self.multiplier_degree}")
 
     # -------------------------------------------------------------- the library's view
@@ -117,7 +120,8 @@ class Loop:
         if self.region_equality is not None:
             kind, k = self.region_equality
             eqs.append(v[k] if kind == "plane" else v[k] - v[0] ** 2)
-        boxes = {s: (float(lo), float(hi)) for s, (lo, hi) in zip(NAMES, self.box)}
+        boxes = {s: (float(lo), float(hi)) for s, (lo, hi) in zip(NAMES, self.box,
+                                                                 strict=False)}
         return SemialgebraicSet(NAMES[: self.n], eqs, ineqs, boxes)
 
     def network(self) -> torch.nn.Module:
@@ -160,6 +164,10 @@ class Loop:
         elif self.controller == "tanh":
             J[0] += np.array(self.w2, dtype=float) @ np.array(self.W1, dtype=float)
         return J
+
+    def linear(self) -> bool:
+        """The closed loop is z' = J z (its exact solution is known)."""
+        return not self.terms and self.controller != "tanh" and not self.saturation
 
     def polynomial_1d(self) -> np.ndarray | None:
         """Coefficients (highest first) of the 1-state closed loop, when it is polynomial
@@ -236,7 +244,7 @@ def loops(draw) -> Loop:
                                     ["quartic", "ball", "exclude"]))
         i = draw(st.integers(0, n - 1))
         r = half * draw(st.sampled_from([Q(1, 2), Q(3, 4), Q(1)]))
-        c = {"sixth": r**6, "quartic": r**4, "ball": r**2, "exclude": (r / 4) ** 2}[ineq]
+        c = {"sixth": r**6, "quartic": r**4, "ball": r**2, "exclude": (r / 2) ** 2}[ineq]
         inequalities.append((ineq, i, c))
     region_equality = plant_equality = None
     if n >= 2:
@@ -248,7 +256,7 @@ def loops(draw) -> Loop:
             plant_equality = k
     small = n == 1 or n == 2 and not inequalities
     lyap = draw(st.sampled_from([2, 2, 2, 4])) if small else 2
-    mdeg = draw(st.sampled_from([None, None, None, 2, 3, 4] + ([6, 8] if n == 1 else [])))
+    mdeg = draw(st.sampled_from([None, None, None, 2, 3, 4] + ([6, 8, 8] if n == 1 else [])))
     return Loop(n, time, A, terms, controller, K, W1, w2, draw(st.booleans()) and
                 controller != "zero", box, inequalities, region_equality, plant_equality,
                 draw(st.sampled_from(["stability", "roa"])), draw(st.sampled_from(EPSILONS)),
@@ -274,7 +282,11 @@ def _simulate(loop: Loop, z0: np.ndarray, box_check: bool) -> tuple[str, int]:
     hi = np.array([float(b) for _, b in loop.box])
     slack = 1e-6 * (hi - lo)
     k, n = z0.shape
-    if loop.time == "continuous":
+    if loop.time == "continuous" and loop.linear():
+        T = min(2000.0, max(20.0, 25.0 / rate)) if rate else 200.0
+        J = loop.jacobian()
+        path = np.array([z0 @ expm(J * t).T for t in np.linspace(0.0, T, 400)])
+    elif loop.time == "continuous":
         T = min(2000.0, max(20.0, 25.0 / rate)) if rate else 200.0
 
         def rhs(t, y):
