@@ -128,3 +128,40 @@ def compile_program(prog, order: str = "clarabel", margin: bool = False,
 def _widen(m: sp.csr_matrix, n: int) -> sp.csr_matrix:
     return A.pad(sp.csr_matrix(m), n)
 
+
+
+def compiled(prog, order: str = "clarabel") -> Conic:
+    """:func:`compile_program` ``(prog, order)``, kept on the program while its structure is
+    unchanged: a re-solve after :meth:`~certify.sos.program.SOSProgram.set_parameters` only
+    writes the parameters' values into ``b`` (the rows ``θ = value`` of the zero cone)."""
+    key = (order, _structure(prog))
+    cache = getattr(prog, "_compiled", None)
+    hit = cache.get(key) if cache is not None else None
+    if hit is None:
+        conic = compile_program(prog, order=order)
+        if cache is not None:
+            for stale in [k for k in cache if k[1] != key[1]]:
+                del cache[stale]
+            cache[key] = (conic, _pin_rows(prog))
+        return conic
+    conic, rows = hit
+    for p in prog.parameters.values():
+        conic.b[rows[p.name]] = p.values
+    return conic
+
+
+def _structure(prog) -> tuple:
+    """What fixes the compiled matrix: the row blocks (by identity), the decision space,
+    the scalars declared ``>= 0``, the blocks, the objective and its sense."""
+    return (prog.space.n, tuple(map(id, prog.eq_rows.rows)), tuple(map(id, prog.ineq_rows.rows)),
+            tuple(map(id, prog.nonneg)), len(prog.blocks), id(prog.objective), prog.sense)
+
+
+def _pin_rows(prog) -> dict[str, np.ndarray]:
+    """Each parameter's rows in the compiled zero cone."""
+    where, off = {}, 0
+    for r in prog.eq_rows.rows:
+        where[id(r)] = off
+        off += r.shape[0]
+    return {p.name: where[id(p.rows)] + np.arange(len(p.index))
+            for p in getattr(prog, "parameters", {}).values()}

@@ -384,6 +384,7 @@ def _accept(sol, face: Face, raw, what: str) -> bool:
     if not np.all(np.isfinite(y)):
         sol.attempts.append(f"{what}: non-finite solver values")
         return False
+    y = sol.program.pin(y) if getattr(sol.program, "parameters", None) else y
     check = validate(sol.program, y, faces=face.bases)
     sol.attempts.append(f"{what}: {check.reason}")
     if not check.ok:

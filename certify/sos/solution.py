@@ -28,7 +28,8 @@ class Solution:
     when the certificate lies on a face found by facial reduction (:mod:`certify.sos.facial`):
     block number → exact integer basis ``W`` (list of columns) with ``Q = W G Wᵀ``; the
     certificate is then ``certificate_y`` together with ``faces``
-    (``validate(program, certificate_y, faces=faces)`` re-checks it).
+    (``validate(program, certificate_y, faces=faces)`` re-checks it). ``parameters`` are the
+    data values the program was solved and checked with (:mod:`certify.sos.parameters`).
     """
 
     program: Any
@@ -44,6 +45,7 @@ class Solution:
     certificate_status: str | None = None
     attempts: list[str] = field(default_factory=list)
     faces: dict[int, list] | None = None
+    parameters: dict[str, np.ndarray] | None = None
 
     @property
     def validated(self) -> bool:

@@ -14,7 +14,7 @@ import scipy.sparse as sp
 
 from certify.sos.backends import Raw, choose, normalize, run
 from certify.sos.check.validate import validate
-from certify.sos.compile import Conic, compile_program
+from certify.sos.compile import Conic, compile_program, compiled
 from certify.sos.outcome import BACKOFF, objective, objective_cut, set_certificate
 from certify.sos.solution import Solution
 
@@ -36,7 +36,7 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
         return prog.to_cvxpy().solve(solver="MOSEK", verbose=verbose, **options)
     order = "scs" if solver == "scs" else "clarabel"
     t0 = time.perf_counter()
-    conic = compile_program(prog, order=order)
+    conic = compiled(prog, order=order)
     auto, solver = solver == "auto", choose(conic) if solver == "auto" else solver
     t_compile = time.perf_counter() - t0
     raw = run(conic, solver, verbose, **options)
@@ -46,9 +46,10 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
         solver, spent = "clarabel", raw.seconds
         raw = run(conic, solver, verbose, **options)
         raw.seconds += spent
-    y = raw.x[: prog.space.n] if raw.x is not None else None
+    y = _values(prog, raw.x)
     sol = Solution(prog, raw.status, solver, raw.solver_status, y, objective(prog, y),
-                   {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds})
+                   {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds},
+                   parameters=prog.parameter_values() or None)
     review_status(sol, conic, raw)
     if validate:
         t1 = time.perf_counter()
@@ -107,14 +108,14 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
             resolve += raw.seconds
             what = f"back-off δ={delta:.3g}" if delta is not None else "re-solve"
             what += " (max margin)" if margin else " (feasibility)"
-            if raw.status != "optimal" or raw.x is None or \
-                    not np.all(np.isfinite(raw.x[: prog.space.n])):
+            y = _values(prog, raw.x)
+            if raw.status != "optimal" or y is None or not np.all(np.isfinite(y)):
                 sol.attempts.append(f"{what}: solver {raw.solver_status}")
                 continue
-            check = validate(prog, raw.x[: prog.space.n])
+            check = validate(prog, y)
             sol.attempts.append(f"{what}: {check.reason}")
             if check.ok:
-                set_certificate(sol, check, raw.x[: prog.space.n], raw.status)
+                set_certificate(sol, check, y, raw.status)
                 sol.timings["resolve"] = resolve
                 return
     sol.timings["resolve"] = resolve
@@ -125,6 +126,14 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         t0 = time.perf_counter()
         facial_certify(sol, targets[-1], order, verbose, opts)
         sol.timings["facial"] = time.perf_counter() - t0
+
+
+def _values(prog, x: np.ndarray | None) -> np.ndarray | None:
+    """The program's decision values from a solver's ``x``, parameters set exactly."""
+    if x is None:
+        return None
+    y = x[: prog.space.n]
+    return prog.pin(y) if getattr(prog, "parameters", None) else y
 
 
 def resolve_options(sol: Solution, options: dict) -> dict:
