@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 
@@ -103,7 +105,7 @@ def test_exact_support_false_claim_never_validates():
 
 
 def test_exact_support_tampered_repair_fails(monkeypatch):
-    import certify.sos.check.support as support
+    support = importlib.import_module("certify.sos.check.support")
 
     prog = _halfline(0.5)
     sol = prog.solve()

@@ -54,7 +54,8 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
     if validate:
         t1 = time.perf_counter()
         certify_solution(sol, order, verbose, options)
-        sol.timings["validate"] = time.perf_counter() - t1 - sol.timings.get("resolve", 0.0)
+        sol.timings["validate"] = time.perf_counter() - t1 - sol.timings.get("resolve", 0.0) \
+            - sol.timings.get("facial", 0.0)
     return sol
 
 
@@ -63,10 +64,14 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     """Validate ``sol``; if its Gram matrices sit on the PSD boundary (or the solver was only
     ``inaccurate`` on a program with an objective), re-solve for a strictly feasible
     certificate — objective backed off by ``δ``, smallest Gram eigenvalue maximised — and
-    validate that. If that fails too, and ``facial`` is set, look for a kernel forced on
-    every Gram matrix and re-solve on that face (:mod:`certify.sos.facial`). An inaccurate
-    solve itself is never validated. Re-solves run under a time (and, for SCS, iteration)
-    budget: :data:`RESOLVE_TIME`, :data:`RESOLVE_TOTAL`, :data:`RESOLVE_ITERS`."""
+    validate that. If that fails too, the exact rational checks (:mod:`certify.sos.check.exact`)
+    are tried on the solver's optimum and, if ``facial`` is set, a kernel forced on every
+    Gram matrix is looked for and the program re-solved on that face
+    (:mod:`certify.sos.facial`). Cheap first: the floating-point check with its rounding
+    bounds (no exact rational arithmetic) decides the optimum and every re-solve; the
+    exact checks, whose cost grows fast with the Gram size, run only where that fails. An
+    inaccurate solve itself is never validated. Re-solves run under a time (and, for SCS,
+    iteration) budget: :data:`RESOLVE_TIME`, :data:`RESOLVE_TOTAL`, :data:`RESOLVE_ITERS`."""
     prog = sol.program
     if sol.y is None or sol.status not in ("optimal", "inaccurate"):
         return
@@ -74,7 +79,9 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         sol.attempts.append("solver returned non-finite values: nothing to validate")
         return
     if sol.status == "optimal":
-        sol.validation = validate(prog, sol.y)
+        sol.validation = validate(prog, sol.y, exact=False)
+        if not sol.validation.ok and not _margin_failure(sol.validation):
+            sol.validation = validate(prog, sol.y)  # the exact checks decide
         sol.attempts.append(f"solver optimum: {sol.validation.reason}")
         if sol.validation.ok:
             set_certificate(sol, sol.validation, sol.y, sol.status)
@@ -88,37 +95,20 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     else:
         why = f"the solver was only {sol.solver_status!r}"
     opts = resolve_options(sol, options or {})
-    deadline = time.perf_counter() + max(RESOLVE_TOTAL[0],
-                                         RESOLVE_TOTAL[1] * sol.timings.get("solve", 0.0))
-    resolve = 0.0
     targets = [None] if prog.objective is None else [
         d * (1.0 + abs(sol.objective)) for d in BACKOFF]
     log.info("re-solving for a strictly feasible certificate: %s", why)
-    for delta in targets:
-        cut = None if delta is None else objective_cut(prog, sol.objective, delta)
-        for margin in (False, True):  # an interior feasible point, else the widest margin
-            if time.perf_counter() > deadline:
-                sol.attempts.append("re-solve budget spent")
-                log.info("re-solve budget spent after %.3g s", resolve)
-                sol.timings["resolve"] = resolve
-                return
-            conic = compile_program(prog, order=order, margin=margin, extra_ineq=cut,
-                                    sense="feasibility")
-            raw = run(conic, sol.solver, verbose, **opts)
-            resolve += raw.seconds
-            what = f"back-off δ={delta:.3g}" if delta is not None else "re-solve"
-            what += " (max margin)" if margin else " (feasibility)"
-            y = _values(prog, raw.x)
-            if raw.status != "optimal" or y is None or not np.all(np.isfinite(y)):
-                sol.attempts.append(f"{what}: solver {raw.solver_status}")
-                continue
-            check = validate(prog, y)
-            sol.attempts.append(f"{what}: {check.reason}")
-            if check.ok:
-                set_certificate(sol, check, y, raw.status)
-                sol.timings["resolve"] = resolve
-                return
-    sol.timings["resolve"] = resolve
+    if _backoffs(sol, targets, order, verbose, opts):
+        return
+    if sol.status == "optimal":  # the exact checks of the optimum, deferred until now
+        t0 = time.perf_counter()
+        check = validate(prog, sol.y)
+        sol.timings["exact"] = time.perf_counter() - t0
+        sol.attempts.append(f"solver optimum, exact checks: {check.reason}")
+        if check.ok:
+            sol.validation = check
+            set_certificate(sol, check, sol.y, sol.status)
+            return
     if facial:  # a kernel forced on every Gram matrix? re-solve on that face
         from certify.sos.facial import facial_certify
 
@@ -126,6 +116,41 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         t0 = time.perf_counter()
         facial_certify(sol, targets[-1], order, verbose, opts)
         sol.timings["facial"] = time.perf_counter() - t0
+
+
+def _backoffs(sol: Solution, targets: list, order: str, verbose: bool, opts: dict) -> bool:
+    """The back-off re-solves (an interior feasible point, else the widest margin, per
+    target ``δ``), each checked in floating point; True when one validated."""
+    prog = sol.program
+    deadline = time.perf_counter() + max(RESOLVE_TOTAL[0],
+                                         RESOLVE_TOTAL[1] * sol.timings.get("solve", 0.0))
+    resolve = 0.0
+    try:
+        for delta in targets:
+            cut = None if delta is None else objective_cut(prog, sol.objective, delta)
+            for margin in (False, True):  # an interior feasible point, else the widest margin
+                if time.perf_counter() > deadline:
+                    sol.attempts.append("re-solve budget spent")
+                    log.info("re-solve budget spent after %.3g s", resolve)
+                    return False
+                conic = compile_program(prog, order=order, margin=margin, extra_ineq=cut,
+                                        sense="feasibility")
+                raw = run(conic, sol.solver, verbose, **opts)
+                resolve += raw.seconds
+                what = f"back-off δ={delta:.3g}" if delta is not None else "re-solve"
+                what += " (max margin)" if margin else " (feasibility)"
+                y = _values(prog, raw.x)
+                if raw.status != "optimal" or y is None or not np.all(np.isfinite(y)):
+                    sol.attempts.append(f"{what}: solver {raw.solver_status}")
+                    continue
+                check = validate(prog, y, exact=False)
+                sol.attempts.append(f"{what}: {check.reason}")
+                if check.ok:
+                    set_certificate(sol, check, y, raw.status)
+                    return True
+        return False
+    finally:
+        sol.timings["resolve"] = resolve
 
 
 def _values(prog, x: np.ndarray | None) -> np.ndarray | None:
