@@ -30,6 +30,19 @@ def test_tampered_non_psd_gram_fails():
     assert not chk.ok and chk.blocks[0].min_eig < 0
 
 
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_non_finite_grams_are_refused(value):
+    prog, con, sol = _demo1()
+    q = sol.gram(0).copy()
+    q[1, 2] = q[2, 1] = value
+    with pytest.raises(InvalidParameterError, match="non-finite"):
+        check_sos(con, prog.blocks, sol.y, grams=[q])
+    with pytest.raises(InvalidParameterError, match="shape"):
+        check_sos(con, prog.blocks, sol.y, grams=[q[:2, :2]])
+    with pytest.raises(InvalidParameterError, match="matrices"):
+        check_sos(con, prog.blocks, sol.y, grams=[])
+
+
 def test_tampered_gram_with_residual_fails():
     prog, con, sol = _demo1()
     q = sol.gram(0).copy()

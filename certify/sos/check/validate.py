@@ -64,8 +64,13 @@ log = logging.getLogger(__name__)
 
 def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None) -> SOSCheck:
     """Check one SOS constraint at decision values ``y``; ``grams`` overrides the Gram
-    matrices (e.g. to test the check with a tampered certificate)."""
+    matrices (e.g. to test the check with a tampered certificate): one finite square
+    matrix per block of the constraint, of the block's size, else
+    :class:`~certify.errors.InvalidParameterError` (a NaN would compare as no failure)."""
     from certify.sos.gram import gram_map, triangle
+
+    if grams is not None:
+        grams = _given_grams(grams, [blocks[k].size for k in con.blocks])
 
     yy = np.concatenate([[1.0], y])
     e = con.expr
@@ -141,6 +146,24 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
                         residual=res)
     return SOSCheck(con.label, True, "Q + R ⪰ 0 proved (Weyl bound)", residual_max,
                     outside_max, checks, residual=res)
+
+
+def _given_grams(grams, sizes: list[int]) -> list[np.ndarray]:
+    from certify.errors import InvalidParameterError
+
+    qs = [np.asarray(q, dtype=np.float64) for q in grams]
+    if len(qs) != len(sizes):
+        raise InvalidParameterError(f"grams: {len(qs)} matrices for a constraint with "
+                                    f"{len(sizes)} Gram block(s)")
+    for i, (q, k) in enumerate(zip(qs, sizes, strict=True)):
+        if q.shape != (k, k):
+            raise InvalidParameterError(f"grams[{i}] has shape {q.shape}, the block is "
+                                        f"{k} × {k}")
+        if not np.all(np.isfinite(q)):
+            raise InvalidParameterError(f"grams[{i}] has {int((~np.isfinite(q)).sum())} "
+                                        "non-finite entries; a certificate is checked only "
+                                        "at finite values")
+    return qs
 
 
 def _outside_zero(con, blocks, y, r, delta, outside) -> bool:
