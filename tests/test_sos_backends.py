@@ -152,7 +152,9 @@ def test_auto_picks_clarabel_for_small_and_qics_for_large_blocks():
     assert m < conic.n_zero and flops(conic, solver="qics") < flops(
         list(conic.psd), conic.n_zero, solver="qics")
     assert choose(conic) == "qics"
-    sol = big.solve(solver="Auto")
+    sol = big.solve(solver="Auto")  # a feasibility program: the first-order attempt first
+    assert sol.solver == "scs" and sol.tried == ["scs"] and sol.validated
+    sol = big.solve(solver="Auto", max_iter=100)  # back-end options: no cascade
     assert sol.solver == "qics" and sol.validated
 
 

@@ -30,6 +30,8 @@ class Solution:
     certificate is then ``certificate_y`` together with ``faces``
     (``validate(program, certificate_y, faces=faces)`` re-checks it). ``parameters`` are the
     data values the program was solved and checked with (:mod:`certify.sos.parameters`).
+    ``tried``: under ``solver="auto"``, the back ends tried in order (a first-order attempt
+    that did not validate, then the interior-point one); the last gave this answer.
     """
 
     program: Any
@@ -46,6 +48,7 @@ class Solution:
     attempts: list[str] = field(default_factory=list)
     faces: dict[int, list] | None = None
     parameters: dict[str, np.ndarray] | None = None
+    tried: list[str] = field(default_factory=list)
 
     @property
     def validated(self) -> bool:

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from certify.sos.backends import Raw, choose, normalize, run
+from certify.sos.backends import SMALL_FLOPS, Raw, choose, flops, normalize, run
 from certify.sos.check.validate import validate
 from certify.sos.compile import Conic, compile_program, compiled
 from certify.sos.outcome import BACKOFF, objective, objective_cut, set_certificate
@@ -39,6 +39,15 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
     conic = compiled(prog, order=order)
     auto, solver = solver == "auto", choose(conic) if solver == "auto" else solver
     t_compile = time.perf_counter() - t0
+    tried: list[str] = []
+    if auto and validate and first_order_first(prog, conic, options):
+        first = first_order(prog, verbose)
+        if first.validated:
+            first.timings["compile"] += t_compile
+            return first
+        tried = [f"{FIRST_ORDER}: " + "; ".join(first.attempts or [first.solver_status])]
+        log.info("solver='auto': the first-order attempt did not validate; %s", solver)
+        t_spent = sum(first.timings.values())
     raw = run(conic, solver, verbose, **options)
     if auto and solver != "clarabel" and raw.status == "failed":  # auto: fall back once
         log.warning("%s failed (%s); solver='auto' retries with clarabel", solver,
@@ -51,6 +60,12 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
                    {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds},
                    parameters=prog.parameter_values() or None)
     review_status(sol, conic, raw)
+    if tried:
+        sol.attempts[:0] = tried
+        sol.tried = [FIRST_ORDER, solver]
+        sol.timings["first_order"] = t_spent
+    elif auto:
+        sol.tried = [solver]
     if validate:
         t1 = time.perf_counter()
         certify_solution(sol, order, verbose, options)
@@ -60,7 +75,8 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
 
 
 def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = False,
-                     options: dict | None = None, facial: bool = True) -> None:
+                     options: dict | None = None, facial: bool = True,
+                     deadline: bool = True, exact: bool = True) -> None:
     """Validate ``sol``; if its Gram matrices sit on the PSD boundary (or the solver was only
     ``inaccurate`` on a program with an objective), re-solve for a strictly feasible
     certificate — objective backed off by ``δ``, smallest Gram eigenvalue maximised — and
@@ -71,7 +87,9 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     bounds (no exact rational arithmetic) decides the optimum and every re-solve; the
     exact checks, whose cost grows fast with the Gram size, run only where that fails. An
     inaccurate solve itself is never validated. Re-solves run under a time (and, for SCS,
-    iteration) budget: :data:`RESOLVE_TIME`, :data:`RESOLVE_TOTAL`, :data:`RESOLVE_ITERS`."""
+    iteration) budget: :data:`RESOLVE_TIME`, :data:`RESOLVE_TOTAL`, :data:`RESOLVE_ITERS`
+    (``deadline=False``: iterations only, so that the verdict does not depend on load).
+    ``exact=False`` skips the exact checks."""
     prog = sol.program
     if sol.y is None or sol.status not in ("optimal", "inaccurate"):
         return
@@ -80,7 +98,7 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         return
     if sol.status == "optimal":
         sol.validation = validate(prog, sol.y, exact=False)
-        if not sol.validation.ok and not _margin_failure(sol.validation):
+        if exact and not sol.validation.ok and not _margin_failure(sol.validation):
             sol.validation = validate(prog, sol.y)  # the exact checks decide
         sol.attempts.append(f"solver optimum: {sol.validation.reason}")
         if sol.validation.ok:
@@ -98,9 +116,9 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     targets = [None] if prog.objective is None else [
         d * (1.0 + abs(sol.objective)) for d in BACKOFF]
     log.info("re-solving for a strictly feasible certificate: %s", why)
-    if _backoffs(sol, targets, order, verbose, opts):
+    if _backoffs(sol, targets, order, verbose, opts, deadline):
         return
-    if sol.status == "optimal":  # the exact checks of the optimum, deferred until now
+    if exact and sol.status == "optimal":  # the exact checks of the optimum, deferred
         t0 = time.perf_counter()
         check = validate(prog, sol.y)
         sol.timings["exact"] = time.perf_counter() - t0
@@ -118,12 +136,16 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         sol.timings["facial"] = time.perf_counter() - t0
 
 
-def _backoffs(sol: Solution, targets: list, order: str, verbose: bool, opts: dict) -> bool:
+def _backoffs(sol: Solution, targets: list, order: str, verbose: bool, opts: dict,
+              budget: bool = True) -> bool:
     """The back-off re-solves (an interior feasible point, else the widest margin, per
-    target ``δ``), each checked in floating point; True when one validated."""
+    target ``δ``), each checked in floating point; True when one validated. ``budget``:
+    also stop at the wall-clock budget :data:`RESOLVE_TOTAL`."""
     prog = sol.program
     deadline = time.perf_counter() + max(RESOLVE_TOTAL[0],
                                          RESOLVE_TOTAL[1] * sol.timings.get("solve", 0.0))
+    if not budget:
+        deadline = float("inf")
     resolve = 0.0
     try:
         for delta in targets:
@@ -169,6 +191,43 @@ def resolve_options(sol: Solution, options: dict) -> dict:
         opts.setdefault("time_limit_secs", max(RESOLVE_TIME[0],
                                                RESOLVE_TIME[1] * sol.timings.get("solve", 0)))
     return opts
+
+
+FIRST_ORDER = "scs"  # the first attempt of solver="auto" (first_order_first)
+FIRST_ITERS = 5_000  # its iteration budget, and that of its one strictly feasible re-solve
+FIRST_EPS = 1e-7  # its tolerances (absolute and relative)
+
+
+def first_order_first(prog, conic: Conic, options: dict) -> bool:
+    """Whether ``solver="auto"`` tries SCS first: a feasibility program (no objective: a
+    point inside the feasible set, which a first-order method finds and the floating-point
+    check proves, not an optimum on the boundary of the PSD cone), no back-end options,
+    and a program the interior-point path would take more than a moment on
+    (:data:`certify.sos.backends.SMALL_FLOPS`)."""
+    return (prog.objective is None and not options and bool(conic.psd)
+            and flops(conic, solver="clarabel") >= SMALL_FLOPS)
+
+
+def first_order(prog, verbose: bool = False) -> Solution:
+    """The first-order attempt: SCS under an iteration budget (:data:`FIRST_ITERS`, never a
+    wall clock: the verdict must not depend on the machine's load), checked in floating
+    point, one strictly feasible re-solve (same budget) if the point is on the boundary;
+    no exact or facial fallback (the interior-point path does those)."""
+    t0 = time.perf_counter()
+    conic = compiled(prog, order="scs")
+    t_compile = time.perf_counter() - t0
+    opts = {"max_iters": FIRST_ITERS, "eps_abs": FIRST_EPS, "eps_rel": FIRST_EPS,
+            "time_limit_secs": 0}
+    raw = run(conic, FIRST_ORDER, verbose, **opts)
+    y = _values(prog, raw.x)
+    sol = Solution(prog, raw.status, FIRST_ORDER, raw.solver_status, y, objective(prog, y),
+                   {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds},
+                   parameters=prog.parameter_values() or None)
+    sol.tried = [FIRST_ORDER]
+    t1 = time.perf_counter()
+    certify_solution(sol, "scs", verbose, opts, facial=False, deadline=False, exact=False)
+    sol.timings["validate"] = time.perf_counter() - t1 - sol.timings.get("resolve", 0.0)
+    return sol
 
 
 def _brief(s: str, n: int = 120) -> str:
