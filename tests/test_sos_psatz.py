@@ -248,3 +248,16 @@ def test_newton_polytope_prunes_above_six_dimensions():
     prog.add_sos(p, diagonal=False)
     assert prog.block_sizes == [10]
     assert prog.solve().validated
+
+
+def test_newton_lp_skips_midpoints_and_still_drops_outside_points():
+    from certify.poly import hull
+
+    d = 8  # above hull.EXACT_DIM: membership by LP
+    pts = np.vstack([np.zeros(d), 2 * np.eye(d), 4 * np.eye(d)[:1]]).astype(np.int64)
+    inside = np.vstack([np.eye(d)[0] + np.eye(d)[1], 3 * np.eye(d)[:1]])  # both midpoints
+    outside = np.vstack([np.eye(d)[0] * 2 + np.eye(d)[1] * 2])  # degree 4, off the simplex
+    assert hull._midpoints(inside, pts.astype(float)).all()
+    assert not hull._midpoints(outside, pts.astype(float)).any()
+    mask = hull.in_hull(np.vstack([inside, outside]), pts.astype(float))
+    assert mask.tolist() == [True, True, False]

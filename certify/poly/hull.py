@@ -4,7 +4,9 @@ Exponent sets are often low-dimensional (homogeneous polynomials lie on a hyperp
 points are first reduced to their affine hull; qhull then works in that dimension. Above
 ``EXACT_DIM`` dimensions qhull is too slow, and membership is decided by linear programs
 (HiGHS, through ``scipy.optimize.linprog``): ``q ∈ conv(P)`` iff some ``λ ≥ 0``,
-``Σλ = 1`` has ``Pᵀλ = q``. Candidates are batched into one block-separable LP that
+``Σλ = 1`` has ``Pᵀλ = q``. A candidate that is a point of ``P`` or the midpoint of two
+(``2q = p + p'``, decided exactly on the integer exponents) is a member without an LP
+(in Newton-polytope tests on dense supports, all or nearly all are). The rest are batched into one block-separable LP that
 minimises the ``ℓ₁`` misfit of every candidate at once; a candidate is dropped only when
 its misfit is clearly positive (or a solve fails: then all are kept), so the test never
 drops a point of the hull and every basis it prunes stays as complete as the Newton
@@ -78,6 +80,29 @@ def in_hull(query: np.ndarray, points: np.ndarray) -> np.ndarray:
     return keep
 
 
+def _midpoints(q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Mask of the rows of ``q`` that are midpoints of two rows of ``p`` (integer points:
+    ``2q − p_i`` is a row of ``p`` for some ``i``)."""
+    if not len(q) or not len(p):
+        return np.zeros(len(q), dtype=bool)
+    qi, pi = np.rint(q).astype(np.int64), np.rint(p).astype(np.int64)
+    if not (np.array_equal(qi, q) and np.array_equal(pi, p)) or pi.min() < 0:
+        return np.zeros(len(q), dtype=bool)
+    base = int(pi.max()) + 1
+    if base ** p.shape[1] >= 2**62:
+        return np.zeros(len(q), dtype=bool)
+    weights = base ** np.arange(p.shape[1], dtype=np.int64)
+    keys = np.sort(pi @ weights)
+    out = np.zeros(len(q), dtype=bool)
+    for t in range(len(qi)):
+        other = 2 * qi[t] - pi  # p_j = 2q − p_i, a point of p?
+        ok = ((other >= 0) & (other < base)).all(axis=1)
+        k = other[ok] @ weights
+        pos = np.searchsorted(keys, k)
+        out[t] = bool(np.any((pos < len(keys)) & (keys[np.minimum(pos, len(keys) - 1)] == k)))
+    return out
+
+
 def _lp_members(q: np.ndarray, p: np.ndarray, todo: np.ndarray) -> np.ndarray:
     """Mask of the rows of ``q`` (those marked in ``todo``) not proved outside ``conv(p)``:
     points of ``p`` are members outright, the rest go to batched LPs."""
@@ -86,6 +111,7 @@ def _lp_members(q: np.ndarray, p: np.ndarray, todo: np.ndarray) -> np.ndarray:
     out = todo.copy()
     pk = {row.tobytes() for row in p}
     rest = [i for i in np.flatnonzero(todo) if q[i].tobytes() not in pk]
+    rest = [i for i, m in zip(rest, _midpoints(q[rest], p), strict=True) if not m]
     if not rest:
         return out
     n_p, dim = p.shape
