@@ -6,11 +6,11 @@ points are first reduced to their affine hull; qhull then works in that dimensio
 (HiGHS, through ``scipy.optimize.linprog``): ``q ∈ conv(P)`` iff some ``λ ≥ 0``,
 ``Σλ = 1`` has ``Pᵀλ = q``. A candidate that is a point of ``P`` or the midpoint of two
 (``2q = p + p'``, decided exactly on the integer exponents) is a member without an LP
-(in Newton-polytope tests on dense supports, all or nearly all are). The rest are batched into one block-separable LP that
-minimises the ``ℓ₁`` misfit of every candidate at once; a candidate is dropped only when
-its misfit is clearly positive (or a solve fails: then all are kept), so the test never
-drops a point of the hull and every basis it prunes stays as complete as the Newton
-polytope argument allows.
+(in Newton-polytope tests on dense supports, all or nearly all are). The rest are batched
+into one block-separable LP that minimises the ``ℓ₁`` misfit of every candidate at once;
+a candidate is dropped only when its misfit is clearly positive (or a solve fails: then
+all are kept), so the test never drops a point of the hull and every basis it prunes
+stays as complete as the Newton polytope argument allows.
 """
 
 from __future__ import annotations
