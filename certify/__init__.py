@@ -3,15 +3,33 @@
 The layers, each importing only those below it (docs/api.md):
 ``poly`` → ``sets`` → ``sos`` (with ``sos.check``) → ``bounds`` → ``encode`` →
 ``loops`` → ``synthesis`` → ``experiments``, ``cli``.
+
+The polynomial, set and SOS layers load with ``import certify``; the layers from
+``bounds`` up (which load torch) load on first use of one of their names
+(``certify.export``, ``certify.certify``, ...).
 """
 
-from certify import bounds, encode, errors
-from certify.encode import export, register_encoding
-from certify.loops import Certificate, Plant, PolynomialModel, ReachResult, certify, plants, reach
+import importlib
+
+from certify import errors
 from certify.poly import PolyExpr, Polynomial, jacobian, variables
 from certify.sets import SemialgebraicSet
 from certify.sos import Solution, SOSProgram
-from certify.synthesis import synthesize
+
+_LAZY = {  # name → (module, attribute or None for the module itself)
+    **{m: (f"certify.{m}", None) for m in ("bounds", "encode", "loops", "synthesis",
+                                           "benchmarks", "experiments", "cli")},
+    "export": ("certify.encode", "export"),
+    "register_encoding": ("certify.encode", "register_encoding"),
+    "Certificate": ("certify.loops", "Certificate"),
+    "Plant": ("certify.loops", "Plant"),
+    "PolynomialModel": ("certify.loops", "PolynomialModel"),
+    "ReachResult": ("certify.loops", "ReachResult"),
+    "certify": ("certify.loops", "certify"),
+    "plants": ("certify.loops", "plants"),
+    "reach": ("certify.loops", "reach"),
+    "synthesize": ("certify.synthesis", "synthesize"),
+}
 
 __all__ = ["errors"]
 __all__ += ["Polynomial", "PolyExpr", "variables", "jacobian"]
@@ -21,3 +39,18 @@ __all__ += ["Plant", "PolynomialModel", "plants"]
 __all__ += ["Certificate", "certify"]
 __all__ += ["reach", "ReachResult"]
 __all__ += ["synthesize"]
+
+
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'certify' has no attribute {name!r}")
+    module, attr = _LAZY[name]
+    value = importlib.import_module(module)
+    if attr is not None:
+        value = getattr(value, attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
