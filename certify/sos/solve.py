@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from certify.sos.backends import SMALL_FLOPS, Raw, choose, flops, normalize, run
+from certify.sos.backends import Raw, choose, flops, normalize, run
 from certify.sos.check.validate import validate
 from certify.sos.compile import Conic, compile_program, compiled
 from certify.sos.outcome import BACKOFF, objective, objective_cut, set_certificate
@@ -47,7 +47,7 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
             return first
         tried = [f"{FIRST_ORDER}: " + "; ".join(first.attempts or [first.solver_status])]
         log.info("solver='auto': the first-order attempt did not validate; %s", solver)
-        t_spent = sum(first.timings.values())
+        t_spent = sum(v for k, v in first.timings.items() if k != "build")
     raw = run(conic, solver, verbose, **options)
     if auto and solver != "clarabel" and raw.status == "failed":  # auto: fall back once
         log.warning("%s failed (%s); solver='auto' retries with clarabel", solver,
@@ -196,16 +196,17 @@ def resolve_options(sol: Solution, options: dict) -> dict:
 FIRST_ORDER = "scs"  # the first attempt of solver="auto" (first_order_first)
 FIRST_ITERS = 5_000  # its iteration budget, and that of its one strictly feasible re-solve
 FIRST_EPS = 1e-7  # its tolerances (absolute and relative)
+FIRST_FLOPS = 1e7  # programs whose interior-point iteration is estimated below stay on it
 
 
 def first_order_first(prog, conic: Conic, options: dict) -> bool:
     """Whether ``solver="auto"`` tries SCS first: a feasibility program (no objective: a
     point inside the feasible set, which a first-order method finds and the floating-point
     check proves, not an optimum on the boundary of the PSD cone), no back-end options,
-    and a program the interior-point path would take more than a moment on
-    (:data:`certify.sos.backends.SMALL_FLOPS`)."""
+    and a program whose interior-point iteration is estimated above :data:`FIRST_FLOPS`
+    (:func:`certify.sos.backends.flops`; below, Clarabel takes milliseconds)."""
     return (prog.objective is None and not options and bool(conic.psd)
-            and flops(conic, solver="clarabel") >= SMALL_FLOPS)
+            and flops(conic, solver="clarabel") >= FIRST_FLOPS)
 
 
 def first_order(prog, verbose: bool = False) -> Solution:
