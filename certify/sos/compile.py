@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from certify.poly import arrays as A
 from certify.sos.gram import triangle
 
 SQRT2 = float(np.sqrt(2.0))
@@ -68,47 +67,62 @@ def compile_program(prog, order: str = "clarabel", margin: bool = False,
     ``margin=True`` adds a variable ``t <= margin_cap`` with every Gram block ``Q − tI ⪰ 0``
     and maximises ``t`` (replacing the objective) — used to make a certificate strictly
     feasible; ``sense="feasibility"`` drops the objective. ``extra_ineq`` rows
-    ``r·[1, y] >= 0`` are appended (e.g. an objective cut).
+    ``r·[1, y] >= 0`` are appended (e.g. an objective cut). The matrix is assembled once
+    from the rows' triplets (a program of many small row blocks costs one sparse build).
     """
     n_y = prog.space.n
-    width = 1 + n_y
-    eq = prog.eq_rows.stack(width)
-    ineq = prog.ineq_rows.stack(width)
-    if extra_ineq is not None:
-        ineq = sp.vstack([ineq, A.pad(sp.csr_matrix(extra_ineq), width)], format="csr")
-    nn = np.concatenate(prog.nonneg) if prog.nonneg else np.zeros(0, dtype=np.int64)
     n = n_y + (1 if margin else 0)
-
-    # zero cone: r0 + r·y = 0  ->  A = r, b = -r0
-    a_eq, b_eq = eq[:, 1:], -eq[:, 0].toarray().ravel()
-    # nonneg cone: r0 + r·y >= 0  ->  A = -r, b = r0 ; y_i >= 0 -> A = -e_i
-    a_in = sp.vstack([-ineq[:, 1:], sp.csr_matrix(
-        (-np.ones(len(nn)), (np.arange(len(nn)), nn)), shape=(len(nn), n_y))], format="csr")
-    b_in = np.concatenate([ineq[:, 0].toarray().ravel(), np.zeros(len(nn))])
-    if margin:
-        cap = sp.csr_matrix(([1.0], ([0], [n_y])), shape=(1, n))
-        a_in = sp.vstack([_widen(a_in, n), cap], format="csr")
-        b_in = np.concatenate([b_in, [margin_cap]])
-
-    cones = [(b.size, b.index) for b in prog.blocks]
-    a_eq = _widen(a_eq, n)
-    a_in = _widen(a_in, n)
+    ineq_blocks = list(prog.ineq_rows.rows) + ([sp.csr_matrix(extra_ineq)]
+                                               if extra_ineq is not None else [])
+    # zero cone: r0 + r·y = 0  ->  A = r, b = -r0 ; nonneg cone: r0 + r·y >= 0 -> A = -r, b = r0
+    rows, cols, vals, b_parts = [], [], [], []
+    off = 0
+    for blocks, sign in ((prog.eq_rows.rows, 1.0), (ineq_blocks, -1.0)):
+        for m in blocks:
+            c = m.tocoo()
+            const = c.col == 0
+            b_parts.append(np.bincount(c.row[const], weights=-sign * c.data[const],
+                                       minlength=m.shape[0]))
+            rows.append(off + c.row[~const])
+            cols.append(c.col[~const] - 1)
+            vals.append(sign * c.data[~const])
+            off += m.shape[0]
+        if sign == 1.0:
+            n_zero = off
+    nn = np.concatenate(prog.nonneg) if prog.nonneg else np.zeros(0, dtype=np.int64)
+    rows.append(off + np.arange(len(nn)))  # y_i >= 0 -> A = -e_i, b = 0
+    cols.append(nn)
+    vals.append(-np.ones(len(nn)))
+    b_parts.append(np.zeros(len(nn)))
+    off += len(nn)
+    if margin:  # t <= margin_cap
+        rows.append(np.array([off]))
+        cols.append(np.array([n_y]))
+        vals.append(np.ones(1))
+        b_parts.append(np.array([margin_cap]))
+        off += 1
+    n_in = off - n_zero
 
     # PSD cones: s = svec(Q) − t·svec(I)  ->  A = -scale at Q's entries, +1 at (diag, t)
-    sizes = [size for size, _ in cones]
+    sizes = [blk.size for blk in prog.blocks]
     diag, perm = psd_rows(sizes, order)
-    index = np.concatenate([cols for _, cols in cones]) if cones else \
+    index = np.concatenate([blk.index for blk in prog.blocks]) if prog.blocks else \
         np.zeros(0, dtype=np.int64)
-    scale = np.where(diag, 1.0, SQRT2)
-    rows = np.empty(len(perm), dtype=np.int64)
-    rows[perm] = np.arange(len(perm))
-    a_psd = sp.csr_matrix((-scale, (rows, index)), shape=(len(index), n))
+    psd_row = np.empty(len(perm), dtype=np.int64)
+    psd_row[perm] = np.arange(len(perm))
+    rows.append(off + psd_row)
+    cols.append(index)
+    vals.append(-np.where(diag, 1.0, SQRT2))
     if margin:
         d = np.flatnonzero(diag)
-        a_psd = a_psd + sp.csr_matrix((np.ones(len(d)), (rows[d], np.full(len(d), n_y))),
-                                      shape=(len(index), n))
-    a = sp.vstack([a_eq, a_in, a_psd], format="csc")
-    b = np.concatenate([b_eq, b_in, np.zeros(len(index))])
+        rows.append(off + psd_row[d])
+        cols.append(np.full(len(d), n_y))
+        vals.append(np.ones(len(d)))
+    b_parts.append(np.zeros(len(index)))
+    total = off + len(index)
+    a = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(total, n))
+    b = np.concatenate(b_parts) if b_parts else np.zeros(0)
 
     c = np.zeros(n)
     c0 = 0.0
@@ -122,11 +136,7 @@ def compile_program(prog, order: str = "clarabel", margin: bool = False,
         row = obj.toarray().ravel()
         c[:n_y] = sign * np.pad(row[1:], (0, n_y - (len(row) - 1)))
         c0 = sign * row[0]
-    return Conic(c, c0, a, b, a_eq.shape[0], a_in.shape[0], sizes, n_y, sign)
-
-
-def _widen(m: sp.csr_matrix, n: int) -> sp.csr_matrix:
-    return A.pad(sp.csr_matrix(m), n)
+    return Conic(c, c0, a, b, n_zero, n_in, sizes, n_y, sign)
 
 
 

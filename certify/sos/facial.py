@@ -182,6 +182,7 @@ class _Block:
 class _Fixed:
     def __init__(self, m: sp.csr_matrix) -> None:
         self.m = m
+        self.rows = [m] if m.shape[0] else []
 
     def stack(self, width: int) -> sp.csr_matrix:
         return A.pad(self.m, width)

@@ -15,6 +15,7 @@ it, goes through the same independent validation (:mod:`certify.sos.check.valida
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import logging
 import os
@@ -64,7 +65,9 @@ def normalize(solver: str) -> str:
     return name
 
 
+@functools.cache
 def available(solver: str) -> bool:
+    """Whether the back end's package is installed (looked up once per process)."""
     return importlib.util.find_spec(solver) is not None
 
 

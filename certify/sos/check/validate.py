@@ -93,7 +93,7 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
         return SOSCheck(con.label, ok, "zero polynomial" if ok else "no Gram basis, nonzero "
                         "polynomial", bad, bad, support_ok=ok)
     # residual over the union of supports: ids shared by p's monomials and every 𝔹_k + 𝔹_k
-    maps = [gram_map(b.basis) for b in bl]
+    maps = [_gram_map(b.basis, gram_map) for b in bl]
     tri = [triangle(b.size) for b in bl]
     gexps = [g[0] for g in maps]
     ids = A.row_ids(e.exponents, *gexps)
@@ -146,6 +146,22 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
                         residual=res)
     return SOSCheck(con.label, True, "Q + R ⪰ 0 proved (Weyl bound)", residual_max,
                     outside_max, checks, residual=res)
+
+
+_MAPS: dict = {}  # basis bytes → gram_map(basis), read only here (never mutated)
+_MAPS_MAX = 512
+
+
+def _gram_map(basis: np.ndarray, gram_map):
+    """:func:`certify.sos.gram.gram_map`, remembered by the basis' content: programs of one
+    shape, checked one after another, share their bases."""
+    key = (basis.shape, basis.dtype.str, basis.tobytes())
+    hit = _MAPS.get(key)
+    if hit is None:
+        if len(_MAPS) >= _MAPS_MAX:
+            _MAPS.clear()
+        hit = _MAPS[key] = gram_map(basis)
+    return hit
 
 
 def _given_grams(grams, sizes: list[int]) -> list[np.ndarray]:
