@@ -43,6 +43,8 @@ def test_resolved_bound_equals_a_fresh_build(solver):
         assert sol.parameters["c"][0] == cv
     assert prog.build_time == build  # re-solving built nothing
     assert len(prog._compiled) == 1  # and compiled once
+    conic, _ = next(iter(prog._compiled.values()))
+    assert len(conic.solvers) == 1  # the back end was set up once, then updated
 
 
 def _cell_fresh(coeffs, exps):

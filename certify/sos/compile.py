@@ -10,7 +10,7 @@ lower triangle by columns, i.e. upper by rows, for SCS).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -34,6 +34,8 @@ class Conic:
     psd: list[int]
     n_y: int
     sign: float  # +1 minimise, −1 maximise (c = sign · objective)
+    solvers: dict = field(default_factory=dict, repr=False)  # set-up back ends, for re-solves
+    reuse: bool = False  # keep set-up back ends in ``solvers`` (parametric programs)
 
     @property
     def n(self) -> int:
@@ -143,12 +145,15 @@ def compile_program(prog, order: str = "clarabel", margin: bool = False,
 def compiled(prog, order: str = "clarabel") -> Conic:
     """:func:`compile_program` ``(prog, order)``, kept on the program while its structure is
     unchanged: a re-solve after :meth:`~certify.sos.program.SOSProgram.set_parameters` only
-    writes the parameters' values into ``b`` (the rows ``θ = value`` of the zero cone)."""
+    writes the parameters' values into ``b`` (the rows ``θ = value`` of the zero cone), and
+    a back end set up for it before is updated (``b``) rather than set up again (SCS also
+    starts from its last solution; :mod:`certify.sos.backends`)."""
     key = (order, _structure(prog))
     cache = getattr(prog, "_compiled", None)
     hit = cache.get(key) if cache is not None else None
     if hit is None:
         conic = compile_program(prog, order=order)
+        conic.reuse = bool(getattr(prog, "parameters", None))
         if cache is not None:
             for stale in [k for k in cache if k[1] != key[1]]:
                 del cache[stale]

@@ -1,4 +1,6 @@
-"""Clarabel (interior point on the full KKT system), called through its own Python API."""
+"""Clarabel (interior point on the full KKT system), called through its own Python API. A
+solver set up for a compiled program is kept on it (``Conic.solvers``) and, when the data
+change (parametric programs), updated instead of set up again."""
 
 from __future__ import annotations
 
@@ -32,9 +34,17 @@ def run(conic: Conic, verbose: bool, **options: Any) -> Raw:
     if conic.n_nonneg:
         cones.append(clarabel.NonnegativeConeT(conic.n_nonneg))
     cones += [clarabel.PSDTriangleConeT(k) for k in conic.psd]
-    p = sp.csc_matrix((conic.n, conic.n))
+    key = ("clarabel", bool(verbose), tuple(sorted(options.items())))
     t0 = time.perf_counter()
-    sol = clarabel.DefaultSolver(p, conic.c, conic.A, conic.b, cones, settings).solve()
+    solver = conic.solvers.get(key)
+    if solver is not None and solver.is_data_update_allowed():
+        solver.update(q=conic.c, b=conic.b)  # a re-solve for new data: no new set-up
+    else:
+        p = sp.csc_matrix((conic.n, conic.n))
+        solver = clarabel.DefaultSolver(p, conic.c, conic.A, conic.b, cones, settings)
+        if conic.reuse:
+            conic.solvers[key] = solver
+    sol = solver.solve()
     secs = time.perf_counter() - t0
     word = str(sol.status).split(".")[-1]
     status = STATUS.get(word, "failed")
