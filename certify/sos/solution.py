@@ -30,8 +30,9 @@ class Solution:
     certificate is then ``certificate_y`` together with ``faces``
     (``validate(program, certificate_y, faces=faces)`` re-checks it). ``parameters`` are the
     data values the program was solved and checked with (:mod:`certify.sos.parameters`).
-    ``tried``: under ``solver="auto"``, the back ends tried in order (a first-order attempt
-    that did not validate, then the interior-point one); the last gave this answer.
+    ``tried``: under ``solver="auto"``, the back ends used, in order: a first-order attempt
+    that did not validate, the interior-point solve (``solver``), a first-order back-off
+    re-solve; ``attempts`` says which one's certificate was validated.
     """
 
     program: Any

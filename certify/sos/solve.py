@@ -68,7 +68,8 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
         sol.tried = [solver]
     if validate:
         t1 = time.perf_counter()
-        certify_solution(sol, order, verbose, options)
+        certify_solution(sol, order, verbose, options, first_order=auto and not options
+                         and flops(conic, solver="clarabel") >= FIRST_FLOPS)
         sol.timings["validate"] = time.perf_counter() - t1 - sol.timings.get("resolve", 0.0) \
             - sol.timings.get("facial", 0.0)
     return sol
@@ -76,7 +77,8 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
 
 def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = False,
                      options: dict | None = None, facial: bool = True,
-                     deadline: bool = True, exact: bool = True) -> None:
+                     deadline: bool = True, exact: bool = True,
+                     first_order: bool = False) -> None:
     """Validate ``sol``; if its Gram matrices sit on the PSD boundary (or the solver was only
     ``inaccurate`` on a program with an objective), re-solve for a strictly feasible
     certificate — objective backed off by ``δ``, smallest Gram eigenvalue maximised — and
@@ -89,7 +91,8 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     inaccurate solve itself is never validated. Re-solves run under a time (and, for SCS,
     iteration) budget: :data:`RESOLVE_TIME`, :data:`RESOLVE_TOTAL`, :data:`RESOLVE_ITERS`
     (``deadline=False``: iterations only, so that the verdict does not depend on load).
-    ``exact=False`` skips the exact checks."""
+    ``exact=False`` skips the exact checks. ``first_order`` (``solver="auto"`` on a large
+    program): the first back-off is tried with SCS first (:func:`_first_order_backoff`)."""
     prog = sol.program
     if sol.y is None or sol.status not in ("optimal", "inaccurate"):
         return
@@ -116,6 +119,9 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     targets = [None] if prog.objective is None else [
         d * (1.0 + abs(sol.objective)) for d in BACKOFF]
     log.info("re-solving for a strictly feasible certificate: %s", why)
+    if first_order and targets[0] is not None and sol.solver != FIRST_ORDER and \
+            _first_order_backoff(sol, targets[0], verbose):
+        return
     if _backoffs(sol, targets, order, verbose, opts, deadline):
         return
     if exact and sol.status == "optimal":  # the exact checks of the optimum, deferred
@@ -146,7 +152,7 @@ def _backoffs(sol: Solution, targets: list, order: str, verbose: bool, opts: dic
                                          RESOLVE_TOTAL[1] * sol.timings.get("solve", 0.0))
     if not budget:
         deadline = float("inf")
-    resolve = 0.0
+    resolve = sol.timings.get("resolve", 0.0)
     try:
         for delta in targets:
             cut = None if delta is None else objective_cut(prog, sol.objective, delta)
@@ -175,6 +181,29 @@ def _backoffs(sol: Solution, targets: list, order: str, verbose: bool, opts: dic
         sol.timings["resolve"] = resolve
 
 
+def _first_order_backoff(sol: Solution, delta: float, verbose: bool) -> bool:
+    """The back-off program is a feasibility program, which SCS solves well: its widest
+    margin under the cut ``δ``, :data:`BACKOFF_ITERS` iterations at most, checked in
+    floating point; True when it validated (the interior-point back-offs follow if not)."""
+    prog = sol.program
+    cut = objective_cut(prog, sol.objective, delta)
+    conic = compile_program(prog, order="scs", margin=True, extra_ineq=cut, sense="feasibility")
+    raw = run(conic, FIRST_ORDER, verbose, max_iters=BACKOFF_ITERS, eps_abs=FIRST_EPS,
+              eps_rel=FIRST_EPS, time_limit_secs=0)
+    sol.timings["resolve"] = sol.timings.get("resolve", 0.0) + raw.seconds
+    sol.tried = [*(sol.tried or [sol.solver]), FIRST_ORDER]
+    what = f"back-off δ={delta:.3g} (max margin, {FIRST_ORDER})"
+    y = _values(prog, raw.x)
+    if raw.status != "optimal" or y is None or not np.all(np.isfinite(y)):
+        sol.attempts.append(f"{what}: solver {raw.solver_status}")
+        return False
+    check = validate(prog, y, exact=False)
+    sol.attempts.append(f"{what}: {check.reason}")
+    if check.ok:
+        set_certificate(sol, check, y, raw.status)
+    return check.ok
+
+
 def _values(prog, x: np.ndarray | None) -> np.ndarray | None:
     """The program's decision values from a solver's ``x``, parameters set exactly."""
     if x is None:
@@ -197,6 +226,7 @@ FIRST_ORDER = "scs"  # the first attempt of solver="auto" (first_order_first)
 FIRST_ITERS = 5_000  # its iteration budget, and that of its one strictly feasible re-solve
 FIRST_EPS = 1e-7  # its tolerances (absolute and relative)
 FIRST_FLOPS = 1e7  # programs whose interior-point iteration is estimated below stay on it
+BACKOFF_ITERS = 1_000  # SCS iteration budget of the first back-off under solver="auto"
 
 
 def first_order_first(prog, conic: Conic, options: dict) -> bool:
