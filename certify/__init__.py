@@ -22,6 +22,7 @@ _LAZY = {  # name → (module, attribute or None for the module itself)
     "export": ("certify.encode", "export"),
     "register_encoding": ("certify.encode", "register_encoding"),
     "Certificate": ("certify.loops", "Certificate"),
+    "CertifyOptions": ("certify.loops", "CertifyOptions"),
     "Plant": ("certify.loops", "Plant"),
     "PolynomialModel": ("certify.loops", "PolynomialModel"),
     "ReachResult": ("certify.loops", "ReachResult"),
@@ -36,7 +37,7 @@ __all__ += ["Polynomial", "PolyExpr", "variables", "jacobian"]
 __all__ += ["SOSProgram", "Solution"]
 __all__ += ["SemialgebraicSet", "bounds", "encode", "export", "register_encoding"]
 __all__ += ["Plant", "PolynomialModel", "plants"]
-__all__ += ["Certificate", "certify"]
+__all__ += ["Certificate", "CertifyOptions", "certify"]
 __all__ += ["reach", "ReachResult"]
 __all__ += ["synthesize"]
 
