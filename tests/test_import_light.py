@@ -18,3 +18,13 @@ def test_import_does_not_load_heavy_packages():
         [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True
     )
     assert result.stdout.strip() == "", f"importing torch_ratnn loaded {result.stdout.strip()}"
+
+
+def test_import_certify_loads_torch_only_on_use():
+    code = ("import sys, certify; a = 'torch' in sys.modules; certify.export; "
+            "print(a, 'torch' in sys.modules)")
+    root = Path(__file__).resolve().parents[1]
+    result = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True
+    )
+    assert result.stdout.split() == ["False", "True"], result.stdout
