@@ -102,7 +102,8 @@ BOX = SemialgebraicSet(["u", "v"], boxes={"u": (-1.0, 1.0), "v": (-1.0, 1.0)})
 
 
 def cells(count: int, seed: int = 0) -> list[tuple[float, float, float]]:
-    """``count`` cells ``(c₁, c₂, r)`` (centre, half width) on a ring around the origin."""
+    """``count`` cells ``(c₁, c₂, r)`` (centre, half width 0.02) at radii 0.3–2.5: inside
+    and outside the region where V decreases."""
     rng = np.random.default_rng(seed)
     ang = rng.uniform(0, 2 * np.pi, count)
     rad = rng.uniform(0.3, 2.5, count)
@@ -111,8 +112,8 @@ def cells(count: int, seed: int = 0) -> list[tuple[float, float, float]]:
 
 
 def cell_data(c1: float, c2: float, r: float) -> Polynomial:
-    """``−V̇(c + r u)`` on the unit box in ``u``, minus the margin ``ε‖u‖²``-free floor
-    ``1e-3`` (a strict decrease on the cell)."""
+    """``−V̇(c + r u) − 10⁻³ r²`` on the unit box in ``u``: nonnegative there proves a
+    strict decrease of V on the cell ``[c − r, c + r]`` (the cells avoid the origin)."""
     u, w = variables("u v")
     vd = vdot(quadratic_v())
     return -vd.subs({"x1": c1 + r * u, "x2": c2 + r * w}) - 1e-3 * r**2
