@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 
@@ -26,6 +28,19 @@ def test_tampered_non_psd_gram_fails():
     bad = q - (w[0] + 1e-3) * np.outer(v[:, 0], v[:, 0])  # smallest eigenvalue now −1e-3
     chk = check_sos(con, prog.blocks, sol.y, grams=[bad])
     assert not chk.ok and chk.blocks[0].min_eig < 0
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_non_finite_grams_are_refused(value):
+    prog, con, sol = _demo1()
+    q = sol.gram(0).copy()
+    q[1, 2] = q[2, 1] = value
+    with pytest.raises(InvalidParameterError, match="non-finite"):
+        check_sos(con, prog.blocks, sol.y, grams=[q])
+    with pytest.raises(InvalidParameterError, match="shape"):
+        check_sos(con, prog.blocks, sol.y, grams=[q[:2, :2]])
+    with pytest.raises(InvalidParameterError, match="matrices"):
+        check_sos(con, prog.blocks, sol.y, grams=[])
 
 
 def test_tampered_gram_with_residual_fails():
@@ -103,7 +118,7 @@ def test_exact_support_false_claim_never_validates():
 
 
 def test_exact_support_tampered_repair_fails(monkeypatch):
-    import certify.sos.check.support as support
+    support = importlib.import_module("certify.sos.check.support")
 
     prog = _halfline(0.5)
     sol = prog.solve()

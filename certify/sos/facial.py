@@ -182,6 +182,7 @@ class _Block:
 class _Fixed:
     def __init__(self, m: sp.csr_matrix) -> None:
         self.m = m
+        self.rows = [m] if m.shape[0] else []
 
     def stack(self, width: int) -> sp.csr_matrix:
         return A.pad(self.m, width)
@@ -384,6 +385,7 @@ def _accept(sol, face: Face, raw, what: str) -> bool:
     if not np.all(np.isfinite(y)):
         sol.attempts.append(f"{what}: non-finite solver values")
         return False
+    y = sol.program.pin(y) if getattr(sol.program, "parameters", None) else y
     check = validate(sol.program, y, faces=face.bases)
     sol.attempts.append(f"{what}: {check.reason}")
     if not check.ok:

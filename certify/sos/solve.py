@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from certify.sos.backends import Raw, choose, normalize, run
+from certify.sos.backends import Raw, choose, flops, normalize, run
 from certify.sos.check.core import validate
-from certify.sos.compile import Conic, compile_program
+from certify.sos.compile import Conic, compile_program, compiled
 from certify.sos.outcome import BACKOFF, objective, objective_cut, set_certificate
 from certify.sos.solution import Solution
 
@@ -36,9 +36,18 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
         return prog.to_cvxpy().solve(solver="MOSEK", verbose=verbose, **options)
     order = "scs" if solver == "scs" else "clarabel"
     t0 = time.perf_counter()
-    conic = compile_program(prog, order=order)
+    conic = compiled(prog, order=order)
     auto, solver = solver == "auto", choose(conic) if solver == "auto" else solver
     t_compile = time.perf_counter() - t0
+    tried: list[str] = []
+    if auto and validate and first_order_first(prog, conic, options):
+        first = first_order(prog, verbose)
+        if first.validated:
+            first.timings["compile"] += t_compile
+            return first
+        tried = [f"{FIRST_ORDER}: " + "; ".join(first.attempts or [first.solver_status])]
+        log.info("solver='auto': the first-order attempt did not validate; %s", solver)
+        t_spent = sum(v for k, v in first.timings.items() if k != "build")
     raw = run(conic, solver, verbose, **options)
     if auto and solver != "clarabel" and raw.status == "failed":  # auto: fall back once
         log.warning("%s failed (%s); solver='auto' retries with clarabel", solver,
@@ -46,26 +55,44 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
         solver, spent = "clarabel", raw.seconds
         raw = run(conic, solver, verbose, **options)
         raw.seconds += spent
-    y = raw.x[: prog.space.n] if raw.x is not None else None
+    y = _values(prog, raw.x)
     sol = Solution(prog, raw.status, solver, raw.solver_status, y, objective(prog, y),
-                   {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds})
+                   {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds},
+                   parameters=prog.parameter_values() or None)
     review_status(sol, conic, raw)
+    if tried:
+        sol.attempts[:0] = tried
+        sol.tried = [FIRST_ORDER, solver]
+        sol.timings["first_order"] = t_spent
+    elif auto:
+        sol.tried = [solver]
     if validate:
         t1 = time.perf_counter()
-        certify_solution(sol, order, verbose, options)
-        sol.timings["validate"] = time.perf_counter() - t1 - sol.timings.get("resolve", 0.0)
+        certify_solution(sol, order, verbose, options, first_order=auto and not options
+                         and flops(conic, solver="clarabel") >= FIRST_FLOPS)
+        sol.timings["validate"] = time.perf_counter() - t1 - sol.timings.get("resolve", 0.0) \
+            - sol.timings.get("facial", 0.0)
     return sol
 
 
 def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = False,
-                     options: dict | None = None, facial: bool = True) -> None:
+                     options: dict | None = None, facial: bool = True,
+                     deadline: bool = True, exact: bool = True,
+                     first_order: bool = False) -> None:
     """Validate ``sol``; if its Gram matrices sit on the PSD boundary (or the solver was only
     ``inaccurate`` on a program with an objective), re-solve for a strictly feasible
     certificate — objective backed off by ``δ``, smallest Gram eigenvalue maximised — and
-    validate that. If that fails too, and ``facial`` is set, look for a kernel forced on
-    every Gram matrix and re-solve on that face (:mod:`certify.sos.facial`). An inaccurate
-    solve itself is never validated. Re-solves run under a time (and, for SCS, iteration)
-    budget: :data:`RESOLVE_TIME`, :data:`RESOLVE_TOTAL`, :data:`RESOLVE_ITERS`."""
+    validate that. If that fails too, the exact rational checks (:mod:`certify.sos.check.exact`)
+    are tried on the solver's optimum and, if ``facial`` is set, a kernel forced on every
+    Gram matrix is looked for and the program re-solved on that face
+    (:mod:`certify.sos.facial`). Cheap first: the floating-point check with its rounding
+    bounds (no exact rational arithmetic) decides the optimum and every re-solve; the
+    exact checks, whose cost grows fast with the Gram size, run only where that fails. An
+    inaccurate solve itself is never validated. Re-solves run under a time (and, for SCS,
+    iteration) budget: :data:`RESOLVE_TIME`, :data:`RESOLVE_TOTAL`, :data:`RESOLVE_ITERS`
+    (``deadline=False``: iterations only, so that the verdict does not depend on load).
+    ``exact=False`` skips the exact checks. ``first_order`` (``solver="auto"`` on a large
+    program): the first back-off is tried with SCS first (:func:`_first_order_backoff`)."""
     prog = sol.program
     if sol.y is None or sol.status not in ("optimal", "inaccurate"):
         return
@@ -73,7 +100,9 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         sol.attempts.append("solver returned non-finite values: nothing to validate")
         return
     if sol.status == "optimal":
-        sol.validation = validate(prog, sol.y)
+        sol.validation = validate(prog, sol.y, exact=False)
+        if exact and not sol.validation.ok and not _margin_failure(sol.validation):
+            sol.validation = validate(prog, sol.y)  # the exact checks decide
         sol.attempts.append(f"solver optimum: {sol.validation.reason}")
         if sol.validation.ok:
             set_certificate(sol, sol.validation, sol.y, sol.status)
@@ -87,37 +116,23 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     else:
         why = f"the solver was only {sol.solver_status!r}"
     opts = resolve_options(sol, options or {})
-    deadline = time.perf_counter() + max(RESOLVE_TOTAL[0],
-                                         RESOLVE_TOTAL[1] * sol.timings.get("solve", 0.0))
-    resolve = 0.0
     targets = [None] if prog.objective is None else [
         d * (1.0 + abs(sol.objective)) for d in BACKOFF]
     log.info("re-solving for a strictly feasible certificate: %s", why)
-    for delta in targets:
-        cut = None if delta is None else objective_cut(prog, sol.objective, delta)
-        for margin in (False, True):  # an interior feasible point, else the widest margin
-            if time.perf_counter() > deadline:
-                sol.attempts.append("re-solve budget spent")
-                log.info("re-solve budget spent after %.3g s", resolve)
-                sol.timings["resolve"] = resolve
-                return
-            conic = compile_program(prog, order=order, margin=margin, extra_ineq=cut,
-                                    sense="feasibility")
-            raw = run(conic, sol.solver, verbose, **opts)
-            resolve += raw.seconds
-            what = f"back-off δ={delta:.3g}" if delta is not None else "re-solve"
-            what += " (max margin)" if margin else " (feasibility)"
-            if raw.status != "optimal" or raw.x is None or \
-                    not np.all(np.isfinite(raw.x[: prog.space.n])):
-                sol.attempts.append(f"{what}: solver {raw.solver_status}")
-                continue
-            check = validate(prog, raw.x[: prog.space.n])
-            sol.attempts.append(f"{what}: {check.reason}")
-            if check.ok:
-                set_certificate(sol, check, raw.x[: prog.space.n], raw.status)
-                sol.timings["resolve"] = resolve
-                return
-    sol.timings["resolve"] = resolve
+    if first_order and targets[0] is not None and sol.solver != FIRST_ORDER and \
+            _first_order_backoff(sol, targets[0], verbose):
+        return
+    if _backoffs(sol, targets, order, verbose, opts, deadline):
+        return
+    if exact and sol.status == "optimal":  # the exact checks of the optimum, deferred
+        t0 = time.perf_counter()
+        check = validate(prog, sol.y)
+        sol.timings["exact"] = time.perf_counter() - t0
+        sol.attempts.append(f"solver optimum, exact checks: {check.reason}")
+        if check.ok:
+            sol.validation = check
+            set_certificate(sol, check, sol.y, sol.status)
+            return
     if facial:  # a kernel forced on every Gram matrix? re-solve on that face
         from certify.sos.facial import facial_certify
 
@@ -125,6 +140,76 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         t0 = time.perf_counter()
         facial_certify(sol, targets[-1], order, verbose, opts)
         sol.timings["facial"] = time.perf_counter() - t0
+
+
+def _backoffs(sol: Solution, targets: list, order: str, verbose: bool, opts: dict,
+              budget: bool = True) -> bool:
+    """The back-off re-solves (an interior feasible point, else the widest margin, per
+    target ``δ``), each checked in floating point; True when one validated. ``budget``:
+    also stop at the wall-clock budget :data:`RESOLVE_TOTAL`."""
+    prog = sol.program
+    deadline = time.perf_counter() + max(RESOLVE_TOTAL[0],
+                                         RESOLVE_TOTAL[1] * sol.timings.get("solve", 0.0))
+    if not budget:
+        deadline = float("inf")
+    resolve = sol.timings.get("resolve", 0.0)
+    try:
+        for delta in targets:
+            cut = None if delta is None else objective_cut(prog, sol.objective, delta)
+            for margin in (False, True):  # an interior feasible point, else the widest margin
+                if time.perf_counter() > deadline:
+                    sol.attempts.append("re-solve budget spent")
+                    log.info("re-solve budget spent after %.3g s", resolve)
+                    return False
+                conic = compile_program(prog, order=order, margin=margin, extra_ineq=cut,
+                                        sense="feasibility")
+                raw = run(conic, sol.solver, verbose, **opts)
+                resolve += raw.seconds
+                what = f"back-off δ={delta:.3g}" if delta is not None else "re-solve"
+                what += " (max margin)" if margin else " (feasibility)"
+                y = _values(prog, raw.x)
+                if raw.status != "optimal" or y is None or not np.all(np.isfinite(y)):
+                    sol.attempts.append(f"{what}: solver {raw.solver_status}")
+                    continue
+                check = validate(prog, y, exact=False)
+                sol.attempts.append(f"{what}: {check.reason}")
+                if check.ok:
+                    set_certificate(sol, check, y, raw.status)
+                    return True
+        return False
+    finally:
+        sol.timings["resolve"] = resolve
+
+
+def _first_order_backoff(sol: Solution, delta: float, verbose: bool) -> bool:
+    """The back-off program is a feasibility program, which SCS solves well: its widest
+    margin under the cut ``δ``, :data:`BACKOFF_ITERS` iterations at most, checked in
+    floating point; True when it validated (the interior-point back-offs follow if not)."""
+    prog = sol.program
+    cut = objective_cut(prog, sol.objective, delta)
+    conic = compile_program(prog, order="scs", margin=True, extra_ineq=cut, sense="feasibility")
+    raw = run(conic, FIRST_ORDER, verbose, max_iters=BACKOFF_ITERS, eps_abs=FIRST_EPS,
+              eps_rel=FIRST_EPS, time_limit_secs=0)
+    sol.timings["resolve"] = sol.timings.get("resolve", 0.0) + raw.seconds
+    sol.tried = [*(sol.tried or [sol.solver]), FIRST_ORDER]
+    what = f"back-off δ={delta:.3g} (max margin, {FIRST_ORDER})"
+    y = _values(prog, raw.x)
+    if raw.status != "optimal" or y is None or not np.all(np.isfinite(y)):
+        sol.attempts.append(f"{what}: solver {raw.solver_status}")
+        return False
+    check = validate(prog, y, exact=False)
+    sol.attempts.append(f"{what}: {check.reason}")
+    if check.ok:
+        set_certificate(sol, check, y, raw.status)
+    return check.ok
+
+
+def _values(prog, x: np.ndarray | None) -> np.ndarray | None:
+    """The program's decision values from a solver's ``x``, parameters set exactly."""
+    if x is None:
+        return None
+    y = x[: prog.space.n]
+    return prog.pin(y) if getattr(prog, "parameters", None) else y
 
 
 def resolve_options(sol: Solution, options: dict) -> dict:
@@ -135,6 +220,45 @@ def resolve_options(sol: Solution, options: dict) -> dict:
         opts.setdefault("time_limit_secs", max(RESOLVE_TIME[0],
                                                RESOLVE_TIME[1] * sol.timings.get("solve", 0)))
     return opts
+
+
+FIRST_ORDER = "scs"  # the first attempt of solver="auto" (first_order_first)
+FIRST_ITERS = 5_000  # its iteration budget, and that of its one strictly feasible re-solve
+FIRST_EPS = 1e-7  # its tolerances (absolute and relative)
+FIRST_FLOPS = 1e7  # programs whose interior-point iteration is estimated below stay on it
+BACKOFF_ITERS = 1_000  # SCS iteration budget of the first back-off under solver="auto"
+
+
+def first_order_first(prog, conic: Conic, options: dict) -> bool:
+    """Whether ``solver="auto"`` tries SCS first: a feasibility program (no objective: a
+    point inside the feasible set, which a first-order method finds and the floating-point
+    check proves, not an optimum on the boundary of the PSD cone), no back-end options,
+    and a program whose interior-point iteration is estimated above :data:`FIRST_FLOPS`
+    (:func:`certify.sos.backends.flops`; below, Clarabel takes milliseconds)."""
+    return (prog.objective is None and not options and bool(conic.psd)
+            and flops(conic, solver="clarabel") >= FIRST_FLOPS)
+
+
+def first_order(prog, verbose: bool = False) -> Solution:
+    """The first-order attempt: SCS under an iteration budget (:data:`FIRST_ITERS`, never a
+    wall clock: the verdict must not depend on the machine's load), checked in floating
+    point, one strictly feasible re-solve (same budget) if the point is on the boundary;
+    no exact or facial fallback (the interior-point path does those)."""
+    t0 = time.perf_counter()
+    conic = compiled(prog, order="scs")
+    t_compile = time.perf_counter() - t0
+    opts = {"max_iters": FIRST_ITERS, "eps_abs": FIRST_EPS, "eps_rel": FIRST_EPS,
+            "time_limit_secs": 0}
+    raw = run(conic, FIRST_ORDER, verbose, **opts)
+    y = _values(prog, raw.x)
+    sol = Solution(prog, raw.status, FIRST_ORDER, raw.solver_status, y, objective(prog, y),
+                   {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds},
+                   parameters=prog.parameter_values() or None)
+    sol.tried = [FIRST_ORDER]
+    t1 = time.perf_counter()
+    certify_solution(sol, "scs", verbose, opts, facial=False, deadline=False, exact=False)
+    sol.timings["validate"] = time.perf_counter() - t1 - sol.timings.get("resolve", 0.0)
+    return sol
 
 
 def _brief(s: str, n: int = 120) -> str:

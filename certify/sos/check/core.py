@@ -64,8 +64,13 @@ log = logging.getLogger(__name__)
 
 def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None) -> SOSCheck:
     """Check one SOS constraint at decision values ``y``; ``grams`` overrides the Gram
-    matrices (e.g. to test the check with a tampered certificate)."""
+    matrices (e.g. to test the check with a tampered certificate): one finite square
+    matrix per block of the constraint, of the block's size, else
+    :class:`~certify.errors.InvalidParameterError` (a NaN would compare as no failure)."""
     from certify.sos.gram import gram_map, triangle
+
+    if grams is not None:
+        grams = _given_grams(grams, [blocks[k].size for k in con.blocks])
 
     yy = np.concatenate([[1.0], y])
     e = con.expr
@@ -88,7 +93,7 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
         return SOSCheck(con.label, ok, "zero polynomial" if ok else "no Gram basis, nonzero "
                         "polynomial", bad, bad, support_ok=ok)
     # residual over the union of supports: ids shared by p's monomials and every 𝔹_k + 𝔹_k
-    maps = [gram_map(b.basis) for b in bl]
+    maps = [_gram_map(b.basis, gram_map) for b in bl]
     tri = [triangle(b.size) for b in bl]
     gexps = [g[0] for g in maps]
     ids = A.row_ids(e.exponents, *gexps)
@@ -141,6 +146,40 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
                         residual=res)
     return SOSCheck(con.label, True, "Q + R ⪰ 0 proved (Weyl bound)", residual_max,
                     outside_max, checks, residual=res)
+
+
+_MAPS: dict = {}  # basis bytes → gram_map(basis), read only here (never mutated)
+_MAPS_MAX = 512
+
+
+def _gram_map(basis: np.ndarray, gram_map):
+    """:func:`certify.sos.gram.gram_map`, remembered by the basis' content: programs of one
+    shape, checked one after another, share their bases."""
+    key = (basis.shape, basis.dtype.str, basis.tobytes())
+    hit = _MAPS.get(key)
+    if hit is None:
+        if len(_MAPS) >= _MAPS_MAX:
+            _MAPS.clear()
+        hit = _MAPS[key] = gram_map(basis)
+    return hit
+
+
+def _given_grams(grams, sizes: list[int]) -> list[np.ndarray]:
+    from certify.errors import InvalidParameterError
+
+    qs = [np.asarray(q, dtype=np.float64) for q in grams]
+    if len(qs) != len(sizes):
+        raise InvalidParameterError(f"grams: {len(qs)} matrices for a constraint with "
+                                    f"{len(sizes)} Gram block(s)")
+    for i, (q, k) in enumerate(zip(qs, sizes, strict=True)):
+        if q.shape != (k, k):
+            raise InvalidParameterError(f"grams[{i}] has shape {q.shape}, the block is "
+                                        f"{k} × {k}")
+        if not np.all(np.isfinite(q)):
+            raise InvalidParameterError(f"grams[{i}] has {int((~np.isfinite(q)).sum())} "
+                                        "non-finite entries; a certificate is checked only "
+                                        "at finite values")
+    return qs
 
 
 def _outside_zero(con, blocks, y, r, delta, outside) -> bool:
