@@ -1,0 +1,148 @@
+"""Quadratic programs over Rtanh networks without the pre-activation variables.
+
+The exact Rtanh equality (v² + 4)φ − 4v = 0 (eq. (rtanheq)) is cubic, so :func:`certify.export`
+binds each Rtanh neuron's affine input ℓ(x) = w·x + b to a variable ``….pre`` by the exact
+equality pre − ℓ(x) = 0. A program of Psatz degree 2 cannot use the cubic equality (no
+multiplier fits) nor the boxes (they are positive at the equilibrium); what it uses of a
+pre-activation is the linear equality and the derived local sector
+(φ − a·pre)(pre − φ) ≥ 0. Substituting pre = ℓ(x) into the sector removes the variable,
+its equality and its box: the loop's Gram basis loses one linear monomial per neuron, and
+the decrease program shrinks from the tanh network's size plus the pre-activations to the
+tanh network's size (a block of k(k+1)/2 scaling entries costs ~k⁶ per interior-point
+iteration). The substituted sector holds wherever the forward pass does (pre = ℓ(x) there),
+so the program's hypotheses still hold on the network's graph: sound. It is expanded in
+exact rationals and rounded to float64; the rounding goes to the decrease certificate's
+margin like every other derived sector's.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+from typing import Any
+
+import numpy as np
+
+from certify.poly.polynomial import Polynomial
+
+__all__ = ["eliminate_rtanh_pre", "network_psatz_degree"]
+
+Terms = dict[tuple[int, ...], Fraction]
+
+
+def network_psatz_degree(loop: Any, lyapunov_degree: int, multiplier_degree: int | None,
+                         network_degree: int | None) -> int:
+    """The Psatz degree that the decrease program gives constraints over network-internal
+    variables: ``multiplier_degree``, else the decrease polynomial's degree (V composed with
+    the dynamics) rounded up to even; capped by ``network_degree``."""
+    if multiplier_degree is not None:
+        D = multiplier_degree
+    else:
+        f = max((p.degree for p in loop.dynamics()), default=1)
+        need = max(2, lyapunov_degree * f if loop.model.time == "discrete"
+                   else lyapunov_degree - 1 + f)
+        D = need + need % 2
+    return D if network_degree is None else min(D, network_degree)
+
+
+def _used(p: Polynomial) -> tuple[str, ...]:
+    if not p.n_terms:
+        return ()
+    return tuple(v for v, u in zip(p.vars, p.exponents.any(axis=0), strict=True) if u)
+
+
+def _terms(p: Polynomial, vars_: tuple[str, ...], scale: Fraction = Fraction(1)) -> Terms:
+    q = p.with_vars(vars_)
+    return {tuple(r): Fraction(c) * scale
+            for r, c in zip(q.exponents.tolist(), q.coeffs.tolist(), strict=True)}
+
+
+def _add(x: Terms, y: Terms) -> Terms:
+    out = dict(x)
+    for k, c in y.items():
+        out[k] = out.get(k, Fraction(0)) + c
+    return out
+
+
+def _sector(phi: Polynomial, ell: Polynomial, a: float) -> tuple[Polynomial, Polynomial]:
+    """(φ − a ℓ)(ℓ − φ) in exact rationals, rounded to float64, with coefficient bounds of
+    the rounding error."""
+    vars_ = tuple(dict.fromkeys(phi.vars + ell.vars))
+    p1 = _add(_terms(phi, vars_), _terms(ell, vars_, -Fraction(a)))
+    p2 = _add(_terms(ell, vars_), _terms(phi, vars_, Fraction(-1)))
+    acc: Terms = {}
+    for r1, c1 in p1.items():
+        for r2, c2 in p2.items():
+            key = tuple(x + y for x, y in zip(r1, r2, strict=True))
+            acc[key] = acc.get(key, Fraction(0)) + c1 * c2
+    rows, coeffs, errs = [], [], []
+    for key, val in acc.items():
+        if val == 0:
+            continue
+        f = float(val)
+        rows.append(key)
+        coeffs.append(f)
+        errs.append(0.0 if Fraction(f) == val else
+                    math.nextafter(float(abs(val - Fraction(f))), math.inf))
+    exps = np.array(rows, dtype=np.int64).reshape(len(rows), len(vars_))
+    return (Polynomial.from_terms(vars_, exps, coeffs),
+            Polynomial.from_terms(vars_, exps, errs))
+
+
+def _definitions(loop: Any) -> dict[str, tuple[Polynomial, str]]:
+    """pre name → (ℓ, φ name) for every Rtanh neuron whose pre-activation is bound by an
+    exact linear equality pre − ℓ = 0 and whose variables are all centred at 0."""
+    S = loop.S
+    posts = {}
+    for h, lab in zip(S.equalities, S.equality_labels, strict=True):
+        if lab.endswith(": Rtanh"):
+            stem = lab.removesuffix(": Rtanh")
+            posts[f"{stem}.pre"] = f"{stem}.post"
+    out = {}
+    for h, lab in zip(S.equalities, S.equality_labels, strict=True):
+        if not lab.endswith(": pre-activation"):
+            continue
+        pre = lab.split(":")[0] + ".pre"
+        if pre not in posts or pre not in h.vars or h.degree != 1:
+            continue
+        if h.coefficient([1 if v == pre else 0 for v in h.vars]) != 1.0:
+            continue
+        ell = Polynomial.variable(pre) - h  # h = pre − ℓ, exact (float coefficients)
+        if pre in _used(ell):
+            continue
+        if any(loop.center.get(v, 0.0) != 0.0 for v in [pre, posts[pre], *_used(ell)]):
+            continue
+        if ell.n_terms and np.any(ell.exponents.sum(axis=1) == 0) and \
+                ell.coefficient([0] * len(ell.vars)) != 0.0:
+            continue
+        out[pre] = (ell, posts[pre])
+    return out
+
+
+def eliminate_rtanh_pre(loop: Any) -> list[str]:
+    """Remove from the loop's constraint lists every eligible Rtanh pre-activation
+    (:func:`_definitions`): its equality, its box, its cubic Rtanh equality and its derived
+    sector, which comes back with pre = ℓ(x) substituted (module docstring). Only for
+    programs of Psatz degree ≤ 2 over the network (the caller checks). Returns the removed
+    variables."""
+    defs = _definitions(loop)
+    if not defs:
+        return []
+    gone = set(defs)
+
+    def keep(g: Polynomial) -> bool:
+        return not gone.intersection(_used(g))
+
+    sectors = []
+    for pre, (ell, post) in defs.items():
+        lo, hi = loop.S.boxes[pre]
+        m = max(abs(lo), abs(hi))
+        a = math.nextafter(4.0 / (m * m + 4.0), 0.0) * (1 - 1e-12)
+        g, err = _sector(Polynomial.variable(post), ell, a)
+        stem = pre.removesuffix(".pre")
+        sectors.append((g, err, f"{stem}: Rtanh sector [{a:.3g}, 1] over w·x + b (derived)"))
+    loop.equalities = [c for c in loop.equalities if keep(c[0])]
+    loop.inequalities = [c for c in loop.inequalities if keep(c[0])] + sectors
+    loop.box_ineqs = [c for c in loop.box_ineqs if keep(c[0])]
+    loop.vars = tuple(v for v in loop.vars if v not in gone)
+    return sorted(gone)
