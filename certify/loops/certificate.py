@@ -1,22 +1,40 @@
 """``Certificate``: what :func:`certify.certify` proves about a neural feedback loop — a
 Lyapunov function V (Prop. nflstability) and, for ``task="roa"``, the level set
 {V ≤ γ} proved inside the region of attraction (eq. (sosroa)) — with the solves behind it,
-a simulation check and a plot."""
+a simulation check, a plot, and a JSON file (:meth:`Certificate.save`, :func:`read`).
+
+The file (``format`` "certify.certificate", ``version`` 1) is a dict: V in the proof's
+centred coordinates and in user coordinates, each coefficient an exact rational
+``"p/q"`` (the float64 number the proof used, exactly); γ, the box and the region; the
+options of the call; the plant and the controller as descriptions with SHA-256
+fingerprints; the library versions; the validation record of every solve; and an
+optional ``proof`` entry. Readers ignore keys they do not know, so later versions may
+add entries.
+"""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
+import platform
 from dataclasses import dataclass, field
+from fractions import Fraction
+from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
+from certify.errors import InvalidParameterError
 from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["Certificate"]
+__all__ = ["Certificate", "read", "FORMAT", "VERSION"]
+
+FORMAT, VERSION = "certify.certificate", 1
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +71,13 @@ class Certificate:
         """V at user states ``z`` (N, n) (lifted to sin/cos states where recast)."""
         if self.V is None:
             raise ValueError(f"no Lyapunov function: {self.reason}")
+        if self.model is None:
+            if tuple(self.states) != tuple(self.box):
+                raise ValueError("V is over recast states; read the certificate with its "
+                                 "plant (certify.load(path, plant=...)) to evaluate it")
+            zs = np.atleast_2d(np.asarray(z, dtype=np.float64))
+            cols = {v: zs[:, i] for i, v in enumerate(self.states)}
+            return np.asarray(self.V.evaluate({v: cols[v] for v in self.V.vars}), dtype=float)
         zs = self.model.lift(z)
         cols = {v: zs[:, i] for i, v in enumerate(self.model.states)}
         return np.asarray(self.V.evaluate({v: cols[v] for v in self.V.vars}), dtype=float) \
@@ -64,16 +89,16 @@ class Certificate:
             raise ValueError("no certified level set (task='stability' or not certified): "
                              f"{self.reason}")
         z = np.atleast_2d(np.asarray(z, dtype=np.float64))
-        lo = np.array([self.box[s][0] for s in self.plant.states])
-        hi = np.array([self.box[s][1] for s in self.plant.states])
+        lo = np.array([self.box[s][0] for s in self.box])
+        hi = np.array([self.box[s][1] for s in self.box])
         inside = np.all((z >= lo) & (z <= hi), axis=1)
         return inside & (self.lyapunov(z) <= self.gamma)
 
     def sample(self, n: int, seed: int = 0, max_tries: int = 200) -> np.ndarray:
         """``n`` states drawn uniformly from the certified set (rejection from the box)."""
         rng = np.random.default_rng(seed)
-        lo = np.array([self.box[s][0] for s in self.plant.states])
-        hi = np.array([self.box[s][1] for s in self.plant.states])
+        lo = np.array([self.box[s][0] for s in self.box])
+        hi = np.array([self.box[s][1] for s in self.box])
         out: list[np.ndarray] = []
         got = 0
         for _ in range(max_tries):
@@ -108,8 +133,8 @@ class Certificate:
     def estimate_size(self, n: int = 200_000, seed: int = 0) -> float:
         """Monte Carlo estimate of the area (2 states) or volume of the certified set."""
         rng = np.random.default_rng(seed)
-        lo = np.array([self.box[s][0] for s in self.plant.states])
-        hi = np.array([self.box[s][1] for s in self.plant.states])
+        lo = np.array([self.box[s][0] for s in self.box])
+        hi = np.array([self.box[s][1] for s in self.box])
         z = rng.uniform(lo, hi, (n, len(lo)))
         return float(np.prod(hi - lo) * self.contains(z).mean())
 
@@ -173,6 +198,36 @@ class Certificate:
         ax.set_title(f"{self.task}: {'certified' if self.certified else 'not certified'}")
         return ax
 
+    # ------------------------------------------------------------ keeping a result
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-ready record of the module docstring."""
+        d: dict[str, Any] = {
+            "format": FORMAT, "version": VERSION, "task": self.task,
+            "certified": self.certified, "reason": self.reason,
+            "states": list(self.states), "gamma": self.gamma, "area": self.area,
+            "volume": self.volume, "box": {k: list(v) for k, v in self.box.items()},
+            "region": None if self.region is None else self.region.to_dict(),
+            "V": _poly_dict(self.V),
+            "V_centered": _poly_dict(self.details.get("V_centered")),
+            "center": dict(self.details.get("center", {})),
+            "options": _jsonable(self.details.get("options", {})),
+            "plant": _plant_record(self.plant),
+            "controller": _controller_record(self.controller),
+            "versions": versions(),
+            "validation": {k: _solution_record(v) for k, v in self.solutions.items()},
+            "timings": dict(self.timings),
+        }
+        if "proof" in self.details:
+            d["proof"] = _jsonable(self.details["proof"])
+        return d
+
+    def save(self, path: str | Path) -> Path:
+        """Write :meth:`to_dict` as JSON to ``path``; returns the path. Read it back with
+        :func:`certify.load`."""
+        path = Path(path)
+        path.write_text(json.dumps(self.to_dict(), indent=1, ensure_ascii=False))
+        return path
+
     def __repr__(self) -> str:
         size = f", area={self.area:.4g}" if self.area is not None else (
             f", volume={self.volume:.4g}" if self.volume is not None else "")
@@ -180,3 +235,128 @@ class Certificate:
         t = self.timings.get("total", sum(self.timings.values()))
         return (f"Certificate({self.task}, certified={self.certified}{g}{size}, "
                 f"{t:.2f} s: {self.reason})")
+
+
+def read(path: str | Path, plant: Any = None, controller: nn.Module | None = None
+         ) -> Certificate:
+    """The :class:`Certificate` saved at ``path`` (no re-validation: see
+    :func:`certify.load`). With ``plant``/``controller`` given, their fingerprints must match
+    the saved ones (else :class:`~certify.errors.InvalidParameterError`), and the certificate
+    can then be simulated, plotted and re-validated."""
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise InvalidParameterError(f"{path} is not JSON: {e}") from e
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise InvalidParameterError(f"{path} is not a saved certificate (format "
+                                    f"{d.get('format') if isinstance(d, dict) else None!r})")
+    if int(d.get("version", 0)) > VERSION:
+        raise InvalidParameterError(f"{path} has certificate format version {d['version']}; "
+                                    f"this library reads up to {VERSION}")
+    for what, given, rec in (("plant", plant, _plant_record),
+                             ("controller", controller, _controller_record)):
+        saved = (d.get(what) or {}).get("fingerprint")
+        if given is not None and saved != rec(given)["fingerprint"]:
+            raise InvalidParameterError(
+                f"the {what} passed to load is not the one {path} was certified for "
+                f"(fingerprint {rec(given)['fingerprint'][:12]}… ≠ {str(saved)[:12]}…)")
+    region = None if d.get("region") is None else SemialgebraicSet.from_dict(d["region"])
+    cert = Certificate(
+        bool(d["certified"]), str(d["reason"]), str(d["task"]), _poly_from(d.get("V")),
+        d.get("gamma"), tuple(d.get("states", ())), region, {}, dict(d.get("timings", {})),
+        plant, controller, d.get("area"), d.get("volume"),
+        {k: (float(a), float(b)) for k, (a, b) in d.get("box", {}).items()})
+    if plant is not None and tuple(cert.states) != tuple(plant.states):
+        cert.model = plant.polynomial_model(box=cert.box)
+    cert.details.update(V_centered=_poly_from(d.get("V_centered")),
+                        center=dict(d.get("center", {})), options=d.get("options", {}),
+                        saved=d)
+    if "proof" in d:
+        cert.details["proof"] = d["proof"]
+    return cert
+
+
+def versions() -> dict[str, str]:
+    """The versions of this library, Python and the packages a certificate depends on."""
+    out = {"python": platform.python_version()}
+    for pkg in ("torch-ratnn", "torch", "numpy", "scipy", "sympy", "clarabel", "qics"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            continue
+    return out
+
+
+def _poly_dict(p: Polynomial | None) -> dict[str, Any] | None:
+    if p is None:
+        return None
+    return {"vars": list(p.vars), "exponents": p.exponents.tolist(),
+            "coefficients": [str(Fraction(float(c))) for c in p.coeffs]}
+
+
+def _poly_from(d: dict[str, Any] | None) -> Polynomial | None:
+    if d is None:
+        return None
+    coeffs = [Fraction(c) for c in d["coefficients"]]
+    if any(Fraction(float(c)) != c for c in coeffs):
+        raise InvalidParameterError("a saved coefficient of V is not a float64 number; the "
+                                    "file was not written by Certificate.save")
+    exps = np.array(d["exponents"], dtype=np.int64).reshape(len(coeffs), len(d["vars"]))
+    return Polynomial.from_terms(tuple(d["vars"]), exps, [float(c) for c in coeffs])
+
+
+def _digest(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _plant_record(plant: Any) -> dict[str, Any] | None:
+    if plant is None:
+        return None
+    desc = {"name": plant.name, "time": plant.time, "states": list(plant.states),
+            "inputs": list(plant.inputs), "dynamics": [str(e) for e in plant.dynamics],
+            "dt": None if plant.dt is None else str(plant.dt),
+            "equilibrium": dict(plant.equilibrium),
+            "input_saturation": None if plant.input_saturation is None
+            else [list(s) for s in plant.input_saturation],
+            "parameters": {k: list(v) for k, v in plant.parameters.items()}}
+    return {**desc, "fingerprint": _digest(json.dumps(desc, sort_keys=True, default=str))}
+
+
+def _controller_record(model: nn.Module | None) -> dict[str, Any] | None:
+    if model is None:
+        return None
+    h = hashlib.sha256(repr(model).encode())
+    for name, t in model.state_dict().items():
+        h.update(name.encode())
+        h.update(t.detach().to(torch.float64).cpu().numpy().tobytes())
+    return {"modules": repr(model), "fingerprint": h.hexdigest()}
+
+
+def _solution_record(sol: Any) -> dict[str, Any]:
+    v = getattr(sol, "validation", None)
+    return {"solver": sol.solver, "status": sol.status, "validated": bool(sol.validated),
+            "validated_bound": sol.validated_bound,
+            "reason": None if v is None else v.reason,
+            "argument": None if v is None else v.argument,
+            "constraints": [] if v is None else
+            [{"label": c.label, "ok": bool(c.ok), "method": c.method,
+              "margin": float(c.min_margin)} for c in v.sos]}
+
+
+def _jsonable(x: Any) -> Any:
+    """``x`` with tuples as lists, numpy scalars as numbers, polynomials and sets as dicts,
+    anything else as its ``repr``."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, Polynomial):
+        return _poly_dict(x)
+    if isinstance(x, SemialgebraicSet):
+        return x.to_dict()
+    if isinstance(x, np.generic):
+        return x.item()
+    if x is None or isinstance(x, (bool, int, float, str)):
+        return x
+    return repr(x)

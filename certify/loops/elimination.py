@@ -94,7 +94,7 @@ def _definitions(loop: Any) -> dict[str, tuple[Polynomial, str]]:
     exact linear equality pre − ℓ = 0 and whose variables are all centred at 0."""
     S = loop.S
     posts = {}
-    for h, lab in zip(S.equalities, S.equality_labels, strict=True):
+    for lab in S.equality_labels:
         if lab.endswith(": Rtanh"):
             stem = lab.removesuffix(": Rtanh")
             posts[f"{stem}.pre"] = f"{stem}.post"
