@@ -10,7 +10,7 @@ import pytest
 
 from certify import cli
 from certify.experiments import EXPERIMENTS, output_bound
-from certify.experiments.report import STATUSES, Row, write_report
+from certify.experiments.report import STATUSES, Row, judge, write_report
 from certify.sos.solution import Solution
 
 X = np.linspace(-3.0, 3.0, 600_001)
@@ -110,13 +110,34 @@ def test_report_lists_every_row(tmp_path: Path) -> None:
     rows = [Row("a", "x | y", "1", "2", "validated", 0.5, figure="f.png"),
             Row("b", "z", "—", "", "failed", 0.1, note="ValueError: bad")]
     text = write_report(rows, tmp_path, quick=True, seconds=0.6).read_text()
-    assert "| a | x \\| y | 1 | 2 | validated | 0.50 | [f.png](f.png) |" in text
-    assert "1 validated, 1 failed" in text
-    assert [d["status"] for d in json.loads((tmp_path / "report.json").read_text())] == [
-        "validated", "failed"]
-    assert "| RtanhDiff | error Rtanh − tanh | not reproduced in this run |" in text
+    assert ("| a | x \\| y | 1 | 2 | does not match: ours 2, the paper's 1 (×2; tolerance 5%) "
+            "| validated | 0.50 | [f.png](f.png) |") in text
+    assert "1 validated, 1 failed; 2 does not match the paper" in text
+    saved = json.loads((tmp_path / "report.json").read_text())
+    assert [d["status"] for d in saved] == ["validated", "failed"]
+    assert [d["match"] for d in saved] == ["does not match", "does not match"]
+    assert "| RtanhDiff | error Rtanh − tanh | not attempted in this run | — |" in text
     with pytest.raises(ValueError, match="status"):
         Row("a", "x", "1", "2", "proved", 0.0)
+    with pytest.raises(ValueError, match="match"):
+        Row("a", "x", "1", "2", "validated", 0.0, match="reproduced")
+
+
+def test_report_judges_numbers_within_the_tolerance(tmp_path: Path) -> None:
+    # the ROA rows of the paper (58, 0.94) must not be claimed by far-off numbers
+    rows = [Row("roa", "area, Rtanh", "58 (Fig. ROARationalAF)", "0.31", "validated", 1.0),
+            Row("roa", "area, tanh", "0.94 (Fig. ROATanhAF)", "0.95", "validated", 1.0),
+            Row("reach", "tighter", "Rtanh tighter (Figs. ReachTanhAF)", "0.9", "no certificate",
+                0.0, match="same claim", match_reason="holds at every step"),
+            Row("x", "figure", "Fig. RtanhCompare", "curves", "no certificate", 0.0)]
+    judged = [judge(r) for r in rows]
+    assert [r.match for r in judged] == ["does not match", "matches", "same claim",
+                                         "not compared"]
+    assert "ours 0.31, the paper's 58" in judged[0].match_reason
+    text = write_report(rows, tmp_path, quick=True, seconds=1.0).read_text()
+    assert "| 58 | region of attraction area, Rtanh controller: 58 | roa | does not match |" \
+        in text
+    assert "reproduced" not in text
 
 
 def test_registry_modules_have_run() -> None:

@@ -104,7 +104,10 @@ def run(out: Path, quick: bool = False) -> list[Row]:
             "reach", f"{other} sets at least as tight as tanh sets (area / sampled box, "
             f"{other} over tanh, per step)", "Rtanh tighter (Figs. ReachTanhAF, "
             "ReachRationalAF)", ", ".join(f"{x:.3f}" for x in q), "no certificate", 0.0,
-            None, f"{'holds' if tight else 'does not hold'} at every step"))
+            None, f"{'holds' if tight else 'does not hold'} at every step",
+            match="same claim" if tight else "does not match",
+            match_reason="ours is at least as tight at every step" if tight else
+            "ours is looser than the tanh sets at some step"))
     t0 = time.perf_counter()
     net = load_controller("nfl-veripy-double-integrator")
     plant = double_integrator()

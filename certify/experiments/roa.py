@@ -101,7 +101,9 @@ def run(out: Path, quick: bool = False) -> list[Row]:
         if simulated is not None:
             note += f"; simulated ROA ≈ {simulated:.3g}"
         rows.append(Row("roa", f"region of attraction area, {what}", paper,
-                        f"{cert.area:.3g}", "validated", secs, "roa.png", note))
+                        f"{cert.area:.3g}", "validated", secs, "roa.png", note,
+                        match_reason=f"the paper's network is not published; ours is a "
+                        f"degree-{d} V proved inside a box, the paper's a quartic V"))
     fig.tight_layout()
     fig.savefig(out / "roa.png", dpi=120)
     (out / "roa.json").write_text(json.dumps(record, indent=1, default=str))
