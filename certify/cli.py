@@ -2,7 +2,7 @@
 
     ratnn reproduce [NAME ...] [--quick] [--out DIR]   # the paper's results into DIR
     ratnn list                                         # experiments, plants, controllers
-    ratnn certify MODEL.pt --plant NAME|FILE.py        # certify your own controller
+    ratnn certify MODEL.pt --plant NAME|FILE.py [--region theta=-0.3:0.3 ...] [--save C.json]
 
 ``reproduce`` writes the figures, ``report.md`` (ours beside the paper's, one row per
 result) and ``ratnn.log``; it exits with status 1 if an experiment failed. ``certify``
@@ -14,8 +14,10 @@ from __future__ import annotations
 import argparse
 import inspect
 import logging
+import re
 import runpy
 import sys
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +72,11 @@ def _parser() -> argparse.ArgumentParser:
     cer.add_argument("--solver", default="auto")
     cer.add_argument("--plot", type=Path, metavar="FILE.png",
                      help="draw the certified region and trajectories")
+    cer.add_argument("--region", nargs="+", metavar="STATE=LO:HI",
+                     help="the box of states to certify on (default: the plant's region), "
+                          "e.g. --region theta=-0.3:0.3 omega=-0.6:0.6")
+    cer.add_argument("--save", type=Path, metavar="FILE.json",
+                     help="write the certificate (certify.load reads it back)")
     cer.set_defaults(command=_certify, name="certify")
     return parser
 
@@ -113,8 +120,9 @@ def _certify(args: argparse.Namespace) -> int:
             "certify.loops.plants, which are not installed")
     model = _load_model(args.model)
     plant = _load_plant(args.plant)
+    region = None if args.region is None else _region(args.region, plant.states)
     cert = run(model, plant, task=args.task, lyapunov_degree=args.lyapunov_degree,
-               solver=args.solver)
+               solver=args.solver, region=region)
     print(f"{args.task} of {args.model.name} with plant {args.plant}: "
           f"{'certified' if cert.certified else 'NOT certified'} ({cert.reason})")
     for label, value in (("gamma", cert.gamma), ("area", cert.area), ("volume", cert.volume)):
@@ -122,6 +130,8 @@ def _certify(args: argparse.Namespace) -> int:
             print(f"  {label} = {value:.6g}")
     if cert.timings:
         print("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in cert.timings.items()))
+    if args.save is not None:
+        print(f"  saved: {cert.save(args.save)}")
     if args.plot is not None:
         from matplotlib.figure import Figure
 
@@ -130,6 +140,28 @@ def _certify(args: argparse.Namespace) -> int:
         fig.savefig(args.plot, dpi=120)
         print(f"  figure: {args.plot}")
     return 0 if cert.certified else 1
+
+
+def _region(items: list[str], states: tuple[str, ...]) -> dict[str, tuple[float, float]]:
+    """``["theta=-0.3:0.3", ...]`` as a box; every state of the plant needs one."""
+    box = {}
+    for item in items:
+        name, sep, bounds = item.partition("=")
+        lo, sep2, hi = bounds.partition(":")
+        try:
+            if not (sep and sep2):
+                raise ValueError
+            box[name.strip()] = (float(lo), float(hi))
+        except ValueError:
+            raise CommandError(f"--region {item!r}: write STATE=LO:HI, e.g. "
+                               f"{states[0]}=-0.3:0.3") from None
+    unknown = [n for n in box if n not in states]
+    missing = [s for s in states if s not in box]
+    if unknown or missing:
+        raise CommandError(f"--region needs one STATE=LO:HI for each state {list(states)}"
+                           + (f"; unknown: {unknown}" if unknown else "")
+                           + (f"; missing: {missing}" if missing else ""))
+    return {s: box[s] for s in states}
 
 
 def _load_model(path: Path) -> Any:
@@ -175,7 +207,14 @@ def _plant_factories() -> dict[str, Any] | None:
 
 
 def _first_line(obj: Any) -> str:
-    return (inspect.getdoc(obj) or "").split("\n", 1)[0]
+    """The first sentence of ``obj``'s docstring (its first paragraph up to a full stop
+    before a capital, or a colon), whole, wrapped under the name column."""
+    para = " ".join((inspect.getdoc(obj) or "").split("\n\n", 1)[0].split())
+    ends = [m.end() for m in re.finditer(r"(?<!\b(?:eq|al|cf|vs))[.:](?= [A-Z]|$)|:(?= )",
+                                         para)]
+    text = para[: ends[0]].rstrip(":") if ends else para
+    return textwrap.fill(text, width=100, initial_indent=" " * 22,
+                         subsequent_indent=" " * 22).strip()
 
 
 if __name__ == "__main__":

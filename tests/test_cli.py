@@ -118,3 +118,51 @@ def test_certify_a_saved_controller(
     assert "certified" in capsys.readouterr().out and (tmp_path / "roa.png").is_file()
     assert cli.main(["certify", str(paths["unstable"]), "--plant", str(plant_file)]) == 1
     assert "NOT certified" in capsys.readouterr().out
+    saved = tmp_path / "cert.json"
+    small = ["--region", "x=-0.5:0.5", "v=-0.25:0.25", "--task", "roa", "--save", str(saved)]
+    assert cli.main([*args, *small]) == 0
+    loaded = certify.loops.certificate.read(saved)
+    assert loaded.certified and loaded.box == {"x": (-0.5, 0.5), "v": (-0.25, 0.25)}
+
+
+def test_certify_region_errors() -> None:
+    with pytest.raises(cli.CommandError, match="STATE=LO:HI.*theta=-0.3:0.3"):
+        cli._region(["theta=-0.3"], ("theta", "omega"))
+    with pytest.raises(cli.CommandError, match="missing: \\['omega'\\]"):
+        cli._region(["theta=-0.3:0.3"], ("theta", "omega"))
+    with pytest.raises(cli.CommandError, match="unknown: \\['phi'\\]"):
+        cli._region(["phi=0:1", "theta=-1:1", "omega=-1:1"], ("theta", "omega"))
+    assert cli._region(["omega=-1:1", "theta=-0.5:0.5"], ("theta", "omega")) == {
+        "theta": (-0.5, 0.5), "omega": (-1.0, 1.0)}
+
+
+def test_list_prints_whole_sentences() -> None:
+    def plant() -> None:
+        """The pendulum of the paper's section "Rational
+        Approximation" (eq. (ip)). Its box is given.
+
+        More."""
+
+    assert cli._first_line(plant) == ('The pendulum of the paper\'s section "Rational '
+                                      'Approximation" (eq. (ip)).')
+
+
+def test_reproduce_keeps_solver_warnings_in_the_log(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    import warnings
+
+    noisy = types.ModuleType("noisy_experiment")
+
+    def run(out: Path, quick: bool):
+        for _ in range(50):
+            warnings.warn("overflow encountered in add", RuntimeWarning, stacklevel=1)
+        return [runner.Row("noisy", "r", "p", "o", "no certificate", 0.0)]
+
+    noisy.run = run
+    monkeypatch.setitem(sys.modules, "noisy_experiment", noisy)
+    monkeypatch.setitem(EXPERIMENTS, "noisy", ("noisy_experiment", "warns a lot"))
+    code, rows = reproduce(tmp_path, ["noisy"])
+    assert code == 0 and "overflow" not in capsys.readouterr().err
+    assert "50 × RuntimeWarning overflow encountered in add" in \
+        (tmp_path / runner.LOG_FILE).read_text()

@@ -128,3 +128,17 @@ def test_api_reference_lists_every_public_name() -> None:
                if isinstance(getattr(certify.errors, n), type)
                and issubclass(getattr(certify.errors, n), Exception | Warning)}
     assert not sorted(n for n in public if f"`{n}`" not in text and f"`{n}," not in text)
+
+
+@pytest.mark.parametrize("path", DOCS, ids=lambda p: p.name)
+def test_fences_stand_alone(path: Path) -> None:
+    # "```python" opens a block, a bare "```" closes one; text after a fence is lost
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if line.startswith("```"):
+            assert re.fullmatch(r"```\w*[ \t]*", line), f"{path.name}:{n}: {line!r}"
+
+
+def test_index_lists_each_page_once() -> None:
+    pages = re.findall(r"^- \[[\w.]+\]\(([\w.]+\.md)\)", (ROOT / "docs" / "index.md").read_text(),
+                       re.M)
+    assert pages and len(pages) == len(set(pages)), pages

@@ -64,3 +64,13 @@ def test_solver_names_are_case_insensitive(solver: str) -> None:
     prog.maximize(gamma)
     sol = prog.solve(solver=solver)
     assert sol.status == "optimal" and sol.value("gamma") == pytest.approx(2.0, abs=1e-4)
+
+
+def test_reach_on_a_continuous_plant_says_to_discretise_with_euler() -> None:
+    import sympy
+
+    x, u = sympy.symbols("x u")
+    plant = certify.Plant((x,), (u,), [-x + u], region={"x": (-1.0, 1.0)})
+    model = nn.Sequential(nn.Linear(1, 1)).double()
+    with pytest.raises(certify.errors.PlantError, match=r"plant\.euler\(dt\)"):
+        certify.reach(model, plant, {"x": (-0.1, 0.1)}, 1)

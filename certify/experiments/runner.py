@@ -6,6 +6,8 @@ import importlib
 import logging
 import time
 import traceback
+import warnings
+from collections import Counter
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -59,7 +61,10 @@ def _run_one(name: str, out: Path, quick: bool) -> list[Row]:
     start = time.perf_counter()
     try:
         module = importlib.import_module(module_name)
-        rows = list(module.run(out, quick))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RuntimeWarning)  # to the log, not the console
+            rows = list(module.run(out, quick))
+        _log_warnings(name, caught)
         if not rows:
             raise RuntimeError("the experiment returned no rows")
         for row in rows:
@@ -78,3 +83,17 @@ def _run_one(name: str, out: Path, quick: bool) -> list[Row]:
                     name, seconds, QUICK_BUDGET_S)
     log.info("experiment %s: %d rows in %.1f s", name, len(rows), seconds)
     return rows
+
+
+def _log_warnings(name: str, caught: list[warnings.WarningMessage]) -> None:
+    """Each distinct warning an experiment raised, once, with its count, into the log
+    (solvers' numerical RuntimeWarnings are frequent and harmless to a result: every
+    certificate is checked independently). Other warnings are shown as usual."""
+    counts: Counter = Counter()
+    for w in caught:
+        if issubclass(w.category, RuntimeWarning):
+            counts[(w.category.__name__, str(w.message), w.filename, w.lineno)] += 1
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for (kind, message, filename, lineno), n in counts.items():
+        log.info("experiment %s: %d × %s %s (%s:%d)", name, n, kind, message, filename, lineno)

@@ -307,8 +307,8 @@ def _check_plant(plant: Any) -> None:
     if getattr(plant, "time", None) != "discrete":
         raise PlantError(
             f"certify.reach needs a discrete-time plant (z⁺ = F(z, u)); this one has "
-            f"time={getattr(plant, 'time', None)!r}: discretise it first (e.g. "
-            "certify.loops.plants.pendulum(dt=...))")
+            f"time={getattr(plant, 'time', None)!r}: discretise it first with "
+            "plant.euler(dt), e.g. certify.reach(model, plant.euler(0.05), ...)")
 
 
 def saturated(model: nn.Module, plant: Any) -> nn.Module:
