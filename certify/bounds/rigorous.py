@@ -126,51 +126,123 @@ def _isq(d: Interval) -> Interval:
     return _dn(min(a, b) ** 2), _up(max(a, b) ** 2)
 
 
+def _coeff_iv(c: Poly) -> list[Interval]:
+    """Each exact coefficient as the tightest float interval around it."""
+    return [_iv(ck) for ck in c]
+
+
+def _iadd(x: Interval, y: Interval) -> Interval:
+    return _dn(x[0] + y[0]), _up(x[1] + y[1])
+
+
+def _iscale(x: Interval, s: float) -> Interval:
+    """``s·x`` for a float ``s`` (exact value), rounded outward."""
+    p, q = x[0] * s, x[1] * s
+    return (_dn(p), _up(q)) if s >= 0 else (_dn(q), _up(p))
+
+
+def _ieval(c: list[Interval], x: float) -> Interval:
+    """An enclosure of ``Σ c_k x^k`` at the float ``x`` (Horner, outward rounded)."""
+    out = c[-1]
+    for ck in reversed(c[:-1]):
+        out = _iadd(_iscale(out, x), ck)
+    return out
+
+
+def _centre(a: Fraction, b: Fraction) -> tuple[float, float]:
+    """A float centre ``m`` of ``[a, b]`` (float endpoints) and a radius ``r`` with
+    ``[a, b] ⊆ [m − r, m + r]``."""
+    fa, fb = float(a), float(b)
+    m = fa + (fb - fa) / 2
+    if Fraction(fa) != a or Fraction(fb) != b:  # not float endpoints: the exact centre
+        m = float((a + b) / 2)
+        return m, max(round_up(b - Fraction(m)), round_up(Fraction(m) - a), 0.0)
+    return m, max(_up(fb - m), _up(m - fa), 0.0)
+
+
 def _enclose(c: Poly, a: Fraction, b: Fraction) -> Interval:
-    """A rigorous enclosure of ``p`` on ``[a, b]`` from its exact Taylor expansion at the
-    centre, summed in outward-rounded float arithmetic."""
+    """A rigorous enclosure of ``p`` on ``[a, b]`` (:func:`_enclose_iv`)."""
+    return _enclose_iv(_coeff_iv(c), a, b)
+
+
+def _enclose_iv(c: list[Interval], a: Fraction, b: Fraction) -> Interval:
+    """A rigorous enclosure of ``p`` (coefficients enclosed by the intervals ``c``) on
+    ``[a, b]``: its Taylor expansion at a float centre ``m``, the shift (synthetic division)
+    and the sum in float interval arithmetic, every operation rounded outward."""
     if len(c) == 1:
-        return _iv(c[0])
-    m, r = (a + b) / 2, round_up((b - a) / 2)
-    d = _shift(c, m)
-    lo, hi = _iv(d[0])
+        return c[0]
+    m, r = _centre(a, b)
+    d = list(c)
+    n = len(d)
+    for i in range(n - 1):
+        for k in range(n - 2, i - 1, -1):
+            d[k] = _iadd(d[k], _iscale(d[k + 1], m))
+    lo, hi = d[0]
     down = up = 0.0  # magnitudes to subtract from lo / add to hi
     rk = 1.0
-    for k in range(1, len(d)):
+    for k in range(1, n):
         rk = _up(rk * r)
-        t = _up(round_up(abs(d[k])) * rk)
-        if k % 2 == 1 or d[k] < 0:  # t^k ∈ [−r^k, r^k], or [0, r^k] for even k
-            down = _up(down + t)
-        if k % 2 == 1 or d[k] > 0:
-            up = _up(up + t)
+        dl, dh = d[k]
+        if k % 2 == 1:  # t^k ∈ [−r^k, r^k]
+            t = _up(max(-dl, dh) * rk)
+            down, up = _up(down + t), _up(up + t)
+        else:  # t^k ∈ [0, r^k]
+            if dl < 0:
+                down = _up(down + _up(-dl * rk))
+            if dh > 0:
+                up = _up(up + _up(dh * rk))
     return _dn(lo - down), _up(hi + up)
 
 
 class _Ratio:
-    """``N/D`` with ``D`` of one strict sign where it is enclosed (mean-value form)."""
+    """``N/D`` with ``D`` of one strict sign where it is enclosed (mean-value form), in
+    float interval arithmetic with outward rounding."""
 
     def __init__(self, n: Poly, d: Poly) -> None:
         self.n, self.d = n, d
         self.m = _sub(_mul(_der(n), d), _mul(n, _der(d)))  # (N'D − ND'), R' = m / D²
+        self.n_iv, self.d_iv, self.m_iv = _coeff_iv(n), _coeff_iv(d), _coeff_iv(self.m)
+        self.n_f = [float(x) for x in n]
+        self.d_f = [float(x) for x in d]
 
     def exact(self, x: Fraction) -> Fraction:
         return peval(self.n, x) / peval(self.d, x)
 
     def value(self, x: Fraction) -> float:
-        return float(self.exact(x))
+        """N/D at ``x`` in plain float arithmetic (only steers the search)."""
+        f = float(x)
+        num = den = 0.0
+        for c in reversed(self.n_f):
+            num = num * f + c
+        for c in reversed(self.d_f):
+            den = den * f + c
+        return num / den if den else float(self.exact(x))
 
-    def enclose(self, a: Fraction, b: Fraction) -> Interval | None:
-        den = _enclose(self.d, a, b)
+    def _at(self, x: float) -> Interval | None:
+        den = _ieval(self.d_iv, x)
         if den[0] <= 0 <= den[1]:
             return None
-        slope = _enclose(self.m, a, b)
-        if slope[0] >= 0 or slope[1] <= 0:  # monotone: the endpoints are the extrema
-            va, vb = _iv(self.exact(a)), _iv(self.exact(b))
-            return min(va[0], vb[0]), max(va[1], vb[1])
+        return _idiv(_ieval(self.n_iv, x), den)
+
+    def enclose(self, a: Fraction, b: Fraction) -> Interval | None:
+        den = _enclose_iv(self.d_iv, a, b)
+        if den[0] <= 0 <= den[1]:
+            return None
+        fa, fb = float(a), float(b)
+        exact_ends = Fraction(fa) == a and Fraction(fb) == b
+        slope = _enclose_iv(self.m_iv, a, b)
+        if exact_ends and (slope[0] >= 0 or slope[1] <= 0):
+            # monotone: the endpoints are the extrema
+            va, vb = self._at(fa), self._at(fb)
+            if va is not None and vb is not None:
+                return min(va[0], vb[0]), max(va[1], vb[1])
         s = _idiv(slope, _isq(den))
-        spread = _up(max(abs(s[0]), abs(s[1])) * round_up((b - a) / 2))
-        v = _iv(self.exact((a + b) / 2))
-        naive = _idiv(_enclose(self.n, a, b), den)
+        m, r = _centre(a, b)
+        spread = _up(max(abs(s[0]), abs(s[1])) * r)
+        v = self._at(m)
+        naive = _idiv(_enclose_iv(self.n_iv, a, b), den)
+        if v is None:
+            return naive
         return max(_dn(v[0] - spread), naive[0]), min(_up(v[1] + spread), naive[1])
 
 
