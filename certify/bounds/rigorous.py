@@ -117,6 +117,8 @@ def _iv(q: Fraction) -> Interval:
 def _idiv(n: Interval, d: Interval) -> Interval:
     """Interval quotient, ``d`` of one strict sign."""
     q = [n[0] / d[0], n[0] / d[1], n[1] / d[0], n[1] / d[1]]
+    if any(math.isnan(x) for x in q):  # inf/inf: no finite enclosure
+        return -_INF, _INF
     return _dn(min(q)), _up(max(q))
 
 
@@ -177,6 +179,8 @@ def _enclose_iv(c: list[Interval], a: Fraction, b: Fraction) -> Interval:
     for i in range(n - 1):
         for k in range(n - 2, i - 1, -1):
             d[k] = _iadd(d[k], _iscale(d[k + 1], m))
+    if not all(math.isfinite(x) for iv in d for x in iv):  # beyond the float range
+        return -_INF, _INF
     lo, hi = d[0]
     down = up = 0.0  # magnitudes to subtract from lo / add to hi
     rk = 1.0
@@ -191,7 +195,8 @@ def _enclose_iv(c: list[Interval], a: Fraction, b: Fraction) -> Interval:
                 down = _up(down + _up(-dl * rk))
             if dh > 0:
                 up = _up(up + _up(dh * rk))
-    return _dn(lo - down), _up(hi + up)
+    out = _dn(lo - down), _up(hi + up)
+    return (-_INF, _INF) if math.isnan(out[0]) or math.isnan(out[1]) else out
 
 
 class _Ratio:
@@ -241,7 +246,7 @@ class _Ratio:
         spread = _up(max(abs(s[0]), abs(s[1])) * r)
         v = self._at(m)
         naive = _idiv(_enclose_iv(self.n_iv, a, b), den)
-        if v is None:
+        if v is None or math.isnan(spread) or math.isnan(v[0]) or math.isnan(v[1]):
             return naive
         return max(_dn(v[0] - spread), naive[0]), min(_up(v[1] + spread), naive[1])
 
