@@ -29,6 +29,7 @@ import torch
 from torch import nn
 
 from certify.errors import InvalidParameterError
+from certify.loops.diagnosis import Diagnosis, diagnose
 from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
@@ -65,6 +66,14 @@ class Certificate:
     box: dict[str, tuple[float, float]] = field(default_factory=dict)
     model: Any = None
     details: dict[str, Any] = field(default_factory=dict)
+    diagnosis: Diagnosis | None = None
+
+    def explain(self, n: int = 2000, seed: int = 0) -> Diagnosis:
+        """Why the certificate was refused: the failed condition, a counterexample state and
+        what to try next (:func:`certify.loops.diagnosis.diagnose`; kept in ``diagnosis``)."""
+        if self.diagnosis is None:
+            self.diagnosis = diagnose(self, n, seed)
+        return self.diagnosis
 
     # ------------------------------------------------------------ the certified set
     def lyapunov(self, z: Any) -> np.ndarray:
@@ -233,8 +242,9 @@ class Certificate:
             f", volume={self.volume:.4g}" if self.volume is not None else "")
         g = f", gamma={self.gamma:.4g}" if self.gamma is not None else ""
         t = self.timings.get("total", sum(self.timings.values()))
-        return (f"Certificate({self.task}, certified={self.certified}{g}{size}, "
+        text = (f"Certificate({self.task}, certified={self.certified}{g}{size}, "
                 f"{t:.2f} s: {self.reason})")
+        return text if self.diagnosis is None else f"{text}\n{self.diagnosis}"
 
 
 def read(path: str | Path, plant: Any = None, controller: nn.Module | None = None
