@@ -25,7 +25,7 @@ import numpy as np
 
 from certify.poly.polynomial import Polynomial
 
-__all__ = ["eliminate_rtanh_pre", "network_psatz_degree"]
+__all__ = ["eliminate_rtanh_pre", "network_psatz_degree", "reduce_quadratic"]
 
 Terms = dict[tuple[int, ...], Fraction]
 
@@ -146,3 +146,12 @@ def eliminate_rtanh_pre(loop: Any) -> list[str]:
     loop.box_ineqs = [c for c in loop.box_ineqs if keep(c[0])]
     loop.vars = tuple(v for v in loop.vars if v not in gone)
     return sorted(gone)
+
+
+def reduce_quadratic(loop: Any, options: Any) -> list[str]:
+    """:func:`eliminate_rtanh_pre` when the decrease program gives the network's constraints
+    Psatz degree ≤ 2 (``options``: a :class:`~certify.loops.options.CertifyOptions`);
+    returns the removed variables (none otherwise)."""
+    D = network_psatz_degree(loop, options.lyapunov_degree, options.multiplier_degree,
+                             options.network_degree)
+    return eliminate_rtanh_pre(loop) if D <= 2 else []
