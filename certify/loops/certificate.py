@@ -14,6 +14,7 @@ add entries.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -355,8 +356,10 @@ def _solution_record(sol: Any) -> dict[str, Any]:
 
 
 def _jsonable(x: Any) -> Any:
-    """``x`` with tuples as lists, numpy scalars as numbers, polynomials and sets as dicts,
-    anything else as its ``repr``."""
+    """``x`` with tuples as lists, numpy scalars as numbers, dataclasses (the options),
+    polynomials and sets as dicts, anything else as its ``repr``."""
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
