@@ -121,8 +121,8 @@ def _certify(args: argparse.Namespace) -> int:
     model = _load_model(args.model)
     plant = _load_plant(args.plant)
     region = None if args.region is None else _region(args.region, plant.states)
-    cert = run(model, plant, task=args.task, lyapunov_degree=args.lyapunov_degree,
-               solver=args.solver, region=region)
+    options = certify.CertifyOptions(lyapunov_degree=args.lyapunov_degree, solver=args.solver)
+    cert = run(model, plant, task=args.task, region=region, options=options)
     print(f"{args.task} of {args.model.name} with plant {args.plant}: "
           f"{'certified' if cert.certified else 'NOT certified'} ({cert.reason})")
     for label, value in (("gamma", cert.gamma), ("area", cert.area), ("volume", cert.volume)):
