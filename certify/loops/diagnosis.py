@@ -207,7 +207,8 @@ def _shrunk(bad: np.ndarray, zs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
 
 
 def _hints(cert: Any, region: dict | None, found: bool) -> list[str]:
-    opts = cert.details.get("options", {})
+    opts = cert.details.get("options")
+    opts = {} if opts is None else (opts if isinstance(opts, dict) else vars(opts))
     out = []
     if region is not None:
         box = ", ".join(f"{v!r}: ({lo:.3g}, {hi:.3g})" for v, (lo, hi) in region.items())

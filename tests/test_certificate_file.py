@@ -1,0 +1,77 @@
+"""Certificate.save / certify.load: a versioned JSON record that round-trips, and a loaded
+certificate that is re-proved from its saved V (a tampered one is not)."""
+
+from __future__ import annotations
+
+import json
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import certify
+from certify.benchmarks import load_controller
+from certify.errors import InvalidParameterError
+from certify.loops import plants
+
+BOX = {"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)}
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory: pytest.TempPathFactory):
+    net, plant = load_controller("paper-pendulum-tanh"), plants.pendulum()
+    cert = certify.certify(net, plant, task="roa", region=BOX)
+    assert cert.certified
+    path = cert.save(tmp_path_factory.mktemp("cert") / "roa.json")
+    return cert, path, net, plant
+
+
+def test_the_file_is_a_versioned_record_with_exact_coefficients(saved) -> None:
+    cert, path, _, _ = saved
+    d = json.loads(path.read_text())
+    assert d["format"] == "certify.certificate" and d["version"] == 1
+    assert [Fraction(c) for c in d["V_centered"]["coefficients"]] == \
+        [Fraction(float(c)) for c in cert.details["V_centered"].coeffs]
+    assert d["options"]["lyapunov_degree"] == 2 and d["gamma"] == cert.gamma
+    assert {"plant", "controller", "versions", "validation"} <= set(d)
+    assert d["validation"]["lyapunov"]["validated"] is True
+    assert len(d["controller"]["fingerprint"]) == 64 and "torch" in d["versions"]
+
+
+def test_load_round_trips_and_revalidates(saved) -> None:
+    cert, path, net, plant = saved
+    back = certify.load(path, plant=plant, controller=net)
+    assert back.certified and back.details["revalidation"]["ok"]
+    assert back.gamma == cert.gamma and back.V == cert.V and back.box == cert.box
+    z = np.random.default_rng(0).uniform([-0.3, -0.6], [0.3, 0.6], (500, 2))
+    assert np.array_equal(back.contains(z), cert.contains(z))
+    assert len(back.check(200)) == 0
+    only = certify.load(path)  # without plant and controller: read, not re-proved
+    assert "revalidation" not in only.details and np.array_equal(only.contains(z),
+                                                                 cert.contains(z))
+
+
+def test_a_tampered_level_is_not_revalidated(saved, tmp_path: Path) -> None:
+    _, path, net, plant = saved
+    d = json.loads(path.read_text())
+    d["gamma"] = 50.0  # {V ≤ 50} is far outside the box
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(d))
+    back = certify.load(bad, plant=plant, controller=net)
+    assert not back.certified and "re-validation failed" in back.reason
+
+
+def test_wrong_inputs_are_refused(saved, tmp_path: Path) -> None:
+    _, path, _, plant = saved
+    with pytest.raises(InvalidParameterError, match="controller passed to load is not"):
+        certify.load(path, plant=plant, controller=load_controller("paper-pendulum-rtanh"))
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"format": "something else"}))
+    with pytest.raises(InvalidParameterError, match="not a saved certificate"):
+        certify.load(other)
+    d = json.loads(path.read_text())
+    d["version"] = 99
+    other.write_text(json.dumps(d))
+    with pytest.raises(InvalidParameterError, match="format version 99"):
+        certify.load(other)
