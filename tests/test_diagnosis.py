@@ -4,8 +4,10 @@
 from __future__ import annotations
 
 import re
+import time
 from pathlib import Path
 
+import pytest
 import sympy
 import torch
 from torch import nn
@@ -13,6 +15,7 @@ from torch import nn
 import certify
 from certify.benchmarks import load_controller
 from certify.loops import plants
+from certify.loops.progress import reporting
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 
@@ -66,3 +69,28 @@ def test_disturbances_are_a_setup_refusal_with_a_pointer_to_reach() -> None:
     d = cert.explain()
     assert d.constraint == "setup" and "disturbances" in d.explanation
     assert any("certify.reach" in s for s in d.suggestions)
+
+
+def test_verbose_is_a_summary_and_the_solver_log_needs_verbose_2(
+    capfd: pytest.CaptureFixture,
+) -> None:
+    net, plant = load_controller("paper-pendulum-tanh"), plants.pendulum()
+    box = {"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)}
+    certify.certify(net, plant, task="roa", region=box,
+                    options=certify.CertifyOptions(verbose=True))
+    short = capfd.readouterr().err.splitlines()
+    assert 2 <= len(short) <= 20 and any("certify: certified in" in s for s in short)
+    assert any("lyapunov program: clarabel" in s for s in short)
+    certify.certify(net, plant, task="roa", region=box,
+                    options=certify.CertifyOptions(verbose=2))
+    captured = capfd.readouterr()
+    assert len((captured.out + captured.err).splitlines()) > 3 * len(short)
+
+
+def test_a_long_call_reports_that_it_is_still_working(capfd: pytest.CaptureFixture) -> None:
+    with reporting(True, "a slow solve", every=0.05):
+        time.sleep(0.3)
+    assert "a slow solve: still working" in capfd.readouterr().err
+    with reporting(False, "silent", every=0.05):
+        time.sleep(0.1)
+    assert capfd.readouterr().err == ""

@@ -39,7 +39,7 @@ def reporting(verbose: bool | int, what: str = "certify", every: float = EVERY
         return
     root = logging.getLogger("certify")
     handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(name)s: %(message)s"))
+    handler.setFormatter(logging.Formatter("%(message)s"))
     handler.setLevel(logging.INFO)
     level = root.level
     root.setLevel(logging.INFO if level in (logging.NOTSET,) or level > logging.INFO

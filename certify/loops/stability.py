@@ -68,9 +68,20 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any =
         cert.details["options"] = opts
         if not cert.certified:
             _diagnose(cert)
-        log.info("certify: %s in %.2f s", "certified" if cert.certified else "not certified",
-                 time.perf_counter() - t_start)
+        _summary(cert, time.perf_counter() - t_start)
     return cert
+
+
+def _summary(cert: Certificate, seconds: float) -> None:
+    """The INFO lines of ``verbose=True``: each solve, the outcome, the diagnosis."""
+    for name, sol in cert.solutions.items():
+        log.info("certify: %s program: %s %s, %s, %.2f s", name, sol.solver, sol.status,
+                 "validated" if sol.validated else "not validated",
+                 sum(sol.timings.values()))
+    log.info("certify: %s in %.2f s: %s", "certified" if cert.certified else "NOT certified",
+             seconds, cert.reason)
+    for line in str(cert.diagnosis or "").splitlines():
+        log.info("certify: %s", line)
 
 
 def _diagnose(cert: Certificate) -> None:
