@@ -4,8 +4,8 @@
 of the call — the program sizes, each solve with its solver and time, the outcome — and a
 long call adds a line every :data:`EVERY` seconds, so a minute-long solve is not silent.
 ``verbose=2`` also passes ``verbose=True`` to the solvers (their own iteration logs).
-Without ``verbose`` nothing is printed; the same lines stay available through
-:mod:`logging` (logger ``"certify"``, level INFO; DEBUG for more).
+Without ``verbose`` nothing is printed; the same lines, the periodic ones included, stay
+available through :mod:`logging` (logger ``"certify"``, level INFO).
 """
 
 from __future__ import annotations
@@ -32,19 +32,17 @@ def solver_verbose(verbose: bool | int) -> bool:
 @contextmanager
 def reporting(verbose: bool | int, what: str = "certify", every: float = EVERY
               ) -> Iterator[None]:
-    """Route the ``certify`` loggers' INFO lines to stderr while the block runs (when
-    ``verbose``), with a line every ``every`` seconds."""
-    if not verbose:
-        yield
-        return
+    """A "still working" INFO line every ``every`` seconds while the block runs, and (when
+    ``verbose``) the ``certify`` loggers' INFO lines routed to stderr."""
     root = logging.getLogger("certify")
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(message)s"))
-    handler.setLevel(logging.INFO)
-    level = root.level
-    root.setLevel(logging.INFO if level in (logging.NOTSET,) or level > logging.INFO
-                  else level)
-    root.addHandler(handler)
+    handler, level = None, root.level
+    if verbose:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        handler.setLevel(logging.INFO)
+        root.setLevel(logging.INFO if level == logging.NOTSET or level > logging.INFO
+                      else level)
+        root.addHandler(handler)
     stop = threading.Event()
     start = time.perf_counter()
 
@@ -59,5 +57,6 @@ def reporting(verbose: bool | int, what: str = "certify", every: float = EVERY
     finally:
         stop.set()
         thread.join()
-        root.removeHandler(handler)
-        root.setLevel(level)
+        if handler is not None:
+            root.removeHandler(handler)
+            root.setLevel(level)
