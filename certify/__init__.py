@@ -27,6 +27,7 @@ _LAZY = {  # name → (module, attribute or None for the module itself)
     "PolynomialModel": ("certify.loops", "PolynomialModel"),
     "ReachResult": ("certify.loops", "ReachResult"),
     "certify": ("certify.loops", "certify"),
+    "load": ("certify.loops", "load"),
     "plants": ("certify.loops", "plants"),
     "reach": ("certify.loops", "reach"),
     "synthesize": ("certify.synthesis", "synthesize"),
@@ -37,7 +38,7 @@ __all__ += ["Polynomial", "PolyExpr", "variables", "jacobian"]
 __all__ += ["SOSProgram", "Solution"]
 __all__ += ["SemialgebraicSet", "bounds", "encode", "export", "register_encoding"]
 __all__ += ["Plant", "PolynomialModel", "plants"]
-__all__ += ["Certificate", "CertifyOptions", "certify"]
+__all__ += ["Certificate", "CertifyOptions", "certify", "load"]
 __all__ += ["reach", "ReachResult"]
 __all__ += ["synthesize"]
 

@@ -13,7 +13,8 @@ from certify.loops.certificate import Certificate
 from certify.loops.options import CertifyOptions
 from certify.loops.plant import Plant, PolynomialModel
 from certify.loops.reach import ReachResult, reach
+from certify.loops.saved import load
 from certify.loops.stability import certify
 
 __all__ = ["Certificate", "CertifyOptions", "Plant", "PolynomialModel", "ReachResult", "certify",
-           "plants", "reach"]
+           "load", "plants", "reach"]

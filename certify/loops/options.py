@@ -42,8 +42,9 @@ class CertifyOptions:
     variables (e.g. 2 with ``lyapunov_degree=4``). ``terms="sparse"``: the decrease
     constraint's Gram blocks split by term sparsity (a sound restriction). ``expand``:
     rounds of the log-det re-weighting that enlarges {V ≤ 1} (``task="roa"``).
-    ``solver``: the SOS engine's solver (``"auto"`` picks by size). ``verbose``: solver
-    output."""
+    ``solver``: the SOS engine's solver (``"auto"`` picks by size). ``verbose``: True (or
+    1) a summary of each stage on stderr, with a line every 15 s of a long solve; 2 also
+    the solvers' own output (:mod:`certify.loops.progress`)."""
 
     lyapunov_degree: int = 2
     multiplier_degree: int | None = None
@@ -56,7 +57,7 @@ class CertifyOptions:
     terms: str = "full"
     expand: int = 0
     solver: str = "auto"
-    verbose: bool = False
+    verbose: bool | int = False
 
     def __post_init__(self) -> None:
         _degree("lyapunov_degree", self.lyapunov_degree, even=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 from typing import Any
 
 from torch import nn
@@ -19,6 +20,7 @@ from torch import nn
 from certify.errors import InvalidParameterError
 from certify.loops.centring import Refused
 from certify.loops.certificate import Certificate
+from certify.loops.elimination import reduce_quadratic
 from certify.loops.enlarge import enlarge
 from certify.loops.level_set import ellipse_area, level_program
 from certify.loops.loop import Loop, check_inputs, parameter_vertices, region_and_box
@@ -26,6 +28,7 @@ from certify.loops.lyapunov import lyapunov_program, solve_interior, solve_progr
 from certify.loops.margin import charged
 from certify.loops.obligations import check_claim
 from certify.loops.options import CertifyOptions, resolve_options
+from certify.loops.progress import reporting, solver_verbose
 from certify.poly.polynomial import Polynomial
 
 __all__ = ["certify"]
@@ -59,6 +62,43 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any =
             f"Lyapunov degree as options=certify.CertifyOptions(lyapunov_degree={region!r})")
     opts = resolve_options(options, deprecated)
     t_start = time.perf_counter()
+    with reporting(opts.verbose):
+        cert = _prove(model, plant, task, region,
+                      replace(opts, verbose=solver_verbose(opts.verbose)))
+        cert.details["options"] = opts
+        if not cert.certified:
+            _diagnose(cert)
+        _summary(cert, time.perf_counter() - t_start)
+    return cert
+
+
+def _summary(cert: Certificate, seconds: float) -> None:
+    """The INFO lines of ``verbose=True``: each solve, the outcome, the diagnosis."""
+    for name, sol in cert.solutions.items():
+        log.info("certify: %s program: %s %s, %s, %.2f s", name, sol.solver, sol.status,
+                 "validated" if sol.validated else "not validated",
+                 sum(sol.timings.values()))
+    log.info("certify: %s in %.2f s: %s", "certified" if cert.certified else "NOT certified",
+             seconds, cert.reason)
+    for line in str(cert.diagnosis or "").splitlines():
+        log.info("certify: %s", line)
+
+
+def _diagnose(cert: Certificate) -> None:
+    """Attach the diagnosis of a refused certificate (:mod:`certify.loops.diagnosis`); a
+    failure of the diagnosis itself is logged, never raised (it is a hint, not a proof)."""
+    t0 = time.perf_counter()
+    try:
+        cert.explain()
+    except Exception as e:  # noqa: BLE001 - the certificate stands without its diagnosis
+        log.warning("certify: no diagnosis of the refusal (%s: %s)", type(e).__name__, e)
+    cert.timings["diagnosis"] = time.perf_counter() - t0
+
+
+def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOptions
+           ) -> Certificate:
+    """The programs of :func:`certify`, with resolved options."""
+    t_start = time.perf_counter()
     check_inputs(model, plant)
     reg, box = region_and_box(region, plant)
     timings: dict[str, float] = {}
@@ -75,6 +115,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any =
         check_claim(loop)
         loop.network_degree = opts.network_degree
         loop.terms = opts.terms
+        cert.details["eliminated"] = len(reduce_quadratic(loop, opts))
         cert.model = loop.model
         cert.states = loop.states
         vertices = parameter_vertices(loop, opts.lyapunov_degree)
