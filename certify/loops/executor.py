@@ -72,6 +72,7 @@ class Cells:
             self.workers = n
         elif _is_dask_client(executor):
             self._client = executor
+            self.workers = max(1, sum(executor.nthreads().values()))
         elif isinstance(executor, Executor):
             self._pool = executor
         else:
