@@ -2,15 +2,24 @@
 functions, the paper's "ReachSparsePsatz") against closed-loop propagation with CROWN-style
 linear bounds (the method of Reach-LP) and with interval bounds.
 
-    .venv/bin/python bench/reach.py double-integrator [--unroll 5]
+    .venv/bin/python bench/reach.py double-integrator [--unroll 5] [--partition greedy:8]
+                                                      [--workers 2] [--figures DIR]
     .venv/bin/python bench/reach.py pendulum [--steps 6] [--template 8] [--unroll 0]
-                                             [--only rtanh] [--rtanh-degree 2] [--figures DIR]
+                                             [--partition uniform:2] [--only rtanh]
+                                             [--rtanh-degree 2] [--workers 2] [--figures DIR]
+    .venv/bin/python bench/reach.py cells [--partition uniform:3] [--steps 2] [--workers 2]
     .venv/bin/python bench/reach.py depth [--min-depth 1] [--max-depth 8] [--degree 2]
                                           [--limit 120]
 
 Per step, the area of each method's set divided by the area of the bounding box of 10⁵
 sampled true states (1 is the limit for a box; a polytope with more facets can go below
-it), and the cumulative runtime. ``depth``: one step of ``reach`` (all four box
+it), and the cumulative runtime (with a partition: the cells' seconds summed), then each
+method's wall and CPU seconds (this process and its workers). ``--partition``:
+``none``, ``uniform:K`` (K×K cells) or ``greedy:N[:K]`` (greedy simulation-guided
+bisection from K×K up to N cells, :class:`certify.loops.reach.Greedy`); the cells run on a
+process pool of ``--workers``. ``cells``: cells per second of one partitioned reach,
+serial against a ``--workers``-worker Dask ``LocalCluster``, and whether the sets are the
+same. ``depth``: one step of ``reach`` (all four box
 facets) for seeded networks of 1 … 8 hidden layers of 5 Rtanh neurons on the double
 integrator, sparse (correlative sparsity, ``cliques="auto"``) against dense, each run in a
 child process stopped after ``--limit`` seconds (reported as "> limit"). Orientation
@@ -23,6 +32,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import resource
 import sys
 import time
 from pathlib import Path
@@ -36,7 +46,7 @@ from torch import nn  # noqa: E402
 
 import certify  # noqa: E402
 from certify.benchmarks import load_controller  # noqa: E402
-from certify.loops.reach import ReachResult, propagate, reach  # noqa: E402
+from certify.loops.reach import Greedy, ReachResult, Uniform, propagate, reach  # noqa: E402
 from torch_ratnn import Rtanh  # noqa: E402
 
 X0_DI = [(2.5, 3.0), (-0.25, 0.25)]
@@ -55,6 +65,29 @@ def machine() -> str:
             f"load {load:.1f}, torch {torch.__version__}, {torch.get_num_threads()} threads")
 
 
+def partition(spec: str) -> Uniform | Greedy | None:
+    """``none``, ``uniform:K`` or ``greedy:N[:K]``."""
+    kind, *num = spec.split(":")
+    if kind == "none":
+        return None
+    if kind == "uniform":
+        return Uniform(int(num[0]))
+    return Greedy(int(num[0]), start=int(num[1]) if len(num) > 1 else 1)
+
+
+def cpu() -> float:
+    """CPU seconds of this process and of its finished child processes."""
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
+def timed(runs: dict, name: str, fn, *args, **kwargs) -> None:
+    """``runs[name] = fn(*args, **kwargs)`` with its wall and CPU seconds."""
+    t0, c0 = time.perf_counter(), cpu()
+    runs[name] = fn(*args, **kwargs)
+    runs[name].options["bench"] = (time.perf_counter() - t0, cpu() - c0)
+
+
 def ratios(result: ReachResult, boxes: list) -> list[float]:
     return [p.area() / float(np.prod(hi - lo)) for p, (lo, hi) in
             zip(result.polytopes, boxes, strict=True)]
@@ -71,33 +104,74 @@ def table(results: dict[str, ReachResult], samples: int = 100_000) -> str:
         cells = " | ".join(f"{r[k][t]:.3g} | {sum(v.timings[:t]):.2f}"
                            for k, v in results.items())
         lines.append(f"| {t} | {cells} |")
+    lines.append("")
     for k, v in results.items():
-        bad = len(v.check(10_000))
-        lines.append(f"\n{k}: {bad} of 10⁴ sampled trajectories leave a set"
+        bad = len(v.check(samples))
+        wall, secs = v.options.get("bench", (float("nan"), float("nan")))
+        cells = f", {len(v.cells)} cells" if v.cells else ""
+        lines.append(f"{k}: {bad} of {samples:.0e} sampled trajectories leave a set"
                      + ("" if v.method != "sos" else
-                        f"; validated={v.validated}, fallbacks={len(v.fallbacks)}"))
+                        f"; validated={v.validated}, fallbacks={len(v.fallbacks)}")
+                     + f"; {wall:.1f} s wall, {secs:.1f} s CPU{cells}")
     return "\n".join(lines)
+
+
+def figure(result: ReachResult, title: str, path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5, 4))
+    result.plot(ax=fig.subplots())
+    fig.axes[0].set_title(title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
 
 
 def bench_double_integrator(args) -> None:
     net = load_controller("nfl-veripy-double-integrator")
     plant = double_integrator()
-    runs = {
-        "SOS sparse": reach(net, plant, X0_DI, 5, executor=args.executor),
-        "SOS dense": reach(net, plant, X0_DI, 5, sparse=False, executor=args.executor),
-    }
-    if args.unroll:
-        runs[f"SOS unroll {args.unroll}"] = reach(net, plant, X0_DI, 5, unroll=args.unroll,
-                                                  executor=args.executor)
-    runs["Reach-LP (linear)"] = propagate(net, plant, X0_DI, 5, method="linear")
-    runs["interval"] = propagate(net, plant, X0_DI, 5, method="interval")
-    print("## double integrator (nfl_veripy), five steps\n")
+    part = partition(args.partition)
+    runs: dict[str, ReachResult] = {}
+    timed(runs, "SOS, 1 cell", reach, net, plant, X0_DI, 5, executor="serial",
+          progress=False)
+    name = f"SOS, {args.partition}, unroll {args.unroll}"
+    timed(runs, name, reach, net, plant, X0_DI, 5, unroll=args.unroll, partition=part,
+          executor=args.workers if part else "serial", progress=False)
+    timed(runs, "Reach-LP (linear)", propagate, net, plant, X0_DI, 5, method="linear")
+    timed(runs, "interval", propagate, net, plant, X0_DI, 5, method="interval")
+    print(f"## double integrator (nfl_veripy), five steps, box template, {args.workers} "
+          "workers\n")
     print(table(runs))
-    sos, lin = runs["SOS sparse"].areas(), runs["Reach-LP (linear)"].areas()
-    pairs = list(zip(sos[1:], lin[1:], strict=True))
-    shown = ", ".join(f"{a / b:.3f}" for a, b in pairs)
-    verdict = "PASS" if all(a < b for a, b in pairs) else "MISS"
-    print(f"\n{verdict}: SOS tighter than Reach-LP at every step (area SOS/Reach-LP: {shown})")
+    r = ratios(runs[name], runs[name].sampled_boxes(100_000))[1:]
+    print(("\nPASS" if max(r) <= 1.5 else "\nMISS") + f": {name}: every step's ratio ≤ 1.5 "
+          f"(largest {max(r):.3f}); {runs[name].options['bench'][0]:.1f} s wall "
+          f"({'<' if runs[name].options['bench'][0] < 120 else '≥'} 120 s)")
+    if args.figures:
+        figure(runs[name], f"Double integrator, {len(runs[name].cells)} cells, 5 steps",
+               Path(args.figures) / "reach_double_integrator_partition.png")
+
+
+def bench_cells(args) -> None:
+    """Cells per second, serial against a Dask LocalCluster of ``--workers`` workers."""
+    from distributed import Client, LocalCluster
+
+    net = load_controller("nfl-veripy-double-integrator")
+    plant = double_integrator()
+    part = partition(args.partition)
+    out = {}
+    with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        client.run(lambda: None)  # the workers are up before the clock starts
+        for label, ex in (("serial", "serial"), (f"Dask, {args.workers} workers", client)):
+            t0 = time.perf_counter()
+            r = reach(net, plant, X0_DI, args.steps, partition=part, executor=ex,
+                      progress=False)
+            wall = time.perf_counter() - t0
+            out[label] = r
+            print(f"{label}: {len(r.cells)} cells in {wall:.1f} s wall: "
+                  f"{len(r.cells) / wall:.3f} cells/s")
+    a, b = out.values()
+    same = all(np.array_equal(p.b, q.b) for p, q in zip(a.polytopes, b.polytopes, strict=True))
+    print(f"same sets: {same}")
 
 
 PENDULUM_CONTROLLERS = ("tanh", "rtanh", "rtanh-swap")
@@ -105,32 +179,31 @@ PENDULUM_CONTROLLERS = ("tanh", "rtanh", "rtanh-swap")
 
 def bench_pendulum(args) -> None:
     plant = certify.loops.plants.pendulum()
+    part = partition(args.partition)
     ratio = {}
     for act in args.only or PENDULUM_CONTROLLERS:
         net = load_controller(f"paper-pendulum-{act}")
         degree = args.degree if act == "tanh" else args.rtanh_degree
-        c0 = time.process_time()
-        runs = {f"SOS {act} (degree {degree})": reach(net, plant, X0_PENDULUM, args.steps,
-                                                      template=args.template, degree=degree,
-                                                      unroll=args.unroll,
-                                                      executor=args.executor),
-                f"Reach-LP {act}": propagate(net, plant, X0_PENDULUM, args.steps)}
+        runs: dict[str, ReachResult] = {}
+        name = f"SOS {act} (degree {degree}, {args.partition})"
+        timed(runs, name, reach, net, plant, X0_PENDULUM, args.steps, template=args.template,
+              degree=degree, unroll=args.unroll, partition=part,
+              executor=args.workers if part else "serial", progress=False)
+        timed(runs, f"Reach-LP {act}", propagate, net, plant, X0_PENDULUM, args.steps)
         print(f"## pendulum, {act} controller, {args.steps} steps, template {args.template}, "
-              f"unroll {args.unroll} "
-              f"(CPU {time.process_time() - c0:.1f} s in this process)\n")
+              f"unroll {args.unroll}, partition {args.partition}\n")
         print(table(runs))
-        print()
-        sos = next(iter(runs.values()))
+        sos = runs[name]
+        print("\nseconds per step (summed over the cells): "
+              + ", ".join(f"{x:.1f}" for x in sos.timings) + "\n")
         ratio[act] = ratios(sos, sos.sampled_boxes(100_000))[1:]
         if args.figures:
-            from matplotlib.figure import Figure
-
-            fig = Figure(figsize=(5, 4))
-            sos.plot(ax=fig.subplots())
-            fig.axes[0].set_title(f"Reachable sets, {act} controller ({args.steps} steps)")
-            Path(args.figures).mkdir(parents=True, exist_ok=True)
-            fig.savefig(Path(args.figures) / f"reach_pendulum_{act}.png", dpi=120,
-                        bbox_inches="tight")
+            figure(sos, f"Reachable sets, {act} controller ({args.steps} steps)",
+                   Path(args.figures) / f"reach_pendulum_{act}_{args.partition.replace(':', '')}"
+                   f"_d{degree}.png")
+    for act, r in ratio.items():
+        verdict = "PASS" if max(r) <= 2 else "MISS"
+        print(f"{verdict}: {act}: every step's ratio ≤ 2 (largest {max(r):.3f})")
     for other in ("rtanh", "rtanh-swap"):
         if "tanh" in ratio and other in ratio:
             q = [b / a for a, b in zip(ratio["tanh"], ratio[other], strict=True)]
@@ -231,7 +304,7 @@ def bench_depth(args) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("part", choices=("double-integrator", "pendulum", "depth"))
+    p.add_argument("part", choices=("double-integrator", "pendulum", "cells", "depth"))
     p.add_argument("--steps", type=int, default=6)
     p.add_argument("--unroll", type=int, default=0)
     p.add_argument("--min-depth", type=int, default=1)
@@ -244,12 +317,21 @@ def main() -> None:
     p.add_argument("--template", type=lambda t: int(t) if t.isdigit() else t, default=8,
                    help="pendulum: 'box' or k directions")
     p.add_argument("--rtanh-degree", type=int, default=2, help="pendulum: Rtanh's Psatz degree")
-    p.add_argument("--serial", action="store_true", help="no process pool")
+    p.add_argument("--partition", default=None,
+                   help="none, uniform:K or greedy:N[:K] (default: double-integrator "
+                        "greedy:8:2, pendulum none, cells uniform:3)")
+    p.add_argument("--workers", type=int, default=2, help="processes for the cells")
     args = p.parse_args()
-    args.executor = "serial" if args.serial else None
+    if args.partition is None:
+        args.partition = {"double-integrator": "greedy:8:2", "cells": "uniform:3"}.get(
+            args.part, "none")
+    if args.part == "double-integrator" and "--unroll" not in sys.argv:
+        args.unroll = 5
+    if args.part == "cells" and "--steps" not in sys.argv:
+        args.steps = 2
     print(f"machine: {machine()}\n")
     {"double-integrator": bench_double_integrator, "pendulum": bench_pendulum,
-     "depth": bench_depth}[args.part](args)
+     "cells": bench_cells, "depth": bench_depth}[args.part](args)
 
 
 if __name__ == "__main__":

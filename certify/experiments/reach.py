@@ -1,12 +1,13 @@
 """Reachable sets of the paper's discretised pendulum with the 5×5 tanh controller, its
-Rtanh twin and the tanh weights with Rtanh (figures ReachTanhAF, ReachRationalAF), and of
-nfl_veripy's double integrator against closed-loop propagation with CROWN-style linear
-bounds (Reach-LP).
+Rtanh twin and the tanh weights with Rtanh (figures ReachTanhAF, ReachRationalAF), with the
+initial set partitioned (docs/reach.md, "Partitioned initial sets"), and of nfl_veripy's
+double integrator against closed-loop propagation with CROWN-style linear bounds
+(Reach-LP), one cell and partitioned.
 
 Every set is a template polytope whose facets are validated SOS bounds
 (:func:`certify.reach`); each row also reports how many of 10⁴ sampled trajectories leave a
-set (0 for a sound set) and the area of the last set over the area of the sampled states'
-bounding box.
+set (0 for a sound set) and, per step, the area of the set over the area of the sampled
+states' bounding box.
 """
 
 from __future__ import annotations
@@ -20,10 +21,19 @@ from matplotlib.figure import Figure
 import certify
 from certify.benchmarks import load_controller
 from certify.experiments.report import Row
-from certify.loops.reach import ReachResult, propagate
+from certify.loops.reach import Greedy, ReachResult, Uniform, propagate
 
 X0_PENDULUM = [(0.4, 0.5), (0.4, 0.5)]
 X0_DI = [(2.5, 3.0), (-0.25, 0.25)]
+PENDULUM_PARTITION = Uniform(2)
+"""The pendulum's cells (full run): 2×2."""
+DI_PARTITION, DI_UNROLL = Greedy(8, start=2), 5
+"""The double integrator's cells (full run): greedy from 2×2 to 8 cells, each unrolled."""
+WHY_RTANH = (
+    "the paper's claim rests on Rtanh's exact equality (v² + 4)φ = 4v, which is cubic and "
+    "enters the Psatz only from degree 4; at degree 2 Rtanh is bounded by its CROWN lines "
+    "and local sector and tanh by its band and sector, the same kind of relaxation, and each "
+    "controller has its own true reachable set, so the ratios compare wrappings")
 
 
 def double_integrator() -> certify.Plant:
@@ -60,41 +70,56 @@ def _ratios(result: ReachResult, n: int = 100_000) -> list[float]:
             zip(result.polytopes[1:], boxes[1:], strict=True)]
 
 
+def _per_step(xs: list[float]) -> str:
+    return ", ".join(f"{x:.3g}" for x in xs)
+
+
+def _pendulum(out: Path, act: str, steps: int, template, degree: int, partition,
+              figure: str | None) -> tuple[Row, dict]:
+    t0 = time.perf_counter()
+    net = load_controller(f"paper-pendulum-{act}")
+    pendulum = certify.loops.plants.pendulum()
+    r = certify.reach(net, pendulum, X0_PENDULUM, steps, template=template, degree=degree,
+                      partition=partition, executor="serial", progress=False)
+    lin = propagate(net, pendulum, X0_PENDULUM, steps)
+    s = _summary(r)
+    s.update(reach_lp_areas=lin.areas(), ratios=_ratios(r), cells=r.cells,
+             step_seconds=r.timings, degree=degree)
+    if figure:
+        _figure(out / figure, r, f"Pendulum, {act} controller: {steps} steps"
+                + (f", {len(r.cells)} cells" if r.cells else ""))
+    paper = "Fig. ReachTanhAF" if act == "tanh" else "Fig. ReachRationalAF"
+    cells = f"{len(r.cells)} cells" if r.cells else "1 cell"
+    row = Row(
+        "reach", f"reachable sets, pendulum, {act} controller ({steps} steps, degree {degree}, "
+        f"{cells})", paper, "area / sampled box per step: " + _per_step(s["ratios"])
+        + f"; last area {s['areas'][-1]:.4g} (Reach-LP {lin.areas()[-1]:.4g})", _status(s),
+        time.perf_counter() - t0, figure,
+        f"{s['escaped']} of 10⁴ sampled trajectories leave a set; template {template}; "
+        "seconds per step (summed over the cells): " + _per_step(r.timings)
+        + (" ; Rtanh lines and sectors (certify.bounds.neuron_cuts)" if act != "tanh" and
+           degree < 4 else "")
+        + (" ; exact Rtanh equality, term sparsity" if degree >= 4 else ""))
+    return row, s
+
+
 def run(out: Path, quick: bool = False) -> list[Row]:
     """Rows: the pendulum's reachable sets with the tanh controller, its Rtanh twin and the
-    tanh weights with Rtanh (six steps, Psatz degree 2, 8 template directions; quick: two
-    steps, box template, the swap left out), whether the Rtanh sets are at least as tight
-    (area over the sampled box, per step), and the double integrator against Reach-LP (five
-    steps; quick: two); figures ``reach_pendulum_{tanh,rtanh}.png``,
-    ``reach_double_integrator.png`` and ``reach.json``."""
+    tanh weights with Rtanh (six steps, Psatz degree 2, 8 template directions, the initial
+    set in :data:`PENDULUM_PARTITION`; quick: two steps, box template, one cell, the swap
+    left out), the per-step ratio Rtanh / tanh beside the paper's claim, and the double
+    integrator against Reach-LP (five steps; one cell, and :data:`DI_PARTITION` unrolled;
+    quick: two steps, one cell); figures ``reach_pendulum_{tanh,rtanh}.png``,
+    ``reach_double_integrator*.png`` and ``reach.json``."""
     out = Path(out)
     rows, record, ratio = [], {}, {}
-    pendulum = certify.loops.plants.pendulum()
-    steps, template = (2, "box") if quick else (6, 8)
-    paper = {"tanh": "Fig. ReachTanhAF", "rtanh": "Fig. ReachRationalAF",
-             "rtanh-swap": "Fig. ReachRationalAF"}
+    steps, template, part = (2, "box", None) if quick else (6, 8, PENDULUM_PARTITION)
     for act in ("tanh", "rtanh") if quick else ("tanh", "rtanh", "rtanh-swap"):
-        t0 = time.perf_counter()
-        net = load_controller(f"paper-pendulum-{act}")
-        r = certify.reach(net, pendulum, X0_PENDULUM, steps, template=template, degree=2,
-                          executor="serial", progress=False)
-        lin = propagate(net, pendulum, X0_PENDULUM, steps)
-        s = _summary(r)
-        s["reach_lp_areas"] = lin.areas()
-        s["ratios"] = ratio[act] = _ratios(r)
-        record[f"pendulum_{act}"] = s
         fig = f"reach_pendulum_{act}.png" if act != "rtanh-swap" else None
-        if fig:
-            _figure(out / fig, r, f"Pendulum, {act} controller: {steps} steps")
-        rows.append(Row(
-            "reach", f"reachable sets, pendulum, {act} controller ({steps} steps)", paper[act],
-            "area / sampled box per step: " + ", ".join(f"{x:.3g}" for x in ratio[act])
-            + f"; last area {s['areas'][-1]:.4g} (Reach-LP {lin.areas()[-1]:.4g})",
-            _status(s), time.perf_counter() - t0, fig,
-            f"{s['escaped']} of 10⁴ sampled trajectories leave a set; Psatz degree 2, "
-            f"template {template}"
-            + (" with the Rtanh lines and sectors (certify.bounds.neuron_cuts)" if act != "tanh"
-               else "")))
+        row, s = _pendulum(out, act, steps, template, 2, part, fig)
+        rows.append(row)
+        record[f"pendulum_{act}"] = s
+        ratio[act] = s["ratios"]
     for other in ("rtanh", "rtanh-swap"):
         if other not in ratio:
             continue
@@ -102,9 +127,15 @@ def run(out: Path, quick: bool = False) -> list[Row]:
         tight = all(x <= 1 + 1e-9 for x in q)
         rows.append(Row(
             "reach", f"{other} sets at least as tight as tanh sets (area / sampled box, "
-            f"{other} over tanh, per step)", "Rtanh tighter (Figs. ReachTanhAF, "
+            f"{other} over tanh, per step, degree 2)", "Rtanh tighter (Figs. ReachTanhAF, "
             "ReachRationalAF)", ", ".join(f"{x:.3f}" for x in q), "no certificate", 0.0,
-            None, f"{'holds' if tight else 'does not hold'} at every step"))
+            None, f"{'holds' if tight else 'does not hold'} at every step; {WHY_RTANH}"))
+    rows += _double_integrator(out, quick, record)
+    (out / "reach.json").write_text(json.dumps(record, indent=1, default=float))
+    return rows
+
+
+def _double_integrator(out: Path, quick: bool, record: dict) -> list[Row]:
     t0 = time.perf_counter()
     net = load_controller("nfl-veripy-double-integrator")
     plant = double_integrator()
@@ -117,13 +148,29 @@ def run(out: Path, quick: bool = False) -> list[Row]:
     record["double_integrator"] = s
     ratios = [a / b for a, b in zip(s["areas"][1:], lin.areas()[1:], strict=True)]
     _figure(out / "reach_double_integrator.png", r, f"Double integrator: {di_steps} steps")
-    rows.append(Row(
+    rows = [Row(
         "reach", "double integrator (nfl_veripy), area ours / Reach-LP per step",
         "Reach-SDP 42.6 s, Reach-LP 0.017 s (nfl_veripy docs)",
         ", ".join(f"{x:.3f}" for x in ratios) + f" ({s['seconds']:.1f} s vs "
         f"{s['reach_lp_seconds']:.2f} s)", _status(s), time.perf_counter() - t0,
         "reach_double_integrator.png",
         f"{s['escaped']} of 10⁴ sampled trajectories leave a set; tighter at every step: "
-        f"{all(x < 1 for x in ratios)}"))
-    (out / "reach.json").write_text(json.dumps(record, indent=1, default=float))
+        f"{all(x < 1 for x in ratios)}")]
+    if quick:
+        return rows
+    t0 = time.perf_counter()
+    r = certify.reach(net, plant, X0_DI, di_steps, unroll=DI_UNROLL, partition=DI_PARTITION,
+                      executor="process", progress=False)
+    s = _summary(r)
+    s.update(ratios=_ratios(r), cells=r.cells, wall=r.wall)
+    record["double_integrator_partitioned"] = s
+    fig = "reach_double_integrator_partition.png"
+    _figure(out / fig, r, f"Double integrator: {di_steps} steps, {len(r.cells)} cells")
+    rows.append(Row(
+        "reach", f"double integrator, {len(r.cells)} greedy cells, unrolled: area / sampled box "
+        "per step", "nfl_veripy: partitioning closes most of the gap (Everett et al. 2021)",
+        _per_step(s["ratios"]) + f" ({r.wall:.1f} s wall)", _status(s),
+        time.perf_counter() - t0, fig,
+        f"{s['escaped']} of 10⁴ sampled trajectories leave a set; every step ≤ 1.5: "
+        f"{max(s['ratios']) <= 1.5}"))
     return rows
