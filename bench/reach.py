@@ -135,7 +135,7 @@ def bench_double_integrator(args) -> None:
           progress=False)
     name = f"SOS, {args.partition}, unroll {args.unroll}"
     timed(runs, name, reach, net, plant, X0_DI, 5, unroll=args.unroll, partition=part,
-          executor=args.workers if part else "serial", progress=False)
+          executor=args.cells if part else "serial", progress=False)
     timed(runs, "Reach-LP (linear)", propagate, net, plant, X0_DI, 5, method="linear")
     timed(runs, "interval", propagate, net, plant, X0_DI, 5, method="interval")
     print(f"## double integrator (nfl_veripy), five steps, box template, {args.workers} "
@@ -188,7 +188,7 @@ def bench_pendulum(args) -> None:
         name = f"SOS {act} (degree {degree}, {args.partition})"
         timed(runs, name, reach, net, plant, X0_PENDULUM, args.steps, template=args.template,
               degree=degree, unroll=args.unroll, partition=part,
-              executor=args.workers if part else "serial", progress=False)
+              executor=args.cells if part else "serial", progress=False)
         timed(runs, f"Reach-LP {act}", propagate, net, plant, X0_PENDULUM, args.steps)
         print(f"## pendulum, {act} controller, {args.steps} steps, template {args.template}, "
               f"unroll {args.unroll}, partition {args.partition}\n")
@@ -321,7 +321,9 @@ def main() -> None:
                    help="none, uniform:K or greedy:N[:K] (default: double-integrator "
                         "greedy:8:2, pendulum none, cells uniform:3)")
     p.add_argument("--workers", type=int, default=2, help="processes for the cells")
+    p.add_argument("--serial", action="store_true", help="the cells in this process")
     args = p.parse_args()
+    args.cells = "serial" if args.serial else args.workers
     if args.partition is None:
         args.partition = {"double-integrator": "greedy:8:2", "cells": "uniform:3"}.get(
             args.part, "none")
