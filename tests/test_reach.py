@@ -117,6 +117,27 @@ def test_rtanh_loop_sound_sparse_and_in_parallel():
     assert all(o <= t + 1e-9 for o, t in zip(r.areas()[1:], lin.areas()[1:], strict=True))
 
 
+def test_degree_four_rtanh_steps_use_the_exact_equality_and_term_sparsity():
+    """From degree 4 the cubic Rtanh equality stays in the Psatz set and ``terms="auto"``
+    is term sparsity; below, the equality is left out and the bases are full."""
+    from certify.loops.reach_step import facet_program, facet_tasks, one_step
+
+    net, plant = _rtanh_loop()
+    prev = Polytope(np.vstack([np.eye(2), -np.eye(2)]), np.array([0.6, 0.1, -0.4, 0.1]),
+                    ("x0", "x1"))
+    step = one_step(saturated(net, plant), plant, prev, None, True, True)
+    md = {"boxes": 0, "inequalities": 0}
+    four = facet_tasks(1, step, np.eye(2), 4, md, "clarabel")
+    two = facet_tasks(1, step, np.eye(2), 2, md, "clarabel")
+    assert [t.terms for t in four] == ["sparse"] * 2 and [t.terms for t in two] == ["full"] * 2
+    cubic = [h for h in four[0].region.equalities if h.degree == 3]
+    assert len(cubic) == 3 and not [h for h in two[0].region.equalities if h.degree == 3]
+    assert facet_tasks(1, step, np.eye(2), 4, md, "clarabel", terms="full")[0].terms == "full"
+    sparse, full = (facet_program(t) for t in (four[0], facet_tasks(
+        1, step, np.eye(2), 4, md, "clarabel", terms="full")[0]))
+    assert sum(b * b for b in sparse.block_sizes) <= sum(b * b for b in full.block_sizes)
+
+
 @pytest.mark.slow
 def test_unrolling_is_sound_and_never_looser(double_integrator, di_result):
     """Never looser than step by step beyond the certificates' back-off (step 1 is the same
