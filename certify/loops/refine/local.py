@@ -1,0 +1,170 @@
+"""The local certificate of a refinement, by bounds alone: the linearisation's Lyapunov
+function with a rigorous remainder (docs/certify.md, "Refinement", Lemma L).
+
+With x = z − z*, f(x*) = 0 exactly and B a box around 0, the mean-value theorem gives
+F(x) − x* = J x (continuous: f(x) = J x) with each row of J in the interval hull of the
+closed loop's gradients on B (:mod:`certify.bounds.batched`). For V_loc = xᵀPx (P the
+rational solution of the linearisation's Lyapunov equation) the decrease is
+xᵀ(JᵀPJ − P)x (continuous: xᵀ(PJ + JᵀP)x), a symmetric matrix in an interval matrix
+[M_c − R, M_c + R]; if λ_max(M_c) + ‖R‖_F < 0 (with a float margin) then V_loc decreases
+strictly on B ∖ {0}, and the ellipsoid {V_loc ≤ γ_loc}, inside B by γ_loc ≤ bᵢ²/(P⁻¹)ᵢᵢ
+(exact), is a region of attraction (its successors stay in it: it is a sublevel set of
+V_loc in the whole space).
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+import sympy as sp
+from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
+from torch import nn
+
+from certify.bounds.batched import Enclosure, imul
+from certify.loops.refine.cell_bounds import LoopBounds
+from certify.loops.refine.expressions import ExactPolynomial
+from certify.poly.rounding import round_down
+
+__all__ = ["LocalCertificate", "local_certificate", "exact_equilibrium"]
+
+_ZERO_AT_ZERO = (nn.Tanh, nn.ReLU, nn.LeakyReLU, nn.Hardtanh, nn.Identity, nn.Dropout)
+
+
+def exact_equilibrium(model: nn.Module, plant) -> str | None:
+    """None when π(z*) = u* and f(z*, u*) = 0 (F(z*, u*) = z*) hold exactly, else why not."""
+    from certify.bounds.interval import flatten
+    from torch_ratnn import Rtanh
+
+    if any(v != 0.0 for v in plant.equilibrium.values()) or any(
+            u != 0.0 for u in plant.input_equilibrium):
+        return "the equilibrium is not the origin (shift the plant's states and inputs)"
+    for pos, m in flatten(model):
+        if isinstance(m, nn.Linear):
+            if m.bias is not None and bool((m.bias != 0).any()):
+                return (f"{pos} has a non-zero bias, so π(0) = 0 holds in floats at best; "
+                        "the controller's output at the equilibrium must be the equilibrium "
+                        "input exactly (train without biases, or subtract π(0))")
+        elif not isinstance(m, _ZERO_AT_ZERO + (Rtanh,)):
+            return f"{pos} ({type(m).__name__}) is not known to map 0 to 0"
+    subs = {sp.Symbol(s): 0 for s in plant.states} | {sp.Symbol(u): 0 for u in plant.inputs}
+    for k, e in enumerate(plant.dynamics):
+        if sp.simplify(e.subs(subs)) != 0:
+            return f"the dynamics of {plant.states[k]} do not vanish exactly at the origin"
+    return None
+
+
+class LocalCertificate:
+    """{V_loc ≤ gamma} ⊂ ``box`` (user states) is a region of attraction."""
+
+    def __init__(self, V: ExactPolynomial, gamma: float, box: dict[str, tuple[float, float]],
+                 margin: float):
+        self.V, self.gamma, self.box, self.margin = V, gamma, box, margin
+
+    def __repr__(self) -> str:
+        return f"LocalCertificate(gamma={self.gamma:.4g}, box={self.box})"
+
+
+def _jacobian(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Interval hull of the closed loop's Jacobian (of f, or of F − z) on the box."""
+    e = Enclosure.boxes(lo[None], hi[None])
+    _, _, _, h = bounds._pipeline(e)
+    n = len(lo)
+    return (np.stack([h[i].glo[0] for i in range(n)]), np.stack([h[i].ghi[0] for i in range(n)]))
+
+
+def _quadratic(P: np.ndarray, states: tuple[str, ...]) -> ExactPolynomial:
+    n = len(states)
+    terms = {}
+    for i in range(n):
+        for j in range(i, n):
+            a = [0] * n
+            a[i] += 1
+            a[j] += 1
+            terms[tuple(a)] = Fraction(P[i, j]) * (1 if i == j else 2)
+    return ExactPolynomial.from_dict(states, terms)
+
+
+def _decrease_margin(P: np.ndarray, jlo: np.ndarray, jhi: np.ndarray, time: str) -> float:
+    """An upper bound of λ_max of the decrease matrix over the interval Jacobian."""
+    n = len(P)
+    if time == "continuous":
+        plo, phi = np.zeros((n, n)), np.zeros((n, n))
+        for k in range(n):
+            a = imul(P[:, k:k + 1], P[:, k:k + 1], jlo[k:k + 1, :], jhi[k:k + 1, :])
+            plo, phi = np.nextafter(plo + a[0], -np.inf), np.nextafter(phi + a[1], np.inf)
+        mlo, mhi = plo + plo.T, phi + phi.T
+    else:
+        J_lo = np.nextafter(jlo + np.eye(n), -np.inf)  # F = z + h
+        J_hi = np.nextafter(jhi + np.eye(n), np.inf)
+        pj_lo, pj_hi = np.zeros((n, n)), np.zeros((n, n))
+        for k in range(n):
+            a = imul(P[:, k:k + 1], P[:, k:k + 1], J_lo[k:k + 1, :], J_hi[k:k + 1, :])
+            pj_lo, pj_hi = np.nextafter(pj_lo + a[0], -np.inf), np.nextafter(pj_hi + a[1],
+                                                                             np.inf)
+        mlo, mhi = np.zeros((n, n)), np.zeros((n, n))
+        for k in range(n):
+            a = imul(J_lo[k:k + 1, :].T, J_hi[k:k + 1, :].T, pj_lo[k:k + 1, :],
+                     pj_hi[k:k + 1, :])
+            mlo, mhi = np.nextafter(mlo + a[0], -np.inf), np.nextafter(mhi + a[1], np.inf)
+        mlo, mhi = np.nextafter(mlo - P, -np.inf), np.nextafter(mhi - P, np.inf)
+    mc = 0.5 * (mlo + mhi)
+    rad = np.maximum(mhi - mc, mc - mlo)
+    lam = float(np.linalg.eigvalsh(0.5 * (mc + mc.T)).max())
+    return lam + float(np.linalg.norm(rad)) * (1 + 1e-12) + 1e-10 * float(np.linalg.norm(mc))
+
+
+def local_certificate(bounds: LoopBounds, region_box: dict[str, tuple[float, float]],
+                      levels: int = 14) -> LocalCertificate | None:
+    """The largest box B = 2⁻ᵏ·(the region's half widths), k = 1..``levels``, on which
+    Lemma L holds, and its certificate; None when none does."""
+    n = len(bounds.states)
+    zero = np.zeros(n)
+    jlo, jhi = _jacobian(bounds, zero, zero)
+    A = 0.5 * (jlo + jhi)
+    if bounds.time == "continuous":
+        P = solve_continuous_lyapunov(A.T, -np.eye(n))
+    else:
+        Ad = A + np.eye(n)
+        P = solve_discrete_lyapunov(Ad.T, np.eye(n))
+    if not np.all(np.isfinite(P)) or np.linalg.eigvalsh(0.5 * (P + P.T)).min() <= 0:
+        return None
+    P = 0.5 * (P + P.T)
+    P = np.array([[float(Fraction(v).limit_denominator(2 ** 20)) for v in row] for row in P])
+    P = 0.5 * (P + P.T)  # exact: the entries are already symmetric up to this
+    V = _quadratic(P, bounds.states)
+    Pq = [[Fraction(P[i, j]) for j in range(n)] for i in range(n)]
+    inv_diag = _inverse_diagonal(Pq)
+    if inv_diag is None:
+        return None
+    half = np.array([0.5 * (region_box[s][1] - region_box[s][0]) for s in bounds.states])
+    for k in range(1, levels + 1):
+        b = half * 2.0 ** -k
+        b = np.minimum(b, [min(-region_box[s][0], region_box[s][1]) for s in bounds.states])
+        if np.any(b <= 0):
+            return None
+        jlo, jhi = _jacobian(bounds, -b, b)
+        margin = _decrease_margin(P, jlo, jhi, bounds.time)
+        if margin < 0:
+            gamma = min(round_down(Fraction(float(bi)) ** 2 / d) for bi, d in
+                        zip(b, inv_diag, strict=True))
+            box = {s: (-float(bi), float(bi)) for s, bi in zip(bounds.states, b, strict=True)}
+            return LocalCertificate(V, gamma, box, margin)
+    return None
+
+
+def _inverse_diagonal(P: list[list[Fraction]]) -> list[Fraction] | None:
+    """The diagonal of P⁻¹, exactly (Gauss-Jordan in rationals); None unless P is positive
+    definite (every pivot of the elimination without row exchanges positive)."""
+    n = len(P)
+    a = [row[:] + [Fraction(int(i == j)) for j in range(n)] for i, row in enumerate(P)]
+    for c in range(n):
+        pv = a[c][c]
+        if pv <= 0:
+            return None
+        a[c] = [v / pv for v in a[c]]
+        for r in range(n):
+            if r != c and a[r][c] != 0:
+                f = a[r][c]
+                a[r] = [v - f * w for v, w in zip(a[r], a[c], strict=True)]
+    return [a[i][n + i] for i in range(n)]
