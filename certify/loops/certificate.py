@@ -47,6 +47,19 @@ class Certificate:
     box: dict[str, tuple[float, float]] = field(default_factory=dict)
     model: Any = None
     details: dict[str, Any] = field(default_factory=dict)
+    proof: Any = None
+    """A refined region of attraction's proof (:class:`certify.loops.refine.proof.
+    RefinementProof`), re-checked by :meth:`verify`; None for single-program certificates."""
+
+    def verify(self) -> bool:
+        """Re-check a refinement proof from scratch (every cell bounded again, the local
+        certificate re-derived); the reason goes to ``details["verify"]``."""
+        if self.proof is None:
+            raise ValueError("only refined certificates carry a proof to re-check "
+                             "(method='refine')")
+        ok, why = self.proof.verify(self.controller, self.plant)
+        self.details["verify"] = why
+        return ok
 
     # ------------------------------------------------------------ the certified set
     def lyapunov(self, z: Any) -> np.ndarray:
@@ -134,9 +147,12 @@ class Certificate:
             tr = self.plant.simulate(self.controller, torch.as_tensor(z0), steps).numpy()
         if len(s) == 1:
             return self._plot_interval(ax, tr, lo[0], hi[0], grid, label)
+        handles = self.proof.plot_cells(ax) if self.proof is not None and len(s) == 2 else []
         if tr is not None:
             for t in tr:
                 ax.plot(t[:, 0], t[:, 1], color="tab:blue", lw=0.7, alpha=0.6)
+        if handles:
+            self._plot_true(ax, lo, hi, grid=min(grid, 120))
         if self.gamma is not None and len(s) == 2:
             a = np.linspace(lo[0], hi[0], grid)
             b = np.linspace(lo[1], hi[1], grid)
@@ -144,13 +160,30 @@ class Certificate:
             vals = self.lyapunov(np.column_stack([aa.ravel(), bb.ravel()])).reshape(aa.shape)
             ax.contour(aa, bb, vals, levels=[self.gamma], colors="black", linewidths=1.5)
             ax.plot([], [], color="black", label=label or f"{{V ≤ γ}}, area {self.area:.3g}")
-            ax.legend(loc="upper right", fontsize=8)
+            ax.legend(handles=ax.get_legend_handles_labels()[0] + handles, loc="upper right",
+                      fontsize=7)
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_xlabel(s[0])
         ax.set_ylabel(s[1])
         ax.set_title(f"{self.task}: {'certified' if self.certified else 'not certified'}")
         return ax
+
+    def _plot_true(self, ax: Any, lo: np.ndarray, hi: np.ndarray, grid: int) -> None:
+        """The simulated true region of attraction (grid states whose trajectories converge),
+        shaded behind the cells."""
+        a, b = np.linspace(lo[0], hi[0], grid), np.linspace(lo[1], hi[1], grid)
+        aa, bb = np.meshgrid(a, b)
+        z0 = torch.as_tensor(np.column_stack([aa.ravel(), bb.ravel()]))
+        steps = 1500 if self.plant.time == "discrete" else 1500
+        tr = self.plant.simulate(self.controller, z0, steps,
+                                 dt=None if self.plant.time == "discrete" else 0.02).numpy()
+        eq = np.array([self.plant.equilibrium[v] for v in self.plant.states])
+        inside = np.all((tr >= lo) & (tr <= hi), axis=(1, 2))
+        conv = inside & (np.abs(np.nan_to_num(tr[:, -1], nan=1e9) - eq).max(axis=1) < 1e-2)
+        ax.contourf(aa, bb, conv.reshape(aa.shape).astype(float), levels=[0.5, 1.5],
+                    colors=["tab:orange"], alpha=0.25, zorder=-1)
+        ax.plot([], [], color="tab:orange", alpha=0.4, lw=6, label="simulated true ROA")
 
     def _plot_interval(self, ax: Any, tr: np.ndarray | None, lo: float, hi: float,
                        grid: int, label: str | None) -> Any:

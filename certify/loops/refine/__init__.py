@@ -1,0 +1,9 @@
+"""Refinement: regions of attraction proved cell by cell (docs/certify.md, "Refinement").
+
+:func:`refined_roa` is the driver; :class:`RefineOptions` its options.
+"""
+
+from certify.loops.refine.annulus import RefineOptions
+from certify.loops.refine.roa import refined_roa
+
+__all__ = ["RefineOptions", "refined_roa"]

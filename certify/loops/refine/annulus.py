@@ -70,6 +70,7 @@ class Refinement:
     gamma: float
     epsilon: float
     counts: dict[str, int] = field(default_factory=dict)
+    failed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
 
 def leaf_holds(b: CellBounds, gamma0: float, gamma: float, eps: float,
@@ -121,7 +122,7 @@ class _Runner:
 
 
 def _phase(tree: CellTree, run: _Runner, ok: Callable[[CellBounds, float], np.ndarray],
-           options: RefineOptions, counts: dict[str, int], name: str) -> float:
+           options: RefineOptions, counts: dict[str, int], name: str, failed: list) -> float:
     """Refine until every leaf with least V ≤ the cap satisfies ``ok``; returns the cap (a
     level strictly below the least V of every leaf that does not)."""
     cap = np.inf
@@ -136,6 +137,7 @@ def _phase(tree: CellTree, run: _Runner, ok: Callable[[CellBounds, float], np.nd
         deep = tree.depth[open_] >= max_depth
         if deep.any():
             cap = min(cap, float(tree.bounds.v_lo[open_[deep]].min()))
+            failed.append(open_[deep])
             counts["failed"] = counts.get("failed", 0) + int(deep.sum())
             continue
         if run.count >= options.max_cells:
@@ -174,7 +176,7 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
 
     try:
         tree.evaluate(np.arange(tree.size), run)
-        cap0 = _phase(tree, run, lambda b, c: b.loc_ok | (b.v_lo > c), options, counts, "γ₀")
+        cap0 = _phase(tree, run, lambda b, c: b.loc_ok | (b.v_lo > c), options, counts, "γ₀", [])
         gamma0 = _below(cap0) if np.isfinite(cap0) else float(tree.bounds.v_hi.max())
         log.info("refine: γ₀ = %.6g after %d cells", gamma0, run.count)
 
@@ -183,13 +185,15 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
             a, cond_b = leaf_holds(b, gamma0, c, eps, boundary(b, rows))
             return a & cond_b
 
-        cap = _phase(tree, run, ok, options, counts, "γ")
+        failed: list = []
+        cap = _phase(tree, run, ok, options, counts, "γ", failed)
         gamma = _below(cap) if np.isfinite(cap) else float(tree.bounds.v_hi.max())
     finally:
         run.close()
     counts["cells"] = run.count
     log.info("refine: γ = %.6g (γ₀ = %.6g), %d cells bounded", gamma, gamma0, run.count)
-    return Refinement(tree, gamma0, gamma, eps, counts)
+    rows = np.concatenate(failed) if failed else np.zeros(0, dtype=int)
+    return Refinement(tree, gamma0, gamma, eps, counts, rows)
 
 
 def leaf_boundary(tree: CellTree, rows: np.ndarray, region_lo: np.ndarray,

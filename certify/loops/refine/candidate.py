@@ -1,0 +1,195 @@
+"""Candidate Lyapunov functions fitted to simulations by one linear program (after Topcu,
+Packard & Seiler, Automatica 2008; docs/certify.md, "Refinement").
+
+States sampled uniformly in the region's box are simulated with the library's own plant
+model; those that converge to the equilibrium without leaving the box are inside the true
+region of attraction, the others outside. V = Σ c_α x̃^α over the monomials of degree 2..d
+in the scaled state x̃ = x/s (s a power of two per side) solves
+
+    min Σ s_i + λ Σ w_k t_k   over c, s ≥ 0, t ≥ 0, o ≥ 0 (+ μ Σ o_j)
+    V(x_i) ≤ 1 + s_i                       converging states (coverage of {V ≤ 1}),
+    V(x_j) ≥ 1 + m − o_j                   states that do not converge,
+    ΔV(x_k) ≤ −δ‖x̃_k‖² + t_k               on converging trajectories (∇V·f in continuous
+                                           time), weighted by w_k,
+    V(x) ≥ μ₀‖x̃‖²                          at every sample,
+
+re-weighted twice (w_k small where the previous V exceeds 1.5: the decrease matters only on
+the level set). Extra decrease samples (:func:`fit_lyapunov`'s ``extra``: states where a
+cell check failed) make the counterexample-guided rounds. The fit is a heuristic: nothing
+it returns is trusted; the refinement proves what holds.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import torch
+from scipy.optimize import linprog
+from scipy.sparse import csr_matrix, hstack, vstack
+from scipy.sparse import eye as speye
+
+from certify.loops.refine.expressions import ExactPolynomial
+
+__all__ = ["fit_lyapunov", "simulate", "simulate_samples"]
+
+
+def _monomials(n: int, degree: int) -> list[tuple[int, ...]]:
+    return [a for d in range(2, degree + 1) for a in itertools.product(range(d + 1), repeat=n)
+            if sum(a) == d]
+
+
+def _features(x: np.ndarray, mons: list[tuple[int, ...]]) -> np.ndarray:
+    return np.stack([np.prod(x ** np.asarray(a), axis=1) for a in mons], axis=1)
+
+
+def _feature_gradients(x: np.ndarray, mons: list[tuple[int, ...]]) -> np.ndarray:
+    """(N, monomials, n): ∂/∂x̃ᵢ of each monomial."""
+    out = np.zeros((len(x), len(mons), x.shape[1]))
+    for m, a in enumerate(mons):
+        for i in range(x.shape[1]):
+            if a[i]:
+                b = np.array(a)
+                b[i] -= 1
+                out[:, m, i] = a[i] * np.prod(x ** b, axis=1)
+    return out
+
+
+def simulate_samples(model, plant, lo: np.ndarray, hi: np.ndarray, n: int, seed: int,
+                     horizon: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` uniform initial states, their trajectories (n, T, states) and whether each
+    converged (within 1e-2 of the equilibrium at the end, never outside the box)."""
+    z0 = np.random.default_rng(seed).uniform(lo, hi, (n, len(lo)))
+    tr, conv = simulate(model, plant, z0, lo, hi, horizon)
+    return z0, tr, conv
+
+
+def simulate(model, plant, z0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+             horizon: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Trajectories from ``z0`` over ``horizon`` (default 30) time units and whether each
+    converged (module docstring)."""
+    if plant.time == "discrete":
+        steps = int(min(3000, max(200, math.ceil((horizon or 30.0) / float(plant.dt)))))
+        tr = plant.simulate(model, torch.as_tensor(z0), steps).numpy()
+    else:
+        steps = int(math.ceil((horizon or 30.0) / 0.02))
+        tr = plant.simulate(model, torch.as_tensor(z0), steps, dt=0.02).numpy()
+    eq = np.array([plant.equilibrium[s] for s in plant.states])
+    finite = np.isfinite(tr).all(axis=(1, 2))
+    inside = np.all((tr >= lo) & (tr <= hi), axis=(1, 2))
+    near = np.abs(np.nan_to_num(tr[:, -1], nan=1e9) - eq).max(axis=1) < 1e-2
+    return tr, finite & inside & near
+
+
+def _decrease_rows(model, plant, tr: np.ndarray, conv: np.ndarray, mons, scale, eq,
+                   per_traj: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Rows D (k, monomials) with D·c the decrease at sampled states, and ‖x̃‖²."""
+    idx = np.flatnonzero(conv)
+    T = tr.shape[1]
+    picks = [(i, int(k)) for i in idx for k in rng.integers(0, max(1, T // 4), per_traj)]
+    if not picks:
+        return np.zeros((0, len(mons))), np.zeros(0), np.zeros((0, len(mons)))
+    z = np.array([tr[i, k] for i, k in picks])
+    return _decrease_at(model, plant, z, mons, scale, eq)
+
+
+def _decrease_at(model, plant, z: np.ndarray, mons, scale, eq):
+    x = (z - eq) / scale
+    zt = torch.as_tensor(z)
+    with torch.no_grad():
+        u = plant.saturate(torch.as_tensor(model(zt), dtype=torch.float64).reshape(len(z), -1))
+        f = plant.step(zt, u, [torch.full((len(z),), 0.5 * (a + b)) for a, b in
+                               plant.parameters.values()], []).numpy()
+    if plant.time == "discrete":
+        rows = _features((f - eq) / scale, mons) - _features(x, mons)
+    else:
+        rows = np.einsum("kmi,ki->km", _feature_gradients(x, mons), f / scale)
+    return rows, np.sum(x * x, axis=1), _features(x, mons)
+
+
+def _tie(mons, scale, quadratic: ExactPolynomial | None) -> np.ndarray:
+    """T with c = T c': the quadratic part of V is κ·(the local V) when one is given, so
+    that V decreases near the equilibrium as the linearisation's Lyapunov function does."""
+    m = len(mons)
+    if quadratic is None:
+        return np.eye(m)
+    q = quadratic.as_dict()
+    p = np.array([float(q.get(a, 0)) * float(np.prod(scale ** np.asarray(a))) if sum(a) == 2
+                  else 0.0 for a in mons])
+    higher = [k for k, a in enumerate(mons) if sum(a) > 2]
+    T = np.zeros((m, 1 + len(higher)))
+    T[:, 0] = p / np.abs(p).max()
+    for j, k in enumerate(higher):
+        T[k, 1 + j] = 1.0
+    return T
+
+
+def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: int = 3000,
+                 seed: int = 0, extra: np.ndarray | None = None, sims=None,
+                 quadratic: ExactPolynomial | None = None) -> tuple[ExactPolynomial, dict]:
+    """V of ``degree`` fitted on the box [lo, hi] (module docstring), coefficients rounded to
+    24-bit dyadic rationals, over x = z − z*; ``quadratic``: the local certificate's V, to
+    which V's quadratic part is tied; returns V and a record (samples, sampled coverage)."""
+    rng = np.random.default_rng(seed)
+    eq = np.array([plant.equilibrium[s] for s in plant.states])
+    half = np.maximum(np.abs(lo - eq), np.abs(hi - eq))
+    scale = 2.0 ** np.ceil(np.log2(half))
+    z0, tr, conv = sims if sims is not None else simulate_samples(model, plant, lo, hi, n, seed)
+    mons = _monomials(len(lo), degree)
+    X = _features((z0 - eq) / scale, mons)
+    D, nrm, F = _decrease_rows(model, plant, tr, conv, mons, scale, eq, 3, rng)
+    w = np.ones(len(D))
+    if extra is not None and len(extra):
+        De, ne, Fe = _decrease_at(model, plant, extra, mons, scale, eq)
+        D, nrm, F = np.vstack([D, De]), np.concatenate([nrm, ne]), np.vstack([F, Fe])
+        w = np.concatenate([w, 5 * np.ones(len(De))])
+    step = float(plant.dt) if plant.time == "discrete" else 1.0
+    T = _tie(mons, scale, quadratic)
+    X, D, F = X @ T, D @ T, F @ T
+    c, w0 = None, w
+    for _ in range(3):
+        c_new = _solve(X, conv, D, nrm * 1e-3 * step, w, (z0 - eq) / scale, mons, T)
+        if c_new is None:
+            break
+        c = c_new
+        w = np.where(F @ c <= 1.5, w0, 0.02 * w0)  # the decrease matters on the level set
+    if c is None:
+        raise RuntimeError("the fit of V (a linear program) failed")
+    terms = {}
+    for a, ca in zip(mons, T @ c, strict=True):
+        terms[a] = ca / float(np.prod(scale ** np.asarray(a)))
+    V = ExactPolynomial.rounded(tuple(plant.states), terms)
+    vals = V.evaluate(z0 - eq)
+    cover = float(np.mean(vals[conv] <= 1.0)) if conv.any() else 0.0
+    return V, {"samples": len(z0), "converged": int(conv.sum()), "coverage": cover,
+               "true_area": float(np.prod(hi - lo) * conv.mean())}
+
+
+def _solve(X: np.ndarray, conv: np.ndarray, D: np.ndarray, delta: np.ndarray, w: np.ndarray,
+           x: np.ndarray, mons, T: np.ndarray) -> np.ndarray | None:
+    m = X.shape[1]
+    Xc, Xd = X[conv], X[~conv]
+    nc, nd, nk = len(Xc), len(Xd), len(D)
+    # variables: c (m, free), s (nc), o (nd), t (nk)
+    nv = m + nc + nd + nk
+    cost = np.concatenate([np.zeros(m), np.ones(nc) / max(nc, 1), 50 * np.ones(nd) / max(nd, 1),
+                           20 * w / max(nk, 1)])
+    P = _features(x, [a for a in mons if sum(a) == 2 and max(a) == 2])
+    Xall = _features(x, mons) @ T
+    blocks, rhs = [], []
+    blocks.append(hstack([csr_matrix(Xc), -speye(nc), csr_matrix((nc, nd + nk))]))
+    rhs.append(np.ones(nc))
+    blocks.append(hstack([csr_matrix(-Xd), csr_matrix((nd, nc)), -speye(nd),
+                          csr_matrix((nd, nk))]))
+    rhs.append(-1.05 * np.ones(nd))
+    blocks.append(hstack([csr_matrix(D), csr_matrix((nk, nc + nd)), -speye(nk)]))
+    rhs.append(-delta)
+    blocks.append(hstack([csr_matrix(-Xall), csr_matrix((len(Xall), nc + nd + nk))]))
+    rhs.append(-1e-3 * P.sum(axis=1))
+    A = vstack(blocks).tocsr()
+    tied = T.shape[1] < T.shape[0]
+    bounds = [(1e-6 if tied else -1e4, 1e4)] + [(-1e4, 1e4)] * (m - 1) + \
+        [(0, None)] * (nc + nd + nk)
+    res = linprog(cost, A_ub=A, b_ub=np.concatenate(rhs), bounds=bounds, method="highs")
+    return res.x[:m] if res.status == 0 else None

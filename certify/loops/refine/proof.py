@@ -1,0 +1,154 @@
+"""``RefinementProof``: what a refined region of attraction rests on, in a form that can be
+saved (JSON) and re-checked from scratch (docs/certify.md, "Refinement").
+
+It holds V (exact rationals), γ₀, γ, ε, the local certificate (V_loc, γ_loc and its box),
+the root grid's edges and, per root cell, the preorder code of its cells (a digit for a
+split side, a letter for a leaf: "o" outside {V ≤ γ}, "i" inside {V ≤ γ₀} and the local
+certificate, "b" decrease proved by bounds). :meth:`RefinementProof.verify` rebuilds the
+cells from the codes (so they tile the region's box by construction), bounds every cell
+again and checks Theorem A's conditions on every leaf and Lemma L for the local certificate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from fractions import Fraction
+from typing import Any
+
+import numpy as np
+
+from certify.loops.refine.annulus import leaf_boundary, leaf_holds
+from certify.loops.refine.cell_bounds import LoopBounds
+from certify.loops.refine.cells import CellTree
+from certify.loops.refine.expressions import ExactPolynomial
+from certify.loops.refine.local import _decrease_margin, _inverse_diagonal, _jacobian
+from certify.poly.rounding import round_down
+
+__all__ = ["RefinementProof"]
+
+_COLOURS = {"b": ("tab:green", "decrease by bounds"), "i": ("tab:blue", "local certificate"),
+            "o": ("0.85", "outside {V ≤ γ}")}
+
+
+@dataclass
+class RefinementProof:
+    V: ExactPolynomial
+    gamma0: float
+    gamma: float
+    epsilon: float
+    V_loc: ExactPolynomial
+    gamma_loc: float
+    local_box: dict[str, tuple[float, float]]
+    region_box: dict[str, tuple[float, float]]
+    edges: list[tuple[float, ...]]
+    codes: list[str]
+    counts: dict[str, int] = field(default_factory=dict)
+
+    # ------------------------------------------------------------ JSON
+    def to_json(self) -> dict[str, Any]:
+        return {"kind": "refinement", "V": self.V.to_json(), "gamma0": self.gamma0.hex(),
+                "gamma": self.gamma.hex(), "epsilon": self.epsilon.hex(),
+                "V_loc": self.V_loc.to_json(), "gamma_loc": self.gamma_loc.hex(),
+                "local_box": {k: [a.hex(), b.hex()] for k, (a, b) in self.local_box.items()},
+                "region_box": {k: [a.hex(), b.hex()] for k, (a, b) in self.region_box.items()},
+                "edges": [[v.hex() for v in e] for e in self.edges], "codes": self.codes,
+                "counts": self.counts}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> RefinementProof:
+        h = float.fromhex
+        return cls(ExactPolynomial.from_json(d["V"]), h(d["gamma0"]), h(d["gamma"]),
+                   h(d["epsilon"]), ExactPolynomial.from_json(d["V_loc"]), h(d["gamma_loc"]),
+                   {k: (h(a), h(b)) for k, (a, b) in d["local_box"].items()},
+                   {k: (h(a), h(b)) for k, (a, b) in d["region_box"].items()},
+                   [tuple(h(v) for v in e) for e in d["edges"]], list(d["codes"]),
+                   dict(d.get("counts", {})))
+
+    # ------------------------------------------------------------ re-checking
+    def bounds(self, model, plant) -> LoopBounds:
+        return LoopBounds(model, plant, self.V, self.region_box, self.V_loc, self.gamma_loc,
+                          self.local_box)
+
+    def verify(self, model, plant) -> tuple[bool, str]:
+        """Re-check the proof from scratch on ``model`` + ``plant``: (holds, why)."""
+        states = tuple(plant.states)
+        lo = np.array([self.region_box[s][0] for s in states])
+        hi = np.array([self.region_box[s][1] for s in states])
+        if any(e[0] != a or e[-1] != b or any(x >= y for x, y in zip(e, e[1:]))
+               for e, a, b in zip(self.edges, lo, hi, strict=True)):
+            return False, "the root grid does not tile the region's box"
+        if not (self.epsilon > 0 and self.gamma >= 0):
+            return False, f"ε = {self.epsilon} must be positive and γ = {self.gamma} ≥ 0"
+        bounds = self.bounds(model, plant)
+        ok, why = self._local(bounds)
+        if not ok:
+            return False, why
+        tree, labels = CellTree.decode(self.edges, self.codes)
+        for d in range(int(tree.depth.max()) + 1):
+            tree.evaluate(np.flatnonzero(tree.depth == d), lambda parts: [bounds(p) for p in
+                                                                          parts])
+        leaves = tree.leaves()
+        b = tree.bounds.take(leaves)
+        edge = leaf_boundary(tree, leaves, lo, hi, plant.time == "continuous")
+        a, cond_b = leaf_holds(b, self.gamma0, self.gamma, self.epsilon, edge)
+        bad = ~(a & cond_b)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            return False, (f"{int(bad.sum())} of {len(leaves)} cells fail, e.g. "
+                           f"{tree.lo[leaves[k]]}..{tree.hi[leaves[k]]} (V ∈ [{b.v_lo[k]:.6g}, "
+                           f"{b.v_hi[k]:.6g}], decrease ≤ {b.dv_hi[k]:.3g})")
+        return True, (f"{len(leaves)} cells re-checked (Theorem A), local certificate "
+                      f"re-checked (Lemma L)")
+
+    def _local(self, bounds: LoopBounds) -> tuple[bool, str]:
+        """Lemma L for (V_loc, γ_loc, local box): V_loc quadratic, positive definite, its
+        decrease matrix negative definite on the box, the ellipsoid inside the box."""
+        states = bounds.states
+        n = len(states)
+        if any(sum(a) != 2 for a, _ in self.V_loc.terms):
+            return False, "the local V is not a quadratic form"
+        q = self.V_loc.as_dict()
+        P = [[Fraction(0)] * n for _ in range(n)]
+        for a, c in q.items():
+            idx = [i for i in range(n) for _ in range(a[i])]
+            i, j = idx
+            if i == j:
+                P[i][i] = c
+            else:
+                P[i][j] = P[j][i] = c / 2
+        inv = _inverse_diagonal(P)
+        if inv is None:
+            return False, "the local V is not positive definite"
+        b = np.array([min(-self.local_box[s][0], self.local_box[s][1]) for s in states])
+        if any(self.gamma_loc > round_down(Fraction(float(bi)) ** 2 / d) for bi, d in
+               zip(b, inv, strict=True)) or any(self.local_box[s][0] != -self.local_box[s][1]
+                                                for s in states):
+            return False, "the local ellipsoid is not inside the local box"
+        Pf = np.array([[float(v) for v in row] for row in P])
+        if any(Fraction(Pf[i, j]) != P[i][j] for i in range(n) for j in range(n)):
+            return False, "the local V's coefficients are not floats"
+        jlo, jhi = _jacobian(bounds, -b, b)
+        margin = _decrease_margin(Pf, jlo, jhi, bounds.time)
+        if not margin < 0:
+            return False, f"Lemma L fails on the local box (margin {margin:.3g})"
+        return True, ""
+
+    # ------------------------------------------------------------ pictures
+    def plot_cells(self, ax: Any) -> list[Any]:
+        """Leaves as rectangles coloured by how each was proved (first two states); returns
+        legend handles."""
+        from matplotlib.collections import PatchCollection
+        from matplotlib.patches import Patch, Rectangle
+
+        tree, labels = CellTree.decode(self.edges, self.codes)
+        handles = []
+        for code, (colour, text) in _COLOURS.items():
+            rows = [r for r, v in labels.items() if v == code]
+            if not rows:
+                continue
+            rects = [Rectangle((tree.lo[r, 0], tree.lo[r, 1]), tree.hi[r, 0] - tree.lo[r, 0],
+                               tree.hi[r, 1] - tree.lo[r, 1]) for r in rows]
+            ax.add_collection(PatchCollection(rects, facecolor=colour, edgecolor="white",
+                                              linewidth=0.1, alpha=0.5, zorder=0))
+            handles.append(Patch(color=colour, alpha=0.5, label=f"{text} ({len(rows)} cells)"))
+        return handles

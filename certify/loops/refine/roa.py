@@ -1,0 +1,191 @@
+"""``refined_roa``: a region of attraction by refinement (docs/certify.md, "Refinement"):
+the local certificate (Lemma L), a candidate V (fitted to simulations or the local one),
+Theorem A's levels γ₀ < γ proved cell by cell, counterexample-guided refits, and the
+:class:`~certify.loops.certificate.Certificate` that carries the proof.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from certify.errors import InvalidParameterError
+from certify.loops.certificate import Certificate
+from certify.loops.refine.annulus import (
+    RefineOptions,
+    Refinement,
+    leaf_boundary,
+    leaf_labels,
+    refine_levels,
+)
+from certify.loops.refine.candidate import fit_lyapunov, simulate, simulate_samples
+from certify.loops.refine.cell_bounds import LoopBounds
+from certify.loops.refine.expressions import ExactPolynomial
+from certify.loops.refine.local import exact_equilibrium, local_certificate
+from certify.loops.refine.proof import RefinementProof
+from certify.poly.polynomial import Polynomial
+from certify.sets.semialgebraic import SemialgebraicSet
+
+__all__ = ["refined_roa", "UserStates"]
+
+log = logging.getLogger(__name__)
+
+
+class UserStates:
+    """The identity lift: a refined V is a polynomial in the user states."""
+
+    def __init__(self, states: tuple[str, ...]):
+        self.states = states
+
+    def lift(self, z: Any) -> np.ndarray:
+        return np.atleast_2d(np.asarray(z, dtype=np.float64))
+
+
+def _region_box(region: Any, plant) -> dict[str, tuple[float, float]]:
+    region = region if region is not None else plant.region
+    if region is None:
+        raise InvalidParameterError(
+            "refinement needs a bounded region: pass region={state: (lo, hi)} or give the "
+            "plant a region")
+    if not isinstance(region, SemialgebraicSet):
+        region = SemialgebraicSet.box({s: tuple(region[s]) for s in plant.states})
+    missing = [s for s in plant.states if s not in region.boxes]
+    if missing or region.equalities or any(
+            p.degree > 1 or len([v for v in p.vars if p.degree_in(v)]) > 1
+            for p in region.inequalities):
+        raise InvalidParameterError(
+            f"refinement covers a box of the states; the region {region} is not one "
+            f"({'no interval for ' + str(missing) if missing else 'extra constraints'}); "
+            "pass region={state: (lo, hi)} or method='single'")
+    box = {s: (float(region.boxes[s][0]), float(region.boxes[s][1])) for s in plant.states}
+    for s, (lo, hi) in box.items():
+        if not (lo < plant.equilibrium[s] < hi):
+            raise InvalidParameterError(f"the region's interval {lo, hi} of {s!r} does not "
+                                        "contain the equilibrium in its interior")
+    return box
+
+
+def _polynomial(V: ExactPolynomial) -> Polynomial:
+    if not V.terms:
+        return Polynomial.zero(V.vars)
+    return Polynomial.from_terms(V.vars, [a for a, _ in V.terms], [float(c) for _, c in V.terms])
+
+
+def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> RefinementProof:
+    tree = ref.tree
+    lo = np.array([b[0] for b in box.values()])
+    hi = np.array([b[1] for b in box.values()])
+    leaves = tree.leaves()
+    labels = leaf_labels(tree.bounds.take(leaves), ref.gamma0, ref.gamma, ref.epsilon,
+                         leaf_boundary(tree, leaves, lo, hi, continuous))
+    if (labels == "x").any():  # refine_levels guarantees this; a proof never hides a gap
+        raise RuntimeError("an unproved cell survived the refinement")
+    by_row = dict(zip(leaves.tolist(), labels.tolist(), strict=True))
+    counts = dict(ref.counts)
+    for k in ("b", "i", "o"):
+        counts[f"leaves_{k}"] = int(np.sum(labels == k))
+    return RefinementProof(V, ref.gamma0, ref.gamma, ref.epsilon, loc.V, loc.gamma, loc.box,
+                           box, tree.edges, tree.encode(by_row.__getitem__), counts)
+
+
+def _area(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray,
+          n: int = 200_000) -> float:
+    z = np.random.default_rng(0).uniform(lo, hi, (n, len(lo)))
+    return float(np.prod(hi - lo) * np.mean(V.evaluate(z) <= gamma))
+
+
+def refined_roa(model: nn.Module, plant, region: Any = None,
+                options: RefineOptions | None = None) -> Certificate:
+    """A region of attraction {V ≤ γ} ∩ region of ``plant`` + ``model`` by refinement
+    (module docstring). ``certified`` is False, with the reason, when the loop has
+    disturbances, its equilibrium is not exact, Lemma L holds on no box (an unstable or
+    marginal linearisation), or the fit fails."""
+    opt = options or RefineOptions()
+    if opt.lyapunov_degree < 2 or opt.lyapunov_degree % 2:
+        raise InvalidParameterError(f"lyapunov_degree must be even and ≥ 2, got "
+                                    f"{opt.lyapunov_degree}")
+    if opt.candidate not in ("fit", "local"):
+        raise InvalidParameterError(f"candidate must be 'fit' or 'local', got {opt.candidate!r}")
+    t_start = time.perf_counter()
+    box = _region_box(region, plant)
+    states = tuple(plant.states)
+    lo = np.array([box[s][0] for s in states])
+    hi = np.array([box[s][1] for s in states])
+    reg = SemialgebraicSet.box(box)
+    cert = Certificate(False, "", "roa", None, None, states, reg, {}, {}, plant, model,
+                       box=box, model=UserStates(states))
+    if any(p.dtype != torch.float64 for p in model.parameters()):
+        raise InvalidParameterError("the controller must be float64 (model.double())")
+    if any(hi_ > lo_ for lo_, hi_ in plant.disturbances.values()):
+        cert.reason = ("the plant has disturbances: asymptotic stability of an equilibrium "
+                       "cannot hold under persistent disturbances (use reachability)")
+        return cert
+    why = exact_equilibrium(model, plant)
+    if why is not None:
+        cert.reason = f"refinement needs an exact equilibrium: {why}"
+        return cert
+    probe = LoopBounds(model, plant, ExactPolynomial.from_dict(states, {}), box, None, 0.0, {})
+    loc = local_certificate(probe, box)
+    cert.timings["local"] = time.perf_counter() - t_start
+    if loc is None:
+        cert.reason = ("no local certificate: the linearisation's Lyapunov function does not "
+                       "decrease on any box around the equilibrium (Lemma L) — the "
+                       "equilibrium is unstable or only marginally stable")
+        return cert
+    log.info("refine: local certificate γ_loc = %.4g on %s", loc.gamma, loc.box)
+    sims = None
+    if opt.candidate == "fit":
+        t0 = time.perf_counter()
+        sims = simulate_samples(model, plant, lo, hi, opt.samples, opt.seed)
+        cert.timings["simulate"] = time.perf_counter() - t0
+    best: tuple[float, ExactPolynomial, Refinement] | None = None
+    extra = None
+    for rnd in range(1 + (opt.cegis_rounds if opt.candidate == "fit" else 0)):
+        t0 = time.perf_counter()
+        if opt.candidate == "local":
+            V, rec = loc.V, {}
+        else:
+            V, rec = fit_lyapunov(model, plant, lo, hi, opt.lyapunov_degree, seed=opt.seed,
+                                  extra=extra, sims=sims, quadratic=loc.V)
+        cert.timings[f"fit #{rnd}"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        bounds = LoopBounds(model, plant, V, box, loc.V, loc.gamma, loc.box)
+        ref = refine_levels(bounds, lo, hi, opt)
+        cert.timings[f"cells #{rnd}"] = time.perf_counter() - t0
+        area = _area(V, ref.gamma, lo, hi)
+        log.info("refine round %d: γ₀ = %.4g, γ = %.4g, area ≈ %.4g, %s", rnd, ref.gamma0,
+                 ref.gamma, area, ref.counts)
+        cert.details[f"round {rnd}"] = {"gamma0": ref.gamma0, "gamma": ref.gamma,
+                                        "area": area, **ref.counts, **rec}
+        if best is None or area > best[0]:
+            best = (area, V, ref)
+        if not len(ref.failed):
+            break
+        rows = ref.failed[:2000]
+        t = ref.tree
+        pts = np.concatenate([0.5 * (t.lo[rows] + t.hi[rows])] + [
+            np.random.default_rng(rnd).uniform(t.lo[rows], t.hi[rows]) for _ in range(2)])
+        _, conv = simulate(model, plant, pts, lo, hi)
+        extra = pts[conv] if extra is None else np.vstack([extra, pts[conv]])
+    area, V, ref = best
+    proof = _proof(ref, V, loc, box, plant.time == "continuous")
+    cert.proof = proof
+    cert.V = _polynomial(V)
+    cert.gamma = ref.gamma
+    cert.details.update(gamma0=ref.gamma0, local=repr(loc), method="refinement",
+                        cells=proof.counts)
+    if plant.n_states == 2:
+        cert.area = area
+    else:
+        cert.volume = area
+    cert.certified = True
+    cert.reason = (f"region of attraction {{V ≤ {ref.gamma:.4g}}} ∩ region by refinement "
+                   f"(Theorem A): {proof.counts.get('leaves_b', 0)} cells proved by bounds, "
+                   f"γ₀ = {ref.gamma0:.4g} from the local certificate (Lemma L)")
+    cert.timings["total"] = time.perf_counter() - t_start
+    return cert
