@@ -174,6 +174,7 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
         lo, hi = tree.lo[rows], tree.hi[rows]
         return np.any((lo <= region_lo) | (hi >= region_hi), axis=1)
 
+    failed: list = []
     try:
         tree.evaluate(np.arange(tree.size), run)
         cap0 = _phase(tree, run, lambda b, c: b.loc_ok | (b.v_lo > c), options, counts, "γ₀", [])
@@ -185,7 +186,6 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
             a, cond_b = leaf_holds(b, gamma0, c, eps, boundary(b, rows))
             return a & cond_b
 
-        failed: list = []
         cap = _phase(tree, run, ok, options, counts, "γ", failed)
         gamma = _below(cap) if np.isfinite(cap) else float(tree.bounds.v_hi.max())
     finally:

@@ -9,9 +9,9 @@ in the scaled state x̃ = x/s (s a power of two per side) solves
     min Σ s_i + λ Σ w_k t_k   over c, s ≥ 0, t ≥ 0, o ≥ 0 (+ μ Σ o_j)
     V(x_i) ≤ 1 + s_i                       converging states (coverage of {V ≤ 1}),
     V(x_j) ≥ 1 + m − o_j                   states that do not converge,
-    ΔV(x_k) ≤ −δ‖x̃_k‖² + t_k               on converging trajectories (∇V·f in continuous
-                                           time), weighted by w_k,
-    V(x) ≥ μ₀‖x̃‖²                          at every sample,
+    ΔV(x_k) + ρ Δt V(x_k) ≤ −δ‖x̃_k‖² + t_k  on converging trajectories (∇V·f + ρV in
+                                           continuous time), weighted by w_k,
+    V(x) ≥ μ₀‖x̃‖²                          at every sample and on a grid of the box,
 
 re-weighted twice (w_k small where the previous V exceeds 1.5: the decrease matters only on
 the level set). Extra decrease samples (:func:`fit_lyapunov`'s ``extra``: states where a
@@ -58,9 +58,14 @@ def _feature_gradients(x: np.ndarray, mons: list[tuple[int, ...]]) -> np.ndarray
 
 def simulate_samples(model, plant, lo: np.ndarray, hi: np.ndarray, n: int, seed: int,
                      horizon: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``n`` uniform initial states, their trajectories (n, T, states) and whether each
-    converged (within 1e-2 of the equilibrium at the end, never outside the box)."""
-    z0 = np.random.default_rng(seed).uniform(lo, hi, (n, len(lo)))
+    """``n`` uniform initial states and n/4 on the box's faces (where a fitted V tends to
+    dip), their trajectories (·, T, states) and whether each converged (within 1e-2 of the
+    equilibrium at the end, never outside the box)."""
+    rng = np.random.default_rng(seed)
+    face = rng.uniform(lo, hi, (n // 4, len(lo)))
+    side = rng.integers(0, len(lo), n // 4)
+    face[np.arange(n // 4), side] = np.where(rng.random(n // 4) < 0.5, lo[side], hi[side])
+    z0 = np.vstack([rng.uniform(lo, hi, (n, len(lo))), face])
     tr, conv = simulate(model, plant, z0, lo, hi, horizon)
     return z0, tr, conv
 
@@ -127,7 +132,8 @@ def _tie(mons, scale, quadratic: ExactPolynomial | None) -> np.ndarray:
 
 def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: int = 3000,
                  seed: int = 0, extra: np.ndarray | None = None, sims=None,
-                 quadratic: ExactPolynomial | None = None) -> tuple[ExactPolynomial, dict]:
+                 quadratic: ExactPolynomial | None = None, outside: np.ndarray | None = None,
+                 rate: float = 0.1) -> tuple[ExactPolynomial, dict]:
     """V of ``degree`` fitted on the box [lo, hi] (module docstring), coefficients rounded to
     24-bit dyadic rationals, over x = z − z*; ``quadratic``: the local certificate's V, to
     which V's quadratic part is tied; returns V and a record (samples, sampled coverage)."""
@@ -137,6 +143,9 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     scale = 2.0 ** np.ceil(np.log2(half))
     z0, tr, conv = sims if sims is not None else simulate_samples(model, plant, lo, hi, n, seed)
     mons = _monomials(len(lo), degree)
+    if outside is not None and len(outside):
+        z0 = np.vstack([z0, outside])
+        conv = np.concatenate([conv, np.zeros(len(outside), dtype=bool)])
     X = _features((z0 - eq) / scale, mons)
     D, nrm, F = _decrease_rows(model, plant, tr, conv, mons, scale, eq, 3, rng)
     w = np.ones(len(D))
@@ -147,9 +156,13 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     step = float(plant.dt) if plant.time == "discrete" else 1.0
     T = _tie(mons, scale, quadratic)
     X, D, F = X @ T, D @ T, F @ T
+    k = max(2, int(round(20_000 ** (1 / len(lo)))))
+    grid = np.stack([g.ravel() for g in np.meshgrid(*[np.linspace(a, b, k) for a, b in
+                                                       zip(lo, hi, strict=True)])], axis=1)
+    pos = np.vstack([(z0 - eq) / scale, (grid - eq) / scale])
     c, w0 = None, w
     for _ in range(3):
-        c_new = _solve(X, conv, D, nrm * 1e-3 * step, w, (z0 - eq) / scale, mons, T)
+        c_new = _solve(X, conv, D + rate * step * F, nrm * 1e-3 * step, w, pos, mons, T)
         if c_new is None:
             break
         c = c_new
@@ -163,7 +176,7 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     vals = V.evaluate(z0 - eq)
     cover = float(np.mean(vals[conv] <= 1.0)) if conv.any() else 0.0
     return V, {"samples": len(z0), "converged": int(conv.sum()), "coverage": cover,
-               "true_area": float(np.prod(hi - lo) * conv.mean())}
+               "true_area": float(np.prod(hi - lo) * conv[:n].mean())}
 
 
 def _solve(X: np.ndarray, conv: np.ndarray, D: np.ndarray, delta: np.ndarray, w: np.ndarray,
@@ -172,8 +185,7 @@ def _solve(X: np.ndarray, conv: np.ndarray, D: np.ndarray, delta: np.ndarray, w:
     Xc, Xd = X[conv], X[~conv]
     nc, nd, nk = len(Xc), len(Xd), len(D)
     # variables: c (m, free), s (nc), o (nd), t (nk)
-    nv = m + nc + nd + nk
-    cost = np.concatenate([np.zeros(m), np.ones(nc) / max(nc, 1), 50 * np.ones(nd) / max(nd, 1),
+    cost = np.concatenate([np.zeros(m), np.ones(nc) / max(nc, 1), 200 * np.ones(nd) / max(nd, 1),
                            20 * w / max(nk, 1)])
     P = _features(x, [a for a in mons if sum(a) == 2 and max(a) == 2])
     Xall = _features(x, mons) @ T

@@ -74,7 +74,7 @@ class RefinementProof:
         states = tuple(plant.states)
         lo = np.array([self.region_box[s][0] for s in states])
         hi = np.array([self.region_box[s][1] for s in states])
-        if any(e[0] != a or e[-1] != b or any(x >= y for x, y in zip(e, e[1:]))
+        if any(e[0] != a or e[-1] != b or any(x >= y for x, y in zip(e, e[1:], strict=False))
                for e, a, b in zip(self.edges, lo, hi, strict=True)):
             return False, "the root grid does not tile the region's box"
         if not (self.epsilon > 0 and self.gamma >= 0):

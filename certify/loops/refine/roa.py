@@ -17,8 +17,8 @@ from torch import nn
 from certify.errors import InvalidParameterError
 from certify.loops.certificate import Certificate
 from certify.loops.refine.annulus import (
-    RefineOptions,
     Refinement,
+    RefineOptions,
     leaf_boundary,
     leaf_labels,
     refine_levels,
@@ -144,14 +144,14 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         sims = simulate_samples(model, plant, lo, hi, opt.samples, opt.seed)
         cert.timings["simulate"] = time.perf_counter() - t0
     best: tuple[float, ExactPolynomial, Refinement] | None = None
-    extra = None
+    extra = outside = None
     for rnd in range(1 + (opt.cegis_rounds if opt.candidate == "fit" else 0)):
         t0 = time.perf_counter()
         if opt.candidate == "local":
             V, rec = loc.V, {}
         else:
             V, rec = fit_lyapunov(model, plant, lo, hi, opt.lyapunov_degree, seed=opt.seed,
-                                  extra=extra, sims=sims, quadratic=loc.V)
+                                  extra=extra, sims=sims, quadratic=loc.V, outside=outside)
         cert.timings[f"fit #{rnd}"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         bounds = LoopBounds(model, plant, V, box, loc.V, loc.gamma, loc.box)
@@ -172,6 +172,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
             np.random.default_rng(rnd).uniform(t.lo[rows], t.hi[rows]) for _ in range(2)])
         _, conv = simulate(model, plant, pts, lo, hi)
         extra = pts[conv] if extra is None else np.vstack([extra, pts[conv]])
+        outside = pts[~conv] if outside is None else np.vstack([outside, pts[~conv]])
     area, V, ref = best
     proof = _proof(ref, V, loc, box, plant.time == "continuous")
     cert.proof = proof

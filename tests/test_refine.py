@@ -1,0 +1,130 @@
+"""Refined regions of attraction (docs/certify.md, "Refinement"): Theorem A on cells, the
+bounds-only local certificate (Lemma L), the proof's JSON and its independent re-check,
+checked against simulations the library did not write (scipy's solve_ivp, numpy maps)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import sympy as sp
+import torch
+from scipy.integrate import solve_ivp
+from torch import nn
+
+from certify.bounds.batched import Enclosure, network_enclosure
+from certify.errors import InvalidParameterError
+from certify.loops.plant import Plant
+from certify.loops.plants import pendulum
+from certify.loops.refine import RefineOptions, refined_roa
+from certify.loops.refine.proof import RefinementProof
+
+BOX = {"x1": (-3.0, 3.0), "x2": (-3.0, 3.0)}
+
+
+def _zero_controller(n_in: int = 2) -> nn.Module:
+    net = nn.Linear(n_in, 1, bias=False, dtype=torch.float64)
+    nn.init.zeros_(net.weight)
+    return net
+
+
+def _vdp(sign: float = -1.0) -> Plant:
+    """Reversed Van der Pol (sign −1: stable origin, unstable limit cycle) or the ordinary one
+    (sign +1: unstable origin)."""
+    x1, x2, u = sp.symbols("x1 x2 u")
+    s = sp.Integer(int(sign))
+    return Plant((x1, x2), (u,), [s * x2, s * (-x1 + (1 - x1**2) * x2) + 0 * u])
+
+
+def _vdp_rhs(t, x):
+    return [-x[1], x[0] + (x[0] ** 2 - 1) * x[1]]
+
+
+@pytest.fixture(scope="module")
+def vdp_local():
+    opts = RefineOptions(candidate="local", lyapunov_degree=2, grid=16, max_depth=14,
+                         max_cells=60_000)
+    return refined_roa(_zero_controller(), _vdp(), BOX, opts)
+
+
+def test_enclosure_contains_network_values_and_gradients():
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(2, 6, dtype=torch.float64), nn.Tanh(),
+                        nn.Linear(6, 1, dtype=torch.float64), nn.Hardtanh(-0.5, 0.5))
+    lo = np.array([[-0.3, 0.1], [0.5, -1.0]])
+    hi = lo + 0.2
+    e = network_enclosure(net, Enclosure.boxes(lo, hi))
+    rng = np.random.default_rng(1)
+    for k in range(2):
+        z = torch.tensor(rng.uniform(lo[k], hi[k], (500, 2)), requires_grad=True)
+        y = net(z)
+        (g,) = torch.autograd.grad(y.sum(), z)
+        y = y.detach().numpy()[:, 0]
+        assert np.all(y >= e.lo[k, 0]) and np.all(y <= e.hi[k, 0])
+        assert np.all(g.numpy() >= e.glo[k, 0] - 1e-15) and np.all(g.numpy() <= e.ghi[k, 0]
+                                                                   + 1e-15)
+
+
+def test_van_der_pol_quadratic_matches_the_level_set_bound(vdp_local):
+    """With the linearisation's quadratic V the certified area approaches the largest level
+    set on which V̇ < 0 (6.478 by a fine grid; Drake's RegionOfAttraction: 6.475)."""
+    c = vdp_local
+    assert c.certified, c.reason
+    assert 6.3 <= c.area <= 6.48
+    z0 = c.sample(60, seed=3)
+    for z in z0:
+        sol = solve_ivp(_vdp_rhs, (0, 30), z, rtol=1e-9, atol=1e-11)
+        assert np.abs(sol.y[:, -1]).max() < 1e-3
+
+
+def test_refined_proof_round_trips_and_rechecks(vdp_local):
+    c = vdp_local
+    assert c.verify(), c.details["verify"]
+    d = json.loads(json.dumps(c.proof.to_json()))
+    p = RefinementProof.from_json(d)
+    assert p.gamma == c.proof.gamma and p.V == c.proof.V and p.codes == c.proof.codes
+    assert p.verify(c.controller, c.plant)[0]
+    p.gamma = p.gamma * 1.2  # a claim larger than the proof
+    ok, why = p.verify(c.controller, c.plant)
+    assert not ok and "cells fail" in why
+
+
+def test_unstable_and_marginal_loops_are_refused():
+    c = refined_roa(_zero_controller(), _vdp(+1.0), BOX, RefineOptions(candidate="local"))
+    assert not c.certified and "Lemma L" in c.reason
+    x1, x2, u = sp.symbols("x1 x2 u")
+    centre = Plant((x1, x2), (u,), [x2, -x1 + 0 * u])  # a centre: marginally stable
+    c = refined_roa(_zero_controller(), centre, BOX, RefineOptions(candidate="local"))
+    assert not c.certified and "marginally" in c.reason
+
+
+def test_bad_input_is_named():
+    with pytest.raises(InvalidParameterError, match="region"):
+        refined_roa(_zero_controller(), _vdp(), None)
+    with pytest.raises(InvalidParameterError, match="lyapunov_degree"):
+        refined_roa(_zero_controller(), _vdp(), BOX, RefineOptions(lyapunov_degree=3))
+
+
+def test_continuous_pendulum_with_sin_certifies_through_cell_enclosures():
+    """ω̇ = (m g l sin θ − μ ω + sat(u))/(m l²) with a controller reading θ: no recast, the
+    sin θ range is taken on each cell; checked by solve_ivp."""
+    plant = pendulum(time="continuous")
+    net = nn.Sequential(nn.Linear(2, 4, bias=False, dtype=torch.float64), nn.Tanh(),
+                        nn.Linear(4, 1, bias=False, dtype=torch.float64))
+    with torch.no_grad():
+        net[0].weight.copy_(torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5], [0.0, 0.0]]))
+        net[2].weight.copy_(torch.tensor([[-3.0, -0.6, 0.0, 0.0]]))
+    box = {"theta": (-1.5, 1.5), "omega": (-4.0, 4.0)}
+    c = refined_roa(net, plant, box, RefineOptions(candidate="local", grid=16, max_depth=10,
+                                                   max_cells=40_000))
+    assert c.certified, c.reason
+    assert c.area > 0.5
+
+    def rhs(t, z):
+        u = float(np.clip(net(torch.tensor([z]))[0, 0].item(), -1, 1))
+        return [z[1], (0.15 * 10 * 0.5 * np.sin(z[0]) - 0.5 * z[1] + u) / (0.15 * 0.25)]
+
+    for z in c.sample(15, seed=1):
+        sol = solve_ivp(rhs, (0, 20), z, rtol=1e-8, atol=1e-10)
+        assert np.abs(sol.y[:, -1]).max() < 1e-3
