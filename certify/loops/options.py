@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from certify.errors import DegreeError, InvalidParameterError
+from certify.loops.refine.annulus import RefineOptions
 
 __all__ = ["MIN_EPSILON", "CertifyOptions", "resolve_options"]
 
@@ -24,6 +25,7 @@ of the decrease polynomial's O(1) coefficients, so the margin would mean nothing
 _BOUNDS = ("interval", "linear")
 _LINEAR = ("substitute", "equality")
 _TERMS = ("full", "sparse")
+_METHODS = ("auto", "refine", "single")
 
 
 @dataclass(frozen=True)
@@ -43,7 +45,11 @@ class CertifyOptions:
     constraint's Gram blocks split by term sparsity (a sound restriction). ``expand``:
     rounds of the log-det re-weighting that enlarges {V ≤ 1} (``task="roa"``).
     ``solver``: the SOS engine's solver (``"auto"`` picks by size). ``verbose``: solver
-    output."""
+    output. ``method`` (``task="roa"``): ``"refine"`` proves the region of attraction cell
+    by cell (docs/certify.md, "Refinement"; its options in ``refine``, a
+    :class:`~certify.loops.refine.RefineOptions`), ``"single"`` by one SOS program on the
+    region's box, ``"auto"`` refines whenever it applies (a box region and an exact
+    equilibrium)."""
 
     lyapunov_degree: int = 2
     multiplier_degree: int | None = None
@@ -57,6 +63,8 @@ class CertifyOptions:
     expand: int = 0
     solver: str = "auto"
     verbose: bool = False
+    method: str = "auto"
+    refine: RefineOptions = field(default_factory=RefineOptions)
 
     def __post_init__(self) -> None:
         _degree("lyapunov_degree", self.lyapunov_degree, even=True)
@@ -72,6 +80,12 @@ class CertifyOptions:
             if value not in allowed:
                 raise InvalidParameterError(
                     f"CertifyOptions({name}={value!r}): must be one of {allowed}")
+        if self.method not in _METHODS:
+            raise InvalidParameterError(
+                f"CertifyOptions(method={self.method!r}): must be one of {_METHODS}")
+        if not isinstance(self.refine, RefineOptions):
+            raise InvalidParameterError("CertifyOptions(refine=...): a certify.loops.refine."
+                                        "RefineOptions")
         if isinstance(self.expand, bool) or not isinstance(self.expand, int) or self.expand < 0:
             raise InvalidParameterError(
                 f"CertifyOptions(expand={self.expand!r}): a number of rounds, an int >= 0")

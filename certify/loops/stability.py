@@ -26,6 +26,7 @@ from certify.loops.lyapunov import lyapunov_program, solve_interior, solve_progr
 from certify.loops.margin import charged
 from certify.loops.obligations import check_claim
 from certify.loops.options import CertifyOptions, resolve_options
+from certify.loops.refine.roa import refined_roa, refinement_applies
 from certify.poly.polynomial import Polynomial
 
 __all__ = ["certify"]
@@ -60,6 +61,13 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any =
     opts = resolve_options(options, deprecated)
     t_start = time.perf_counter()
     check_inputs(model, plant)
+    if task == "roa" and opts.method != "single":
+        why = refinement_applies(model, plant, region)
+        if why is None or opts.method == "refine":
+            cert = refined_roa(model, plant, region, opts.refine)
+            cert.details["options"] = opts
+            return cert
+        log.info("certify: one SOS program instead of refinement (%s)", why)
     reg, box = region_and_box(region, plant)
     timings: dict[str, float] = {}
     cert = Certificate(False, "", task, None, None, (), reg, {}, timings, plant, model,

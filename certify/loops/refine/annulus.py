@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from certify.errors import InvalidParameterError
 from certify.loops.executor import Cells
 from certify.loops.refine.cell_bounds import CellBounds, LoopBounds, evaluate_cells
 from certify.loops.refine.cells import CellTree
@@ -33,9 +34,10 @@ __all__ = ["RefineOptions", "Refinement", "refine_levels", "leaf_labels", "leaf_
 log = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True)
 class RefineOptions:
-    """Options of refinement (docs/certify.md, "Refinement").
+    """Options of refinement (docs/certify.md, "Refinement"), passed as
+    ``certify.CertifyOptions(refine=RefineOptions(...))``.
 
     ``lyapunov_degree``: degree of the candidate V (2, 4, 6, ...); ``candidate``: "fit" (to
     simulations, :mod:`certify.loops.refine.candidate`) or "local" (the local certificate's
@@ -59,6 +61,25 @@ class RefineOptions:
     cegis_rounds: int = 1
     progress: bool = False
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.lyapunov_degree, bool) or not isinstance(self.lyapunov_degree, int) \
+                or self.lyapunov_degree < 2 or self.lyapunov_degree % 2:
+            raise InvalidParameterError(f"RefineOptions(lyapunov_degree={self.lyapunov_degree!r})"
+                                        ": an even int ≥ 2")
+        if self.candidate not in ("fit", "local"):
+            raise InvalidParameterError(f"RefineOptions(candidate={self.candidate!r}): 'fit' "
+                                        "or 'local'")
+        for name in ("grid", "max_depth", "max_cells", "batch", "samples"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise InvalidParameterError(f"RefineOptions({name}={v!r}): a positive int")
+        if not (isinstance(self.cegis_rounds, int) and self.cegis_rounds >= 0):
+            raise InvalidParameterError(f"RefineOptions(cegis_rounds={self.cegis_rounds!r}): "
+                                        "an int ≥ 0")
+        if not (float(self.epsilon) > 0 and np.isfinite(float(self.epsilon))):
+            raise InvalidParameterError(f"RefineOptions(epsilon={self.epsilon!r}): the decrease "
+                                        "margin of Theorem A is a finite ε > 0")
 
 
 @dataclass

@@ -31,7 +31,7 @@ from certify.loops.refine.proof import RefinementProof
 from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["refined_roa", "UserStates"]
+__all__ = ["UserStates", "refined_roa", "refinement_applies"]
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +70,18 @@ def _region_box(region: Any, plant) -> dict[str, tuple[float, float]]:
     return box
 
 
+def refinement_applies(model: nn.Module, plant, region: Any) -> str | None:
+    """None when :func:`refined_roa` applies (a box region, an exact equilibrium at the
+    origin, no disturbances), else why not."""
+    try:
+        _region_box(region, plant)
+    except InvalidParameterError as e:
+        return str(e)
+    if any(hi > lo for lo, hi in plant.disturbances.values()):
+        return "the plant has disturbances"
+    return exact_equilibrium(model, plant)
+
+
 def _polynomial(V: ExactPolynomial) -> Polynomial:
     if not V.terms:
         return Polynomial.zero(V.vars)
@@ -106,11 +118,6 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     disturbances, its equilibrium is not exact, Lemma L holds on no box (an unstable or
     marginal linearisation), or the fit fails."""
     opt = options or RefineOptions()
-    if opt.lyapunov_degree < 2 or opt.lyapunov_degree % 2:
-        raise InvalidParameterError(f"lyapunov_degree must be even and ≥ 2, got "
-                                    f"{opt.lyapunov_degree}")
-    if opt.candidate not in ("fit", "local"):
-        raise InvalidParameterError(f"candidate must be 'fit' or 'local', got {opt.candidate!r}")
     t_start = time.perf_counter()
     box = _region_box(region, plant)
     states = tuple(plant.states)
