@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from certify.errors import DegreeError, InvalidParameterError
+from certify.loops.refine.annulus import RefineOptions
 
 __all__ = ["MIN_EPSILON", "CertifyOptions", "resolve_options"]
 
@@ -24,6 +25,7 @@ of the decrease polynomial's O(1) coefficients, so the margin would mean nothing
 _BOUNDS = ("interval", "linear")
 _LINEAR = ("substitute", "equality")
 _TERMS = ("full", "sparse")
+_METHODS = ("auto", "refine", "single")
 
 
 @dataclass(frozen=True)
@@ -44,7 +46,11 @@ class CertifyOptions:
     rounds of the log-det re-weighting that enlarges {V ≤ 1} (``task="roa"``).
     ``solver``: the SOS engine's solver (``"auto"`` picks by size). ``verbose``: True (or
     1) a summary of each stage on stderr, with a line every 15 s of a long solve; 2 also
-    the solvers' own output (:mod:`certify.loops.progress`)."""
+    the solvers' own output (:mod:`certify.loops.progress`). ``method`` (``task="roa"``):
+    ``"refine"`` proves the region of attraction cell by cell (docs/certify.md,
+    "Refinement"; its options in ``refine``, a :class:`~certify.loops.refine.RefineOptions`),
+    ``"single"`` by one SOS program on the region's box, ``"auto"`` refines whenever it
+    applies (a box region and an exact equilibrium)."""
 
     lyapunov_degree: int = 2
     multiplier_degree: int | None = None
@@ -58,6 +64,8 @@ class CertifyOptions:
     expand: int = 0
     solver: str = "auto"
     verbose: bool | int = False
+    method: str = "auto"
+    refine: RefineOptions = field(default_factory=RefineOptions)
 
     def __post_init__(self) -> None:
         _degree("lyapunov_degree", self.lyapunov_degree, even=True)
@@ -73,6 +81,12 @@ class CertifyOptions:
             if value not in allowed:
                 raise InvalidParameterError(
                     f"CertifyOptions({name}={value!r}): must be one of {allowed}")
+        if self.method not in _METHODS:
+            raise InvalidParameterError(
+                f"CertifyOptions(method={self.method!r}): must be one of {_METHODS}")
+        if not isinstance(self.refine, RefineOptions):
+            raise InvalidParameterError("CertifyOptions(refine=...): a certify.loops.refine."
+                                        "RefineOptions")
         if isinstance(self.expand, bool) or not isinstance(self.expand, int) or self.expand < 0:
             raise InvalidParameterError(
                 f"CertifyOptions(expand={self.expand!r}): a number of rounds, an int >= 0")

@@ -29,6 +29,7 @@ from certify.loops.margin import charged
 from certify.loops.obligations import check_claim
 from certify.loops.options import CertifyOptions, resolve_options
 from certify.loops.progress import reporting, solver_verbose
+from certify.loops.refine.roa import refined_roa, refinement_applies
 from certify.poly.polynomial import Polynomial
 
 __all__ = ["certify"]
@@ -100,6 +101,11 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
     """The programs of :func:`certify`, with resolved options."""
     t_start = time.perf_counter()
     check_inputs(model, plant)
+    if task == "roa" and opts.method != "single":
+        why = refinement_applies(model, plant, region)
+        if why is None or opts.method == "refine":
+            return refined_roa(model, plant, region, opts.refine)
+        log.info("certify: one SOS program instead of refinement (%s)", why)
     reg, box = region_and_box(region, plant)
     timings: dict[str, float] = {}
     cert = Certificate(False, "", task, None, None, (), reg, {}, timings, plant, model,
