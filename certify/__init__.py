@@ -23,6 +23,7 @@ _LAZY = {  # name → (module, attribute or None for the module itself)
     "register_encoding": ("certify.encode", "register_encoding"),
     "Certificate": ("certify.loops", "Certificate"),
     "CertifyOptions": ("certify.loops", "CertifyOptions"),
+    "RefineOptions": ("certify.loops", "RefineOptions"),
     "Plant": ("certify.loops", "Plant"),
     "PolynomialModel": ("certify.loops", "PolynomialModel"),
     "ReachResult": ("certify.loops", "ReachResult"),
@@ -38,7 +39,7 @@ __all__ += ["Polynomial", "PolyExpr", "variables", "jacobian"]
 __all__ += ["SOSProgram", "Solution"]
 __all__ += ["SemialgebraicSet", "bounds", "encode", "export", "register_encoding"]
 __all__ += ["Plant", "PolynomialModel", "plants"]
-__all__ += ["Certificate", "CertifyOptions", "certify", "load"]
+__all__ += ["Certificate", "CertifyOptions", "RefineOptions", "certify", "load"]
 __all__ += ["reach", "ReachResult"]
 __all__ += ["synthesize"]
 

@@ -14,6 +14,7 @@ import certify
 from certify.benchmarks import load_controller
 from certify.errors import InvalidParameterError
 from certify.loops import plants
+from certify.loops.refine import RefineOptions
 
 BOX = {"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)}
 
@@ -21,7 +22,8 @@ BOX = {"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)}
 @pytest.fixture(scope="module")
 def saved(tmp_path_factory: pytest.TempPathFactory):
     net, plant = load_controller("paper-pendulum-tanh"), plants.pendulum()
-    cert = certify.certify(net, plant, task="roa", region=BOX)
+    cert = certify.certify(net, plant, task="roa", region=BOX,
+                           options=certify.CertifyOptions(method="single"))
     assert cert.certified
     path = cert.save(tmp_path_factory.mktemp("cert") / "roa.json")
     return cert, path, net, plant
@@ -75,3 +77,34 @@ def test_wrong_inputs_are_refused(saved, tmp_path: Path) -> None:
     other.write_text(json.dumps(d))
     with pytest.raises(InvalidParameterError, match="format version 99"):
         certify.load(other)
+
+
+@pytest.fixture(scope="module")
+def refined(tmp_path_factory: pytest.TempPathFactory):
+    net, plant = load_controller("paper-pendulum-tanh"), plants.pendulum()
+    opts = certify.CertifyOptions(refine=RefineOptions(lyapunov_degree=2, grid=8,
+                                                       samples=400, cegis_rounds=0))
+    cert = certify.certify(net, plant, task="roa", region=BOX, options=opts)
+    assert cert.certified and cert.proof is not None, cert.reason
+    path = cert.save(tmp_path_factory.mktemp("cert") / "refined.json")
+    return cert, path, net, plant
+
+
+def test_a_refined_certificate_round_trips_with_its_proof(refined) -> None:
+    cert, path, net, plant = refined
+    back = certify.load(path, plant=plant, controller=net)
+    assert back.certified and back.details["revalidation"]["ok"], back.reason
+    assert back.gamma == cert.gamma and back.V == cert.V
+    assert back.details["options"]["method"] == "refine"
+    z = np.random.default_rng(1).uniform([-0.3, -0.6], [0.3, 0.6], (500, 2))
+    assert np.array_equal(back.contains(z), cert.contains(z))
+
+
+def test_a_refined_certificate_claims_only_its_proof(refined, tmp_path: Path) -> None:
+    _, path, net, plant = refined
+    d = json.loads(path.read_text())
+    d["gamma"] = 2 * d["gamma"]  # the proof still holds, for the smaller level only
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(d))
+    back = certify.load(bad, plant=plant, controller=net)
+    assert not back.certified and "not the proof's" in back.reason

@@ -82,11 +82,17 @@ class Certificate:
 
     def verify(self) -> bool:
         """Re-check a refinement proof from scratch (every cell bounded again, the local
-        certificate re-derived); the reason goes to ``details["verify"]``."""
+        certificate re-derived) and that the claim {V ≤ γ} ∩ box is the proof's; the reason
+        goes to ``details["verify"]``."""
         if self.proof is None:
             raise ValueError("only refined certificates carry a proof to re-check "
                              "(method='refine')")
         ok, why = self.proof.verify(self.controller, self.plant)
+        p = self.proof
+        if ok and (self.gamma != p.gamma or self.V != p.polynomial() or
+                   self.box != p.region_box):
+            ok, why = False, ("the certificate's claim (V, γ, box) is not the proof's: "
+                              f"γ = {self.gamma} against the proof's {p.gamma}")
         self.details["verify"] = why
         return ok
 
@@ -268,8 +274,8 @@ class Certificate:
             "validation": {k: _solution_record(v) for k, v in self.solutions.items()},
             "timings": dict(self.timings),
         }
-        if "proof" in self.details:
-            d["proof"] = _jsonable(self.details["proof"])
+        if self.proof is not None:
+            d["proof"] = self.proof.to_json()
         return d
 
     def save(self, path: str | Path) -> Path:
@@ -324,8 +330,6 @@ def read(path: str | Path, plant: Any = None, controller: nn.Module | None = Non
     cert.details.update(V_centered=_poly_from(d.get("V_centered")),
                         center=dict(d.get("center", {})), options=d.get("options", {}),
                         saved=d)
-    if "proof" in d:
-        cert.details["proof"] = d["proof"]
     return cert
 
 

@@ -32,9 +32,11 @@ _METHODS = ("auto", "refine", "single")
 class CertifyOptions:
     """How to prove it (docs/certify.md, "Options").
 
-    ``lyapunov_degree``: even degree of V (≥ 2). ``multiplier_degree``: the Psatz degree D
-    of the decrease condition, even (None: the decrease polynomial's degree, rounded up to
-    even). ``epsilon``: the decrease margin ΔV ≤ −ε‖z‖² (finite, ≥ :data:`MIN_EPSILON`).
+    ``lyapunov_degree``: even degree of V (≥ 2; None: 2 for one SOS program, the
+    refinement's ``RefineOptions.lyapunov_degree`` (6) when refining).
+    ``multiplier_degree``: the Psatz degree D of the decrease condition, even (None: the
+    decrease polynomial's degree, rounded up to even). ``epsilon``: the decrease margin
+    ΔV ≤ −ε‖z‖² (finite, ≥ :data:`MIN_EPSILON`).
     ``taylor_degree``: degree of the plant's Taylor enclosures. ``bounds``: the export's
     neuron bounds (``"interval"`` or ``"linear"``). ``linear``: the export's mode
     (``"equality"`` gives pre-activation variables, and tanh neurons local sectors that
@@ -52,7 +54,7 @@ class CertifyOptions:
     ``"single"`` by one SOS program on the region's box, ``"auto"`` refines whenever it
     applies (a box region and an exact equilibrium)."""
 
-    lyapunov_degree: int = 2
+    lyapunov_degree: int | None = None
     multiplier_degree: int | None = None
     epsilon: float = 1e-6
     taylor_degree: int = 2
@@ -68,7 +70,8 @@ class CertifyOptions:
     refine: RefineOptions = field(default_factory=RefineOptions)
 
     def __post_init__(self) -> None:
-        _degree("lyapunov_degree", self.lyapunov_degree, even=True)
+        if self.lyapunov_degree is not None:
+            _degree("lyapunov_degree", self.lyapunov_degree, even=True)
         if self.multiplier_degree is not None:
             _degree("multiplier_degree", self.multiplier_degree, even=True)
         if self.network_degree is not None:

@@ -27,6 +27,8 @@ from certify.loops.loop import Loop, parameter_vertices
 from certify.loops.lyapunov import _containment, _decrease_constraints, solve_program
 from certify.loops.margin import charged
 from certify.loops.options import CertifyOptions
+from certify.loops.refine.annulus import RefineOptions
+from certify.loops.refine.proof import RefinementProof
 from certify.sos import SOSProgram
 
 __all__ = ["load", "revalidate"]
@@ -39,6 +41,9 @@ def load(path: str | Path, plant: Any = None, controller: nn.Module | None = Non
     saved *certified* claim is re-validated (:func:`revalidate`); if that fails the
     returned certificate is not certified and its reason says why."""
     cert = read(path, plant, controller)
+    proof = cert.details["saved"].get("proof")
+    if proof is not None:
+        cert.proof = RefinementProof.from_json(proof)
     if check and cert.certified and plant is not None and controller is not None:
         revalidate(cert)
     return cert
@@ -49,22 +54,42 @@ def _options(saved: Any) -> CertifyOptions:
         return saved
     names = {f.name for f in dataclasses.fields(CertifyOptions)}
     kept = {k: v for k, v in (saved or {}).items() if k in names}
+    if isinstance(kept.get("refine"), dict):  # the executor is where cells ran, not saved
+        names = {f.name for f in dataclasses.fields(RefineOptions)} - {"executor"}
+        kept["refine"] = RefineOptions(**{k: v for k, v in kept["refine"].items()
+                                          if k in names})
     if isinstance(kept.get("cliques"), list):
         kept["cliques"] = [tuple(c) for c in kept["cliques"]]
     return CertifyOptions(**kept)
 
 
 def revalidate(cert: Certificate) -> bool:
-    """Re-prove ``cert``'s claim (module docstring) for its plant and controller; sets
-    ``cert.certified``, ``cert.reason`` and ``cert.details["revalidation"]``; returns
+    """Re-prove ``cert``'s claim (module docstring; a refined certificate's proof is
+    re-checked from scratch, :meth:`Certificate.verify`) for its plant and controller;
+    sets ``cert.certified``, ``cert.reason`` and ``cert.details["revalidation"]``; returns
     whether it holds."""
     if cert.plant is None or cert.controller is None:
         raise InvalidParameterError("re-validation needs the plant and the controller: "
                                     "certify.load(path, plant=..., controller=...)")
+    t0 = time.perf_counter()
+    if cert.proof is not None:
+        ok = cert.verify()
+        why = cert.details["verify"]
+    else:
+        ok, why = _reprove(cert)
+    cert.details["revalidation"] = {"ok": ok, "why": why,
+                                    "seconds": time.perf_counter() - t0}
+    if not ok:
+        cert.certified = False
+        cert.reason = f"re-validation failed: {why}"
+    return ok
+
+
+def _reprove(cert: Certificate) -> tuple[bool, str]:
+    """The saved V's conditions solved again for their multipliers: (holds, why)."""
     Vc = cert.details.get("V_centered")
     if Vc is None:
         raise InvalidParameterError("the certificate has no V to re-validate")
-    t0 = time.perf_counter()
     opts = _options(cert.details.get("options"))
     loop = Loop(cert.controller, cert.plant, cert.region, cert.box, opts.taylor_degree,
                 opts.bounds, opts.linear)
@@ -90,9 +115,4 @@ def revalidate(cert: Certificate) -> bool:
                   and lsol.validated_bound >= cert.gamma)
         if not ok:
             why = f"the saved level γ = {cert.gamma:.6g} is not re-proved ({lsol.status})"
-    cert.details["revalidation"] = {"ok": ok, "why": why,
-                                    "seconds": time.perf_counter() - t0}
-    if not ok:
-        cert.certified = False
-        cert.reason = f"re-validation failed: {why}"
-    return ok
+    return ok, why

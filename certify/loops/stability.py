@@ -66,7 +66,7 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any =
     with reporting(opts.verbose):
         cert = _prove(model, plant, task, region,
                       replace(opts, verbose=solver_verbose(opts.verbose)))
-        cert.details["options"] = opts
+        cert.details["options"] = replace(cert.details["options"], verbose=opts.verbose)
         if not cert.certified:
             _diagnose(cert)
         _summary(cert, time.perf_counter() - t_start)
@@ -96,16 +96,31 @@ def _diagnose(cert: Certificate) -> None:
     cert.timings["diagnosis"] = time.perf_counter() - t0
 
 
+def _refines(task: str, opts: CertifyOptions, model: nn.Module, plant: Any, region: Any
+             ) -> bool:
+    """Whether ``task`` is proved by refinement (``method``: "refine" always for a region of
+    attraction, "auto" when :func:`refinement_applies`, "single" never)."""
+    if task != "roa" or opts.method == "single":
+        return False
+    why = refinement_applies(model, plant, region)
+    if why is not None and opts.method == "auto":
+        log.info("certify: one SOS program instead of refinement (%s)", why)
+    return why is None or opts.method == "refine"
+
+
 def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOptions
            ) -> Certificate:
     """The programs of :func:`certify`, with resolved options."""
     t_start = time.perf_counter()
     check_inputs(model, plant)
-    if task == "roa" and opts.method != "single":
-        why = refinement_applies(model, plant, region)
-        if why is None or opts.method == "refine":
-            return refined_roa(model, plant, region, opts.refine)
-        log.info("certify: one SOS program instead of refinement (%s)", why)
+    if _refines(task, opts, model, plant, region):
+        ref = opts.refine if opts.lyapunov_degree is None else \
+            replace(opts.refine, lyapunov_degree=opts.lyapunov_degree)
+        cert = refined_roa(model, plant, region, ref)
+        cert.details["options"] = replace(opts, lyapunov_degree=ref.lyapunov_degree,
+                                          method="refine", refine=ref)
+        return cert
+    opts = replace(opts, lyapunov_degree=opts.lyapunov_degree or 2, method="single")
     reg, box = region_and_box(region, plant)
     timings: dict[str, float] = {}
     cert = Certificate(False, "", task, None, None, (), reg, {}, timings, plant, model,

@@ -20,9 +20,8 @@ from certify.sos.solution import Solution
 
 log = logging.getLogger(__name__)
 
-RESOLVE_ITERS = 20_000  # SCS iteration budget of one re-solve
-RESOLVE_TIME = (10.0, 3.0)  # one re-solve: at most max(10 s, 3 × the first solve's time)
-RESOLVE_TOTAL = (30.0, 10.0)  # all re-solves: at most max(30 s, 10 × the first solve's time)
+RESOLVE_ITERS = 20_000  # SCS iteration budget of one re-solve (no wall clock: a verdict
+# must not depend on the machine's load; a user's own time limit passes through options)
 RAY_TOL = 1e-7  # relative residual below which a solver's unboundedness ray is believed
 
 
@@ -77,7 +76,7 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
 
 def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = False,
                      options: dict | None = None, facial: bool = True,
-                     deadline: bool = True, exact: bool = True,
+                     exact: bool = True,
                      first_order: bool = False) -> None:
     """Validate ``sol``; if its Gram matrices sit on the PSD boundary (or the solver was only
     ``inaccurate`` on a program with an objective), re-solve for a strictly feasible
@@ -88,11 +87,11 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     (:mod:`certify.sos.facial`). Cheap first: the floating-point check with its rounding
     bounds (no exact rational arithmetic) decides the optimum and every re-solve; the
     exact checks, whose cost grows fast with the Gram size, run only where that fails. An
-    inaccurate solve itself is never validated. Re-solves run under a time (and, for SCS,
-    iteration) budget: :data:`RESOLVE_TIME`, :data:`RESOLVE_TOTAL`, :data:`RESOLVE_ITERS`
-    (``deadline=False``: iterations only, so that the verdict does not depend on load).
-    ``exact=False`` skips the exact checks. ``first_order`` (``solver="auto"`` on a large
-    program): the first back-off is tried with SCS first (:func:`_first_order_backoff`)."""
+    inaccurate solve itself is never validated. Re-solves are bounded by their number (two
+    per back-off target) and, for SCS, by :data:`RESOLVE_ITERS` iterations, never by the
+    clock, so that the verdict does not depend on the machine's load. ``exact=False`` skips the
+    exact checks. ``first_order`` (``solver="auto"`` on a large program): the first back-off is
+    tried with SCS first (:func:`_first_order_backoff`)."""
     prog = sol.program
     if sol.y is None or sol.status not in ("optimal", "inaccurate"):
         return
@@ -122,7 +121,7 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     if first_order and targets[0] is not None and sol.solver != FIRST_ORDER and \
             _first_order_backoff(sol, targets[0], verbose):
         return
-    if _backoffs(sol, targets, order, verbose, opts, deadline):
+    if _backoffs(sol, targets, order, verbose, opts):
         return
     if exact and sol.status == "optimal":  # the exact checks of the optimum, deferred
         t0 = time.perf_counter()
@@ -142,25 +141,15 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         sol.timings["facial"] = time.perf_counter() - t0
 
 
-def _backoffs(sol: Solution, targets: list, order: str, verbose: bool, opts: dict,
-              budget: bool = True) -> bool:
+def _backoffs(sol: Solution, targets: list, order: str, verbose: bool, opts: dict) -> bool:
     """The back-off re-solves (an interior feasible point, else the widest margin, per
-    target ``δ``), each checked in floating point; True when one validated. ``budget``:
-    also stop at the wall-clock budget :data:`RESOLVE_TOTAL`."""
+    target ``δ``), each checked in floating point; True when one validated."""
     prog = sol.program
-    deadline = time.perf_counter() + max(RESOLVE_TOTAL[0],
-                                         RESOLVE_TOTAL[1] * sol.timings.get("solve", 0.0))
-    if not budget:
-        deadline = float("inf")
     resolve = sol.timings.get("resolve", 0.0)
     try:
         for delta in targets:
             cut = None if delta is None else objective_cut(prog, sol.objective, delta)
             for margin in (False, True):  # an interior feasible point, else the widest margin
-                if time.perf_counter() > deadline:
-                    sol.attempts.append("re-solve budget spent")
-                    log.info("re-solve budget spent after %.3g s", resolve)
-                    return False
                 conic = compile_program(prog, order=order, margin=margin, extra_ineq=cut,
                                         sense="feasibility")
                 raw = run(conic, sol.solver, verbose, **opts)
@@ -213,12 +202,10 @@ def _values(prog, x: np.ndarray | None) -> np.ndarray | None:
 
 
 def resolve_options(sol: Solution, options: dict) -> dict:
-    """The user's options with a budget for one re-solve (SCS: iterations and time)."""
+    """The user's options with an iteration budget for one re-solve (SCS)."""
     opts = dict(options)
     if sol.solver == "scs":
         opts["max_iters"] = min(int(opts.get("max_iters", RESOLVE_ITERS)), RESOLVE_ITERS)
-        opts.setdefault("time_limit_secs", max(RESOLVE_TIME[0],
-                                               RESOLVE_TIME[1] * sol.timings.get("solve", 0)))
     return opts
 
 
@@ -256,7 +243,7 @@ def first_order(prog, verbose: bool = False) -> Solution:
                    parameters=prog.parameter_values() or None)
     sol.tried = [FIRST_ORDER]
     t1 = time.perf_counter()
-    certify_solution(sol, "scs", verbose, opts, facial=False, deadline=False, exact=False)
+    certify_solution(sol, "scs", verbose, opts, facial=False, exact=False)
     sol.timings["validate"] = time.perf_counter() - t1 - sol.timings.get("resolve", 0.0)
     return sol
 

@@ -22,6 +22,7 @@ from certify.loops.refine.cell_bounds import LoopBounds
 from certify.loops.refine.cells import CellTree
 from certify.loops.refine.expressions import ExactPolynomial
 from certify.loops.refine.local import _decrease_margin, _inverse_diagonal, _jacobian
+from certify.poly.polynomial import Polynomial
 from certify.poly.rounding import round_down
 
 __all__ = ["RefinementProof"]
@@ -43,6 +44,13 @@ class RefinementProof:
     edges: list[tuple[float, ...]]
     codes: list[str]
     counts: dict[str, int] = field(default_factory=dict)
+
+    def polynomial(self) -> Polynomial:
+        """V as the float :class:`Polynomial` a certificate's claim {V ≤ γ} is evaluated with."""
+        if not self.V.terms:
+            return Polynomial.zero(self.V.vars)
+        return Polynomial.from_terms(self.V.vars, [a for a, _ in self.V.terms],
+                                     [float(c) for _, c in self.V.terms])
 
     # ------------------------------------------------------------ JSON
     def to_json(self) -> dict[str, Any]:

@@ -28,7 +28,6 @@ from certify.loops.refine.cell_bounds import LoopBounds
 from certify.loops.refine.expressions import ExactPolynomial
 from certify.loops.refine.local import exact_equilibrium, local_certificate
 from certify.loops.refine.proof import RefinementProof
-from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["UserStates", "refined_roa", "refinement_applies"]
@@ -80,12 +79,6 @@ def refinement_applies(model: nn.Module, plant, region: Any) -> str | None:
     if any(hi > lo for lo, hi in plant.disturbances.values()):
         return "the plant has disturbances"
     return exact_equilibrium(model, plant)
-
-
-def _polynomial(V: ExactPolynomial) -> Polynomial:
-    if not V.terms:
-        return Polynomial.zero(V.vars)
-    return Polynomial.from_terms(V.vars, [a for a, _ in V.terms], [float(c) for _, c in V.terms])
 
 
 def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> RefinementProof:
@@ -183,7 +176,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     area, V, ref = best
     proof = _proof(ref, V, loc, box, plant.time == "continuous")
     cert.proof = proof
-    cert.V = _polynomial(V)
+    cert.V = proof.polynomial()
     cert.gamma = ref.gamma
     cert.details.update(gamma0=ref.gamma0, local=repr(loc), method="refinement",
                         cells=proof.counts)
