@@ -82,7 +82,7 @@ def test_wrong_inputs_are_refused(saved, tmp_path: Path) -> None:
 @pytest.fixture(scope="module")
 def refined(tmp_path_factory: pytest.TempPathFactory):
     net, plant = load_controller("paper-pendulum-tanh"), plants.pendulum()
-    opts = certify.CertifyOptions(refine=RefineOptions(lyapunov_degree=2, grid=8,
+    opts = certify.CertifyOptions(method="refine", refine=RefineOptions(lyapunov_degree=2, grid=8,
                                                        samples=400, cegis_rounds=0))
     cert = certify.certify(net, plant, task="roa", region=BOX, options=opts)
     assert cert.certified and cert.proof is not None, cert.reason

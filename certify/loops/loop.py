@@ -75,7 +75,11 @@ class Loop:
         self.net = _with_saturation(net, plant, box)
         self.S = export(self.net, SemialgebraicSet.box(box), bounds=bounds, linear=linear)
         polytope = [g for g in region.inequalities if g.n_terms and g.degree <= 1]
-        pm = plant.polynomial_model(box=box, taylor_degree=taylor_degree, polytope=polytope)
+        # sin/cos always by Taylor enclosures, never recast into states: the controller reads
+        # θ, so the lifted loop in (θ, sin θ, cos θ) has a curve of equilibria and no V
+        # decreases strictly (docs/certify.md, "Continuous time")
+        pm = plant.polynomial_model(box=box, recast=False, taylor_degree=taylor_degree,
+                                    polytope=polytope)
         self.model = pm
         self.states = pm.states
         u_map = {u: Polynomial.variable(o) for u, o in zip(pm.inputs, self.S.output_vars,

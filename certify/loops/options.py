@@ -16,7 +16,7 @@ from typing import Any
 from certify.errors import DegreeError, InvalidParameterError
 from certify.loops.refine.annulus import RefineOptions
 
-__all__ = ["MIN_EPSILON", "CertifyOptions", "resolve_options"]
+__all__ = ["MIN_EPSILON", "SINGLE_PROGRAM", "CertifyOptions", "resolve_options"]
 
 MIN_EPSILON = 1e-12
 """The smallest decrease margin ε accepted: below it ε‖z‖² is beneath the float64 rounding
@@ -26,6 +26,9 @@ _BOUNDS = ("interval", "linear")
 _LINEAR = ("substitute", "equality")
 _TERMS = ("full", "sparse")
 _METHODS = ("auto", "refine", "single")
+SINGLE_PROGRAM = ("multiplier_degree", "epsilon", "taylor_degree", "bounds", "linear", "cliques",
+                  "network_degree", "terms", "expand", "solver")
+"""The options that only the single SOS program reads (refinement has its own, ``refine``)."""
 
 
 @dataclass(frozen=True)
@@ -49,10 +52,11 @@ class CertifyOptions:
     ``solver``: the SOS engine's solver (``"auto"`` picks by size). ``verbose``: True (or
     1) a summary of each stage on stderr, with a line every 15 s of a long solve; 2 also
     the solvers' own output (:mod:`certify.loops.progress`). ``method`` (``task="roa"``):
-    ``"refine"`` proves the region of attraction cell by cell (docs/certify.md,
-    "Refinement"; its options in ``refine``, a :class:`~certify.loops.refine.RefineOptions`),
-    ``"single"`` by one SOS program on the region's box, ``"auto"`` refines whenever it
-    applies (a box region and an exact equilibrium)."""
+    ``"single"`` (the default) proves it by one SOS program on the region's box,
+    ``"refine"`` cell by cell (docs/certify.md, "Refinement"; its options in ``refine``, a
+    :class:`~certify.loops.refine.RefineOptions`), ``"auto"`` refines whenever that applies
+    (a box region, an exact equilibrium, no disturbances) and no option of the single
+    program (:data:`SINGLE_PROGRAM`) was changed from its default."""
 
     lyapunov_degree: int | None = None
     multiplier_degree: int | None = None
@@ -66,8 +70,13 @@ class CertifyOptions:
     expand: int = 0
     solver: str = "auto"
     verbose: bool | int = False
-    method: str = "auto"
+    method: str = "single"
     refine: RefineOptions = field(default_factory=RefineOptions)
+
+    def single_program_options(self) -> list[str]:
+        """The options of :data:`SINGLE_PROGRAM` changed from their defaults."""
+        default = CertifyOptions()
+        return [n for n in SINGLE_PROGRAM if getattr(self, n) != getattr(default, n)]
 
     def __post_init__(self) -> None:
         if self.lyapunov_degree is not None:

@@ -99,13 +99,23 @@ def _diagnose(cert: Certificate) -> None:
 def _refines(task: str, opts: CertifyOptions, model: nn.Module, plant: Any, region: Any
              ) -> bool:
     """Whether ``task`` is proved by refinement (``method``: "refine" always for a region of
-    attraction, "auto" when :func:`refinement_applies`, "single" never)."""
+    attraction, "auto" when :func:`refinement_applies` and no single-program option is set,
+    "single" never)."""
     if task != "roa" or opts.method == "single":
         return False
-    why = refinement_applies(model, plant, region)
-    if why is not None and opts.method == "auto":
+    single = opts.single_program_options()
+    if opts.method == "refine":
+        if single:
+            raise InvalidParameterError(
+                f"CertifyOptions({', '.join(single)}): options of the single SOS program, "
+                "which method='refine' does not read; set refinement's in "
+                "CertifyOptions(refine=RefineOptions(...)) or use method='single'")
+        return True
+    why = refinement_applies(model, plant, region) if not single else \
+        f"options of the single program set: {', '.join(single)}"
+    if why is not None:
         log.info("certify: one SOS program instead of refinement (%s)", why)
-    return why is None or opts.method == "refine"
+    return why is None
 
 
 def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOptions

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import time
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -28,6 +29,7 @@ from certify.loops.refine.cell_bounds import LoopBounds
 from certify.loops.refine.expressions import ExactPolynomial
 from certify.loops.refine.local import exact_equilibrium, local_certificate
 from certify.loops.refine.proof import RefinementProof
+from certify.poly.rounding import round_down, round_up
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["UserStates", "refined_roa", "refinement_applies"]
@@ -62,6 +64,17 @@ def _region_box(region: Any, plant) -> dict[str, tuple[float, float]]:
             f"({'no interval for ' + str(missing) if missing else 'extra constraints'}); "
             "pass region={state: (lo, hi)} or method='single'")
     box = {s: (float(region.boxes[s][0]), float(region.boxes[s][1])) for s in plant.states}
+    for g in region.inequalities:  # a·x + b ≥ 0 of one state tightens its interval, inward
+        used = [v for v in g.vars if g.degree_in(v)]
+        if not used:
+            if g.coefficient([0] * len(g.vars)) < 0:
+                raise InvalidParameterError(f"the region's inequality {g} ≥ 0 is empty")
+            continue
+        v = used[0]
+        a = Fraction(g.coefficient([int(w == v) for w in g.vars]))
+        edge = -Fraction(g.coefficient([0] * len(g.vars))) / a
+        lo, hi = box[v]
+        box[v] = (max(lo, round_up(edge)), hi) if a > 0 else (lo, min(hi, round_down(edge)))
     for s, (lo, hi) in box.items():
         if not (lo < plant.equilibrium[s] < hi):
             raise InvalidParameterError(f"the region's interval {lo, hi} of {s!r} does not "
