@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from certify.loops.options import SINGLE_LYAPUNOV_DEGREE
 from certify.poly.polynomial import Polynomial
 
 __all__ = ["eliminate_rtanh_pre", "network_psatz_degree", "reduce_quadratic"]
@@ -152,6 +153,6 @@ def reduce_quadratic(loop: Any, options: Any) -> list[str]:
     """:func:`eliminate_rtanh_pre` when the decrease program gives the network's constraints
     Psatz degree ≤ 2 (``options``: a :class:`~certify.loops.options.CertifyOptions`);
     returns the removed variables (none otherwise)."""
-    D = network_psatz_degree(loop, options.lyapunov_degree, options.multiplier_degree,
-                             options.network_degree)
+    D = network_psatz_degree(loop, options.lyapunov_degree or SINGLE_LYAPUNOV_DEGREE,
+                             options.multiplier_degree, options.network_degree)
     return eliminate_rtanh_pre(loop) if D <= 2 else []

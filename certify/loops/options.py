@@ -16,7 +16,8 @@ from typing import Any
 from certify.errors import DegreeError, InvalidParameterError
 from certify.loops.refine.annulus import RefineOptions
 
-__all__ = ["MIN_EPSILON", "SINGLE_PROGRAM", "CertifyOptions", "resolve_options"]
+__all__ = ["MIN_EPSILON", "SINGLE_LYAPUNOV_DEGREE", "SINGLE_PROGRAM", "CertifyOptions",
+           "resolve_options"]
 
 MIN_EPSILON = 1e-12
 """The smallest decrease margin ε accepted: below it ε‖z‖² is beneath the float64 rounding
@@ -26,6 +27,7 @@ _BOUNDS = ("interval", "linear")
 _LINEAR = ("substitute", "equality")
 _TERMS = ("full", "sparse")
 _METHODS = ("auto", "refine", "single")
+SINGLE_LYAPUNOV_DEGREE = 2  # the degree of V of one SOS program when none is given
 SINGLE_PROGRAM = ("multiplier_degree", "epsilon", "taylor_degree", "bounds", "linear", "cliques",
                   "network_degree", "terms", "expand", "solver")
 """The options that only the single SOS program reads (refinement has its own, ``refine``)."""

@@ -27,7 +27,7 @@ from certify.loops.loop import Loop, check_inputs, parameter_vertices, region_an
 from certify.loops.lyapunov import lyapunov_program, solve_interior, solve_program
 from certify.loops.margin import charged
 from certify.loops.obligations import check_claim
-from certify.loops.options import CertifyOptions, resolve_options
+from certify.loops.options import SINGLE_LYAPUNOV_DEGREE, CertifyOptions, resolve_options
 from certify.loops.progress import reporting, solver_verbose
 from certify.loops.refine.roa import refined_roa, refinement_applies
 from certify.poly.polynomial import Polynomial
@@ -130,7 +130,8 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
         cert.details["options"] = replace(opts, lyapunov_degree=ref.lyapunov_degree,
                                           method="refine", refine=ref)
         return cert
-    opts = replace(opts, lyapunov_degree=opts.lyapunov_degree or 2, method="single")
+    opts = replace(opts, lyapunov_degree=opts.lyapunov_degree or SINGLE_LYAPUNOV_DEGREE,
+                   method="single")
     reg, box = region_and_box(region, plant)
     timings: dict[str, float] = {}
     cert = Certificate(False, "", task, None, None, (), reg, {}, timings, plant, model,
