@@ -116,3 +116,29 @@ def test_bad_input():
         certify.certify(nn.Sequential(linear([[-5.0]])), odd)
     with pytest.raises(ValueError, match="task"):
         certify.certify(nn.Sequential(linear([[-5.0]])), plant, task="reach")
+
+
+def test_continuous_pendulum_with_sin_certifies_by_taylor_enclosure():
+    """ω̇ = (m g l sin θ − μ ω + sat(u))/(m l²), a controller reading θ (issue: the recast
+    into sin/cos states had a curve of equilibria, so no program was feasible): sin θ is
+    enclosed, the ROA certifies, and solve_ivp from the certified set converges."""
+    from scipy.integrate import solve_ivp
+
+    plant = plants.pendulum(time="continuous")
+    net = nn.Sequential(nn.Linear(2, 4, bias=False, dtype=torch.float64), nn.Tanh(),
+                        nn.Linear(4, 1, bias=False, dtype=torch.float64))
+    with torch.no_grad():
+        net[0].weight.copy_(torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5], [0.0, 0.0]]))
+        net[2].weight.copy_(torch.tensor([[-3.0, -0.6, 0.0, 0.0]]))
+    c = certify.certify(net, plant, task="roa", region={"theta": (-0.5, 0.5),
+                                                        "omega": (-1.0, 1.0)})
+    assert c.certified, c.reason
+    assert c.model.enclosures and not c.model.recast
+
+    def rhs(t, z):
+        u = float(np.clip(net(torch.tensor([z]))[0, 0].item(), -1, 1))
+        return [z[1], (0.15 * 10 * 0.5 * np.sin(z[0]) - 0.5 * z[1] + u) / (0.15 * 0.25)]
+
+    for z in c.sample(10, seed=2):
+        sol = solve_ivp(rhs, (0, 20), z, rtol=1e-8, atol=1e-10)
+        assert np.abs(sol.y[:, -1]).max() < 1e-3
