@@ -26,7 +26,7 @@ demo: $(STAMP)
 
 test: $(TSTAMP)
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist worksteal --durations=15
 
 bench: $(TSTAMP)
 	$(PY) bench/activations.py

@@ -18,14 +18,15 @@ file computes itself, never against the library's ``check()``:
 - ε must be a finite number > 0: a certificate computed with any other ε is a false claim.
 
 The fast profile (30 loops) runs in the default suite; the slow one (500 loops) with
-``-m slow``. Both collect every false claim before failing, with the loops that showed it.
+``-m slow``; the same loops proved by refinement (``method="refine"``, 12 and 120 loops).
+Both collect every false claim before failing, with the loops that showed it.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from fractions import Fraction as Q
 
 import numpy as np
@@ -390,20 +391,37 @@ def run(loop: Loop) -> tuple[str, str]:
     return judge(loop, cert)
 
 
+def run_refined(loop: Loop) -> tuple[str, str]:
+    """:func:`run` for ``method="refine"`` (a region of attraction cell by cell, small
+    budgets), ε and the degree of V in its own options."""
+    try:
+        plant = loop.plant()
+        ref = certify.RefineOptions(lyapunov_degree=loop.lyapunov_degree, grid=6, max_depth=6,
+                                    max_cells=6000, samples=300, cegis_rounds=1,
+                                    epsilon=loop.epsilon)
+        cert = certify.certify(loop.network(), plant, task="roa", region=loop.region(),
+                               options=certify.CertifyOptions(method="refine", refine=ref))
+    except (CertifyError, ValueError) as e:
+        return "error", f"{type(e).__name__}: {str(e)[:100]}"
+    if not cert.certified:
+        return "refused", cert.reason[:100]
+    return judge(loop, cert)
+
+
 # ------------------------------------------------------------------ the tests
 def _profile(n: int):
     return settings(max_examples=n, deadline=None, derandomize=True, database=None,
                     suppress_health_check=list(HealthCheck))
 
 
-def _search(n: int) -> dict:
+def _search(n: int, check=run, strategy=None) -> dict:
     seen: dict = {"counts": {}, "false": []}
 
     @_profile(n)
-    @given(loops())
+    @given(strategy or loops())
     def explore(loop: Loop) -> None:
         torch.set_num_threads(1)
-        verdict, why = run(loop)
+        verdict, why = check(loop)
         seen["counts"][verdict] = seen["counts"].get(verdict, 0) + 1
         if verdict == "false":
             seen["false"].append((why, loop))
@@ -430,4 +448,22 @@ def test_loops_fast():
 def test_loops_slow():
     seen = _search(500)
     assert sum(seen["counts"].values()) >= 500
+    assert not seen["false"], _report(seen)
+
+
+# refinement: mostly valid margins (its own ε is absolute: ΔV ≤ −ε off {V ≤ γ₀})
+REFINED = st.builds(lambda loop, eps: replace(loop, epsilon=eps, task="roa"), loops(),
+                    st.sampled_from([1e-9, 1e-6, 1e-6, 1e-4, 1e-3, 0.0, float("nan")]))
+
+
+def test_refined_loops_fast():
+    seen = _search(12, run_refined, REFINED)
+    assert sum(seen["counts"].values()) >= 10
+    assert not seen["false"], _report(seen)
+
+
+@pytest.mark.slow
+def test_refined_loops_slow():
+    seen = _search(120, run_refined, REFINED)
+    assert sum(seen["counts"].values()) >= 120
     assert not seen["false"], _report(seen)
