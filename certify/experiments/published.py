@@ -14,14 +14,15 @@ Loop: ``certify.benchmarks.load_controller("yin2021-pendulum")`` (2×32 tanh, u 
     [0, 1 − sin(θ̄)/θ̄] on θ − sin θ for |θ| ≤ θ̄ = 0.73, the saturation's local sector,
     E inside {|v¹ᵢ| ≤ 0.1} ∩ {|θ| ≤ θ̄}; minimise trace P. (Their off-by-one IQC is left
     out.)
-(c) **Ours**: ``certify.certify(..., task="roa", options=CertifyOptions(expand=3))`` with a
-    quadratic V. The network's first layer has rank ≈ 1 (singular values 0.89 and 0.001;
-    direction 39.4°), so the loop is certified in rotated coordinates y = Rᵀz
-    (``Plant.linear_transform``) on the region box ∩ {|θ| ≤ θ̄}: a box aligned with the
-    first layer (|y0| ≤ 0.632 is |v¹| ≤ 0.1 for the largest weight row, as in (b)) cut by
-    the same slab on θ as (b), so that the Taylor enclosure of sin θ is computed for |θ| ≤
-    θ̄ (``theta_bar``). The rotation keeps areas. ``expand=3``: log-det re-weighting rounds
-    (docs/certify.md). ``check(10_000)`` simulates samples of the certified set.
+(c) **Ours**: the plain call ``certify.certify(net, plant, task="roa", region=REGION)`` on
+    the natural box θ ∈ [−4, 4], ω ∈ [−14, 14], which proves the region of attraction by
+    refinement (docs/certify.md, "Refinement": a degree-6 V fitted to simulations, its
+    decrease proved cell by cell); ``quick=True`` uses the smaller :data:`QUICK` options.
+    ``check(10_000)`` simulates samples of the certified set.
+(d) The former result, in the full run only: one SOS program with a quadratic V in
+    coordinates rotated to the first layer (rank ≈ 1: singular values 0.89 and 0.001,
+    direction 39.4°; ``Plant.linear_transform``) on the box |y0| ≤ 0.632 (|v¹| ≤ 0.1 for the
+    largest weight row, as in (b)) ∩ the slab |θ| ≤ θ̄ of (b), ``expand=3`` (docs/certify.md).
 """
 
 from __future__ import annotations
@@ -45,6 +46,9 @@ from certify.sets.semialgebraic import SemialgebraicSet
 BOX = (0.632, 2.0)  # half-widths of the box in the rotated coordinates (y0 along w¹, y1 across)
 THETA_BAR = 0.73  # the slab |θ| ≤ θ̄ of the region, as in (b)
 EXPAND = 3
+REGION = {"theta": (-4.0, 4.0), "omega": (-14.0, 14.0)}
+QUICK = certify.RefineOptions(grid=16, max_cells=60_000, samples=1500, cegis_rounds=0)
+FULL = certify.RefineOptions()  # the defaults: degree-6 V, 400 000 cells, one refit
 
 
 def true_roa(net: nn.Module, n: int = 201) -> dict:
@@ -128,10 +132,29 @@ def qc_ellipsoid(net: nn.Module, v1_bound: float = 0.1, theta_bound: float = 0.7
             "P": pv.tolist(), "seconds": secs, "alpha_sat": alpha3}
 
 
+def refined_roa(net: nn.Module, options: certify.RefineOptions, n_check: int
+                ) -> tuple[dict, certify.Certificate]:
+    """The plain refinement call on :data:`REGION` (module docstring, (c))."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    cert = certify.certify(net, plants.yin_pendulum(), task="roa", region=REGION,
+                           options=certify.CertifyOptions(refine=options))
+    out = {"certified": cert.certified, "reason": cert.reason, "gamma": cert.gamma,
+           "area": cert.area, "seconds": time.perf_counter() - t0,
+           "cpu_seconds": time.process_time() - c0, "region": REGION,
+           "options": repr(options), "timings": cert.timings,
+           "cells": (cert.details.get("cells") or {}).get("cells")}
+    if cert.certified:
+        t1 = time.perf_counter()
+        bad = cert.check(n_check)
+        out.update(check_samples=n_check, check_failures=int(len(bad)),
+                   check_seconds=time.perf_counter() - t1, V=str(cert.V))
+    return out, cert
+
+
 def certified_roa(net: nn.Module, box: tuple[float, float], n_check: int,
                   theta_bar: float = THETA_BAR, expand: int = EXPAND
                   ) -> tuple[dict, certify.Certificate]:
-    """certify(..., task="roa") in rotated coordinates (module docstring, (c))."""
+    """One SOS program in rotated coordinates (module docstring, (d))."""
     w1 = next(m for m in net if isinstance(m, nn.Linear)).weight.detach().numpy()
     d = np.linalg.svd(w1)[2][0]  # the first layer's dominant input direction
     angle = float(np.arctan2(d[1], d[0]))
@@ -148,7 +171,8 @@ def certified_roa(net: nn.Module, box: tuple[float, float], n_check: int,
                               inequality_labels=["θ ≤ θ̄", "−θ ≤ θ̄"])
     t0, c0 = time.perf_counter(), time.process_time()
     cert = certify.certify(loop_net, plant, task="roa", region=region,
-                           options=certify.CertifyOptions(bounds="linear", expand=expand))
+                           options=certify.CertifyOptions(bounds="linear", expand=expand,
+                                                          method="single"))
     secs, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {"certified": cert.certified, "reason": cert.reason, "gamma": cert.gamma,
            "area": cert.area, "seconds": secs, "cpu_seconds": cpu, "box_y": box,
@@ -165,13 +189,11 @@ def certified_roa(net: nn.Module, box: tuple[float, float], n_check: int,
     return out, cert
 
 
-def _figure(path: Path, cert: certify.Certificate, rot: np.ndarray, qc: dict) -> None:
-    """Our certified set, drawn by samples in the user's coordinates (θ, ω) = R y, and the
-    QC ellipsoid."""
+def _figure(path: Path, cert: certify.Certificate, qc: dict) -> None:
+    """Our certified set {V ≤ γ} over simulated trajectories, and the QC ellipsoid."""
     fig = Figure(figsize=(5, 4))
     ax = fig.subplots()
-    pts = cert.sample(4000) @ rot.T
-    ax.plot(pts[:, 0], pts[:, 1], ".", ms=1, color="black", label="ours (certified)")
+    cert.plot(ax=ax, trajectories=8, label=f"ours, area {cert.area:.3g}")
     if qc.get("P") is not None:
         t = np.linspace(0, 2 * np.pi, 400)
         w, v = np.linalg.eigh(np.asarray(qc["P"]))
@@ -185,33 +207,55 @@ def _figure(path: Path, cert: certify.Certificate, rot: np.ndarray, qc: dict) ->
 
 
 def run(out: Path, quick: bool = False) -> list[Row]:
-    """One row: our certified area beside the QC ellipsoid's and the simulated ROA;
-    ``published.png`` and ``published.json``. ``quick``: no expansion rounds, a coarser
-    simulation grid and 2 000 checked samples."""
+    """Our certified area beside the QC ellipsoid's, with the simulated ROA and the ratio
+    certified / simulated; in the full run a second row, the former single SOS program;
+    ``published.png`` and ``published.json``. ``quick``: smaller refinement options, a
+    coarser simulation grid and 2 000 checked samples."""
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     net = load_controller("yin2021-pendulum")
     true = true_roa(net, n=61 if quick else 201)
     qc = qc_ellipsoid(net)
-    ours, cert = certified_roa(net, BOX, 2000 if quick else 10_000,
-                               expand=0 if quick else EXPAND)
+    options = QUICK if quick else FULL
+    ours, cert = refined_roa(net, options, 2000 if quick else 10_000)
+    record = {"true": true, "qc": qc, "ours": ours}
     secs = time.perf_counter() - t0
-    (out / "published.json").write_text(json.dumps(
-        {"true": true, "qc": qc, "ours": ours}, indent=1, default=str))
     what = "Yin et al.'s 2×32 tanh pendulum loop: certified ROA area"
     paper = f"QC ellipsoid {qc['area']:.4g}" if qc.get("area") else "QC ellipsoid: " + \
         str(qc.get("status"))
+    rows = []
     if not cert.certified:
-        return [Row("published", what, paper, "—", "not certified", secs, None, cert.reason)]
-    failures = ours["check_failures"]
-    if failures:
-        raise RuntimeError(f"check() found {failures} trajectories that leave the certified "
-                           "set: a soundness bug, please report it")
-    _figure(out / "published.png", cert, np.asarray(ours["rotation"]), qc)
-    note = (f"quadratic V, expand={0 if quick else EXPAND}; simulated ROA ≈ {true['area']:.3g} "
-            f"(grid {true['grid']}²); check({ours['check_samples']}): {failures} failures")
-    if qc.get("area"):
-        note += f"; ours / QC = {cert.area / qc['area']:.3f}"
-    return [Row("published", what, paper, f"{cert.area:.4g}", "validated", secs,
-                "published.png", note)]
+        rows.append(Row("published", what, paper, "—", "not certified", secs, None,
+                        cert.reason))
+    else:
+        failures = ours["check_failures"]
+        if failures:
+            raise RuntimeError(f"check() found {failures} trajectories that leave the "
+                               "certified set: a soundness bug, please report it")
+        _figure(out / "published.png", cert, qc)
+        ratio = cert.area / true["area"]
+        ours["ratio_to_simulated"] = ratio
+        note = (f"refinement on θ ∈ ±4, ω ∈ ±14: degree-{options.lyapunov_degree} V, "
+                f"≤ {options.max_cells} cells, {options.cegis_rounds} refits; simulated ROA "
+                f"≈ {true['area']:.3g} (grid {true['grid']}²), certified / simulated = "
+                f"{ratio:.3f}; check({ours['check_samples']}): {failures} failures")
+        if qc.get("area"):
+            note += f"; ours / QC = {cert.area / qc['area']:.2f}"
+        rows.append(Row("published", what, paper, f"{cert.area:.4g}", "validated", secs,
+                        "published.png", note,
+                        match_reason="a larger certified set than the baseline's is the "
+                        "aim, not the same number"))
+    if not quick:
+        t1 = time.perf_counter()
+        single, c1 = certified_roa(net, BOX, 10_000)
+        record["single"] = single
+        ok = c1.certified and single.get("check_failures", 1) == 0
+        rows.append(Row("published", what + ", one SOS program", paper,
+                        f"{c1.area:.4g}" if c1.certified else "—",
+                        "validated" if ok else "not certified", time.perf_counter() - t1,
+                        None, f"quadratic V, rotated box ∩ slab |θ| ≤ {THETA_BAR}, "
+                        f"expand={EXPAND} (method='single')" + ("" if ok else
+                                                               f": {c1.reason}")))
+    (out / "published.json").write_text(json.dumps(record, indent=1, default=str))
+    return rows

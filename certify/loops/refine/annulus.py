@@ -42,7 +42,10 @@ class RefineOptions:
     ``lyapunov_degree``: degree of the candidate V (2, 4, 6, ...); ``candidate``: "fit" (to
     simulations, :mod:`certify.loops.refine.candidate`) or "local" (the local certificate's
     quadratic V); ``grid``: root cells per side; ``max_depth``: halvings of a root cell
-    (the smallest cell is 2^(−max_depth/n) of a root cell per side); ``max_cells``: the
+    (the smallest cell is 2^(−max_depth/n) of a root cell per side; deep cells are needed
+    next to {V ≤ γ₀}, where the decrease is of the order of V itself, and near tangencies of
+    {V ≤ γ} with {ΔV = 0}; only cells that fail are split, so depth costs only where it is
+    used); ``max_cells``: the
     budget of cells bounded; ``epsilon``: the decrease margin ε; ``executor``/``workers``:
     where cells run (:mod:`certify.loops.executor`); ``batch``: cells split per round;
     ``samples``: simulated initial states for the fit; ``cegis_rounds``: refits on failed
@@ -51,7 +54,7 @@ class RefineOptions:
     lyapunov_degree: int = 6
     candidate: str = "fit"
     grid: int = 32
-    max_depth: int = 12
+    max_depth: int = 20
     max_cells: int = 400_000
     epsilon: float = 1e-9
     executor: object = "serial"
