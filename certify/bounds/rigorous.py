@@ -162,9 +162,27 @@ def _centre(a: Fraction, b: Fraction) -> tuple[float, float]:
     return m, max(_up(fb - m), _up(m - fa), 0.0)
 
 
-def _enclose(c: Poly, a: Fraction, b: Fraction) -> Interval:
-    """A rigorous enclosure of ``p`` on ``[a, b]`` (:func:`_enclose_iv`)."""
-    return _enclose_iv(_coeff_iv(c), a, b)
+def _enclose(c: Poly, a: Fraction, b: Fraction, exact_shift: bool = False) -> Interval:
+    """A rigorous enclosure of ``p`` on ``[a, b]``: :func:`_enclose_iv`, or with
+    ``exact_shift`` the exact Taylor expansion at the centre summed outward-rounded (slower,
+    but as tight as the piece is small: no rounding floor)."""
+    if not exact_shift:
+        return _enclose_iv(_coeff_iv(c), a, b)
+    if len(c) == 1:
+        return _iv(c[0])
+    m, r = (a + b) / 2, round_up((b - a) / 2)
+    d = _shift(c, m)
+    lo, hi = _iv(d[0])
+    down = up = 0.0  # magnitudes to subtract from lo / add to hi
+    rk = 1.0
+    for k in range(1, len(d)):
+        rk = _up(rk * r)
+        t = _up(round_up(abs(d[k])) * rk)
+        if k % 2 == 1 or d[k] < 0:  # t^k ∈ [−r^k, r^k], or [0, r^k] for even k
+            down = _up(down + t)
+        if k % 2 == 1 or d[k] > 0:
+            up = _up(up + t)
+    return _dn(lo - down), _up(hi + up)
 
 
 def _enclose_iv(c: list[Interval], a: Fraction, b: Fraction) -> Interval:
@@ -203,8 +221,8 @@ class _Ratio:
     """``N/D`` with ``D`` of one strict sign where it is enclosed (mean-value form), in
     float interval arithmetic with outward rounding."""
 
-    def __init__(self, n: Poly, d: Poly) -> None:
-        self.n, self.d = n, d
+    def __init__(self, n: Poly, d: Poly, exact_shift: bool = False) -> None:
+        self.n, self.d, self.x = n, d, exact_shift
         self.m = _sub(_mul(_der(n), d), _mul(n, _der(d)))  # (N'D − ND'), R' = m / D²
         self.n_iv, self.d_iv, self.m_iv = _coeff_iv(n), _coeff_iv(d), _coeff_iv(self.m)
         self.n_f = [float(x) for x in n]
@@ -215,6 +233,8 @@ class _Ratio:
 
     def value(self, x: Fraction) -> float:
         """N/D at ``x`` in plain float arithmetic (only steers the search)."""
+        if self.x:
+            return float(self.exact(x))
         f = float(x)
         num = den = 0.0
         for c in reversed(self.n_f):
@@ -224,18 +244,24 @@ class _Ratio:
         return num / den if den else float(self.exact(x))
 
     def _at(self, x: float) -> Interval | None:
+        if self.x:
+            den = peval(self.d, Fraction(x))
+            return None if den == 0 else _iv(peval(self.n, Fraction(x)) / den)
         den = _ieval(self.d_iv, x)
         if den[0] <= 0 <= den[1]:
             return None
         return _idiv(_ieval(self.n_iv, x), den)
 
+    def _poly(self, c: Poly, c_iv: list[Interval], a: Fraction, b: Fraction) -> Interval:
+        return _enclose(c, a, b, True) if self.x else _enclose_iv(c_iv, a, b)
+
     def enclose(self, a: Fraction, b: Fraction) -> Interval | None:
-        den = _enclose_iv(self.d_iv, a, b)
+        den = self._poly(self.d, self.d_iv, a, b)
         if den[0] <= 0 <= den[1]:
             return None
         fa, fb = float(a), float(b)
         exact_ends = Fraction(fa) == a and Fraction(fb) == b
-        slope = _enclose_iv(self.m_iv, a, b)
+        slope = self._poly(self.m, self.m_iv, a, b)
         if exact_ends and (slope[0] >= 0 or slope[1] <= 0):
             # monotone: the endpoints are the extrema
             va, vb = self._at(fa), self._at(fb)
@@ -245,7 +271,7 @@ class _Ratio:
         m, r = _centre(a, b)
         spread = _up(max(abs(s[0]), abs(s[1])) * r)
         v = self._at(m)
-        naive = _idiv(_enclose_iv(self.n_iv, a, b), den)
+        naive = _idiv(self._poly(self.n, self.n_iv, a, b), den)
         if v is None or math.isnan(spread) or math.isnan(v[0]) or math.isnan(v[1]):
             return naive
         return max(_dn(v[0] - spread), naive[0]), min(_up(v[1] + spread), naive[1])
@@ -265,6 +291,7 @@ class UnivariateRange:
                  rtol: float = 1e-12, max_pieces: int = 4000) -> None:
         self.value, self.enclose = value, enclose
         self.rtol, self.max_pieces = rtol, max_pieces
+        self.loose = False  # some piece's enclosure was kept short of the tolerance
 
     def bounds(self, lo: float, hi: float, candidates: Sequence[float] = ()) -> Interval:
         lo, hi = float(lo), float(hi)
@@ -293,6 +320,7 @@ class UnivariateRange:
             if not (a < m < b) or pieces > self.max_pieces:
                 if edge is None:
                     raise _NoEnclosure(sign)
+                self.loose = True
                 result = edge if sign * (edge - result) > 0 else result
                 continue
             v = self.value(Fraction(m))
@@ -324,15 +352,34 @@ def _guard(run: Callable[[], Interval]) -> tuple[float, float]:
         return -_INF, _INF
 
 
+def _tight(build: Callable[[bool], tuple[UnivariateRange, Callable[[], Interval]]]
+           ) -> tuple[float, float]:
+    """The range by float enclosures; where some piece stopped short of the tolerance (the
+    rounding floor of float coefficients, e.g. near a pole or a clamp), again with exact
+    Taylor shifts, and the intersection of the two rigorous ranges."""
+    rng, run = build(False)
+    out = _guard(run)
+    if not rng.loose:
+        return out
+    rng, run = build(True)
+    again = _guard(run)
+    return max(out[0], again[0]), min(out[1], again[1])
+
+
 def rational_range(p: Sequence, q: Sequence, lo: float, hi: float,
                    critical: Sequence[float] = ()) -> tuple[float, float]:
     """Rigorous float bounds of ``P/Q`` on ``[lo, hi]`` (±inf where ``Q`` may vanish);
     ``critical``: known critical points (else found numerically; either way only hints)."""
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return -_INF, _INF
-    r = _Ratio(poly(p), poly(q))
-    rng = UnivariateRange(r.value, r.enclose)
-    return _guard(lambda: rng.bounds(lo, hi, list(critical) or _float_roots(r.m)))
+    pp, qq = poly(p), poly(q)
+
+    def build(x: bool):
+        r = _Ratio(pp, qq, x)
+        rng = UnivariateRange(r.value, r.enclose)
+        return rng, lambda: rng.bounds(lo, hi, list(critical) or _float_roots(r.m))
+
+    return _tight(build)
 
 
 def pade_range(p: Sequence, q: Sequence, lo: float, hi: float) -> tuple[float, float]:
@@ -341,23 +388,28 @@ def pade_range(p: Sequence, q: Sequence, lo: float, hi: float) -> tuple[float, f
         return -_INF, _INF
     pp, qq = poly(p), poly(q)
     one = [Fraction(1)]
-    pos = _Ratio(pp, _sub(one, [-c for c in qq]))  # P/(1 + Q)
-    neg = _Ratio(pp, _sub(one, qq))  # P/(1 − Q)
 
     def value(x: Fraction) -> float:
         return float(peval(pp, x) / (1 + abs(peval(qq, x))))
 
-    def enclose(a: Fraction, b: Fraction) -> Interval | None:
-        e = _enclose(qq, a, b)
-        if e[0] > 0:
-            return pos.enclose(a, b)
-        if e[1] < 0:
-            return neg.enclose(a, b)
-        mag = max(abs(e[0]), abs(e[1]))
-        return _idiv(_enclose(pp, a, b), (1.0, _up(1 + mag)))
+    def build(x: bool):
+        pos = _Ratio(pp, _sub(one, [-c for c in qq]), x)  # P/(1 + Q)
+        neg = _Ratio(pp, _sub(one, qq), x)  # P/(1 − Q)
 
-    cands = _float_roots(pos.m) + _float_roots(neg.m) + _float_roots(qq)
-    return _guard(lambda: UnivariateRange(value, enclose).bounds(lo, hi, cands))
+        def enclose(a: Fraction, b: Fraction) -> Interval | None:
+            e = _enclose(qq, a, b, x)
+            if e[0] > 0:
+                return pos.enclose(a, b)
+            if e[1] < 0:
+                return neg.enclose(a, b)
+            mag = max(abs(e[0]), abs(e[1]))
+            return _idiv(_enclose(pp, a, b, x), (1.0, _up(1 + mag)))
+
+        cands = _float_roots(pos.m) + _float_roots(neg.m) + _float_roots(qq)
+        rng = UnivariateRange(value, enclose)
+        return rng, lambda: rng.bounds(lo, hi, cands)
+
+    return _tight(build)
 
 
 def abs_poly_range(q: Sequence, lo: float, hi: float) -> tuple[float, float]:
@@ -365,19 +417,23 @@ def abs_poly_range(q: Sequence, lo: float, hi: float) -> tuple[float, float]:
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return 0.0, _INF
     qq = poly(q)
-    plain = _Ratio(qq, [Fraction(1)])
 
-    def enclose(a: Fraction, b: Fraction) -> Interval | None:
-        e = plain.enclose(a, b)
-        if e[0] >= 0:
-            return e
-        if e[1] <= 0:
-            return -e[1], -e[0]
-        return 0.0, max(-e[0], e[1])
+    def build(x: bool):
+        plain = _Ratio(qq, [Fraction(1)], x)
 
-    cands = _float_roots(_der(qq)) + _float_roots(qq)
-    low, high = _guard(lambda: UnivariateRange(lambda x: float(abs(peval(qq, x))), enclose)
-                       .bounds(lo, hi, cands))
+        def enclose(a: Fraction, b: Fraction) -> Interval | None:
+            e = plain.enclose(a, b)
+            if e[0] >= 0:
+                return e
+            if e[1] <= 0:
+                return -e[1], -e[0]
+            return 0.0, max(-e[0], e[1])
+
+        cands = _float_roots(_der(qq)) + _float_roots(qq)
+        rng = UnivariateRange(lambda z: float(abs(peval(qq, z))), enclose)
+        return rng, lambda: rng.bounds(lo, hi, cands)
+
+    low, high = _tight(build)
     return max(low, 0.0), high
 
 
@@ -385,8 +441,14 @@ def polynomial_range(c: Sequence, lo: float, hi: float) -> tuple[float, float]:
     """Rigorous float bounds of a univariate polynomial on ``[lo, hi]``."""
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return -_INF, _INF
-    r = _Ratio(poly(c), [Fraction(1)])
-    return _guard(lambda: UnivariateRange(r.value, r.enclose).bounds(lo, hi, _float_roots(r.m)))
+    cc = poly(c)
+
+    def build(x: bool):
+        r = _Ratio(cc, [Fraction(1)], x)
+        rng = UnivariateRange(r.value, r.enclose)
+        return rng, lambda: rng.bounds(lo, hi, _float_roots(r.m))
+
+    return _tight(build)
 
 
 def clamped_ratio_range(p: Sequence, q: Sequence, eps: float, lo: float,
@@ -396,19 +458,24 @@ def clamped_ratio_range(p: Sequence, q: Sequence, eps: float, lo: float,
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return -_INF, _INF
     pp, qq, e = poly(p), poly(q), exact(eps)
-    above = _Ratio(pp, qq)
-    below = _Ratio(pp, [e])
 
     def value(x: Fraction) -> float:
         return float(peval(pp, x) / max(peval(qq, x), e))
 
-    def enclose(a: Fraction, b: Fraction) -> Interval | None:
-        d = _enclose(qq, a, b)
-        if d[0] >= eps:
-            return above.enclose(a, b)
-        if d[1] <= eps:
-            return below.enclose(a, b)
-        return _idiv(_enclose(pp, a, b), (float(eps), max(d[1], float(eps))))
+    def build(x: bool):
+        above = _Ratio(pp, qq, x)
+        below = _Ratio(pp, [e], x)
 
-    cands = _float_roots(above.m) + _float_roots(_sub(qq, [e]))
-    return _guard(lambda: UnivariateRange(value, enclose).bounds(lo, hi, cands))
+        def enclose(a: Fraction, b: Fraction) -> Interval | None:
+            d = _enclose(qq, a, b, x)
+            if d[0] >= eps:
+                return above.enclose(a, b)
+            if d[1] <= eps:
+                return below.enclose(a, b)
+            return _idiv(_enclose(pp, a, b, x), (float(eps), max(d[1], float(eps))))
+
+        cands = _float_roots(above.m) + _float_roots(_sub(qq, [e]))
+        rng = UnivariateRange(value, enclose)
+        return rng, lambda: rng.bounds(lo, hi, cands)
+
+    return _tight(build)

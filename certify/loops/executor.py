@@ -24,6 +24,7 @@ every executor but ``"serial"``.
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -91,7 +92,10 @@ class Cells:
             if len(cells) == 1:
                 return [fn(cells[0])]
             if self._owned is None:
-                self._owned = ProcessPoolExecutor(max_workers=self.workers)
+                # spawned, not forked: a fork of a process whose solver or BLAS threads
+                # hold a lock deadlocks the child (seen with Clarabel after other solves)
+                self._owned = ProcessPoolExecutor(
+                    max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
             chunk = max(1, len(cells) // (4 * self.workers))
             return list(self._owned.map(fn, cells, chunksize=chunk))
         if self._pool is not None:

@@ -162,7 +162,9 @@ def test_scs_resolves_have_a_budget():
     prog.add_sos(x**2)
     sol = prog.solve(solver="scs")
     opts = resolve_options(sol, {"max_iters": 10**6})
-    assert opts["max_iters"] <= 20_000 and opts["time_limit_secs"] <= 60
+    assert opts["max_iters"] <= 20_000  # an iteration budget, never the clock (load)
+    assert "time_limit_secs" not in opts
+    assert resolve_options(sol, {"time_limit_secs": 5})["time_limit_secs"] == 5  # the user's
 
 
 def test_value_of_a_non_optimal_solution_warns():
