@@ -1,5 +1,5 @@
-"""Reversed Van der Pol through the plain ``certify.certify(task="roa")`` call (issue 19's
-targets): a quadratic V reaches Drake's level-set number 6.475, checked by solve_ivp."""
+"""Reversed Van der Pol through ``certify.certify(task="roa")`` by refinement (the targets of
+docs/certify.md): a quadratic V reaches Drake's level-set number 6.475, checked by solve_ivp."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def test_van_der_pol_quadratic_reaches_drakes_area():
     plant = certify.Plant((x1, x2), (u,), [-x2, x1 + (x1**2 - 1) * x2 + 0 * u])
     net = nn.Linear(2, 1, bias=False, dtype=torch.float64)
     nn.init.zeros_(net.weight)
-    opts = certify.CertifyOptions(refine=certify.RefineOptions(
+    opts = certify.CertifyOptions(method="refine", refine=certify.RefineOptions(
         candidate="local", lyapunov_degree=2, grid=16, max_depth=24))
     c = certify.certify(net, plant, task="roa", region={"x1": (-3.0, 3.0), "x2": (-3.0, 3.0)},
                         options=opts)
