@@ -144,11 +144,7 @@ def refined_roa(net: nn.Module, options: certify.RefineOptions, n_check: int
            "cpu_seconds": time.process_time() - c0, "region": REGION,
            "options": repr(options), "timings": cert.timings,
            "cells": (cert.details.get("cells") or {}).get("cells")}
-    if cert.certified:
-        t1 = time.perf_counter()
-        bad = cert.check(n_check)
-        out.update(check_samples=n_check, check_failures=int(len(bad)),
-                   check_seconds=time.perf_counter() - t1, V=str(cert.V))
+    _check(out, cert, n_check)
     return out, cert
 
 
@@ -182,12 +178,17 @@ def certified_roa(net: nn.Module, box: tuple[float, float], n_check: int,
            "expand_rounds": cert.details.get("expand_rounds"),
            "timings": cert.timings, "variables": cert.details.get("variables"),
            "gram_blocks": sorted(cert.details.get("blocks", []))[-3:]}
+    _check(out, cert, n_check)
+    return out, cert
+
+
+def _check(out: dict, cert: certify.Certificate, n_check: int) -> None:
+    """``cert.check(n_check)`` (simulated samples of the certified set) into ``out``."""
     if cert.certified:
         t1 = time.perf_counter()
         bad = cert.check(n_check)
         out.update(check_samples=n_check, check_failures=int(len(bad)),
                    check_seconds=time.perf_counter() - t1, V=str(cert.V))
-    return out, cert
 
 
 def _figure(path: Path, cert: certify.Certificate, qc: dict) -> None:

@@ -18,17 +18,15 @@ margin like every other derived sector's.
 from __future__ import annotations
 
 import math
-from fractions import Fraction
 from typing import Any
 
 import numpy as np
 
 from certify.loops.options import SINGLE_LYAPUNOV_DEGREE
+from certify.loops.sectors import exact_sector
 from certify.poly.polynomial import Polynomial
 
 __all__ = ["eliminate_rtanh_pre", "network_psatz_degree", "reduce_quadratic"]
-
-Terms = dict[tuple[int, ...], Fraction]
 
 
 def network_psatz_degree(loop: Any, lyapunov_degree: int, multiplier_degree: int | None,
@@ -50,44 +48,6 @@ def _used(p: Polynomial) -> tuple[str, ...]:
     if not p.n_terms:
         return ()
     return tuple(v for v, u in zip(p.vars, p.exponents.any(axis=0), strict=True) if u)
-
-
-def _terms(p: Polynomial, vars_: tuple[str, ...], scale: Fraction = Fraction(1)) -> Terms:
-    q = p.with_vars(vars_)
-    return {tuple(r): Fraction(c) * scale
-            for r, c in zip(q.exponents.tolist(), q.coeffs.tolist(), strict=True)}
-
-
-def _add(x: Terms, y: Terms) -> Terms:
-    out = dict(x)
-    for k, c in y.items():
-        out[k] = out.get(k, Fraction(0)) + c
-    return out
-
-
-def _sector(phi: Polynomial, ell: Polynomial, a: float) -> tuple[Polynomial, Polynomial]:
-    """(φ − a ℓ)(ℓ − φ) in exact rationals, rounded to float64, with coefficient bounds of
-    the rounding error."""
-    vars_ = tuple(dict.fromkeys(phi.vars + ell.vars))
-    p1 = _add(_terms(phi, vars_), _terms(ell, vars_, -Fraction(a)))
-    p2 = _add(_terms(ell, vars_), _terms(phi, vars_, Fraction(-1)))
-    acc: Terms = {}
-    for r1, c1 in p1.items():
-        for r2, c2 in p2.items():
-            key = tuple(x + y for x, y in zip(r1, r2, strict=True))
-            acc[key] = acc.get(key, Fraction(0)) + c1 * c2
-    rows, coeffs, errs = [], [], []
-    for key, val in acc.items():
-        if val == 0:
-            continue
-        f = float(val)
-        rows.append(key)
-        coeffs.append(f)
-        errs.append(0.0 if Fraction(f) == val else
-                    math.nextafter(float(abs(val - Fraction(f))), math.inf))
-    exps = np.array(rows, dtype=np.int64).reshape(len(rows), len(vars_))
-    return (Polynomial.from_terms(vars_, exps, coeffs),
-            Polynomial.from_terms(vars_, exps, errs))
 
 
 def _definitions(loop: Any) -> dict[str, tuple[Polynomial, str]]:
@@ -139,7 +99,7 @@ def eliminate_rtanh_pre(loop: Any) -> list[str]:
         lo, hi = loop.S.boxes[pre]
         m = max(abs(lo), abs(hi))
         a = math.nextafter(4.0 / (m * m + 4.0), 0.0) * (1 - 1e-12)
-        g, err = _sector(Polynomial.variable(post), ell, a)
+        g, err = exact_sector(Polynomial.variable(post), ell, a, 1.0)
         stem = pre.removesuffix(".pre")
         sectors.append((g, err, f"{stem}: Rtanh sector [{a:.3g}, 1] over w·x + b (derived)"))
     loop.equalities = [c for c in loop.equalities if keep(c[0])]

@@ -25,10 +25,10 @@ from certify.loops.enclosure import lp_bound
 from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["derived_sectors", "replaced_by_sector", "saturation_gains"]
+__all__ = ["derived_sectors", "exact_sector", "replaced_by_sector", "saturation_gains"]
 
 
-def _exact_sector(phi: Polynomial, v: Polynomial, a: float, b: float
+def exact_sector(phi: Polynomial, v: Polynomial, a: float, b: float
                   ) -> tuple[Polynomial, Polynomial]:
     """(φ − a v)(b v − φ) expanded in exact rationals and rounded to float64, with the
     rounding error's coefficient bounds (charged to the certificate's margin)."""
@@ -71,7 +71,7 @@ def derived_sectors(S: SemialgebraicSet, ws: list[tuple[Polynomial, float, float
             lo, hi = S.boxes[stem + ".pre"]
             m = math.nextafter(max(abs(lo), abs(hi)), math.inf)
             a = math.nextafter(math.tanh(m) / m * (1 - 1e-12), 0.0) if m > 0 else 1.0
-            out.append((*_exact_sector(Polynomial.variable(stem + ".post"),
+            out.append((*exact_sector(Polynomial.variable(stem + ".post"),
                                        Polynomial.variable(stem + ".pre"), a, 1.0),
                         f"{stem}: tanh sector [{a:.4g}, 1] (derived)"))
     for h, label in zip(S.equalities, S.equality_labels, strict=True):
@@ -86,7 +86,7 @@ def derived_sectors(S: SemialgebraicSet, ws: list[tuple[Polynomial, float, float
             lo, hi = affine_range(v, S.boxes)
             m = max(abs(lo), abs(hi))
             a = math.nextafter(4.0 / (m * m + 4.0), 0.0) * (1 - 1e-12)
-            out.append((*_exact_sector(phi, v, a, 1.0), f"{label} sector [{a:.3g}, 1] (derived)"))
+            out.append((*exact_sector(phi, v, a, 1.0), f"{label} sector [{a:.3g}, 1] (derived)"))
         elif ": saturation" in label:
             stem = label.split(":")[0]
             aux0, post = f"{stem}.aux0", f"{stem}.post"
@@ -109,7 +109,7 @@ def derived_sectors(S: SemialgebraicSet, ws: list[tuple[Polynomial, float, float
             recovered = Fraction(constant_term(Polynomial.variable(aux0) - g0)) + Fraction(a)
             if Fraction(constant_term(v)) != recovered:
                 continue  # the pre-activation is not recovered exactly
-            out.append((*_exact_sector(Polynomial.variable(post), v, alpha, 1.0),
+            out.append((*exact_sector(Polynomial.variable(post), v, alpha, 1.0),
                         f"{stem}: saturation sector [{alpha:.3g}, 1] (derived)"))
             u = Polynomial.variable(post)
             for k, (w, lo_w, hi_w) in enumerate(ws):
