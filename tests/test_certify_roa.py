@@ -20,6 +20,8 @@ from certify.sets.semialgebraic import SemialgebraicSet
 LQR = [[-1.70411188, -0.78955656]]  # LQR gain of the Euler model of Yin et al.'s pendulum
 th = Polynomial.variable("theta")
 
+SINGLE = certify.CertifyOptions(method="single")  # one SOS program (docs/certify.md)
+
 
 def linear(weights) -> nn.Linear:
     w = torch.tensor(weights, dtype=torch.float64)
@@ -63,7 +65,8 @@ def test_slab_tightens_the_enclosure():
 
 def test_slab_region_certified_inside_the_slab():
     net = nn.Sequential(linear(LQR))
-    c = certify.certify(net, plants.yin_pendulum(), task="roa", region=slab_region(0.35))
+    c = certify.certify(net, plants.yin_pendulum(), task="roa", region=slab_region(0.35),
+                        options=SINGLE)
     assert c.certified, c.reason
     assert c.model.enclosures[0].box[1] < 0.36
     z = c.sample(2000)
@@ -75,9 +78,9 @@ def test_expand_grows_the_area_and_unstable_loops_stay_refused():
     p = plants.yin_pendulum()
     net = nn.Sequential(linear(LQR))
     region = {"theta": (-0.35, 0.35), "omega": (-0.7, 0.7)}
-    base = certify.certify(net, p, task="roa", region=region)
+    base = certify.certify(net, p, task="roa", region=region, options=SINGLE)
     grown = certify.certify(net, p, task="roa", region=region,
-                            options=certify.CertifyOptions(expand=2))
+                            options=certify.CertifyOptions(method="single", expand=2))
     assert base.certified and grown.certified, grown.reason
     assert grown.details["expand_rounds"] >= 1 and grown.area > base.area * 1.005
     assert len(grown.check(500)) == 0
@@ -91,7 +94,8 @@ def test_generalised_saturation_sector_certifies_larger_boxes():
     the generalised sectors (v − sat v)(sat v − Gz) ≥ 0 certify it."""
     net = nn.Sequential(linear(LQR))
     p = plants.yin_pendulum()
-    c = certify.certify(net, p, task="roa", region={"theta": (-0.6, 0.6), "omega": (-1.2, 1.2)})
+    c = certify.certify(net, p, task="roa", region={"theta": (-0.6, 0.6), "omega": (-1.2, 1.2)},
+                        options=SINGLE)
     assert c.certified, c.reason
     assert any("generalised saturation" in lab for _, _, lab in
                Loop(net, p, c.region, c.box, 2, "interval").inequalities)
@@ -99,7 +103,7 @@ def test_generalised_saturation_sector_certifies_larger_boxes():
     assert c.details["size_method"].startswith("exact")
     assert abs(c.estimate_size() - c.area) < 0.02 * c.area  # Monte Carlo agrees
     weak = certify.certify(nn.Sequential(linear([[-0.2, -0.05]])), p, task="roa",
-                           region={"theta": (-0.6, 0.6), "omega": (-1.2, 1.2)})
+                           region={"theta": (-0.6, 0.6), "omega": (-1.2, 1.2)}, options=SINGLE)
     assert not weak.certified and weak.reason  # too weak a gain: θ = 0 is not stabilised
 
 
@@ -112,7 +116,7 @@ def test_plot_of_a_one_state_loop_draws_the_interval():
     x, u = sympy.symbols("x u")
     plant = certify.Plant((x,), (u,), [sympy.Rational(6, 5) * x + sympy.Rational(1, 10) * u],
                           time="discrete", region={"x": (-2.0, 2.0)})
-    c = certify.certify(nn.Sequential(linear([[-5.0]])), plant, task="roa")
+    c = certify.certify(nn.Sequential(linear([[-5.0]])), plant, task="roa", options=SINGLE)
     assert c.certified, c.reason
     ax = c.plot(trajectories=5, steps=20)
     assert len(ax.lines) == 5 and ax.get_ylabel() == "x"
@@ -131,7 +135,7 @@ def test_network_degree_keeps_quartic_programs_small():
                           time="discrete", region={"x": (-1.0, 1.0)})
     net = nn.Sequential(linear([[1.0], [0.5]]), Rtanh(), linear([[-4.0, -2.0]]))
     full = certify.certify(net, plant, task="roa",
-                           options=certify.CertifyOptions(lyapunov_degree=4))
+                           options=certify.CertifyOptions(method="single", lyapunov_degree=4))
     small = certify.certify(net, plant, task="roa",
                             options=certify.CertifyOptions(lyapunov_degree=4, network_degree=2))
     assert full.certified and small.certified, (full.reason, small.reason)
@@ -157,7 +161,7 @@ def test_term_sparse_decrease_is_smaller_and_still_refuses_unstable_loops():
                              Rtanh(), linear(out))
 
     full = certify.certify(net([[-3.0, -2.0]]), plant, task="roa",
-                           options=certify.CertifyOptions(lyapunov_degree=4))
+                           options=certify.CertifyOptions(method="single", lyapunov_degree=4))
     sparse = certify.certify(net([[-3.0, -2.0]]), plant, task="roa",
                              options=certify.CertifyOptions(lyapunov_degree=4, terms="sparse"))
     assert full.certified and sparse.certified, (full.reason, sparse.reason)

@@ -16,6 +16,8 @@ from torch_ratnn import Rtanh
 
 x, u = sympy.symbols("x u")
 
+SINGLE = certify.CertifyOptions(method="single")  # one SOS program (docs/certify.md)
+
 
 def linear(weights, bias=False) -> nn.Linear:
     w = torch.tensor(weights, dtype=torch.float64)
@@ -32,7 +34,8 @@ def discrete_scalar() -> Plant:
 
 
 def test_linear_controller_discrete_roa():
-    c = certify.certify(nn.Sequential(linear([[-5.0]])), discrete_scalar(), task="roa")
+    c = certify.certify(nn.Sequential(linear([[-5.0]])), discrete_scalar(), task="roa",
+                        options=SINGLE)
     assert c.certified, c.reason
     assert c.solutions["lyapunov"].validated and c.gamma >= 1.0
     assert c.volume == pytest.approx(4.0, rel=0.02)  # the whole box [−2, 2]
@@ -42,7 +45,8 @@ def test_linear_controller_discrete_roa():
 
 def test_small_rtanh_network_discrete():
     net = nn.Sequential(linear([[1.0]]), Rtanh(), linear([[-5.0]]))
-    c = certify.certify(net, discrete_scalar(), task="roa", region={"x": (-1.0, 1.0)})
+    c = certify.certify(net, discrete_scalar(), task="roa", region={"x": (-1.0, 1.0)},
+                        options=SINGLE)
     assert c.certified, c.reason
     assert len(c.check(500)) == 0
     exact = certify.certify(net, discrete_scalar(), region={"x": (-1.0, 1.0)},
@@ -54,15 +58,16 @@ def test_continuous_linear_and_refusals():
     plant = Plant((x,), (u,), [x + u], region={"x": (-2.0, 2.0)})
     good = certify.certify(nn.Sequential(linear([[-3.0]])), plant)
     assert good.certified, good.reason
-    wrong_sign = certify.certify(nn.Sequential(linear([[3.0]])), plant, task="roa")
+    wrong_sign = certify.certify(nn.Sequential(linear([[3.0]])), plant, task="roa", options=SINGLE)
     assert not wrong_sign.certified and wrong_sign.reason and wrong_sign.gamma is None
     weak = Plant((x,), (u,), [x + u], region={"x": (-2.0, 2.0)}, input_saturation=(-0.5, 0.5))
-    refused = certify.certify(nn.Sequential(linear([[-3.0]])), weak, task="roa")
+    refused = certify.certify(nn.Sequential(linear([[-3.0]])), weak, task="roa", options=SINGLE)
     assert refused.details["saturated"] and not refused.certified and refused.reason
 
 
 def test_unstable_discrete_loop_is_refused():
-    c = certify.certify(nn.Sequential(linear([[0.5]])), discrete_scalar(), task="roa")
+    c = certify.certify(nn.Sequential(linear([[0.5]])), discrete_scalar(), task="roa",
+                        options=SINGLE)
     assert not c.certified and "no validated Lyapunov function" in c.reason
     with pytest.raises(ValueError, match="no certified level set"):
         c.contains([[0.0]])
@@ -70,7 +75,8 @@ def test_unstable_discrete_loop_is_refused():
 
 def test_paper_1d_system_with_rational_controller():
     net = nn.Sequential(linear([[0.25]]), Rtanh(), linear([[-20.0]]))
-    c = certify.certify(net, plants.one_dimensional(), task="roa", region={"z": (-8.0, 8.0)})
+    c = certify.certify(net, plants.one_dimensional(), task="roa", region={"z": (-8.0, 8.0)},
+                        options=SINGLE)
     assert c.certified, c.reason
     assert c.details["saturated"] and c.volume == pytest.approx(16.0, rel=0.05)
     assert len(c.check(300, steps=400, dt=0.05)) == 0
@@ -78,7 +84,7 @@ def test_paper_1d_system_with_rational_controller():
 
 def test_paper_3d_system_with_rational_controller():
     net = nn.Sequential(linear(np.eye(3).tolist()), Rtanh(), linear([[1.0, 0.0, -2.0]]))
-    c = certify.certify(net, plants.three_dimensional(), task="roa")
+    c = certify.certify(net, plants.three_dimensional(), task="roa", options=SINGLE)
     assert c.certified, c.reason
     assert not c.details["saturated"]  # |u| ≤ 3 on the unit ball: saturation inactive
     assert c.gamma > 0 and c.volume > 0
@@ -89,7 +95,7 @@ def test_discrete_pendulum_enclosure_with_saturated_linear_controller():
     net = nn.Sequential(linear([[-1.70411188, -0.78955656]]))  # LQR gain of the Euler model
     p = plants.yin_pendulum()
     c = certify.certify(net, p, task="roa", region={"theta": (-0.35, 0.35),
-                                                    "omega": (-0.7, 0.7)})
+                                                    "omega": (-0.7, 0.7)}, options=SINGLE)
     assert c.certified, c.reason
     assert c.details["saturated"] and not c.model.exact
     assert 0.1 < c.area <= 0.35 * 0.7 * 4
@@ -131,7 +137,7 @@ def test_continuous_pendulum_with_sin_certifies_by_taylor_enclosure():
         net[0].weight.copy_(torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5], [0.0, 0.0]]))
         net[2].weight.copy_(torch.tensor([[-3.0, -0.6, 0.0, 0.0]]))
     c = certify.certify(net, plant, task="roa", region={"theta": (-0.5, 0.5),
-                                                        "omega": (-1.0, 1.0)})
+                                                        "omega": (-1.0, 1.0)}, options=SINGLE)
     assert c.certified, c.reason
     assert c.model.enclosures and not c.model.recast
 

@@ -19,6 +19,8 @@ from certify.loops.progress import reporting
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 
+SINGLE = certify.CertifyOptions(method="single")  # one SOS program (docs/certify.md)
+
 
 def test_readme_example_with_a_too_large_region_explains_itself() -> None:
     code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[1]
@@ -43,7 +45,7 @@ def test_readme_example_with_a_too_large_region_explains_itself() -> None:
 def test_a_region_that_certifies_has_nothing_to_explain() -> None:
     net = load_controller("paper-pendulum-tanh")
     cert = certify.certify(net, plants.pendulum(), task="roa",
-                           region={"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)})
+                           region={"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)}, options=SINGLE)
     assert cert.certified and cert.diagnosis is None
 
 
@@ -54,7 +56,7 @@ def test_an_unstable_loop_is_explained_by_its_linearisation() -> None:
     gain = nn.Linear(1, 1, bias=False, dtype=torch.float64)
     with torch.no_grad():
         gain.weight.fill_(1.0)  # x⁺ = 1.3 x: unstable
-    cert = certify.certify(nn.Sequential(gain), plant, task="roa")
+    cert = certify.certify(nn.Sequential(gain), plant, task="roa", options=SINGLE)
     d = cert.explain()
     assert not cert.certified and d.constraint == "decrease"
     assert d.counterexample is not None and len(d.suggestions) >= 1
@@ -77,12 +79,12 @@ def test_verbose_is_a_summary_and_the_solver_log_needs_verbose_2(
     net, plant = load_controller("paper-pendulum-tanh"), plants.pendulum()
     box = {"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)}
     certify.certify(net, plant, task="roa", region=box,
-                    options=certify.CertifyOptions(verbose=True))
+                    options=certify.CertifyOptions(method="single", verbose=True))
     short = capfd.readouterr().err.splitlines()
     assert 2 <= len(short) <= 20 and any("certify: certified in" in s for s in short)
     assert any("lyapunov program: clarabel" in s for s in short)
     certify.certify(net, plant, task="roa", region=box,
-                    options=certify.CertifyOptions(verbose=2))
+                    options=certify.CertifyOptions(method="single", verbose=2))
     captured = capfd.readouterr()
     assert len((captured.out + captured.err).splitlines()) > 3 * len(short)
 

@@ -17,6 +17,8 @@ from certify.loops.options import CertifyOptions
 
 BOX = {"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)}
 
+SINGLE = certify.CertifyOptions(method="single")  # one SOS program (docs/certify.md)
+
 
 def _loop(name: str) -> Loop:
     net, plant = load_controller(name), plants.pendulum()
@@ -68,9 +70,9 @@ def test_only_quadratic_programs_are_reduced() -> None:
 
 def test_rtanh_loop_certifies_at_the_tanh_loop_size() -> None:
     net = load_controller("paper-pendulum-rtanh")
-    cert = certify.certify(net, plants.pendulum(), task="roa", region=BOX)
+    cert = certify.certify(net, plants.pendulum(), task="roa", region=BOX, options=SINGLE)
     assert cert.certified and len(cert.check(1000)) == 0
     tanh = certify.certify(load_controller("paper-pendulum-tanh"), plants.pendulum(),
-                           task="roa", region=BOX)
+                           task="roa", region=BOX, options=SINGLE)
     assert cert.details["variables"] == tanh.details["variables"]
     assert max(cert.details["blocks"]) == max(tanh.details["blocks"])

@@ -16,6 +16,8 @@ from torch_ratnn import RefinedRationalController
 
 EPS = 0.01
 
+SINGLE = certify.CertifyOptions(method="single")  # one SOS program (docs/certify.md)
+
 
 def _region_samples(box: dict, n: int, region, seed: int = 1) -> np.ndarray:
     rng = np.random.default_rng(seed)
@@ -133,7 +135,7 @@ def test_recertified_by_certify():
     module, cert = synthesize(plant, num_degree=3, den_degree=0, max_iterations=2,
                               samples=1000, simulations=10, progress=False)
     assert cert.certified, cert.reason
-    again = certify.certify(module, plant, task="roa")
+    again = certify.certify(module, plant, task="roa", options=SINGLE)
     assert again.certified, again.reason
     z = _region_samples(again.box, 2000, cert.region)
     inside = again.contains(z)

@@ -22,6 +22,8 @@ from certify.errors import InvalidParameterError
 x, y, u = sympy.symbols("x y u")
 X, Y = Polynomial.variable("x"), Polynomial.variable("y")
 
+SINGLE = certify.CertifyOptions(method="single")  # one SOS program (docs/certify.md)
+
 
 def zero_controller(n_states: int) -> nn.Sequential:
     m = nn.Linear(n_states, 1, bias=False, dtype=torch.float64)
@@ -46,7 +48,7 @@ def test_region_equalities_are_not_forgotten():
     {V ≤ γ} ∩ box was claimed; from (0, 0.3) the exact solution is y(t) = 0.3·eᵗ."""
     plant = Plant((x, y), (u,), [-x + 0 * u, y])
     region = SemialgebraicSet(("x", "y"), equalities=[Y], boxes={"x": (-1, 1), "y": (-1, 1)})
-    c = certify.certify(zero_controller(2), plant, task="roa", region=region)
+    c = certify.certify(zero_controller(2), plant, task="roa", region=region, options=SINGLE)
     assert abs(0.3 * math.exp(5.0)) > 1.0  # the exact solution leaves the box by t = 5
     assert not converges(lambda z: np.array([-z[0], z[1]]), [0.0, 0.3])
     assert not c.certified and "equalities" in c.reason
@@ -58,7 +60,7 @@ def test_plant_equalities_are_not_forgotten():
     attracted to it, and the point (0, 0.3) (off it) diverges."""
     plant = Plant((x, y), (u,), [-x + 0 * u, y], equalities=[y - x**2],
                   region={"x": (-1, 1), "y": (-1, 1)})
-    c = certify.certify(zero_controller(2), plant, task="roa")
+    c = certify.certify(zero_controller(2), plant, task="roa", options=SINGLE)
     assert not converges(lambda z: np.array([-z[0], z[1]]), [0.0, 0.3])
     assert not c.certified and "equalities" in c.reason
 
@@ -74,7 +76,7 @@ def test_high_degree_region_inequality_is_kept_by_the_level_set():
     plant = Plant((x,), (u,), [-x + x**3 + 0 * u])
     region = SemialgebraicSet(("x",), inequalities=[0.5**6 - X**6], boxes={"x": (-3, 3)})
     c = certify.certify(zero_controller(1), plant, task="roa", region=region,
-                        options=CertifyOptions(multiplier_degree=8))
+                        options=CertifyOptions(method="single", multiplier_degree=8))
     assert c.certified, c.reason
     grid = np.linspace(-2.99, 2.99, 599)[:, None]
     level = grid[c.lyapunov(grid) <= c.gamma, 0]  # the level set itself, not only contains
@@ -128,7 +130,7 @@ def test_epsilon_that_makes_no_margin_is_refused(eps):
     for plant in (centre, source):
         with pytest.raises(InvalidParameterError, match="epsilon"):
             certify.certify(zero_controller(2), plant, task="roa",
-                            options=CertifyOptions(epsilon=eps))
+                            options=CertifyOptions(method="single", epsilon=eps))
         with pytest.raises(InvalidParameterError, match="epsilon"), \
                 pytest.warns(DeprecationWarning):
             certify.certify(zero_controller(2), plant, task="roa", epsilon=eps)
@@ -136,7 +138,7 @@ def test_epsilon_that_makes_no_margin_is_refused(eps):
 
 def test_centre_is_not_certified_with_a_positive_epsilon():
     centre = Plant((x, y), (u,), [y + 0 * u, -x], region={"x": (-1, 1), "y": (-1, 1)})
-    c = certify.certify(zero_controller(2), centre, task="roa")
+    c = certify.certify(zero_controller(2), centre, task="roa", options=SINGLE)
     assert not c.certified and c.gamma is None
 
 
@@ -151,10 +153,10 @@ def test_controller_output_off_the_equilibrium_input_says_so():
         net[0].weight.fill_(-3.0)
         net[0].bias.fill_(0.1)
     assert not converges(lambda z: z - 3 * z + 0.1, [0.5])  # it settles at 0.05, not 0
-    c = certify.certify(net, plant, task="roa")
+    c = certify.certify(net, plant, task="roa", options=SINGLE)
     assert not c.certified
     assert "output at the equilibrium" in c.reason and "bias" in c.reason
     with torch.no_grad():
         net[0].bias.zero_()
-    fixed = certify.certify(net, plant, task="roa")
+    fixed = certify.certify(net, plant, task="roa", options=SINGLE)
     assert fixed.certified, fixed.reason
