@@ -3,6 +3,7 @@
     ratnn reproduce [NAME ...] [--quick] [--out DIR]   # the paper's results into DIR
     ratnn list                                         # experiments, plants, controllers
     ratnn certify MODEL.pt --plant NAME|FILE.py [--region theta=-0.3:0.3 ...] [--save C.json]
+                           [--task roa --method refine]
 
 ``reproduce`` writes the figures, ``report.md`` (ours beside the paper's, one row per
 result) and ``ratnn.log``; it exits with status 1 if an experiment failed. ``certify``
@@ -68,7 +69,11 @@ def _parser() -> argparse.ArgumentParser:
                      help="a plant of certify.loops.plants, or a Python file defining `plant` "
                           "(a certify.Plant, or a function of no arguments returning one)")
     cer.add_argument("--task", choices=("stability", "roa"), default="stability")
-    cer.add_argument("--lyapunov-degree", type=int, default=2)
+    cer.add_argument("--lyapunov-degree", type=int, default=None,
+                     help="degree of V (default: 2 for one SOS program, 6 refining)")
+    cer.add_argument("--method", choices=("single", "refine", "auto"), default="single",
+                     help="--task roa: one SOS program, or refinement cell by cell "
+                          "(docs/certify.md, 'Refinement')")
     cer.add_argument("--solver", default="auto")
     cer.add_argument("--plot", type=Path, metavar="FILE.png",
                      help="draw the certified region and trajectories")
@@ -121,7 +126,8 @@ def _certify(args: argparse.Namespace) -> int:
     model = _load_model(args.model)
     plant = _load_plant(args.plant)
     region = None if args.region is None else _region(args.region, plant.states)
-    options = certify.CertifyOptions(lyapunov_degree=args.lyapunov_degree, solver=args.solver)
+    options = certify.CertifyOptions(lyapunov_degree=args.lyapunov_degree, solver=args.solver,
+                                     method=args.method)
     cert = run(model, plant, task=args.task, region=region, options=options)
     print(f"{args.task} of {args.model.name} with plant {args.plant}: "
           f"{'certified' if cert.certified else 'NOT certified'} ({cert.reason})")

@@ -125,6 +125,29 @@ def test_certify_a_saved_controller(
     assert loaded.certified and loaded.box == {"x": (-0.5, 0.5), "v": (-0.25, 0.25)}
 
 
+def test_certify_method_reaches_the_options(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    import certify
+
+    plant_file = tmp_path / "plant.py"
+    plant_file.write_text(PLANT_FILE)
+    model = torch.nn.Sequential(torch.nn.Linear(2, 1, bias=False)).double()
+    torch.save(model, tmp_path / "m.pt")
+    seen = []
+
+    def fake(model, plant, task, region, options):
+        seen.append(options)
+        return certify.Certificate(False, "recorded", task, None, None, (), None)
+
+    monkeypatch.setattr(certify, "certify", fake)
+    args = ["certify", str(tmp_path / "m.pt"), "--plant", str(plant_file), "--task", "roa"]
+    assert cli.main([*args, "--method", "refine"]) == 1
+    assert cli.main(args) == 1
+    assert [o.method for o in seen] == ["refine", "single"]
+    assert seen[0].lyapunov_degree is None and "recorded" in capsys.readouterr().out
+
+
 def test_certify_region_errors() -> None:
     with pytest.raises(cli.CommandError, match="STATE=LO:HI.*theta=-0.3:0.3"):
         cli._region(["theta=-0.3"], ("theta", "omega"))
