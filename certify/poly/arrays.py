@@ -89,24 +89,81 @@ def reduce_rows(inv: np.ndarray, coeffs, n_out: int):
     """Sum coefficient rows that share an exponent (``inv`` from :func:`unique_rows`)."""
     if isinstance(coeffs, np.ndarray):
         return np.bincount(inv, weights=coeffs, minlength=n_out).astype(np.float64)
-    s = sp.csr_matrix(
-        (np.ones(len(inv)), (inv, np.arange(len(inv)))), shape=(n_out, len(inv))
-    )
-    return (s @ coeffs).tocsr()
+    rows, cols, data = triples(coeffs)
+    return assemble(inv[rows], cols, data, n_out, coeffs.shape[1])[1]
+
+
+def triples(m: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(row, column, value)`` of the stored entries of a CSR matrix, in storage order."""
+    rows = np.repeat(np.arange(m.shape[0]), np.diff(m.indptr))
+    return rows, m.indices, m.data
+
+
+def assemble(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n_rows: int,
+             width: int) -> tuple[np.ndarray, sp.csr_matrix]:
+    """The CSR matrix ``(n_rows, width)`` summing ``data`` at ``(rows, cols)``, exact zeros
+    dropped, and the mask of its nonzero rows. Each entry's contributions are added in their
+    order in ``data`` from 0 (``np.bincount``), as a sparse product ``S @ C`` adds them, so
+    the values are those of the scipy path, built without its per-call overhead."""
+    key = rows.astype(np.int64) * max(width, 1) + cols
+    ukey, inv = np.unique(key, return_inverse=True)
+    vals = np.bincount(inv.reshape(-1), weights=data, minlength=len(ukey)).astype(np.float64)
+    nz = vals != 0
+    ukey, vals = ukey[nz], vals[nz]
+    r, c = np.divmod(ukey, max(width, 1))
+    counts = np.bincount(r, minlength=n_rows)
+    indptr = np.zeros(n_rows + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    return counts > 0, _csr(vals, c, indptr, (n_rows, width))
+
+
+def _csr(data, indices, indptr, shape) -> sp.csr_matrix:
+    idx = np.int32 if max(shape[0], shape[1], len(data)) < 2**31 - 1 else np.int64
+    return sp.csr_matrix((data, indices.astype(idx, copy=False), indptr.astype(idx, copy=False)),
+                         shape=shape)
+
+
+def _keep_rows(m: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
+    """The rows ``keep`` (a mask) of ``m`` (the dropped rows are empty)."""
+    return _csr(m.data, m.indices, np.concatenate([[0], m.indptr[1:][keep]]),
+                (int(keep.sum()), m.shape[1]))
 
 
 def canonical(exps: np.ndarray, coeffs) -> tuple[np.ndarray, object]:
     """Merge duplicate rows, sort graded-lex, drop exact zeros."""
     uniq, inv = unique_rows(exps)
-    c = reduce_rows(inv, coeffs, len(uniq))
-    if isinstance(c, np.ndarray):
+    if isinstance(coeffs, np.ndarray):
+        c = np.bincount(inv, weights=coeffs, minlength=len(uniq)).astype(np.float64)
         keep = c != 0
-    else:
-        c.eliminate_zeros()
-        keep = np.diff(c.indptr) > 0
+        return (uniq, c) if keep.all() else (uniq[keep], c[keep])
+    rows, cols, data = triples(coeffs)
+    return _finish(uniq, *assemble(inv[rows], cols, data, len(uniq), coeffs.shape[1]))
+
+
+def _finish(uniq: np.ndarray, keep: np.ndarray, c: sp.csr_matrix):
     if keep.all():
         return uniq, c
-    return uniq[keep], c[keep] if isinstance(c, np.ndarray) else c[np.flatnonzero(keep)]
+    return uniq[keep], _keep_rows(c, keep)
+
+
+def stack_canonical(exps: list[np.ndarray], coeffs: list) -> tuple[np.ndarray, object]:
+    """:func:`canonical` of the stacked rows (the sum of the polynomials): dense vectors and
+    sparse matrices of any widths (a dense vector is the constant column)."""
+    e = np.vstack(exps)
+    if all(isinstance(c, np.ndarray) for c in coeffs):
+        return canonical(e, np.concatenate(coeffs))
+    uniq, inv = unique_rows(e)
+    width, off, parts = 1, 0, []
+    for c in coeffs:
+        if isinstance(c, np.ndarray):
+            r, k, d = np.arange(len(c)), np.zeros(len(c), dtype=np.int64), c
+        else:
+            r, k, d = triples(c)
+            width = max(width, c.shape[1])
+        parts.append((r + off, k, d))
+        off += c.shape[0]
+    rows, cols, data = (np.concatenate(x) for x in zip(*parts, strict=True))
+    return _finish(uniq, *assemble(inv[rows], cols, data, len(uniq), width))
 
 
 def outer_coeffs(ca, cb):
@@ -114,9 +171,29 @@ def outer_coeffs(ca, cb):
     ``ca``, ``cb`` is sparse (a product of two unknowns is rejected upstream)."""
     if isinstance(ca, np.ndarray) and isinstance(cb, np.ndarray):
         return np.multiply.outer(ca, cb).reshape(-1)
-    if isinstance(ca, np.ndarray):
-        return sp.kron(sp.csr_matrix(ca[:, None]), cb, format="csr")
-    return sp.kron(ca, sp.csr_matrix(cb[:, None]), format="csr")
+    rows, cols, data = outer_triples(ca, cb)
+    k = (cb if isinstance(ca, np.ndarray) else ca).shape[1]
+    return assemble(rows, cols, data, len(ca) if isinstance(ca, np.ndarray) else ca.shape[0]
+                    * (len(cb) if isinstance(cb, np.ndarray) else cb.shape[0]), k)[1]
+
+
+def outer_triples(ca, cb) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The stored entries of :func:`outer_coeffs` (one factor sparse), ordered by pair row
+    ``i·len(b) + j`` (products as ``sp.kron`` forms them)."""
+    if isinstance(ca, np.ndarray):  # row i·Tb + r: ca[i] · cb[r, c]
+        rb, cols, db = triples(cb)
+        tb = cb.shape[0]
+        rows = (np.arange(len(ca))[:, None] * tb + rb[None, :]).reshape(-1)
+        data = (ca[:, None] * db[None, :]).reshape(-1)
+        return rows, np.tile(cols, len(ca)), data
+    ra, cols, da = triples(ca)  # row r·Tb + j: ca[r, c] · cb[j]
+    tb = len(cb)
+    k = np.repeat(np.arange(len(da)), tb)
+    j = np.tile(np.arange(tb), len(da))
+    p = ra[k] * tb + j
+    order = np.lexsort((k, p))
+    k, j, p = k[order], j[order], p[order]
+    return p, cols[k], da[k] * cb[j]
 
 
 def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]:
@@ -141,8 +218,16 @@ def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]
     perm = grlex_perm(uniq)
     rank = np.empty_like(perm)
     rank[perm] = np.arange(len(perm))
-    c = reduce_rows(rank[inv], outer_coeffs(ca, cb), len(uniq))
-    return canonical(uniq[perm], c)
+    inv = rank[inv.reshape(-1)]
+    uniq = uniq[perm]
+    if isinstance(ca, np.ndarray) and isinstance(cb, np.ndarray):
+        c = np.bincount(inv, weights=np.multiply.outer(ca, cb).reshape(-1),
+                        minlength=len(uniq)).astype(np.float64)
+        keep = c != 0
+        return (uniq, c) if keep.all() else (uniq[keep], c[keep])
+    rows, cols, data = outer_triples(ca, cb)
+    k = (cb if isinstance(ca, np.ndarray) else ca).shape[1]
+    return _finish(uniq, *assemble(inv[rows], cols, data, len(uniq), k))
 
 
 def lift(exps: np.ndarray, src: tuple[str, ...], dst: tuple[str, ...]) -> np.ndarray:

@@ -142,7 +142,7 @@ class _Base:
             return NotImplemented
         space = _space(self, o)
         vars, ea, eb = self._align(o)
-        e, c = A.canonical(np.vstack([ea, eb]), A.vstack(self._c, o._c))
+        e, c = A.stack_canonical([ea, eb], [self._c, o._c])
         return _make(vars, e, c, space=space)
 
     def __radd__(self, other: Any) -> _Base:

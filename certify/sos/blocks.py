@@ -110,9 +110,7 @@ class _Rows:
 
 def _sum(exprs: list[PolyExpr]) -> PolyExpr:
     """The sum of PolyExprs over the same variables, in one canonical pass."""
-    width = max(x.matrix.shape[1] for x in exprs)
-    e, c = A.canonical(np.vstack([x.exponents for x in exprs]),
-                       sp.vstack([A.pad(x.matrix, width) for x in exprs], format="csr"))
+    e, c = A.stack_canonical([x.exponents for x in exprs], [x.matrix for x in exprs])
     return PolyExpr._raw(exprs[0].vars, e, c, exprs[0].space)
 
 
