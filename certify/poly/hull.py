@@ -51,9 +51,25 @@ def hull_vertices(points: np.ndarray) -> np.ndarray:
     return np.sort(ConvexHull(y).vertices)
 
 
+_HULLS: dict = {}  # (query, points) bytes → mask: programs of one shape share supports
+_HULLS_MAX = 512
+
+
 def in_hull(query: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Mask of the rows of ``query`` inside ``conv(points)`` (exact up to ``EXACT_DIM``
-    affine dimensions, a superset test above)."""
+    affine dimensions, a superset test above); remembered by the exact content of both
+    arrays (a copy is returned)."""
+    key = (query.shape, query.dtype.str, query.tobytes(), points.shape, points.dtype.str,
+           points.tobytes())
+    hit = _HULLS.get(key)
+    if hit is None:
+        if len(_HULLS) >= _HULLS_MAX:
+            _HULLS.clear()
+        hit = _HULLS[key] = _in_hull(query, points)
+    return hit.copy()
+
+
+def _in_hull(query: np.ndarray, points: np.ndarray) -> np.ndarray:
     from scipy.spatial import ConvexHull
 
     q = query.astype(np.float64)

@@ -201,12 +201,14 @@ class _Base:
         if isinstance(k, (bool, float)) or not isinstance(k, (int, np.integer)) or k < 0:
             raise NotPolynomialError(
                 f"({_short(self)})**{k!r}: only non-negative integer powers are polynomial")
-        out: _Base = Polynomial.constant(1.0, self.vars)
+        out: _Base | None = None
         base: _Base = self
         k = int(k)
+        if k == 0:
+            return Polynomial.constant(1.0, self.vars)
         while k:
             if k & 1:
-                out = out * base
+                out = base if out is None else out * base
             k >>= 1
             if k:
                 base = base * base
@@ -367,7 +369,12 @@ class Polynomial(_Base):
     @classmethod
     def constant(cls, c: float, vars: Variables = ()) -> Polynomial:
         names = _names(vars)
-        return cls.from_terms(names, np.zeros((1, len(names)), dtype=np.int64), [float(c)])
+        c = float(c)
+        if not np.isfinite(c):
+            raise InvalidParameterError("polynomial coefficients must be finite")
+        k = 1 if c != 0 else 0  # from_terms' canonical form: a zero has no terms
+        return cls._raw(names, np.zeros((k, len(names)), dtype=np.int64),
+                        np.full(k, c, dtype=np.float64))
 
     @classmethod
     def zero(cls, vars: Variables = ()) -> Polynomial:
@@ -544,10 +551,10 @@ class PolyExpr(_Base):
     def decision(cls, space: DecisionSpace, vars: tuple[str, ...], exponents: np.ndarray,
                  index: np.ndarray) -> PolyExpr:
         """``Σ_t y_{index[t]} x^{exponents[t]}``: a polynomial with fresh coefficients."""
-        t = len(index)
-        m = sp.csr_matrix((np.ones(t), (np.arange(t), 1 + np.asarray(index))),
-                          shape=(t, 1 + space.n))
-        return cls._raw(vars, *A.canonical(exponents, m), space)
+        uniq, inv = A.unique_rows(np.asarray(exponents, dtype=np.int64))
+        keep, m = A.assemble(inv, 1 + np.asarray(index, dtype=np.int64), np.ones(len(inv)),
+                             len(uniq), 1 + space.n)
+        return cls._raw(vars, *A._finish(uniq, keep, m), space)
 
     @property
     def matrix(self) -> sp.csr_matrix:
@@ -565,8 +572,12 @@ class PolyExpr(_Base):
             raise DimensionError(
                 f"expected a scalar expression, got a polynomial in {self.vars}; use "
                 "SOSProgram.add_sos / add_eq for polynomial constraints")
-        return sp.csr_matrix(self._c.sum(axis=0)) if self.n_terms else \
-            sp.csr_matrix((1, self._c.shape[1]))
+        m = self._c
+        width = m.shape[1]
+        if not self.n_terms:
+            return sp.csr_matrix((1, width))
+        _, cols, data = A.triples(m)
+        return A.assemble(np.zeros(len(cols), dtype=np.int64), cols, data, 1, width)[1]
 
     def value(self, y: np.ndarray) -> Polynomial:
         """The data polynomial at decision values ``y``."""

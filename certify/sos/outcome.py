@@ -31,7 +31,9 @@ def objective_cut(prog, value: float, delta: float) -> sp.csr_matrix:
     (minimise), as ``r·[1, y] >= 0``."""
     obj = sp.csr_matrix(prog.objective)
     sign, shift = (1.0, delta - value) if prog.sense == "max" else (-1.0, value + delta)
-    return sp.csr_matrix(sign * obj + sp.csr_matrix(([shift], ([0], [0])), shape=obj.shape))
+    row = sign * obj.toarray().ravel()  # one row: dense arithmetic, the same sums
+    row[0] += shift
+    return sp.csr_matrix(row[None, :])
 
 
 def set_certificate(sol: Solution, v: Validation, y: np.ndarray, status: str) -> None:

@@ -323,9 +323,9 @@ class SOSProgram(ParametricMixin, PsatzMixin):
     def _check_coverable(diff: PolyExpr, what: str, degree: int | None) -> None:
         """Rows with no unknown and a nonzero constant are identities that cannot hold."""
         m = diff.matrix
-        unknown = np.diff(m[:, 1:].tocsr().indptr) > 0 if m.shape[1] > 1 else \
-            np.zeros(m.shape[0], dtype=bool)
-        const = np.asarray(m[:, 0].todense()).ravel()
+        rows, cols, data = A.triples(m)
+        unknown = np.bincount(rows[cols > 0], minlength=m.shape[0]) > 0
+        const = np.bincount(rows[cols == 0], weights=data[cols == 0], minlength=m.shape[0])
         scale = max(1.0, float(np.abs(const).max(initial=0.0)))
         bad = np.flatnonzero(~unknown & (np.abs(const) > 1e-12 * scale))
         if len(bad):
