@@ -67,7 +67,7 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
     matrices (e.g. to test the check with a tampered certificate): one finite square
     matrix per block of the constraint, of the block's size, else
     :class:`~certify.errors.InvalidParameterError` (a NaN would compare as no failure)."""
-    from certify.sos.gram import gram_map, triangle
+    from certify.sos.gram import gram_map
 
     if grams is not None:
         grams = _given_grams(grams, [blocks[k].size for k in con.blocks])
@@ -93,33 +93,21 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
         return SOSCheck(con.label, ok, "zero polynomial" if ok else "no Gram basis, nonzero "
                         "polynomial", bad, bad, support_ok=ok)
     # residual over the union of supports: ids shared by p's monomials and every 𝔹_k + 𝔹_k
-    maps = [_gram_map(b.basis, gram_map) for b in bl]
-    tri = [triangle(b.size) for b in bl]
-    gexps = [g[0] for g in maps]
-    ids = A.row_ids(e.exponents, *gexps)
-    n_ids = int(max(x.max(initial=-1) for x in ids)) + 1
+    st = _structure(e.exponents, [b.basis for b in bl], gram_map)
+    ids, n_ids = st.ids, st.n_ids
     r = np.zeros(n_ids)
     bound = np.zeros(n_ids)
-    count = np.zeros(n_ids)  # N_α: ordered pairs over all blocks
-    per_block_count = []
     np.add.at(r, ids[0], p)
     np.add.at(bound, ids[0], p_abs)
-    terms = np.zeros(n_ids)
+    terms = st.terms.copy()
     np.add.at(terms, ids[0], p_nnz)
-    for (_gexp, g), (i, j), q, gid in zip(maps, tri, qs, ids[1:], strict=False):
-        qt = q[i, j]
+    for b, g, g_abs, (i, j), q, gid in zip(bl, st.g, st.g_abs, st.tri, qs, ids[1:],
+                                           strict=False):
+        qt = y[b.index] if grams is None else q[i, j]  # Q[i, j] at the triangle entries
         np.add.at(r, gid, -(g @ qt))
-        np.add.at(bound, gid, abs(g) @ np.abs(qt))
-        pairs = np.asarray(g.sum(axis=1)).ravel()  # weights 1 + 2 = ordered pair counts
-        c = np.zeros(n_ids)
-        np.add.at(c, gid, pairs)
-        per_block_count.append(c)
-        count += c
-        np.add.at(terms, gid, np.diff(g.indptr))
+        np.add.at(bound, gid, g_abs @ np.abs(qt))
+    count, per_block_count, exps = st.count, st.per_block_count, st.exps
     delta = 2.0 * (terms + 2.0) * EPS * bound
-    exps = np.zeros((n_ids, e.exponents.shape[1]), dtype=np.int64)
-    for ex, gid in zip([e.exponents, *gexps], ids, strict=True):
-        exps[gid] = ex
     res = Residual(tuple(e.vars), exps, r, delta)
     rabs = np.abs(r) + delta
     outside = count == 0
@@ -146,6 +134,57 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
                         residual=res)
     return SOSCheck(con.label, True, "Q + R ⪰ 0 proved (Weyl bound)", residual_max,
                     outside_max, checks, residual=res)
+
+
+class _Structure:
+    """What the check of one constraint needs from its exponents and bases alone (the term
+    ids, the pair counts ``N_α``, the Gram maps): shared, read only, by every check of a
+    constraint of that shape (a solve and its re-solves, the rounds of an alternation)."""
+
+    __slots__ = ("ids", "n_ids", "g", "g_abs", "tri", "count", "per_block_count", "terms",
+                 "exps")
+
+    def __init__(self, exponents: np.ndarray, bases: list[np.ndarray], gram_map) -> None:
+        from certify.sos.gram import triangle
+
+        maps = [_gram_map(b, gram_map) for b in bases]
+        self.g = [g for _, g in maps]
+        self.g_abs = [abs(g) for g in self.g]
+        self.tri = [triangle(len(b)) for b in bases]
+        gexps = [ge for ge, _ in maps]
+        self.ids = A.row_ids(exponents, *gexps)
+        self.n_ids = n_ids = int(max(x.max(initial=-1) for x in self.ids)) + 1
+        self.count = np.zeros(n_ids)  # N_α: ordered pairs over all blocks
+        self.per_block_count = []
+        self.terms = np.zeros(n_ids)  # the Gram side of k_α
+        for g, gid in zip(self.g, self.ids[1:], strict=True):
+            pairs = np.asarray(g.sum(axis=1)).ravel()  # weights 1 + 2 = ordered pair counts
+            c = np.zeros(n_ids)
+            np.add.at(c, gid, pairs)
+            self.per_block_count.append(c)
+            self.count += c
+            np.add.at(self.terms, gid, np.diff(g.indptr))
+        self.exps = np.zeros((n_ids, exponents.shape[1]), dtype=np.int64)
+        for ex, gid in zip([exponents, *gexps], self.ids, strict=True):
+            self.exps[gid] = ex
+        for a in (*self.ids, self.count, *self.per_block_count, self.terms, self.exps):
+            a.setflags(write=False)
+
+
+_STRUCT: dict = {}  # (exponents, bases) bytes → _Structure
+_STRUCT_MAX = 256
+
+
+def _structure(exponents: np.ndarray, bases: list[np.ndarray], gram_map) -> _Structure:
+    key = (exponents.shape, exponents.tobytes(),
+           tuple((b.shape, b.dtype.str, b.tobytes()) for b in bases))
+    hit = _STRUCT.get(key)
+    if hit is None:
+        if len(_STRUCT) >= _STRUCT_MAX:
+            _STRUCT.clear()
+        hit = _STRUCT[key] = _Structure(np.asarray(exponents, dtype=np.int64), bases,
+                                        gram_map)
+    return hit
 
 
 _MAPS: dict = {}  # basis bytes → gram_map(basis), read only here (never mutated)
