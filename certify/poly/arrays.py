@@ -118,9 +118,38 @@ def assemble(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n_rows: int,
 
 
 def _csr(data, indices, indptr, shape) -> sp.csr_matrix:
+    """A CSR matrix from arrays already in canonical form (sorted column indices per row,
+    no duplicates, one index dtype), without the constructor's format checks when this
+    scipy's matrices carry exactly the attributes :func:`_fast_csr_ok` verified."""
     idx = np.int32 if max(shape[0], shape[1], len(data)) < 2**31 - 1 else np.int64
-    return sp.csr_matrix((data, indices.astype(idx, copy=False), indptr.astype(idx, copy=False)),
-                         shape=shape)
+    indices, indptr = indices.astype(idx, copy=False), indptr.astype(idx, copy=False)
+    if _FAST_CSR:
+        m = object.__new__(sp.csr_matrix)
+        m.__dict__.update(_shape=(int(shape[0]), int(shape[1])), maxprint=_MAXPRINT,
+                          data=data, indices=indices, indptr=indptr)
+        return m
+    return sp.csr_matrix((data, indices, indptr), shape=shape)
+
+
+def _fast_csr_ok() -> tuple[bool, int]:
+    """Whether a matrix made by setting ``_shape, maxprint, data, indices, indptr`` equals
+    the constructor's (same attributes, same entries): checked once, at import."""
+    d, i, p = np.array([1.0, -2.0]), np.array([0, 2], np.int32), np.array([0, 1, 2], np.int32)
+    ref = sp.csr_matrix((d, i, p), shape=(2, 3))
+    want = {"_shape", "maxprint", "data", "indices", "indptr"}
+    if set(vars(ref)) != want:
+        return False, 50
+    m = object.__new__(sp.csr_matrix)
+    m.__dict__.update(_shape=(2, 3), maxprint=ref.maxprint, data=d, indices=i, indptr=p)
+    try:
+        ok = m.shape == ref.shape and (m != ref).nnz == 0 and np.array_equal(
+            (m @ np.arange(3.0)), ref @ np.arange(3.0)) and m.has_canonical_format
+    except Exception:  # noqa: BLE001 — any failure: use the constructor
+        ok = False
+    return bool(ok), ref.maxprint
+
+
+_FAST_CSR, _MAXPRINT = _fast_csr_ok()
 
 
 def _keep_rows(m: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
