@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from certify.poly import arrays as A
 from certify.sos.gram import triangle
 
 SQRT2 = float(np.sqrt(2.0))
@@ -81,13 +82,13 @@ def compile_program(prog, order: str = "clarabel", margin: bool = False,
     off = 0
     for blocks, sign in ((prog.eq_rows.rows, 1.0), (ineq_blocks, -1.0)):
         for m in blocks:
-            c = m.tocoo()
-            const = c.col == 0
-            b_parts.append(np.bincount(c.row[const], weights=-sign * c.data[const],
+            row, col, data = triples(m)
+            const = col == 0
+            b_parts.append(np.bincount(row[const], weights=-sign * data[const],
                                        minlength=m.shape[0]))
-            rows.append(off + c.row[~const])
-            cols.append(c.col[~const] - 1)
-            vals.append(sign * c.data[~const])
+            rows.append(off + row[~const])
+            cols.append(col[~const] - 1)
+            vals.append(sign * data[~const])
             off += m.shape[0]
         if sign == 1.0:
             n_zero = off
@@ -122,8 +123,7 @@ def compile_program(prog, order: str = "clarabel", margin: bool = False,
         vals.append(np.ones(len(d)))
     b_parts.append(np.zeros(len(index)))
     total = off + len(index)
-    a = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(total, n))
+    a = _csc(np.concatenate(vals), np.concatenate(rows), np.concatenate(cols), (total, n))
     b = np.concatenate(b_parts) if b_parts else np.zeros(0)
 
     c = np.zeros(n)
@@ -140,6 +140,28 @@ def compile_program(prog, order: str = "clarabel", margin: bool = False,
         c0 = sign * row[0]
     return Conic(c, c0, a, b, n_zero, n_in, sizes, n_y, sign)
 
+
+
+def triples(m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(row, column, value)`` of a sparse row block's stored entries."""
+    if isinstance(m, sp.csr_matrix):
+        return A.triples(m)
+    c = sp.coo_matrix(m)
+    return c.row, c.col, c.data
+
+
+def _csc(vals: np.ndarray, rows: np.ndarray, cols: np.ndarray, shape) -> sp.csc_matrix:
+    """The CSC matrix of the triplets, sorted by column then row (scipy's canonical form,
+    which the COO route gives too); triplets that repeat a position go the COO route,
+    which sums them."""
+    order = np.lexsort((rows, cols))
+    r, c = rows[order], cols[order]
+    if len(r) > 1 and np.any((np.diff(c) == 0) & (np.diff(r) == 0)):
+        return sp.csc_matrix((vals, (rows, cols)), shape=shape)
+    indptr = np.zeros(shape[1] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(c, minlength=shape[1]), out=indptr[1:])
+    idx = np.int32 if max(shape[0], shape[1], len(r)) < 2**31 - 1 else np.int64
+    return sp.csc_matrix((vals[order], r.astype(idx), indptr.astype(idx)), shape=shape)
 
 
 def compiled(prog, order: str = "clarabel") -> Conic:
