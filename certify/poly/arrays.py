@@ -106,18 +106,32 @@ def assemble(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n_rows: int,
     order in ``data`` from 0 (``np.bincount``), as a sparse product ``S @ C`` adds them, so
     the values are those of the scipy path, built without its per-call overhead."""
     key = rows.astype(np.int64) * max(width, 1) + cols
-    ukey, inv = np.unique(key, return_inverse=True)
-    vals = np.bincount(inv.reshape(-1), weights=data, minlength=len(ukey)).astype(np.float64)
+    ukey, inv = _unique_inverse(key)
+    vals = np.bincount(inv, weights=data, minlength=len(ukey)).astype(np.float64)
     nz = vals != 0
     ukey, vals = ukey[nz], vals[nz]
     r, c = np.divmod(ukey, max(width, 1))
     counts = np.bincount(r, minlength=n_rows)
     indptr = np.zeros(n_rows + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
-    return counts > 0, _csr(vals, c, indptr, (n_rows, width))
+    return counts > 0, csr(vals, c, indptr, (n_rows, width))
 
 
-def _csr(data, indices, indptr, shape) -> sp.csr_matrix:
+def _unique_inverse(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(key, return_inverse=True)`` for a 1-d int64 array, in fewer steps."""
+    if not len(key):
+        return key.copy(), np.zeros(0, dtype=np.int64)
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    new = np.empty(len(sk), dtype=bool)
+    new[0] = True
+    np.not_equal(sk[1:], sk[:-1], out=new[1:])
+    inv = np.empty(len(sk), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return sk[new], inv
+
+
+def csr(data, indices, indptr, shape) -> sp.csr_matrix:
     """A CSR matrix from arrays already in canonical form (sorted column indices per row,
     no duplicates, one index dtype), without the constructor's format checks when this
     scipy's matrices carry exactly the attributes :func:`_fast_csr_ok` verified."""
@@ -152,9 +166,14 @@ def _fast_csr_ok() -> tuple[bool, int]:
 _FAST_CSR, _MAXPRINT = _fast_csr_ok()
 
 
+def scaled(m: sp.csr_matrix, s: float) -> sp.csr_matrix:
+    """``s · m`` for a nonzero finite ``s`` (no entry becomes zero; the pattern is kept)."""
+    return csr(m.data * s, m.indices, m.indptr, m.shape)
+
+
 def _keep_rows(m: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
     """The rows ``keep`` (a mask) of ``m`` (the dropped rows are empty)."""
-    return _csr(m.data, m.indices, np.concatenate([[0], m.indptr[1:][keep]]),
+    return csr(m.data, m.indices, np.concatenate([[0], m.indptr[1:][keep]]),
                 (int(keep.sum()), m.shape[1]))
 
 
@@ -166,10 +185,10 @@ def canonical(exps: np.ndarray, coeffs) -> tuple[np.ndarray, object]:
         keep = c != 0
         return (uniq, c) if keep.all() else (uniq[keep], c[keep])
     rows, cols, data = triples(coeffs)
-    return _finish(uniq, *assemble(inv[rows], cols, data, len(uniq), coeffs.shape[1]))
+    return finish(uniq, *assemble(inv[rows], cols, data, len(uniq), coeffs.shape[1]))
 
 
-def _finish(uniq: np.ndarray, keep: np.ndarray, c: sp.csr_matrix):
+def finish(uniq: np.ndarray, keep: np.ndarray, c: sp.csr_matrix):
     if keep.all():
         return uniq, c
     return uniq[keep], _keep_rows(c, keep)
@@ -192,7 +211,7 @@ def stack_canonical(exps: list[np.ndarray], coeffs: list) -> tuple[np.ndarray, o
         parts.append((r + off, k, d))
         off += c.shape[0]
     rows, cols, data = (np.concatenate(x) for x in zip(*parts, strict=True))
-    return _finish(uniq, *assemble(inv[rows], cols, data, len(uniq), width))
+    return finish(uniq, *assemble(inv[rows], cols, data, len(uniq), width))
 
 
 def outer_coeffs(ca, cb):
@@ -256,7 +275,7 @@ def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]
         return (uniq, c) if keep.all() else (uniq[keep], c[keep])
     rows, cols, data = outer_triples(ca, cb)
     k = (cb if isinstance(ca, np.ndarray) else ca).shape[1]
-    return _finish(uniq, *assemble(inv[rows], cols, data, len(uniq), k))
+    return finish(uniq, *assemble(inv[rows], cols, data, len(uniq), k))
 
 
 def lift(exps: np.ndarray, src: tuple[str, ...], dst: tuple[str, ...]) -> np.ndarray:

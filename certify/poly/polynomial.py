@@ -149,7 +149,9 @@ class _Base:
         return self.__add__(other)
 
     def __neg__(self) -> _Base:
-        return _make(self.vars, self.exponents, -self._c, space=getattr(self, "space", None))
+        c = self._c
+        neg = -c if isinstance(c, np.ndarray) else A.scaled(c, -1.0)
+        return _make(self.vars, self.exponents, neg, space=getattr(self, "space", None))
 
     def __pos__(self) -> _Base:
         return self
@@ -168,7 +170,9 @@ class _Base:
             if s == 0:
                 return _make(self.vars, *A.canonical(self.exponents[:0], self._c[:0]),
                              space=getattr(self, "space", None))
-            return _make(self.vars, self.exponents, self._c * s,
+            c = self._c
+            return _make(self.vars, self.exponents,
+                         c * s if isinstance(c, np.ndarray) else A.scaled(c, s),
                          space=getattr(self, "space", None))
         o = self._coerce(other)
         if o is None:
@@ -554,7 +558,7 @@ class PolyExpr(_Base):
         uniq, inv = A.unique_rows(np.asarray(exponents, dtype=np.int64))
         keep, m = A.assemble(inv, 1 + np.asarray(index, dtype=np.int64), np.ones(len(inv)),
                              len(uniq), 1 + space.n)
-        return cls._raw(vars, *A._finish(uniq, keep, m), space)
+        return cls._raw(vars, *A.finish(uniq, keep, m), space)
 
     @property
     def matrix(self) -> sp.csr_matrix:

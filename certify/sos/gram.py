@@ -188,11 +188,23 @@ def gram_map(basis: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
 
     Returns the exponents ``𝔹 + 𝔹`` (graded-lex) and a sparse ``(|𝔹+𝔹|, n(n+1)/2)`` matrix
     ``G``: ``coeff_α = Σ G[α, t] q_t`` with weight 1 on the diagonal and 2 off it (the
-    paper's ``⟨Q, A_α⟩``). Built by index arithmetic, no loop over entries.
+    paper's ``⟨Q, A_α⟩``). Built by index arithmetic, no loop over entries; remembered by
+    the basis' content, its arrays read only (callers copy what they change).
     """
-    i, j = triangle(len(basis))
-    exps = basis[i] + basis[j]
-    uniq, inv = A.unique_rows(exps)
-    w = np.where(i == j, 1.0, 2.0)
-    g = sp.csr_matrix((w, (inv, np.arange(len(i)))), shape=(len(uniq), len(i)))
-    return uniq, g
+    key = (basis.shape, basis.dtype.str, basis.tobytes())
+    hit = _GRAM_MAPS.get(key)
+    if hit is None:
+        if len(_GRAM_MAPS) >= 512:
+            _GRAM_MAPS.clear()
+        i, j = triangle(len(basis))
+        exps = basis[i] + basis[j]
+        uniq, inv = A.unique_rows(exps)
+        w = np.where(i == j, 1.0, 2.0)
+        g = sp.csr_matrix((w, (inv, np.arange(len(i)))), shape=(len(uniq), len(i)))
+        for a in (uniq, g.data, g.indices, g.indptr):
+            a.setflags(write=False)
+        hit = _GRAM_MAPS[key] = (uniq, g)
+    return hit
+
+
+_GRAM_MAPS: dict = {}  # basis bytes → (exponents, G), read only (remembered by content)

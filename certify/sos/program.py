@@ -122,8 +122,8 @@ class SOSProgram(ParametricMixin, PsatzMixin):
         index = self.space.new(n * (n + 1) // 2, f"gram{len(self.blocks)}")
         self.blocks.append(GramBlock(vars, basis, index))
         exps, g = gram_map(basis)
-        m = sp.csr_matrix((g.data, index[g.indices] + 1, g.indptr),
-                          shape=(g.shape[0], 1 + self.space.n))
+        m = A.csr(g.data.copy(), index[g.indices] + 1, g.indptr.copy(),
+                  (g.shape[0], 1 + self.space.n))
         return len(self.blocks) - 1, PolyExpr._raw(vars, exps, m, self.space)
 
     # -- constraints ---------------------------------------------------------------------
