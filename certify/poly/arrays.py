@@ -171,6 +171,13 @@ def scaled(m: sp.csr_matrix, s: float) -> sp.csr_matrix:
     return csr(m.data * s, m.indices, m.indptr, m.shape)
 
 
+def row_scaled(m: sp.csr_matrix, w: np.ndarray) -> sp.csr_matrix:
+    """``diag(w) @ m`` (the products ``w_i · m_ij``, exact zeros dropped, as the sparse
+    product gives them)."""
+    rows, cols, data = triples(m)
+    return assemble(rows, cols, w[rows] * data, m.shape[0], m.shape[1])[1]
+
+
 def _keep_rows(m: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
     """The rows ``keep`` (a mask) of ``m`` (the dropped rows are empty)."""
     return csr(m.data, m.indices, np.concatenate([[0], m.indptr[1:][keep]]),

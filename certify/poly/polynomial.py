@@ -230,7 +230,7 @@ class _Base:
         e = self.exponents[keep].copy()
         e[:, k] -= 1
         c = self._c[keep]
-        c = c * mult[keep] if isinstance(c, np.ndarray) else sp.diags(mult[keep]) @ c
+        c = c * mult[keep] if isinstance(c, np.ndarray) else A.row_scaled(c, mult[keep])
         return _make(self.vars, *A.canonical(e, c), space=space)
 
     def grad(self, vars: Iterable[str | Polynomial] | None = None) -> list[_Base]:

@@ -179,8 +179,18 @@ def _explicit(basis, vars: tuple[str, ...]) -> np.ndarray:
 def triangle(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Row and column of the upper-triangle entries, column by column (Clarabel's svec
     order): ``(0,0), (0,1), (1,1), (0,2), ...``."""
-    c, r = np.tril_indices(n)
-    return r, c
+    hit = _TRIANGLES.get(n)
+    if hit is None:
+        c, r = np.tril_indices(n)
+        r.setflags(write=False)
+        c.setflags(write=False)
+        hit = (r, c)
+        if n <= 4096:
+            _TRIANGLES[n] = hit
+    return hit
+
+
+_TRIANGLES: dict = {}  # n → triangle(n), read only
 
 
 def gram_map(basis: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
