@@ -69,10 +69,32 @@ def _keys(exps: np.ndarray) -> np.ndarray | None:
     return exps @ w if w is not None else grlex_rank(exps)
 
 
+def grlex_key_weights(max_exps: np.ndarray) -> np.ndarray | None:
+    """Weights ``ℓ`` with ``key = e @ ℓ`` injective *and increasing in graded-lex order* on
+    rows ``e <= max_exps``: ``key = deg(e)·D − Σ_k e_k w_k`` with the mixed radix ``w``
+    (first variable most significant, ``D = Π(m_k + 1) > Σ e_k w_k``), so the degree
+    decides first and, within a degree, a larger leading exponent comes first. ``None``
+    when the key would not fit in int64. The key is linear, so the key of a sum of rows is
+    the sum of their keys."""
+    mx = [int(m) for m in max_exps.tolist()]
+    w, total = [0] * len(mx), 1
+    for k in reversed(range(len(mx))):
+        w[k] = total
+        total *= mx[k] + 1
+    if (sum(mx) + 1) * total >= _KEY_LIMIT:
+        return None
+    return np.array([total - wk for wk in w], dtype=np.int64)
+
+
 def unique_rows(exps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unique rows in graded-lex order and the inverse map ``exps = uniq[inv]``."""
     if exps.shape[0] == 0:
         return exps.copy(), np.zeros(0, dtype=np.int64)
+    if exps.shape[1]:
+        lin = grlex_key_weights(exps.max(axis=0))
+        if lin is not None:  # sorted keys are graded-lex order: no second sort
+            _, inv, first = _unique_inverse(exps @ lin)
+            return exps[first], inv
     keys = _keys(exps)
     if keys is not None:
         _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
@@ -106,7 +128,7 @@ def assemble(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n_rows: int,
     order in ``data`` from 0 (``np.bincount``), as a sparse product ``S @ C`` adds them, so
     the values are those of the scipy path, built without its per-call overhead."""
     key = rows.astype(np.int64) * max(width, 1) + cols
-    ukey, inv = _unique_inverse(key)
+    ukey, inv, _ = _unique_inverse(key)
     vals = np.bincount(inv, weights=data, minlength=len(ukey)).astype(np.float64)
     nz = vals != 0
     ukey, vals = ukey[nz], vals[nz]
@@ -118,9 +140,10 @@ def assemble(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n_rows: int,
 
 
 def _unique_inverse(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``np.unique(key, return_inverse=True)`` for a 1-d int64 array, in fewer steps."""
+    """``np.unique(key, return_inverse=True)`` for a 1-d int64 array, in fewer steps, and
+    the index of each unique key's first occurrence."""
     if not len(key):
-        return key.copy(), np.zeros(0, dtype=np.int64)
+        return key.copy(), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     order = np.argsort(key, kind="stable")
     sk = key[order]
     new = np.empty(len(sk), dtype=bool)
@@ -128,7 +151,7 @@ def _unique_inverse(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     np.not_equal(sk[1:], sk[:-1], out=new[1:])
     inv = np.empty(len(sk), dtype=np.int64)
     inv[order] = np.cumsum(new) - 1
-    return sk[new], inv
+    return sk[new], inv, order[new]
 
 
 def csr(data, indices, indptr, shape) -> sp.csr_matrix:
@@ -263,6 +286,11 @@ def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]
             zero = sp.csr_matrix((0, k))
         return np.zeros((0, n), dtype=np.int64), zero
     mx = ea.max(axis=0) + eb.max(axis=0) if ea.shape[1] else np.zeros(0, dtype=np.int64)
+    lin = grlex_key_weights(mx) if ea.shape[1] else None
+    if lin is not None:  # pair keys in graded-lex order: the sorted keys are the order
+        tb = len(eb)
+        _, inv, first = _unique_inverse(np.add.outer(ea @ lin, eb @ lin).reshape(-1))
+        return _product_sums(ea[first // tb] + eb[first % tb], inv, ca, cb)
     w = radix_weights(mx)
     if w is None:
         e = (ea[:, None, :] + eb[None, :, :]).reshape(-1, ea.shape[1])
@@ -273,8 +301,11 @@ def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]
     perm = grlex_perm(uniq)
     rank = np.empty_like(perm)
     rank[perm] = np.arange(len(perm))
-    inv = rank[inv.reshape(-1)]
-    uniq = uniq[perm]
+    return _product_sums(uniq[perm], rank[inv.reshape(-1)], ca, cb)
+
+
+def _product_sums(uniq: np.ndarray, inv: np.ndarray, ca, cb):
+    """The canonical product from its unique exponents and the pair → row map."""
     if isinstance(ca, np.ndarray) and isinstance(cb, np.ndarray):
         c = np.bincount(inv, weights=np.multiply.outer(ca, cb).reshape(-1),
                         minlength=len(uniq)).astype(np.float64)
