@@ -40,7 +40,7 @@ def run(conic: Conic, verbose: bool, **options: Any) -> Raw:
     if solver is not None and solver.is_data_update_allowed():
         solver.update(q=conic.c, b=conic.b)  # a re-solve for new data: no new set-up
     else:
-        p = sp.csc_matrix((conic.n, conic.n))
+        p = _zero(conic.n)
         solver = clarabel.DefaultSolver(p, conic.c, conic.A, conic.b, cones, settings)
         if conic.reuse:
             conic.solvers[key] = solver
@@ -51,3 +51,15 @@ def run(conic: Conic, verbose: bool, **options: Any) -> Raw:
     x = np.asarray(sol.x, dtype=np.float64) if status == "optimal" or len(sol.x) else None
     z = np.asarray(sol.z, dtype=np.float64) if len(sol.z) else None
     return Raw(status, word, x, secs, z)
+
+
+_ZEROS: dict = {}  # n → the empty n × n CSC matrix P (Clarabel copies what it reads)
+
+
+def _zero(n: int) -> sp.csc_matrix:
+    hit = _ZEROS.get(n)
+    if hit is None:
+        if len(_ZEROS) >= 64:
+            _ZEROS.clear()
+        hit = _ZEROS[n] = sp.csc_matrix((n, n))
+    return hit

@@ -76,8 +76,10 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
     e = con.expr
     m = e.matrix
     width = m.shape[1]
-    p = m @ yy[:width]
-    p_abs = abs(m) @ np.abs(yy[:width])
+    rows, cols = np.repeat(np.arange(m.shape[0]), np.diff(m.indptr)), m.indices
+    v = yy[:width][cols]  # p = m @ yy and |m| @ |yy|, summed per row in storage order from 0
+    p = np.bincount(rows, weights=m.data * v, minlength=m.shape[0])  # (as csr_matvec sums)
+    p_abs = np.bincount(rows, weights=np.abs(m.data) * np.abs(v), minlength=m.shape[0])
     p_nnz = np.diff(m.indptr)
     bl = [blocks[k] for k in con.blocks]
     qs = grams if grams is not None else [b.matrix(y) for b in bl]
