@@ -78,7 +78,7 @@ def timed(f) -> tuple[float, float, bool]:
 
 
 def stats(xs: list[float]) -> str:
-    return f"{min(xs):7.3f} {statistics.median(xs):7.3f}"
+    return f"{min(xs):8.4f} {statistics.median(xs):7.4f}"
 
 
 def compare(repeats: int, max_n: int) -> None:
@@ -95,7 +95,7 @@ def compare(repeats: int, max_n: int) -> None:
                 sides.reverse()
             for label, f in sides:
                 got.setdefault((name, label), []).append(timed(f))
-    print(f"{'program':38s} {'side':9s} {'wall min':>8s} {'median':>7s} {'CPU min':>8s} "
+    print(f"{'program':38s} {'side':9s} {'wall min':>9s} {'median':>7s} {'CPU min':>8s} "
           f"{'median':>7s}  ok")
     for name, _, theirs in rows:
         for label in ["ours"] + (list(theirs) if drake else []):
