@@ -69,10 +69,32 @@ def _keys(exps: np.ndarray) -> np.ndarray | None:
     return exps @ w if w is not None else grlex_rank(exps)
 
 
+def grlex_key_weights(max_exps: np.ndarray) -> np.ndarray | None:
+    """Weights ``ℓ`` with ``key = e @ ℓ`` injective *and increasing in graded-lex order* on
+    rows ``e <= max_exps``: ``key = deg(e)·D − Σ_k e_k w_k`` with the mixed radix ``w``
+    (first variable most significant, ``D = Π(m_k + 1) > Σ e_k w_k``), so the degree
+    decides first and, within a degree, a larger leading exponent comes first. ``None``
+    when the key would not fit in int64. The key is linear, so the key of a sum of rows is
+    the sum of their keys."""
+    mx = [int(m) for m in max_exps.tolist()]
+    w, total = [0] * len(mx), 1
+    for k in reversed(range(len(mx))):
+        w[k] = total
+        total *= mx[k] + 1
+    if (sum(mx) + 1) * total >= _KEY_LIMIT:
+        return None
+    return np.array([total - wk for wk in w], dtype=np.int64)
+
+
 def unique_rows(exps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unique rows in graded-lex order and the inverse map ``exps = uniq[inv]``."""
     if exps.shape[0] == 0:
         return exps.copy(), np.zeros(0, dtype=np.int64)
+    if exps.shape[1]:
+        lin = grlex_key_weights(exps.max(axis=0))
+        if lin is not None:  # sorted keys are graded-lex order: no second sort
+            _, inv, first = _unique_inverse(exps @ lin)
+            return exps[first], inv
     keys = _keys(exps)
     if keys is not None:
         _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
@@ -89,24 +111,137 @@ def reduce_rows(inv: np.ndarray, coeffs, n_out: int):
     """Sum coefficient rows that share an exponent (``inv`` from :func:`unique_rows`)."""
     if isinstance(coeffs, np.ndarray):
         return np.bincount(inv, weights=coeffs, minlength=n_out).astype(np.float64)
-    s = sp.csr_matrix(
-        (np.ones(len(inv)), (inv, np.arange(len(inv)))), shape=(n_out, len(inv))
-    )
-    return (s @ coeffs).tocsr()
+    rows, cols, data = triples(coeffs)
+    return assemble(inv[rows], cols, data, n_out, coeffs.shape[1])[1]
+
+
+def triples(m: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(row, column, value)`` of the stored entries of a CSR matrix, in storage order."""
+    rows = np.repeat(np.arange(m.shape[0]), np.diff(m.indptr))
+    return rows, m.indices, m.data
+
+
+def assemble(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n_rows: int,
+             width: int) -> tuple[np.ndarray, sp.csr_matrix]:
+    """The CSR matrix ``(n_rows, width)`` summing ``data`` at ``(rows, cols)``, exact zeros
+    dropped, and the mask of its nonzero rows. Each entry's contributions are added in their
+    order in ``data`` from 0 (``np.bincount``), as a sparse product ``S @ C`` adds them, so
+    the values are those of the scipy path, built without its per-call overhead."""
+    key = rows.astype(np.int64) * max(width, 1) + cols
+    ukey, inv, _ = _unique_inverse(key)
+    vals = np.bincount(inv, weights=data, minlength=len(ukey)).astype(np.float64)
+    nz = vals != 0
+    ukey, vals = ukey[nz], vals[nz]
+    r, c = np.divmod(ukey, max(width, 1))
+    counts = np.bincount(r, minlength=n_rows)
+    indptr = np.zeros(n_rows + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    return counts > 0, csr(vals, c, indptr, (n_rows, width))
+
+
+def _unique_inverse(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(key, return_inverse=True)`` for a 1-d int64 array, in fewer steps, and
+    the index of each unique key's first occurrence."""
+    if not len(key):
+        return key.copy(), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    new = np.empty(len(sk), dtype=bool)
+    new[0] = True
+    np.not_equal(sk[1:], sk[:-1], out=new[1:])
+    inv = np.empty(len(sk), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return sk[new], inv, order[new]
+
+
+def csr(data, indices, indptr, shape) -> sp.csr_matrix:
+    """A CSR matrix from arrays already in canonical form (sorted column indices per row,
+    no duplicates, one index dtype), without the constructor's format checks when this
+    scipy's matrices carry exactly the attributes :func:`_fast_csr_ok` verified."""
+    idx = np.int32 if max(shape[0], shape[1], len(data)) < 2**31 - 1 else np.int64
+    indices, indptr = indices.astype(idx, copy=False), indptr.astype(idx, copy=False)
+    if _FAST_CSR:
+        m = object.__new__(sp.csr_matrix)
+        m.__dict__.update(_shape=(int(shape[0]), int(shape[1])), maxprint=_MAXPRINT,
+                          data=data, indices=indices, indptr=indptr)
+        return m
+    return sp.csr_matrix((data, indices, indptr), shape=shape)
+
+
+def _fast_csr_ok() -> tuple[bool, int]:
+    """Whether a matrix made by setting ``_shape, maxprint, data, indices, indptr`` equals
+    the constructor's (same attributes, same entries): checked once, at import."""
+    d, i, p = np.array([1.0, -2.0]), np.array([0, 2], np.int32), np.array([0, 1, 2], np.int32)
+    ref = sp.csr_matrix((d, i, p), shape=(2, 3))
+    want = {"_shape", "maxprint", "data", "indices", "indptr"}
+    if set(vars(ref)) != want:
+        return False, 50
+    m = object.__new__(sp.csr_matrix)
+    m.__dict__.update(_shape=(2, 3), maxprint=ref.maxprint, data=d, indices=i, indptr=p)
+    try:
+        ok = m.shape == ref.shape and (m != ref).nnz == 0 and np.array_equal(
+            (m @ np.arange(3.0)), ref @ np.arange(3.0)) and m.has_canonical_format
+    except Exception:  # noqa: BLE001 — any failure: use the constructor
+        ok = False
+    return bool(ok), ref.maxprint
+
+
+_FAST_CSR, _MAXPRINT = _fast_csr_ok()
+
+
+def scaled(m: sp.csr_matrix, s: float) -> sp.csr_matrix:
+    """``s · m`` for a nonzero finite ``s`` (no entry becomes zero; the pattern is kept)."""
+    return csr(m.data * s, m.indices, m.indptr, m.shape)
+
+
+def row_scaled(m: sp.csr_matrix, w: np.ndarray) -> sp.csr_matrix:
+    """``diag(w) @ m`` (the products ``w_i · m_ij``, exact zeros dropped, as the sparse
+    product gives them)."""
+    rows, cols, data = triples(m)
+    return assemble(rows, cols, w[rows] * data, m.shape[0], m.shape[1])[1]
+
+
+def _keep_rows(m: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
+    """The rows ``keep`` (a mask) of ``m`` (the dropped rows are empty)."""
+    return csr(m.data, m.indices, np.concatenate([[0], m.indptr[1:][keep]]),
+                (int(keep.sum()), m.shape[1]))
 
 
 def canonical(exps: np.ndarray, coeffs) -> tuple[np.ndarray, object]:
     """Merge duplicate rows, sort graded-lex, drop exact zeros."""
     uniq, inv = unique_rows(exps)
-    c = reduce_rows(inv, coeffs, len(uniq))
-    if isinstance(c, np.ndarray):
+    if isinstance(coeffs, np.ndarray):
+        c = np.bincount(inv, weights=coeffs, minlength=len(uniq)).astype(np.float64)
         keep = c != 0
-    else:
-        c.eliminate_zeros()
-        keep = np.diff(c.indptr) > 0
+        return (uniq, c) if keep.all() else (uniq[keep], c[keep])
+    rows, cols, data = triples(coeffs)
+    return finish(uniq, *assemble(inv[rows], cols, data, len(uniq), coeffs.shape[1]))
+
+
+def finish(uniq: np.ndarray, keep: np.ndarray, c: sp.csr_matrix):
     if keep.all():
         return uniq, c
-    return uniq[keep], c[keep] if isinstance(c, np.ndarray) else c[np.flatnonzero(keep)]
+    return uniq[keep], _keep_rows(c, keep)
+
+
+def stack_canonical(exps: list[np.ndarray], coeffs: list) -> tuple[np.ndarray, object]:
+    """:func:`canonical` of the stacked rows (the sum of the polynomials): dense vectors and
+    sparse matrices of any widths (a dense vector is the constant column)."""
+    e = np.vstack(exps)
+    if all(isinstance(c, np.ndarray) for c in coeffs):
+        return canonical(e, np.concatenate(coeffs))
+    uniq, inv = unique_rows(e)
+    width, off, parts = 1, 0, []
+    for c in coeffs:
+        if isinstance(c, np.ndarray):
+            r, k, d = np.arange(len(c)), np.zeros(len(c), dtype=np.int64), c
+        else:
+            r, k, d = triples(c)
+            width = max(width, c.shape[1])
+        parts.append((r + off, k, d))
+        off += c.shape[0]
+    rows, cols, data = (np.concatenate(x) for x in zip(*parts, strict=True))
+    return finish(uniq, *assemble(inv[rows], cols, data, len(uniq), width))
 
 
 def outer_coeffs(ca, cb):
@@ -114,9 +249,29 @@ def outer_coeffs(ca, cb):
     ``ca``, ``cb`` is sparse (a product of two unknowns is rejected upstream)."""
     if isinstance(ca, np.ndarray) and isinstance(cb, np.ndarray):
         return np.multiply.outer(ca, cb).reshape(-1)
-    if isinstance(ca, np.ndarray):
-        return sp.kron(sp.csr_matrix(ca[:, None]), cb, format="csr")
-    return sp.kron(ca, sp.csr_matrix(cb[:, None]), format="csr")
+    rows, cols, data = outer_triples(ca, cb)
+    k = (cb if isinstance(ca, np.ndarray) else ca).shape[1]
+    return assemble(rows, cols, data, len(ca) if isinstance(ca, np.ndarray) else ca.shape[0]
+                    * (len(cb) if isinstance(cb, np.ndarray) else cb.shape[0]), k)[1]
+
+
+def outer_triples(ca, cb) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The stored entries of :func:`outer_coeffs` (one factor sparse), ordered by pair row
+    ``i·len(b) + j`` (products as ``sp.kron`` forms them)."""
+    if isinstance(ca, np.ndarray):  # row i·Tb + r: ca[i] · cb[r, c]
+        rb, cols, db = triples(cb)
+        tb = cb.shape[0]
+        rows = (np.arange(len(ca))[:, None] * tb + rb[None, :]).reshape(-1)
+        data = (ca[:, None] * db[None, :]).reshape(-1)
+        return rows, np.tile(cols, len(ca)), data
+    ra, cols, da = triples(ca)  # row r·Tb + j: ca[r, c] · cb[j]
+    tb = len(cb)
+    k = np.repeat(np.arange(len(da)), tb)
+    j = np.tile(np.arange(tb), len(da))
+    p = ra[k] * tb + j
+    order = np.lexsort((k, p))
+    k, j, p = k[order], j[order], p[order]
+    return p, cols[k], da[k] * cb[j]
 
 
 def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]:
@@ -131,6 +286,11 @@ def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]
             zero = sp.csr_matrix((0, k))
         return np.zeros((0, n), dtype=np.int64), zero
     mx = ea.max(axis=0) + eb.max(axis=0) if ea.shape[1] else np.zeros(0, dtype=np.int64)
+    lin = grlex_key_weights(mx) if ea.shape[1] else None
+    if lin is not None:  # pair keys in graded-lex order: the sorted keys are the order
+        tb = len(eb)
+        _, inv, first = _unique_inverse(np.add.outer(ea @ lin, eb @ lin).reshape(-1))
+        return _product_sums(ea[first // tb] + eb[first % tb], inv, ca, cb)
     w = radix_weights(mx)
     if w is None:
         e = (ea[:, None, :] + eb[None, :, :]).reshape(-1, ea.shape[1])
@@ -141,8 +301,19 @@ def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]
     perm = grlex_perm(uniq)
     rank = np.empty_like(perm)
     rank[perm] = np.arange(len(perm))
-    c = reduce_rows(rank[inv], outer_coeffs(ca, cb), len(uniq))
-    return canonical(uniq[perm], c)
+    return _product_sums(uniq[perm], rank[inv.reshape(-1)], ca, cb)
+
+
+def _product_sums(uniq: np.ndarray, inv: np.ndarray, ca, cb):
+    """The canonical product from its unique exponents and the pair → row map."""
+    if isinstance(ca, np.ndarray) and isinstance(cb, np.ndarray):
+        c = np.bincount(inv, weights=np.multiply.outer(ca, cb).reshape(-1),
+                        minlength=len(uniq)).astype(np.float64)
+        keep = c != 0
+        return (uniq, c) if keep.all() else (uniq[keep], c[keep])
+    rows, cols, data = outer_triples(ca, cb)
+    k = (cb if isinstance(ca, np.ndarray) else ca).shape[1]
+    return finish(uniq, *assemble(inv[rows], cols, data, len(uniq), k))
 
 
 def lift(exps: np.ndarray, src: tuple[str, ...], dst: tuple[str, ...]) -> np.ndarray:
