@@ -135,7 +135,9 @@ def test_a_two_worker_dask_cluster_gives_the_same_sets_as_serial(loop, uniform):
     assert r.options["executor"] == "dask"
     assert r.cells == uniform.cells
     for p, q in zip(r.polytopes, uniform.polytopes, strict=True):
-        assert np.array_equal(p.b, q.b)
+        # the same programs; a worker's BLAS/torch thread count may reassociate a sum, so
+        # the validated bounds agree to rounding, not always to the bit
+        np.testing.assert_allclose(p.b, q.b, rtol=1e-9, atol=1e-12)
 
 
 def test_bad_partition_and_terms_are_specific_errors(loop):
