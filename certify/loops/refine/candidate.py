@@ -14,7 +14,11 @@ in the scaled state x̃ = x/s (s a power of two per side) solves
     V(x) ≥ μ₀‖x̃‖²                          at every sample and on a grid of the box,
 
 re-weighted twice (w_k small where the previous V exceeds 1.5: the decrease matters only on
-the level set). Extra decrease samples (:func:`fit_lyapunov`'s ``extra``: states where a
+the level set). Decrease rows sit at 10 states of each converging trajectory's first quarter.
+The weight λ of the decrease slacks trades coverage against decrease and its best value
+depends on the loop (Δt, the shape of the true region): the fit is solved for λ = 20, 200,
+2000, 20000 and keeps the V whose sampled decrease region (:class:`_Score`, 50 000 samples)
+is largest. Extra decrease samples (:func:`fit_lyapunov`'s ``extra``: states where a
 cell check failed) make the counterexample-guided rounds. The fit is a heuristic: nothing
 it returns is trusted; the refinement proves what holds.
 """
@@ -133,7 +137,9 @@ def _tie(mons, scale, quadratic: ExactPolynomial | None) -> np.ndarray:
 def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: int = 3000,
                  seed: int = 0, extra: np.ndarray | None = None, sims=None,
                  quadratic: ExactPolynomial | None = None, outside: np.ndarray | None = None,
-                 rate: float = 0.1) -> tuple[ExactPolynomial, dict]:
+                 rate: float = 0.1, per_traj: int = 10,
+                 weights: tuple[float, ...] = (20.0, 200.0, 2000.0, 20000.0)
+                 ) -> tuple[ExactPolynomial, dict]:
     """V of ``degree`` fitted on the box [lo, hi] (module docstring), coefficients rounded to
     24-bit dyadic rationals, over x = z − z*; ``quadratic``: the local certificate's V, to
     which V's quadratic part is tied; returns V and a record (samples, sampled coverage)."""
@@ -147,7 +153,7 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
         z0 = np.vstack([z0, outside])
         conv = np.concatenate([conv, np.zeros(len(outside), dtype=bool)])
     X = _features((z0 - eq) / scale, mons)
-    D, nrm, F = _decrease_rows(model, plant, tr, conv, mons, scale, eq, 3, rng)
+    D, nrm, F = _decrease_rows(model, plant, tr, conv, mons, scale, eq, per_traj, rng)
     w = np.ones(len(D))
     if extra is not None and len(extra):
         De, ne, Fe = _decrease_at(model, plant, extra, mons, scale, eq)
@@ -160,13 +166,22 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     grid = np.stack([g.ravel() for g in np.meshgrid(*[np.linspace(a, b, k) for a, b in
                                                        zip(lo, hi, strict=True)])], axis=1)
     pos = np.vstack([(z0 - eq) / scale, (grid - eq) / scale])
-    c, w0 = None, w
-    for _ in range(3):
-        c_new = _solve(X, conv, D + rate * step * F, nrm * 1e-3 * step, w, pos, mons, T)
-        if c_new is None:
-            break
-        c = c_new
-        w = np.where(F @ c <= 1.5, w0, 0.02 * w0)  # the decrease matters on the level set
+    score = _Score(model, plant, lo, hi, mons, scale, eq, T, rng)
+    c, best, w0 = None, -1.0, w
+    for weight in weights:
+        cw, w = None, w0
+        for _ in range(3):
+            c_new = _solve(X, conv, D + rate * step * F, nrm * 1e-3 * step, w, pos, mons, T,
+                           weight)
+            if c_new is None:
+                break
+            cw = c_new
+            w = np.where(F @ cw <= 1.5, w0, 0.02 * w0)  # the decrease matters on the level set
+        if cw is None:
+            continue
+        area = score(cw)
+        if area > best:
+            c, best = cw, area
     if c is None:
         raise RuntimeError("the fit of V (a linear program) failed")
     terms = {}
@@ -176,17 +191,56 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     vals = V.evaluate(z0 - eq)
     cover = float(np.mean(vals[conv] <= 1.0)) if conv.any() else 0.0
     return V, {"samples": len(z0), "converged": int(conv.sum()), "coverage": cover,
+               "sampled_area": best,
                "true_area": float(np.prod(hi - lo) * conv[:n].mean())}
 
 
+class _Score:
+    """The sampled decrease region of a fitted V: the area (volume) of {V ≤ γ} ∩ box for the
+    largest γ below which V decreases at every sample (and, in discrete time, the step stays
+    in the box; in continuous time, V > γ on the box's faces) — a float estimate of what the
+    cells can prove, used only to choose among fits."""
+
+    def __init__(self, model, plant, lo, hi, mons, scale, eq, T, rng, n: int = 50_000):
+        z = rng.uniform(lo, hi, (n, len(lo)))
+        self.D, nrm, self.F = _decrease_at(model, plant, z, mons, scale, eq)
+        self.D, self.F = self.D @ T, self.F @ T
+        self.keep = nrm > 1e-4  # the local certificate covers the equilibrium's neighbourhood
+        self.out = np.zeros(n, dtype=bool)
+        if plant.time == "discrete":
+            f = self._next(model, plant, z)
+            self.out = ~np.all((f >= lo) & (f <= hi), axis=1)
+        face = rng.uniform(lo, hi, (n // 10, len(lo)))
+        side = rng.integers(0, len(lo), n // 10)
+        face[np.arange(n // 10), side] = np.where(rng.random(n // 10) < 0.5, lo[side], hi[side])
+        self.Fb = _features((face - eq) / scale, mons) @ T if plant.time != "discrete" else None
+        self.volume = float(np.prod(hi - lo))
+
+    @staticmethod
+    def _next(model, plant, z):
+        zt = torch.as_tensor(z)
+        with torch.no_grad():
+            u = plant.saturate(torch.as_tensor(model(zt), dtype=torch.float64).reshape(len(z), -1))
+            return plant.step(zt, u, [torch.full((len(z),), 0.5 * (a + b)) for a, b in
+                                      plant.parameters.values()], []).numpy()
+
+    def __call__(self, c: np.ndarray) -> float:
+        v, dv = self.F @ c, self.D @ c
+        bad = ((dv >= 0) | self.out) & self.keep
+        g = float(v[bad].min()) if bad.any() else float(v.max())
+        if self.Fb is not None:
+            g = min(g, float(np.nextafter((self.Fb @ c).min(), -np.inf)))
+        return self.volume * float(np.mean(v <= g))
+
+
 def _solve(X: np.ndarray, conv: np.ndarray, D: np.ndarray, delta: np.ndarray, w: np.ndarray,
-           x: np.ndarray, mons, T: np.ndarray) -> np.ndarray | None:
+           x: np.ndarray, mons, T: np.ndarray, weight: float = 20.0) -> np.ndarray | None:
     m = X.shape[1]
     Xc, Xd = X[conv], X[~conv]
     nc, nd, nk = len(Xc), len(Xd), len(D)
     # variables: c (m, free), s (nc), o (nd), t (nk)
     cost = np.concatenate([np.zeros(m), np.ones(nc) / max(nc, 1), 200 * np.ones(nd) / max(nd, 1),
-                           20 * w / max(nk, 1)])
+                           weight * w / max(nk, 1)])
     P = _features(x, [a for a in mons if sum(a) == 2 and max(a) == 2])
     Xall = _features(x, mons) @ T
     blocks, rhs = [], []
