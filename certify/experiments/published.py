@@ -48,7 +48,8 @@ BOX = (0.632, 2.0)  # half-widths of the box in the rotated coordinates (y0 alon
 THETA_BAR = 0.73  # the slab |θ| ≤ θ̄ of the region, as in (b)
 EXPAND = 3
 REGION = {"theta": (-4.0, 4.0), "omega": (-14.0, 14.0)}
-QUICK = certify.RefineOptions(grid=16, max_cells=60_000, samples=1500, cegis_rounds=0)
+# quick: 4.94 (the IQC ellipsoid 1.750) in 33 s on one core (22 Dec 2026)
+QUICK = certify.RefineOptions(grid=16, max_cells=100_000, samples=1500, cegis_rounds=0)
 FULL = certify.RefineOptions()  # the defaults: degree-6 V, 400 000 cells, one refit
 
 
@@ -203,7 +204,7 @@ def _figure(path: Path, cert: certify.Certificate, qc: dict) -> None:
         ax.plot(e[0], e[1], color="tab:red", label="QC ellipsoid (Yin et al.)")
     ax.set_xlabel("θ")
     ax.set_ylabel("ω")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 

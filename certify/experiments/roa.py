@@ -37,7 +37,8 @@ KINDS = {"rtanh": ("Rtanh controller", "58 (Fig. ROARationalAF)"),
          "tanh": ("tanh controller", "0.94 (Fig. ROATanhAF)"),
          "rtanh-swap": ("tanh weights with Rtanh swapped in", "—")}
 BOX = {"theta": (-float(np.pi), float(np.pi)), "omega": (-8.0, 8.0)}  # the simulated grid's
-QUICK = certify.RefineOptions(lyapunov_degree=6, grid=16, max_cells=80_000, cegis_rounds=0)
+# quick: tanh 6.29, Rtanh 7.63 in about 28 s each on one core (22 Dec 2026)
+QUICK = certify.RefineOptions(grid=16, max_cells=150_000, samples=1500, cegis_rounds=0)
 FULL = certify.RefineOptions()  # the defaults: degree-6 V, 400 000 cells, one refit
 SINGLE_BOX = {"theta": (-0.45, 0.45), "omega": (-0.9, 0.9)}
 

@@ -200,7 +200,7 @@ class Certificate:
             for t in tr:
                 ax.plot(t[:, 0], t[:, 1], color="tab:blue", lw=0.7, alpha=0.6)
         if handles:
-            self._plot_true(ax, lo, hi, grid=min(grid, 120))
+            self._plot_true(ax, lo, hi, grid=min(grid, 60))
         if self.gamma is not None and len(s) == 2:
             a = np.linspace(lo[0], hi[0], grid)
             b = np.linspace(lo[1], hi[1], grid)
@@ -224,7 +224,7 @@ class Certificate:
         a, b = np.linspace(lo[0], hi[0], grid), np.linspace(lo[1], hi[1], grid)
         aa, bb = np.meshgrid(a, b)
         z0 = torch.as_tensor(np.column_stack([aa.ravel(), bb.ravel()]))
-        steps = 1500 if self.plant.time == "discrete" else 1500
+        steps = 1500
         tr = self.plant.simulate(self.controller, z0, steps,
                                  dt=None if self.plant.time == "discrete" else 0.02).numpy()
         eq = np.array([self.plant.equilibrium[v] for v in self.plant.states])

@@ -30,15 +30,36 @@ class CellTree:
         grids = np.meshgrid(*[np.arange(len(e) - 1) for e in self.edges], indexing="ij")
         idx = np.stack([g.ravel() for g in grids], axis=1)
         e = [np.asarray(v) for v in self.edges]
-        self.lo = np.stack([e[i][idx[:, i]] for i in range(len(e))], axis=1)
-        self.hi = np.stack([e[i][idx[:, i] + 1] for i in range(len(e))], axis=1)
-        m = len(self.lo)
-        self.parent = np.full(m, -1)
-        self.split = np.full(m, -1)
-        self.child = np.full(m, -1)
-        self.depth = np.zeros(m, dtype=int)
+        # row buffers with spare capacity (views of the first ``size`` rows are the cells),
+        # so that splitting cell by cell, as :meth:`decode` does, costs linear time
+        self._lo = np.stack([e[i][idx[:, i]] for i in range(len(e))], axis=1)
+        self._hi = np.stack([e[i][idx[:, i] + 1] for i in range(len(e))], axis=1)
+        m = len(self._lo)
+        self._parent = np.full(m, -1)
+        self._split = np.full(m, -1)
+        self._child = np.full(m, -1)
+        self._depth = np.zeros(m, dtype=int)
+        self._n = m
         self.bounds: CellBounds | None = None
         self.n_roots = m
+
+    lo = property(lambda self: self._lo[: self._n])
+    hi = property(lambda self: self._hi[: self._n])
+    parent = property(lambda self: self._parent[: self._n])
+    split = property(lambda self: self._split[: self._n])
+    child = property(lambda self: self._child[: self._n])
+    depth = property(lambda self: self._depth[: self._n])
+
+    def _reserve(self, extra: int) -> None:
+        need = self._n + extra
+        if need <= len(self._lo):
+            return
+        cap = max(need, 2 * len(self._lo))
+        for name in ("_lo", "_hi", "_parent", "_split", "_child", "_depth"):
+            old = getattr(self, name)
+            new = np.empty((cap, *old.shape[1:]), dtype=old.dtype)
+            new[: self._n] = old[: self._n]
+            setattr(self, name, new)
 
     @classmethod
     def grid(cls, lo: np.ndarray, hi: np.ndarray, shape: Sequence[int]) -> CellTree:
@@ -46,7 +67,7 @@ class CellTree:
 
     @property
     def size(self) -> int:
-        return len(self.lo)
+        return self._n
 
     def leaves(self) -> np.ndarray:
         return np.flatnonzero(self.split < 0)
@@ -83,18 +104,18 @@ class CellTree:
         left_hi[k, axes] = mid
         right_lo[k, axes] = mid
         first = self.size + 2 * k
-        new_lo = np.empty((2 * len(rows), lo.shape[1]))
-        new_hi = np.empty_like(new_lo)
-        new_lo[0::2], new_hi[0::2] = lo, left_hi
-        new_lo[1::2], new_hi[1::2] = right_lo, hi
-        self.lo = np.concatenate([self.lo, new_lo])
-        self.hi = np.concatenate([self.hi, new_hi])
-        self.parent = np.concatenate([self.parent, np.repeat(rows, 2)])
-        self.split = np.concatenate([self.split, np.full(2 * len(rows), -1)])
-        self.child = np.concatenate([self.child, np.full(2 * len(rows), -1)])
-        self.depth = np.concatenate([self.depth, np.repeat(self.depth[rows] + 1, 2)])
-        self.split[rows] = axes
-        self.child[rows] = first
+        a, b = self._n, self._n + 2 * len(rows)
+        depth = self.depth[rows] + 1
+        self._reserve(2 * len(rows))
+        self._lo[a:b:2], self._hi[a:b:2] = lo, left_hi
+        self._lo[a + 1:b:2], self._hi[a + 1:b:2] = right_lo, hi
+        self._parent[a:b] = np.repeat(rows, 2)
+        self._split[a:b] = -1
+        self._child[a:b] = -1
+        self._depth[a:b] = np.repeat(depth, 2)
+        self._n = b
+        self._split[rows] = axes
+        self._child[rows] = first
         return np.arange(first[0], first[-1] + 2) if len(rows) else np.array([], dtype=int)
 
     # ------------------------------------------------------------ serialisation

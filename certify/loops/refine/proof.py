@@ -145,18 +145,19 @@ class RefinementProof:
     def plot_cells(self, ax: Any) -> list[Any]:
         """Leaves as rectangles coloured by how each was proved (first two states); returns
         legend handles."""
-        from matplotlib.collections import PatchCollection
-        from matplotlib.patches import Patch, Rectangle
+        from matplotlib.collections import PolyCollection
+        from matplotlib.patches import Patch
 
         tree, labels = CellTree.decode(self.edges, self.codes)
         handles = []
         for code, (colour, text) in _COLOURS.items():
-            rows = [r for r, v in labels.items() if v == code]
-            if not rows:
+            rows = np.array([r for r, v in labels.items() if v == code], dtype=np.int64)
+            if not len(rows):
                 continue
-            rects = [Rectangle((tree.lo[r, 0], tree.lo[r, 1]), tree.hi[r, 0] - tree.lo[r, 0],
-                               tree.hi[r, 1] - tree.lo[r, 1]) for r in rows]
-            ax.add_collection(PatchCollection(rects, facecolor=colour, edgecolor="white",
-                                              linewidth=0.1, alpha=0.5, zorder=0))
+            lo, hi = tree.lo[rows, :2], tree.hi[rows, :2]
+            verts = np.stack([lo, np.column_stack([hi[:, 0], lo[:, 1]]), hi,
+                              np.column_stack([lo[:, 0], hi[:, 1]])], axis=1)
+            ax.add_collection(PolyCollection(verts, facecolors=colour, edgecolors="none",
+                                             alpha=0.5, zorder=0))
             handles.append(Patch(color=colour, alpha=0.5, label=f"{text} ({len(rows)} cells)"))
         return handles
