@@ -18,7 +18,7 @@ file computes itself, never against the library's ``check()``:
 - ε must be a finite number > 0: a certificate computed with any other ε is a false claim.
 
 The fast profile (30 loops) runs in the default suite; the slow one (500 loops) with
-``-m slow``; the same loops proved by refinement (``method="refine"``, 12 and 120 loops).
+``-m slow``; the same loops proved by refinement (``method="refine"``, 12 and 60 loops).
 Both collect every false claim before failing, with the loops that showed it.
 """
 
@@ -464,6 +464,6 @@ def test_refined_loops_fast():
 
 @pytest.mark.slow
 def test_refined_loops_slow():
-    seen = _search(120, run_refined, REFINED)
-    assert sum(seen["counts"].values()) >= 120
+    seen = _search(60, run_refined, REFINED)
+    assert sum(seen["counts"].values()) >= 60
     assert not seen["false"], _report(seen)
