@@ -47,7 +47,8 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any =
     ``region``: a :class:`SemialgebraicSet` over the states or a box (default
     ``plant.region``; its box is where the network is exported). ``options``: how to prove
     it (:class:`CertifyOptions`: degrees, ε, bounds, sparsity, solver; automatic
-    defaults). The keywords of the previous release (``lyapunov_degree=``, ``epsilon=``,
+    defaults; ``method="refine"``: a region of attraction proved cell by cell, docs/certify.md
+    "Refinement"). The keywords of the previous release (``lyapunov_degree=``, ``epsilon=``,
     ...) still work for one release, with a :class:`DeprecationWarning`.
 
     ``certified`` is True only when every SOS constraint was validated. Raises
