@@ -56,10 +56,13 @@ def test_reproduce_quick_writes_report_and_figures(quick_run) -> None:
 
 
 @pytest.mark.slow
-def test_reproduce_quick_every_experiment(tmp_path: Path) -> None:
-    code = cli.main(["reproduce", "--quick", "--no-progress", "--out", str(tmp_path)])
+@pytest.mark.parametrize("name", [n for n in EXPERIMENTS if n not in FAST])
+def test_reproduce_quick_each_experiment(tmp_path: Path, name: str) -> None:
+    """The rest of ``ratnn reproduce --quick`` (= ``make demo``), one experiment a test so
+    that they run side by side; FAST ones are in :func:`quick_run`."""
+    code = cli.main(["reproduce", "--quick", "--no-progress", "--out", str(tmp_path), name])
     rows = [Row(**d) for d in json.loads((tmp_path / "report.json").read_text())]
-    check_report(tmp_path, rows, list(EXPERIMENTS))
+    check_report(tmp_path, rows, [name])
     assert code == 0
 
 

@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 import sympy
 import torch
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
@@ -414,10 +414,14 @@ def _profile(n: int):
                     suppress_health_check=list(HealthCheck))
 
 
-def _search(n: int, check=run, strategy=None) -> dict:
+def _search(n: int, check=run, strategy=None, part: int | None = None) -> dict:
+    """``n`` generated loops through ``check``; ``part``: a fixed seed of its own instead
+    of the derandomised stream, so that parts of a long search are different loops and run
+    side by side."""
     seen: dict = {"counts": {}, "false": []}
 
-    @_profile(n)
+    @(_profile(n) if part is None else settings(_profile(n), derandomize=False))
+    @(seed(part) if part is not None else (lambda f: f))
     @given(strategy or loops())
     def explore(loop: Loop) -> None:
         torch.set_num_threads(1)
@@ -445,9 +449,12 @@ def test_loops_fast():
 
 
 @pytest.mark.slow
-def test_loops_slow():
-    seen = _search(500)
-    assert sum(seen["counts"].values()) >= 500
+@pytest.mark.parametrize("part", range(5))
+def test_loops_slow(part):
+    """Over 500 loops in all, in five parts of 102 (distinct seeds; each part starts from
+    the same simplest loop)."""
+    seen = _search(102, part=part)
+    assert sum(seen["counts"].values()) >= 102
     assert not seen["false"], _report(seen)
 
 
