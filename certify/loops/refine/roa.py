@@ -187,6 +187,12 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         extra = pts[conv] if extra is None else np.vstack([extra, pts[conv]])
         outside = pts[~conv] if outside is None else np.vstack([outside, pts[~conv]])
     area, V, ref = best
+    if not ref.gamma > 0:  # {V ≤ γ} is at most the equilibrium: nothing was proved
+        cert.reason = (f"no level of V was proved (γ = {ref.gamma:.3g}, counts {ref.counts}): "
+                       "the cell budget was spent next to the equilibrium; raise "
+                       "RefineOptions(max_cells=...) or max_depth")
+        cert.timings["total"] = time.perf_counter() - t_start
+        return cert
     proof = _proof(ref, V, loc, box, plant.time == "continuous")
     cert.proof = proof
     cert.V = proof.polynomial()
