@@ -9,6 +9,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
+from sos_programs import lyapunov_chain
 
 import certify
 import certify.sos.solve as solve_mod
@@ -31,19 +32,6 @@ def bound_program():
     prog.add_sos(2 * x1**4 + 2 * x1**3 * x2 - x1**2 * x2**2 + 5 * x2**4 + x1 - g)
     prog.maximize(g)
     return prog, g
-
-
-def lyapunov_chain(n: int) -> SOSProgram:
-    """The chain of bench/sos.py: quartic V, V − ε‖x‖² and −∇V·f − ε‖x‖² SOS."""
-    names = [f"x{i}" for i in range(1, n + 1)]
-    xs = variables(names)
-    f = [-xs[i] + (xs[i + 1] ** 2 if i + 1 < n else 0) - xs[i] ** 3 for i in range(n)]
-    prog = SOSProgram(names)
-    V = prog.poly(names, 4, min_degree=2)
-    norm = sum(x**2 for x in xs)
-    prog.add_sos(V - 0.01 * norm)
-    prog.add_sos(-sum(g * fi for g, fi in zip(V.grad(names), f, strict=True)) - 0.01 * norm)
-    return prog
 
 
 def scalar_program():
