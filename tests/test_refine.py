@@ -128,3 +128,19 @@ def test_continuous_pendulum_with_sin_certifies_through_cell_enclosures():
     for z in c.sample(15, seed=1):
         sol = solve_ivp(rhs, (0, 20), z, rtol=1e-8, atol=1e-10)
         assert np.abs(sol.y[:, -1]).max() < 1e-3
+
+
+def test_a_claim_is_only_made_with_the_proofs_own_v():
+    """{V ≤ γ} is evaluated in floats: a proof whose V is not float64 exactly is refused."""
+    from fractions import Fraction
+
+    from certify.loops.refine.expressions import ExactPolynomial
+
+    def proof(c: Fraction) -> RefinementProof:
+        V = ExactPolynomial.from_dict(("x",), {(2,): c})
+        return RefinementProof(V, 0.1, 1.0, 1e-9, V, 0.1, {"x": (-1.0, 1.0)},
+                               {"x": (-1.0, 1.0)}, [(-1.0, 1.0)], ["b"])
+
+    assert proof(Fraction(3, 4)).polynomial().coefficient([2]) == 0.75
+    with pytest.raises(ValueError, match="not float64"):
+        proof(Fraction(1, 3)).polynomial()

@@ -46,11 +46,16 @@ class RefinementProof:
     counts: dict[str, int] = field(default_factory=dict)
 
     def polynomial(self) -> Polynomial:
-        """V as the float :class:`Polynomial` a certificate's claim {V ≤ γ} is evaluated with."""
+        """V as the float :class:`Polynomial` a certificate's claim {V ≤ γ} is evaluated with:
+        the same polynomial, since every coefficient of the proof's V is a float64 number
+        (else ValueError: the claim would not be the proved set)."""
         if not self.V.terms:
             return Polynomial.zero(self.V.vars)
-        return Polynomial.from_terms(self.V.vars, [a for a, _ in self.V.terms],
-                                     [float(c) for _, c in self.V.terms])
+        coeffs = [float(c) for _, c in self.V.terms]
+        if any(Fraction(f) != c for f, (_, c) in zip(coeffs, self.V.terms, strict=True)):
+            raise ValueError("the proof's V has coefficients that are not float64 numbers: "
+                             "{V ≤ γ} evaluated in floats would not be the proved set")
+        return Polynomial.from_terms(self.V.vars, [a for a, _ in self.V.terms], coeffs)
 
     # ------------------------------------------------------------ JSON
     def to_json(self) -> dict[str, Any]:
