@@ -32,19 +32,9 @@ from certify.loops.refine.proof import RefinementProof
 from certify.poly.rounding import round_down, round_up
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["UserStates", "refined_roa", "refinement_applies"]
+__all__ = ["refined_roa", "refinement_applies"]
 
 log = logging.getLogger(__name__)
-
-
-class UserStates:
-    """The identity lift: a refined V is a polynomial in the user states."""
-
-    def __init__(self, states: tuple[str, ...]):
-        self.states = states
-
-    def lift(self, z: Any) -> np.ndarray:
-        return np.atleast_2d(np.asarray(z, dtype=np.float64))
 
 
 def _region_box(region: Any, plant) -> dict[str, tuple[float, float]]:
@@ -131,7 +121,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     hi = np.array([box[s][1] for s in states])
     reg = SemialgebraicSet.box(box)
     cert = Certificate(False, "", "roa", None, None, states, reg, {}, {}, plant, model,
-                       box=box, model=UserStates(states))
+                       box=box)  # model None: V is over the user states
     if any(p.dtype != torch.float64 for p in model.parameters()):
         raise InvalidParameterError("the controller must be float64 (model.double())")
     if any(hi_ > lo_ for lo_, hi_ in plant.disturbances.values()):
