@@ -15,9 +15,10 @@ Loop: ``certify.benchmarks.load_controller("yin2021-pendulum")`` (2×32 tanh, u 
     E inside {|v¹ᵢ| ≤ 0.1} ∩ {|θ| ≤ θ̄}; minimise trace P. (Their off-by-one IQC is left
     out.)
 (c) **Ours**: ``certify.certify(net, plant, task="roa", region=REGION,
-    options=CertifyOptions(method="refine"))`` on the natural box θ ∈ [−4, 4], ω ∈ [−14, 14],
-    which proves the region of attraction by refinement (docs/certify.md, "Refinement": a
-    degree-6 V fitted to simulations, its decrease proved cell by cell); ``quick=True`` uses
+    options=CertifyOptions(refine=options))`` (the plain call) on the natural box θ ∈ [−4, 4],
+    ω ∈ [−14, 14], which proves the region of attraction by refinement (docs/certify.md,
+    "Refinement": the local quadratic V, then a degree-6 V fitted to simulations, the
+    decrease proved cell by cell); ``quick=True`` uses
     the smaller :data:`QUICK` options. ``check(10_000)`` simulates samples of the certified
     set.
 (d) The former result, in the full run only: one SOS program with a quadratic V in
@@ -139,7 +140,7 @@ def refined_roa(net: nn.Module, options: certify.RefineOptions, n_check: int
     """The plain refinement call on :data:`REGION` (module docstring, (c))."""
     t0, c0 = time.perf_counter(), time.process_time()
     cert = certify.certify(net, plants.yin_pendulum(), task="roa", region=REGION,
-                           options=certify.CertifyOptions(method="refine", refine=options))
+                           options=certify.CertifyOptions(refine=options))
     out = {"certified": cert.certified, "reason": cert.reason, "gamma": cert.gamma,
            "area": cert.area, "seconds": time.perf_counter() - t0,
            "cpu_seconds": time.process_time() - c0, "region": REGION,

@@ -6,7 +6,7 @@ Controllers: ``load_controller("paper-pendulum-tanh" | "paper-pendulum-rtanh" |
 "paper-pendulum-rtanh-swap")`` (5 × 5 neurons, trained by ``examples/train_pendulum.py``;
 the paper's own network is not published). Plant: ``certify.loops.plants.pendulum()`` (Euler,
 Δt = 0.2, μ = 0.5, u_max = 1). Each loop is certified by ``certify.certify(net, plant,
-task="roa", region=BOX, options=CertifyOptions(method="refine", refine=...))`` on the box of
+task="roa", region=BOX, options=CertifyOptions(refine=...))`` (the plain call) on the box of
 the simulated grid (:func:`true_area`), which proves the region of attraction by refinement
 (docs/certify.md, "Refinement"), no hand-tuned box: every controller with the same options —
 the same V degree and the same cell budget — so the areas compare Rtanh with tanh on equal
@@ -58,7 +58,7 @@ def refined(net: torch.nn.Module, options: certify.RefineOptions, n_check: int
     """The plain refinement call on :data:`BOX` and a record (area, γ, timings, check)."""
     t0, c0 = time.perf_counter(), time.process_time()
     c = certify.certify(net, plants.pendulum(), task="roa", region=BOX,
-                        options=certify.CertifyOptions(method="refine", refine=options))
+                        options=certify.CertifyOptions(refine=options))
     rec = {"certified": c.certified, "area": c.area, "gamma": c.gamma, "reason": c.reason,
            "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
            "cells": (c.details.get("cells") or {}).get("cells"),

@@ -13,8 +13,9 @@ workers or the machine's load.
   core (``workers=`` to choose), started once per :class:`Cells` and reused across batches;
 - an ``int`` ``k``: a local process pool of ``k`` workers;
 - any :class:`concurrent.futures.Executor` the caller owns (not shut down here);
-- a Dask ``distributed.Client`` (optional extra ``torch-ratnn[distributed]``): batches go
-  through ``client.map`` and ``client.gather``; the same call runs on a cluster by creating
+- a Dask ``distributed.Client`` (optional extra ``torch-ratnn[distributed]``): the function
+  (with the data it binds, e.g. a loop's bounds) is scattered to every worker once, then
+  batches go through ``client.map`` and ``client.gather``; the same call runs on a cluster by creating
   the client from ``dask_jobqueue`` or ``dask_kubernetes`` instead of ``LocalCluster``.
 
 The function and the cells must be picklable (module-level functions and plain data) for
@@ -59,6 +60,8 @@ class Cells:
     def __init__(self, executor: Any = "serial", workers: int | None = None):
         self._owned: Executor | None = None
         self._client = None
+        self._shipped: Callable[[Any], Any] | None = None
+        self._future: Any = None
         self._pool: Executor | None = None
         self.workers = 1
         self.kind = describe_executor(executor)
@@ -87,7 +90,11 @@ class Cells:
         if not cells:
             return []
         if self._client is not None:
-            return list(self._client.gather(self._client.map(fn, cells, pure=False)))
+            if fn is not self._shipped:  # the function (its bound data) goes once per worker
+                self._shipped = fn
+                self._future = self._client.scatter(fn, broadcast=True, hash=False)
+            return list(self._client.gather(self._client.map(_apply, cells, fn=self._future,
+                                                             pure=False)))
         if self.kind == "process pool":
             if len(cells) == 1:
                 return [fn(cells[0])]
@@ -112,6 +119,10 @@ class Cells:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _apply(cell: Any, fn: Callable[[Any], Any]) -> Any:
+    return fn(cell)
 
 
 def run_cells(fn: Callable[[Any], Any], cells: Iterable[Any], executor: Any = "serial",

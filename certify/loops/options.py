@@ -54,11 +54,12 @@ class CertifyOptions:
     ``solver``: the SOS engine's solver (``"auto"`` picks by size). ``verbose``: True (or
     1) a summary of each stage on stderr, with a line every 15 s of a long solve; 2 also
     the solvers' own output (:mod:`certify.loops.progress`). ``method`` (``task="roa"``):
-    ``"single"`` (the default) proves it by one SOS program on the region's box,
-    ``"refine"`` cell by cell (docs/certify.md, "Refinement"; its options in ``refine``, a
-    :class:`~certify.loops.refine.RefineOptions`), ``"auto"`` refines whenever that applies
-    (a box region, an exact equilibrium, no disturbances) and no option of the single
-    program (:data:`SINGLE_PROGRAM`) was changed from its default."""
+    ``"auto"`` (the default) refines whenever that applies (a box region, an exact
+    equilibrium, no disturbances) and no option of the single program
+    (:data:`SINGLE_PROGRAM`) was changed from its default, else one SOS program;
+    ``"refine"`` always cell by cell (docs/certify.md, "Refinement"; its options in
+    ``refine``, a :class:`~certify.loops.refine.RefineOptions`); ``"single"`` one SOS
+    program on the region's box (Prop. nflstability)."""
 
     lyapunov_degree: int | None = None
     multiplier_degree: int | None = None
@@ -72,7 +73,7 @@ class CertifyOptions:
     expand: int = 0
     solver: str = "auto"
     verbose: bool | int = False
-    method: str = "single"
+    method: str = "auto"
     refine: RefineOptions = field(default_factory=RefineOptions)
 
     def single_program_options(self) -> list[str]:

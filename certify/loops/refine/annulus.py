@@ -39,9 +39,11 @@ class RefineOptions:
     """Options of refinement (docs/certify.md, "Refinement"), passed as
     ``certify.CertifyOptions(refine=RefineOptions(...))``.
 
-    ``lyapunov_degree``: degree of the candidate V (2, 4, 6, ...); ``candidate``: "fit" (to
-    simulations, :mod:`certify.loops.refine.candidate`) or "local" (the local certificate's
-    quadratic V); ``grid``: root cells per side; ``max_depth``: halvings of a root cell
+    ``lyapunov_degree``: degree of the fitted candidate V (2, 4, 6, ...); ``candidate``:
+    "auto" (the local certificate's quadratic V first, then V fitted to simulations unless
+    the first is already ``enough`` of the simulated region of attraction; the larger
+    certified region is kept), "fit" (:mod:`certify.loops.refine.candidate`) or "local";
+    ``grid``: root cells per side; ``max_depth``: halvings of a root cell
     (the smallest cell is 2^(−max_depth/n) of a root cell per side; deep cells are needed
     next to {V ≤ γ₀}, where the decrease is of the order of V itself, and near tangencies of
     {V ≤ γ} with {ΔV = 0}; only cells that fail are split, so depth costs only where it is
@@ -49,10 +51,12 @@ class RefineOptions:
     budget of cells bounded; ``epsilon``: the decrease margin ε; ``executor``/``workers``:
     where cells run (:mod:`certify.loops.executor`); ``batch``: cells split per round;
     ``samples``: simulated initial states for the fit; ``cegis_rounds``: refits on failed
-    cells; ``progress``: a progress bar over cells; ``seed``: of the samples."""
+    cells; ``enough``: the fraction of the simulated region of attraction (in the box) at
+    which no further fit weight or counterexample round is tried; ``progress``: a progress
+    bar over cells; ``seed``: of the samples."""
 
     lyapunov_degree: int = 6
-    candidate: str = "fit"
+    candidate: str = "auto"
     grid: int = 32
     max_depth: int = 20
     max_cells: int = 400_000
@@ -62,6 +66,7 @@ class RefineOptions:
     batch: int = 1024
     samples: int = 3000
     cegis_rounds: int = 1
+    enough: float = 0.9
     progress: bool = False
     seed: int = 0
 
@@ -70,9 +75,9 @@ class RefineOptions:
                 or self.lyapunov_degree < 2 or self.lyapunov_degree % 2:
             raise InvalidParameterError(f"RefineOptions(lyapunov_degree={self.lyapunov_degree!r})"
                                         ": an even int ≥ 2")
-        if self.candidate not in ("fit", "local"):
-            raise InvalidParameterError(f"RefineOptions(candidate={self.candidate!r}): 'fit' "
-                                        "or 'local'")
+        if self.candidate not in ("auto", "fit", "local"):
+            raise InvalidParameterError(f"RefineOptions(candidate={self.candidate!r}): 'auto', "
+                                        "'fit' or 'local'")
         for name in ("grid", "max_depth", "max_cells", "batch", "samples"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -80,6 +85,9 @@ class RefineOptions:
         if not (isinstance(self.cegis_rounds, int) and self.cegis_rounds >= 0):
             raise InvalidParameterError(f"RefineOptions(cegis_rounds={self.cegis_rounds!r}): "
                                         "an int ≥ 0")
+        if not 0 < float(self.enough) <= 1:
+            raise InvalidParameterError(f"RefineOptions(enough={self.enough!r}): a fraction "
+                                        "in (0, 1]")
         if not (float(self.epsilon) > 0 and np.isfinite(float(self.epsilon))):
             raise InvalidParameterError(f"RefineOptions(epsilon={self.epsilon!r}): the decrease "
                                         "margin of Theorem A is a finite ε > 0")

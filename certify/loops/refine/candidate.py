@@ -18,7 +18,8 @@ the level set). Decrease rows sit at 10 states of each converging trajectory's f
 The weight λ of the decrease slacks trades coverage against decrease and its best value
 depends on the loop (Δt, the shape of the true region): the fit is solved for λ = 20, 200,
 2000, 20000 and keeps the V whose sampled decrease region (:class:`_Score`, 50 000 samples)
-is largest. Extra decrease samples (:func:`fit_lyapunov`'s ``extra``: states where a
+is largest; the larger weights are not tried once that region is ``enough`` of the sampled
+true region of attraction (a trivial loop needs one weight). Extra decrease samples (:func:`fit_lyapunov`'s ``extra``: states where a
 cell check failed) make the counterexample-guided rounds. The fit is a heuristic: nothing
 it returns is trusted; the refinement proves what holds.
 """
@@ -138,11 +139,13 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
                  seed: int = 0, extra: np.ndarray | None = None, sims=None,
                  quadratic: ExactPolynomial | None = None, outside: np.ndarray | None = None,
                  rate: float = 0.1, per_traj: int = 10,
-                 weights: tuple[float, ...] = (20.0, 200.0, 2000.0, 20000.0)
-                 ) -> tuple[ExactPolynomial, dict]:
+                 weights: tuple[float, ...] = (20.0, 200.0, 2000.0, 20000.0),
+                 enough: float = 1.0) -> tuple[ExactPolynomial, dict]:
     """V of ``degree`` fitted on the box [lo, hi] (module docstring), coefficients rounded to
     24-bit dyadic rationals, over x = z − z*; ``quadratic``: the local certificate's V, to
-    which V's quadratic part is tied; returns V and a record (samples, sampled coverage)."""
+    which V's quadratic part is tied; ``enough``: the weights after the first whose sampled
+    decrease region reaches this fraction of the sampled true region are not tried; returns
+    V and a record (samples, sampled coverage)."""
     rng = np.random.default_rng(seed)
     eq = np.array([plant.equilibrium[s] for s in plant.states])
     half = np.maximum(np.abs(lo - eq), np.abs(hi - eq))
@@ -167,8 +170,11 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
                                                        zip(lo, hi, strict=True)])], axis=1)
     pos = np.vstack([(z0 - eq) / scale, (grid - eq) / scale])
     score = _Score(model, plant, lo, hi, mons, scale, eq, T, rng)
+    true_area = float(np.prod(hi - lo) * conv[:n].mean())
     c, best, w0 = None, -1.0, w
     for weight in weights:
+        if best >= enough * true_area:
+            break
         cw, w = None, w0
         for _ in range(3):
             c_new = _solve(X, conv, D + rate * step * F, nrm * 1e-3 * step, w, pos, mons, T,
@@ -191,8 +197,7 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     vals = V.evaluate(z0 - eq)
     cover = float(np.mean(vals[conv] <= 1.0)) if conv.any() else 0.0
     return V, {"samples": len(z0), "converged": int(conv.sum()), "coverage": cover,
-               "sampled_area": best,
-               "true_area": float(np.prod(hi - lo) * conv[:n].mean())}
+               "sampled_area": best, "true_area": true_area}
 
 
 class _Score:

@@ -141,34 +141,44 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
                        "equilibrium is unstable or only marginally stable")
         return cert
     log.info("refine: local certificate γ_loc = %.4g on %s", loc.gamma, loc.box)
-    sims = None
-    if opt.candidate == "fit":
+    sims = truth = None
+    if opt.candidate != "local":
         t0 = time.perf_counter()
         sims = simulate_samples(model, plant, lo, hi, opt.samples, opt.seed)
+        truth = float(np.prod(hi - lo) * sims[2][:opt.samples].mean())
         cert.timings["simulate"] = time.perf_counter() - t0
+        cert.details["simulated_area"] = truth
     best: tuple[float, ExactPolynomial, Refinement] | None = None
     extra = outside = None
-    for rnd in range(1 + (opt.cegis_rounds if opt.candidate == "fit" else 0)):
+    plan = ["local"] * (opt.candidate != "fit") + \
+        ["fit"] * ((1 + opt.cegis_rounds) if opt.candidate != "local" else 0)
+    for rnd, kind in enumerate(plan):
         t0 = time.perf_counter()
-        if opt.candidate == "local":
-            V, rec = loc.V, {}
+        if kind == "local":
+            V, rec = loc.V, {"candidate": "local"}
         else:
-            V, rec = fit_lyapunov(model, plant, lo, hi, opt.lyapunov_degree, seed=opt.seed,
-                                  extra=extra, sims=sims, quadratic=loc.V, outside=outside)
+            V, rec = fit_lyapunov(model, plant, lo, hi, opt.lyapunov_degree, n=opt.samples,
+                                  seed=opt.seed, extra=extra, sims=sims, quadratic=loc.V,
+                                  outside=outside, enough=opt.enough)
+            rec["candidate"] = "fit"
         cert.timings[f"fit #{rnd}"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         bounds = LoopBounds(model, plant, V, box, loc.V, loc.gamma, loc.box)
         ref = refine_levels(bounds, lo, hi, opt)
         cert.timings[f"cells #{rnd}"] = time.perf_counter() - t0
         area = _area(V, ref.gamma, lo, hi)
-        log.info("refine round %d: γ₀ = %.4g, γ = %.4g, area ≈ %.4g, %s", rnd, ref.gamma0,
-                 ref.gamma, area, ref.counts)
+        log.info("refine round %d (%s V): γ₀ = %.4g, γ = %.4g, area ≈ %.4g, %s", rnd, kind,
+                 ref.gamma0, ref.gamma, area, ref.counts)
         cert.details[f"round {rnd}"] = {"gamma0": ref.gamma0, "gamma": ref.gamma,
                                         "area": area, **ref.counts, **rec}
         if best is None or area > best[0]:
             best = (area, V, ref)
+        if truth is not None and best[0] >= opt.enough * truth:
+            break  # already `enough` of the simulated truth
+        if kind == "local" or rnd + 1 == len(plan):
+            continue
         if not len(ref.failed):
-            break
+            break  # nothing left to prove with this V
         rows = ref.failed[:2000]
         t = ref.tree
         pts = np.concatenate([0.5 * (t.lo[rows] + t.hi[rows])] + [
