@@ -2,8 +2,9 @@
 region of attraction by refinement, docs/certify.md) on every loop of the table in
 docs/certify.md, "Regions of attraction by refinement, measured": certified area, the
 simulated true area, their ratio, wall and CPU seconds, the rounds (which candidate V won),
-``check(10_000)`` and an independent numpy Euler map (pendulums) or scipy's ``solve_ivp``
-(Van der Pol) from 1000 samples of the certified set.
+``check(10_000)``, an independent numpy Euler map (pendulums) or scipy's ``solve_ivp``
+(Van der Pol) from samples of the certified set, and ``save`` + ``certify.load`` (which
+re-verifies the proof from scratch).
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/roa_plain.py [--only yin tanh rtanh vdp vdp2]
 """
@@ -12,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import sympy
@@ -85,16 +88,22 @@ def main(argv: list[str] | None = None) -> None:
         cert = certify.certify(net, plant, task="roa", region=box, options=options)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         true = truth()
-        rounds = {k: (v.get("candidate"), round(v["area"], 3))
+        rounds = {k: (v.get("candidate"), v["area"] and round(v["area"], 3))
                   for k, v in cert.details.items() if k.startswith("round")}
         if not cert.certified:
             print(f"{name}: NOT certified ({cert.reason}); {wall:.0f} s")
             continue
         bad = len(cert.check(10_000))
         indep = converges(cert.sample(1000, seed=7))
+        t0 = time.perf_counter()
+        path = Path(tempfile.mkdtemp()) / f"{name}.json"
+        cert.save(path)
+        back = certify.load(path, plant=plant, controller=net)
+        reload = f"{back.certified} ({time.perf_counter() - t0:.0f} s)"
         print(f"{name}: certified {cert.area:.3f} of {true:.2f} ({cert.area / true:.3f}); "
               f"{wall:.0f} s wall / {cpu:.0f} s CPU; rounds {rounds}; check(10000) failures "
-              f"{bad}; independent simulation converges: {indep}", flush=True)
+              f"{bad}; independent simulation converges: {indep}; saved, loaded and "
+              f"re-verified: {reload}", flush=True)
 
 
 if __name__ == "__main__":

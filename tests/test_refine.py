@@ -144,3 +144,95 @@ def test_a_claim_is_only_made_with_the_proofs_own_v():
     assert proof(Fraction(3, 4)).polynomial().coefficient([2]) == 0.75
     with pytest.raises(ValueError, match="not float64"):
         proof(Fraction(1, 3)).polynomial()
+
+
+def test_the_plain_call_refines_on_a_box_and_keeps_one_program_elsewhere():
+    """``certify(task="roa")`` without options refines on a box (the local quadratic V
+    first: on the paper's pendulum on θ ±1, ω ±2 it is already enough of the simulated
+    region, so nothing is fitted); a single-program option uses one SOS program."""
+    import certify
+    from certify.benchmarks import load_controller
+
+    net = load_controller("paper-pendulum-tanh")
+    region = {"theta": (-1.0, 1.0), "omega": (-2.0, 2.0)}
+    c = certify.certify(net, pendulum(), task="roa", region=region)
+    assert c.certified and c.details["method"] == "refinement"
+    assert [c.details[k]["candidate"] for k in c.details if k.startswith("round")] == ["local"]
+    assert 0.9 * c.details["simulated_area"] <= c.area <= 1.02 * c.details["simulated_area"]
+    z = c.sample(300, seed=4)
+    for _ in range(300):  # the paper's Euler pendulum, in numpy
+        with torch.no_grad():
+            u = np.clip(net(torch.from_numpy(z)).numpy()[:, 0], -1.0, 1.0)
+        z = np.stack([z[:, 0] + 0.2 * z[:, 1],
+                      z[:, 1] + 0.2 * (0.75 * np.sin(z[:, 0]) - 0.5 * z[:, 1] + u) / 0.0375], 1)
+        assert np.all(np.abs(z) <= [1.0, 2.0])
+    assert np.abs(z).max() < 1e-3
+    single = certify.certify(net, pendulum(), task="roa", region=region,
+                             options=certify.CertifyOptions(expand=1))
+    assert single.details["options"].method == "single" and single.proof is None
+
+
+def test_a_fit_is_kept_only_when_it_proves_more():
+    """candidate="auto" keeps the larger proved region of the local V and the fitted one;
+    with enough=1 a fit is always tried after the local V."""
+    opts = RefineOptions(grid=8, max_depth=10, max_cells=20_000, samples=400, cegis_rounds=0,
+                         enough=1.0)
+    c = refined_roa(_zero_controller(), _vdp(), BOX, opts)
+    assert c.certified
+    rounds = [c.details[k] for k in c.details if k.startswith("round")]
+    assert [r["candidate"] for r in rounds] == ["local", "fit"]
+    proved = [r["area"] for r in rounds if r["area"] is not None]
+    assert c.area == max(proved)
+    with pytest.raises(InvalidParameterError, match="enough"):
+        RefineOptions(enough=0.0)
+
+
+def test_a_trained_controller_on_the_continuous_pendulum_certifies():
+    """A tanh network trained here (imitation of the continuous LQR law, bias-free) on the
+    ODE with sin θ: refinement's first stage (the local quadratic V, as the plain call
+    starts) certifies on θ ±1.5, ω ±4; solve_ivp from the certified set converges."""
+    import scipy.linalg
+
+    plant = pendulum(time="continuous")
+    a, b = plant.linearize()
+    k = b.T @ scipy.linalg.solve_continuous_are(a, b, np.eye(2), np.eye(1))
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(2, 8, bias=False), nn.Tanh(), nn.Linear(8, 8, bias=False),
+                        nn.Tanh(), nn.Linear(8, 1, bias=False)).double()
+    z = (torch.rand(4096, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+         * 2 - 1) * torch.tensor([1.5, 4.0], dtype=torch.float64)
+    target = (-(z @ torch.tensor(k).T)).clamp(-1, 1)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    for _ in range(400):
+        opt.zero_grad()
+        ((net(z) - target) ** 2).mean().backward()
+        opt.step()
+    c = refined_roa(net, plant, {"theta": (-1.5, 1.5), "omega": (-4.0, 4.0)},
+                    RefineOptions(candidate="local"))
+    assert c.certified, c.reason
+    assert c.area > 4.0
+
+    def rhs(t, s):
+        with torch.no_grad():
+            u = float(np.clip(net(torch.tensor([s]))[0, 0].item(), -1, 1))
+        return [s[1], (0.15 * 10 * 0.5 * np.sin(s[0]) - 0.5 * s[1] + u) / (0.15 * 0.25)]
+
+    for s in c.sample(15, seed=5):
+        sol = solve_ivp(rhs, (0, 20), s, rtol=1e-8, atol=1e-10)
+        assert np.all(np.abs(sol.y[0]) <= 1.5) and np.all(np.abs(sol.y[1]) <= 4.0)
+        assert np.abs(sol.y[:, -1]).max() < 1e-3
+
+
+def test_cells_on_a_two_worker_dask_cluster_give_the_serial_proof(vdp_local):
+    """The same refinement with its cells on a 2-worker Dask LocalCluster: the same levels
+    and the same leaves as in this process (the cells' results return in their order)."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        opts = RefineOptions(candidate="local", lyapunov_degree=2, grid=16, max_depth=14,
+                             max_cells=60_000, executor=client)
+        c = refined_roa(_zero_controller(), _vdp(), BOX, opts)
+    assert c.certified
+    assert c.proof.gamma == vdp_local.proof.gamma and c.proof.gamma0 == vdp_local.proof.gamma0
+    assert c.proof.codes == vdp_local.proof.codes

@@ -15,8 +15,9 @@ workers or the machine's load.
 - any :class:`concurrent.futures.Executor` the caller owns (not shut down here);
 - a Dask ``distributed.Client`` (optional extra ``torch-ratnn[distributed]``): the function
   (with the data it binds, e.g. a loop's bounds) is scattered to every worker once, then
-  batches go through ``client.map`` and ``client.gather``; the same call runs on a cluster by creating
-  the client from ``dask_jobqueue`` or ``dask_kubernetes`` instead of ``LocalCluster``.
+  batches go through ``client.map`` and ``client.gather``; the same call runs on a
+  cluster by creating the client from ``dask_jobqueue`` or ``dask_kubernetes`` instead of
+  ``LocalCluster``.
 
 The function and the cells must be picklable (module-level functions and plain data) for
 every executor but ``"serial"``.

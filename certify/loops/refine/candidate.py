@@ -19,8 +19,9 @@ The weight λ of the decrease slacks trades coverage against decrease and its be
 depends on the loop (Δt, the shape of the true region): the fit is solved for λ = 20, 200,
 2000, 20000 and keeps the V whose sampled decrease region (:class:`_Score`, 50 000 samples)
 is largest; the larger weights are not tried once that region is ``enough`` of the sampled
-true region of attraction (a trivial loop needs one weight). Extra decrease samples (:func:`fit_lyapunov`'s ``extra``: states where a
-cell check failed) make the counterexample-guided rounds. The fit is a heuristic: nothing
+true region of attraction (a trivial loop needs one weight). Extra decrease samples
+(:func:`fit_lyapunov`'s ``extra``: states where a cell check failed) make the
+counterexample-guided rounds. The fit is a heuristic: nothing
 it returns is trusted; the refinement proves what holds.
 """
 

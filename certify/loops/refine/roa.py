@@ -162,6 +162,12 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
                                   outside=outside, enough=opt.enough)
             rec["candidate"] = "fit"
         cert.timings[f"fit #{rnd}"] = time.perf_counter() - t0
+        if best is not None and rec.get("sampled_area", np.inf) <= best[0]:
+            log.info("refine round %d: the fitted V's sampled decrease region (%.4g) is not "
+                     "larger than the proved %.4g; no cells for it", rnd,
+                     rec["sampled_area"], best[0])
+            cert.details[f"round {rnd}"] = {"area": None, "skipped": True, **rec}
+            break
         t0 = time.perf_counter()
         bounds = LoopBounds(model, plant, V, box, loc.V, loc.gamma, loc.box)
         ref = refine_levels(bounds, lo, hi, opt)
