@@ -3,7 +3,7 @@
     ratnn reproduce [NAME ...] [--quick] [--out DIR]   # the paper's results into DIR
     ratnn list                                         # experiments, plants, controllers
     ratnn certify MODEL.pt --plant NAME|FILE.py [--region theta=-0.3:0.3 ...] [--save C.json]
-                           [--task roa --method refine]
+                           [--task roa --method auto|refine|single]
 
 ``reproduce`` writes the figures, ``report.md`` (ours beside the paper's, one row per
 result) and ``ratnn.log``; it exits with status 1 if an experiment failed. ``certify``
@@ -71,9 +71,10 @@ def _parser() -> argparse.ArgumentParser:
     cer.add_argument("--task", choices=("stability", "roa"), default="stability")
     cer.add_argument("--lyapunov-degree", type=int, default=None,
                      help="degree of V (default: 2 for one SOS program, 6 refining)")
-    cer.add_argument("--method", choices=("single", "refine", "auto"), default="single",
-                     help="--task roa: one SOS program, or refinement cell by cell "
-                          "(docs/certify.md, 'Refinement')")
+    cer.add_argument("--method", choices=("auto", "refine", "single"), default="auto",
+                     help="--task roa: refinement cell by cell where it applies (auto), "
+                          "always (refine), or one SOS program (single); docs/certify.md, "
+                          "'Refinement'")
     cer.add_argument("--solver", default="auto")
     cer.add_argument("--plot", type=Path, metavar="FILE.png",
                      help="draw the certified region and trajectories")

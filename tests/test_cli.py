@@ -114,12 +114,13 @@ def test_certify_a_saved_controller(
         assert cli.main(args) == 2
         assert "not available" in capsys.readouterr().err
         return
-    assert cli.main([*args, "--plot", str(tmp_path / "roa.png"), "--task", "roa"]) == 0
+    one = ["--task", "roa", "--method", "single"]  # the CLI's plumbing, by one fast program
+    assert cli.main([*args, "--plot", str(tmp_path / "roa.png"), *one]) == 0
     assert "certified" in capsys.readouterr().out and (tmp_path / "roa.png").is_file()
     assert cli.main(["certify", str(paths["unstable"]), "--plant", str(plant_file)]) == 1
     assert "NOT certified" in capsys.readouterr().out
     saved = tmp_path / "cert.json"
-    small = ["--region", "x=-0.5:0.5", "v=-0.25:0.25", "--task", "roa", "--save", str(saved)]
+    small = ["--region", "x=-0.5:0.5", "v=-0.25:0.25", *one, "--save", str(saved)]
     assert cli.main([*args, *small]) == 0
     loaded = certify.loops.certificate.read(saved)
     assert loaded.certified and loaded.box == {"x": (-0.5, 0.5), "v": (-0.25, 0.25)}
@@ -144,7 +145,8 @@ def test_certify_method_reaches_the_options(
     args = ["certify", str(tmp_path / "m.pt"), "--plant", str(plant_file), "--task", "roa"]
     assert cli.main([*args, "--method", "refine"]) == 1
     assert cli.main(args) == 1
-    assert [o.method for o in seen] == ["refine", "single"]
+    assert cli.main([*args, "--method", "single"]) == 1
+    assert [o.method for o in seen] == ["refine", "auto", "single"]
     assert seen[0].lyapunov_degree is None and "recorded" in capsys.readouterr().out
 
 
