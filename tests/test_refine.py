@@ -13,6 +13,7 @@ import torch
 from scipy.integrate import solve_ivp
 from torch import nn
 
+import certify
 from certify.bounds.batched import Enclosure, network_enclosure
 from certify.errors import InvalidParameterError
 from certify.loops.plant import Plant
@@ -187,10 +188,13 @@ def test_a_fit_is_kept_only_when_it_proves_more():
         RefineOptions(enough=0.0)
 
 
+@pytest.mark.slow
 def test_a_trained_controller_on_the_continuous_pendulum_certifies():
     """A tanh network trained here (imitation of the continuous LQR law, bias-free) on the
     ODE with sin θ: refinement's first stage (the local quadratic V, as the plain call
-    starts) certifies on θ ±1.5, ω ±4; solve_ivp from the certified set converges."""
+    starts) certifies on θ ±1.5, ω ±4, and the plain call (the fit asks V above the level on
+    the box's faces, as Theorem A needs in continuous time) most of the simulated region;
+    solve_ivp from the certified set converges."""
     import scipy.linalg
 
     plant = pendulum(time="continuous")
@@ -207,10 +211,12 @@ def test_a_trained_controller_on_the_continuous_pendulum_certifies():
         opt.zero_grad()
         ((net(z) - target) ** 2).mean().backward()
         opt.step()
-    c = refined_roa(net, plant, {"theta": (-1.5, 1.5), "omega": (-4.0, 4.0)},
-                    RefineOptions(candidate="local"))
-    assert c.certified, c.reason
-    assert c.area > 4.0
+    region = {"theta": (-1.5, 1.5), "omega": (-4.0, 4.0)}
+    local = refined_roa(net, plant, region, RefineOptions(candidate="local"))
+    assert local.certified and local.area > 4.0, local.reason
+    c = certify.certify(net, plant, task="roa", region=region)
+    assert c.certified and c.details["method"] == "refinement", c.reason
+    assert c.area >= max(local.area, 0.8 * c.details["simulated_area"])
 
     def rhs(t, s):
         with torch.no_grad():

@@ -15,6 +15,8 @@ in the scaled state x̃ = x/s (s a power of two per side) solves
 
 re-weighted twice (w_k small where the previous V exceeds 1.5: the decrease matters only on
 the level set). Decrease rows sit at 10 states of each converging trajectory's first quarter.
+In continuous time the samples on the box's faces are asked for V ≥ 1 + m whether or not
+they converge: Theorem A needs V > γ on the boundary of the box.
 The weight λ of the decrease slacks trades coverage against decrease and its best value
 depends on the loop (Δt, the shape of the true region): the fit is solved for λ = 20, 200,
 2000, 20000 and keeps the V whose sampled decrease region (:class:`_Score`, 50 000 samples)
@@ -158,6 +160,9 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
         conv = np.concatenate([conv, np.zeros(len(outside), dtype=bool)])
     X = _features((z0 - eq) / scale, mons)
     D, nrm, F = _decrease_rows(model, plant, tr, conv, mons, scale, eq, per_traj, rng)
+    below = conv.copy()  # the states asked to lie in {V ≤ 1}
+    if plant.time == "continuous":  # Theorem A needs V > γ on the box's faces
+        below[n:len(tr)] = False
     w = np.ones(len(D))
     if extra is not None and len(extra):
         De, ne, Fe = _decrease_at(model, plant, extra, mons, scale, eq)
@@ -178,12 +183,15 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
             break
         cw, w = None, w0
         for _ in range(3):
-            c_new = _solve(X, conv, D + rate * step * F, nrm * 1e-3 * step, w, pos, mons, T,
+            c_new = _solve(X, below, D + rate * step * F, nrm * 1e-3 * step, w, pos, mons, T,
                            weight)
             if c_new is None:
                 break
             cw = c_new
-            w = np.where(F @ cw <= 1.5, w0, 0.02 * w0)  # the decrease matters on the level set
+            w_next = np.where(F @ cw <= 1.5, w0, 0.02 * w0)  # the decrease matters on {V ≤ 1.5}
+            if np.array_equal(w_next, w):
+                break  # the same weights: the same linear program
+            w = w_next
         if cw is None:
             continue
         area = score(cw)
