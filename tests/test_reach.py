@@ -200,8 +200,8 @@ def test_polytope_geometry_and_plot(di_result):
 def test_pendulum_with_sin_enclosure_is_sound():
     """The paper's discretised pendulum (sin θ as a Taylor polynomial with a boxed remainder)
     with its 5×5 tanh controller: the Reach-LP propagation over six steps and one validated
-    SOS step contain every sampled trajectory (the enclosure is taken about the equilibrium,
-    over the hull of the box and θ = 0)."""
+    SOS step contain every sampled trajectory (the enclosure is the tighter of degree 2
+    about θ = 0 over the hull of the box and 0, and degree 1 about the box's midpoint)."""
     plant = certify.loops.plants.pendulum()
     net = load_controller("paper-pendulum-tanh")
     x0 = [(0.4, 0.5), (0.4, 0.5)]
@@ -210,3 +210,35 @@ def test_pendulum_with_sin_enclosure_is_sound():
     assert r.validated and r.check(10_000).size == 0
     lin = propagate(net, plant, x0, 1)
     assert r.areas()[1] < lin.areas()[1]
+
+
+@pytest.mark.parametrize("box", [(0.4375, 0.4625), (0.4, 0.5), (-0.1, 0.1), (-0.5, -0.3)])
+def test_the_sin_enclosure_of_a_step_shrinks_with_its_box_and_holds(box):
+    """``polynomial_model_on`` (one reach step's plant model): on a box away from the
+    equilibrium θ = 0 the midpoint enclosure (degree 1) is chosen, its remainder bound
+    shrinks with the box's width squared, not with |θ|³ as about 0 (0.0165 on
+    [0.4, 0.4625]), and on a box around 0 the degree-2 one about 0 stays. Either way the
+    true sin θ − T(θ) satisfies the remainder's box and sector at sampled θ, and ω⁺ stays
+    affine in the states (the Reach-LP lines apply)."""
+    import sympy
+
+    from certify.loops.reach_model import pinned, polynomial_model_on
+
+    plant = certify.loops.plants.pendulum()
+    pm = polynomial_model_on(plant, {"theta": box, "omega": (0.4, 0.5)})
+    (enc,) = pm.enclosures
+    w = box[1] - box[0]
+    lo, hi = box
+    if lo > 0 or hi < 0:
+        assert enc.center == pytest.approx(lo + w / 2)
+        assert enc.bound <= max(abs(lo), abs(hi)) * w * w / 8 * (1 + 1e-9)
+    else:
+        assert enc.center == 0.0
+    assert all(f.degree <= 1 for f in pinned(pm, {})[0])  # coefficients κ pinned
+    th = np.linspace(lo, hi, 2001)
+    taylor = sympy.lambdify(sympy.Symbol("theta"), enc.taylor, "numpy")(th)
+    r = np.sin(th) - taylor
+    assert np.all(np.abs(r) <= enc.bound)
+    a, b = enc.sector
+    d = th - enc.center
+    assert np.all((r - a * d) * (b * d - r) >= -1e-15)

@@ -77,11 +77,18 @@ def test_equalities_are_dropped_only_below_their_degree():
 
 def test_paper_pendulum_rtanh_at_degree_two_is_sound_and_beats_reach_lp():
     """One step of the paper's pendulum with the trained Rtanh controller at Psatz degree 2:
-    every facet validated, 10⁴ sampled trajectories inside, tighter than Reach-LP."""
+    every facet validated, 10⁴ sampled trajectories inside, never looser than Reach-LP with
+    the box template, and with 8 directions well inside Reach-LP's box. (Reach-LP shares the
+    step's plant model: since sin θ is enclosed about the box's midpoint, its step-1 box is
+    within 6 % of the sampled one, and the SOS box equals it to rounding.)"""
     plant = certify.loops.plants.pendulum()
     net = load_controller("paper-pendulum-rtanh")
     x0 = [(0.4, 0.5), (0.4, 0.5)]
+    lin = propagate(net, plant, x0, 1).areas()[1]
     r = reach(net, plant, x0, 1, degree=2, executor="serial", progress=False)
     assert r.validated and not r.fallbacks
     assert r.check(10_000).size == 0
-    assert r.areas()[1] < 0.9 * propagate(net, plant, x0, 1).areas()[1]
+    assert r.areas()[1] <= lin * (1 + 1e-9)
+    r8 = reach(net, plant, x0, 1, template=8, degree=2, executor="serial", progress=False)
+    assert r8.validated and r8.check(10_000).size == 0
+    assert r8.areas()[1] < 0.7 * lin

@@ -250,16 +250,18 @@ class Plant:
 
     # ------------------------------------------------------------ polynomial model
     def polynomial_model(self, box: Any = None, recast: bool | None = None,
-                         taylor_degree: int = 2, polytope: Sequence[Polynomial] = ()
-                         ) -> PolynomialModel:
+                         taylor_degree: int = 2, polytope: Sequence[Polynomial] = (),
+                         center: Mapping[str, float] | None = None) -> PolynomialModel:
         """The dynamics as polynomials (:func:`certify.loops.polynomial_model.polynomial_model`):
         sin/cos of a state recast into new states (continuous time, ``recast`` default True)
         or enclosed by a Taylor polynomial of degree ``taylor_degree`` with a remainder
         variable on ``box`` (name → (lo, hi), default the region's box). ``polytope``: affine
         inequalities g(z) ≥ 0 over the states (others are ignored); an enclosure's argument
         then ranges over the box ∩ polytope (an LP bound, rigorous by duality), so its
-        constraints hold only there — the caller must use the model only on that set."""
-        return polynomial_model(self, box, recast, taylor_degree, polytope)
+        constraints hold only there — the caller must use the model only on that set.
+        ``center``: the states the Taylor polynomials are expanded about (default the
+        equilibrium)."""
+        return polynomial_model(self, box, recast, taylor_degree, polytope, center)
 
     # ------------------------------------------------------------ numerics
     def _torch_dynamics(self) -> Callable[..., list[torch.Tensor]]:

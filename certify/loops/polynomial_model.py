@@ -107,16 +107,21 @@ class PolynomialModel:
 
 
 def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
-                     taylor_degree: int = 2, polytope: Sequence[Polynomial] = ()
-                     ) -> PolynomialModel:
+                     taylor_degree: int = 2, polytope: Sequence[Polynomial] = (),
+                     center: Mapping[str, float] | None = None) -> PolynomialModel:
     """The dynamics as polynomials (module docstring): sin/cos of a state recast into new
     states (continuous time, ``recast`` default True) or enclosed by a Taylor polynomial
     of degree ``taylor_degree`` with a remainder variable on ``box`` (name → (lo, hi),
     default the region's box). ``polytope``: affine inequalities g(z) ≥ 0 over the
     states (others are ignored); an enclosure's argument then ranges over the box ∩
     polytope (an LP bound, rigorous by duality), so its constraints hold only there —
-    the caller must use the model only on that set."""
+    the caller must use the model only on that set. ``center``: the states' values the
+    Taylor polynomials are expanded about (default the equilibrium; the Lagrange point of
+    the remainder lies between the centre and the argument, so the box need not contain
+    the centre)."""
     sp = _sympy()
+    about = {**plant.equilibrium, **({} if center is None else
+                                     {str(k): float(v) for k, v in center.items()})}
     recast = plant.time == "continuous" if recast is None else bool(recast)
     if recast and plant.time == "discrete":
         raise ValueError("recasting sin/cos into states needs continuous time")
@@ -154,7 +159,7 @@ def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
                 if missing:
                     raise EmptySetError(
                         f"the enclosure of {atom} needs bounded boxes of {missing}")
-                eq_subs = {sp.Symbol(k): sp.Rational(v) for k, v in plant.equilibrium.items()}
+                eq_subs = {sp.Symbol(k): sp.Rational(v) for k, v in about.items()}
                 enc = enclose(fname, arg, arg.subs(eq_subs),
                                affine_box(arg, boxes, polytope),
                                taylor_degree, f"r_{fname}_{len(enclosures)}")
@@ -178,7 +183,7 @@ def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
                     f"the enclosure of {atom} needs a bounded box of {x}: pass box= or "
                     "give the plant a region")
             rng = affine_box(arg, boxes, polytope) if polytope else boxes[x]
-            enc = enclose(fname, arg, sp.Rational(plant.equilibrium[x]), rng,
+            enc = enclose(fname, arg, sp.Rational(about[x]), rng,
                            taylor_degree, f"r_{fname}_{x}")
             enclosures.append(enc)
             replace[atom] = enc.taylor + sp.Symbol(enc.remainder)

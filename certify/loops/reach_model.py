@@ -117,13 +117,23 @@ def sample_initial(s: SemialgebraicSet, states: tuple[str, ...], n: int,
 
 
 def polynomial_model_on(plant: Any, box: dict[str, tuple[float, float]]) -> Any:
-    """The plant's polynomial model on the hull of ``box`` and the equilibrium: a Taylor
-    enclosure about the equilibrium x* has its Lagrange point ξ between x* and x, so its
-    remainder constants are taken over that hull (the network's own box stays ``box``)."""
+    """The plant's polynomial model on ``box``: of two sound Taylor enclosures of its
+    non-polynomial terms, the one with the smaller remainder bounds. One is the model of
+    degree 2 about the equilibrium x*, on the hull of ``box`` and x* (its Lagrange point ξ
+    lies between x* and x, so its remainder constants are taken over that hull); the other
+    is of degree 1 about the midpoint of ``box``, on ``box``, whose remainder shrinks
+    with the box (quadratically in its width) wherever the box lies. Both are affine in a
+    state when the plant's terms are sin, cos or exp of it. (The network's own box stays
+    ``box``.)"""
     eq = getattr(plant, "equilibrium", None) or {}
     hull = {v: (min(lo, float(eq.get(v, lo))), max(hi, float(eq.get(v, hi))))
             for v, (lo, hi) in box.items()}
     pm = plant.polynomial_model(hull)
+    if pm.enclosures:
+        mid = {v: lo + (hi - lo) / 2 for v, (lo, hi) in box.items()}
+        near = plant.polynomial_model(box, taylor_degree=1, center=mid)
+        if sum(e.bound for e in near.enclosures) < sum(e.bound for e in pm.enclosures):
+            pm = near
     if tuple(pm.states) != tuple(plant.states):
         raise PlantError(
             f"the plant's polynomial model has the states {tuple(pm.states)} (recast from "
@@ -184,6 +194,9 @@ def interval_bound(p: Polynomial, boxes: Mapping[str, tuple[float, float]]) -> f
     if not p.n_terms:
         return 0.0
     p = p.with_vars([v for v, u in zip(p.vars, p.exponents.any(axis=0), strict=True) if u])
+    if not p.vars:  # a constant (e.g. ∂F/∂κ of a constant coefficient κ)
+        c = math.fsum(np.asarray(p.coeffs, dtype=np.float64).ravel())
+        return c if len(np.ravel(p.coeffs)) == 1 else float(np.nextafter(c, math.inf))
     if any(v not in boxes for v in p.vars):
         return math.inf
     lo = np.array([boxes[v][0] for v in p.vars])
