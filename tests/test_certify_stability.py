@@ -4,6 +4,7 @@ ones are refused with a reason (never certified), bad input raises specific erro
 from __future__ import annotations
 
 import numpy as np
+import paper_pendulum
 import pytest
 import sympy
 import torch
@@ -141,10 +142,6 @@ def test_continuous_pendulum_with_sin_certifies_by_taylor_enclosure():
     assert c.certified, c.reason
     assert c.model.enclosures and not c.model.recast
 
-    def rhs(t, z):
-        u = float(np.clip(net(torch.tensor([z]))[0, 0].item(), -1, 1))
-        return [z[1], (0.15 * 10 * 0.5 * np.sin(z[0]) - 0.5 * z[1] + u) / (0.15 * 0.25)]
-
     for z in c.sample(10, seed=2):
-        sol = solve_ivp(rhs, (0, 20), z, rtol=1e-8, atol=1e-10)
+        sol = solve_ivp(paper_pendulum.ode(net), (0, 20), z, rtol=1e-8, atol=1e-10)
         assert np.abs(sol.y[:, -1]).max() < 1e-3

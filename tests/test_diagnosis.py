@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import paper_pendulum
 import pytest
 import sympy
 import torch
@@ -32,14 +33,8 @@ def test_readme_example_with_a_too_large_region_explains_itself() -> None:
     # the plain call refined; its set, simulated by an independent numpy Euler map, converges
     assert cert.details["method"] == "refinement" and cert.verify()
     assert cert.area >= 0.5 * cert.details["simulated_area"]
-    z = cert.sample(500, seed=1)
-    for _ in range(400):
-        with torch.no_grad():
-            u = np.clip(scope["net"](torch.from_numpy(z)).numpy()[:, 0], -1.0, 1.0)
-        acc = (0.15 * 10 * 0.5 * np.sin(z[:, 0]) - 0.5 * z[:, 1] + u) / (0.15 * 0.5**2)
-        z = np.stack([z[:, 0] + 0.2 * z[:, 1], z[:, 1] + 0.2 * acc], 1)
-        assert np.all(np.abs(z[:, 0]) <= 1.0) and np.all(np.abs(z[:, 1]) <= 2.0)
-    assert np.abs(z).max() < 1e-3
+    z, stayed = paper_pendulum.euler(scope["net"], cert.sample(500, seed=1), 400, (1.0, 2.0))
+    assert stayed and np.abs(z).max() < 1e-3
     d = refused.diagnosis
     text = str(refused)
     assert d is not None and d.constraint == "decrease" and "failed: decrease" in text

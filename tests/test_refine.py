@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import paper_pendulum
 import pytest
 import sympy as sp
 import torch
@@ -122,12 +123,8 @@ def test_continuous_pendulum_with_sin_certifies_through_cell_enclosures():
     assert c.certified, c.reason
     assert c.area > 0.5
 
-    def rhs(t, z):
-        u = float(np.clip(net(torch.tensor([z]))[0, 0].item(), -1, 1))
-        return [z[1], (0.15 * 10 * 0.5 * np.sin(z[0]) - 0.5 * z[1] + u) / (0.15 * 0.25)]
-
     for z in c.sample(15, seed=1):
-        sol = solve_ivp(rhs, (0, 20), z, rtol=1e-8, atol=1e-10)
+        sol = solve_ivp(paper_pendulum.ode(net), (0, 20), z, rtol=1e-8, atol=1e-10)
         assert np.abs(sol.y[:, -1]).max() < 1e-3
 
 
@@ -160,14 +157,8 @@ def test_the_plain_call_refines_on_a_box_and_keeps_one_program_elsewhere():
     assert c.certified and c.details["method"] == "refinement"
     assert [c.details[k]["candidate"] for k in c.details if k.startswith("round")] == ["local"]
     assert 0.9 * c.details["simulated_area"] <= c.area <= 1.02 * c.details["simulated_area"]
-    z = c.sample(300, seed=4)
-    for _ in range(300):  # the paper's Euler pendulum, in numpy
-        with torch.no_grad():
-            u = np.clip(net(torch.from_numpy(z)).numpy()[:, 0], -1.0, 1.0)
-        z = np.stack([z[:, 0] + 0.2 * z[:, 1],
-                      z[:, 1] + 0.2 * (0.75 * np.sin(z[:, 0]) - 0.5 * z[:, 1] + u) / 0.0375], 1)
-        assert np.all(np.abs(z) <= [1.0, 2.0])
-    assert np.abs(z).max() < 1e-3
+    z, stayed = paper_pendulum.euler(net, c.sample(300, seed=4), 300, (1.0, 2.0))
+    assert stayed and np.abs(z).max() < 1e-3
     single = certify.certify(net, pendulum(), task="roa", region=region,
                              options=certify.CertifyOptions(expand=1))
     assert single.details["options"].method == "single" and single.proof is None
@@ -218,13 +209,8 @@ def test_a_trained_controller_on_the_continuous_pendulum_certifies():
     assert c.certified and c.details["method"] == "refinement", c.reason
     assert c.area >= max(local.area, 0.8 * c.details["simulated_area"])
 
-    def rhs(t, s):
-        with torch.no_grad():
-            u = float(np.clip(net(torch.tensor([s]))[0, 0].item(), -1, 1))
-        return [s[1], (0.15 * 10 * 0.5 * np.sin(s[0]) - 0.5 * s[1] + u) / (0.15 * 0.25)]
-
     for s in c.sample(15, seed=5):
-        sol = solve_ivp(rhs, (0, 20), s, rtol=1e-8, atol=1e-10)
+        sol = solve_ivp(paper_pendulum.ode(net), (0, 20), s, rtol=1e-8, atol=1e-10)
         assert np.all(np.abs(sol.y[0]) <= 1.5) and np.all(np.abs(sol.y[1]) <= 4.0)
         assert np.abs(sol.y[:, -1]).max() < 1e-3
 
