@@ -138,6 +138,38 @@ def test_degree_four_rtanh_steps_use_the_exact_equality_and_term_sparsity():
     assert sum(b * b for b in sparse.block_sizes) <= sum(b * b for b in full.block_sizes)
 
 
+def test_lean_multipliers_keep_degree_four_small_and_sound():
+    """The default multipliers (:func:`lean_multipliers`): at degree 2 the program is the
+    full Psatz's; at degree 4 every equality multiplier is at most affine, the program is
+    smaller, it validates, and its bound on x1⁺ (through the network) is never below the
+    full degree-4 one (a subset of its certificates) nor below a sampled true successor."""
+    from certify.loops.reach_step import facet_program, facet_tasks, lean_multipliers, one_step
+
+    net, plant = _rtanh_loop()
+    prev = Polytope(np.vstack([np.eye(2), -np.eye(2)]), np.array([0.6, 0.1, -0.4, 0.1]),
+                    ("x0", "x1"))
+    step = one_step(saturated(net, plant), plant, prev, None, True, True)
+    md = {"boxes": 0, "inequalities": 0}
+    two, two_md = (facet_tasks(1, step, np.eye(2), 2, m, "clarabel")[0] for m in (None, md))
+    assert facet_program(two).block_sizes == facet_program(two_md).block_sizes
+    lean, full = (facet_tasks(1, step, np.eye(2), 4, m, "clarabel")[1] for m in (None, md))
+    assert lean.multiplier_degrees == lean_multipliers(lean.region, 4)
+    eqs = {lab: h.degree for h, lab in zip(lean.region.equalities,
+                                           lean.region.equality_labels, strict=True)}
+    assert {lean.multiplier_degrees[lab] for lab in eqs} == {1}  # cubic Rtanh and linear
+    p_lean, p_full = facet_program(lean), facet_program(full)
+    assert p_lean.space.n < p_full.space.n
+    s_lean, s_full = p_lean.solve(), p_full.solve()
+    assert s_lean.validated and s_full.validated, (s_lean.attempts, s_full.attempts)
+    assert s_lean.validated_bound >= s_full.validated_bound - 1e-9
+    rng = np.random.default_rng(0)
+    x = rng.uniform([0.4, -0.1], [0.6, 0.1], size=(20_000, 2))
+    with torch.no_grad():
+        u = np.clip(net(torch.as_tensor(x)).numpy(), -1.0, 1.0)
+    succ = x @ np.array([[1, 0.1], [0, 0.9]]).T + u @ np.array([[0.0, 0.1]])
+    assert succ[:, 1].max() <= s_lean.validated_bound  # x1⁺ = 0.9 x1 + 0.1 u: the network's
+
+
 @pytest.mark.slow
 def test_unrolling_is_sound_and_never_looser(double_integrator, di_result):
     """Never looser than step by step beyond the certificates' back-off (step 1 is the same

@@ -152,3 +152,48 @@ def test_outside_term_rounding_to_zero_is_not_accepted():
     assert not check_sos(con, prog.blocks, y_bad).ok
     with pytest.raises(InvalidParameterError, match=r"y\[0\]"):
         validate(prog, y_bad)
+
+
+def _bilinear_bound():
+    """``min γ s.t. γ − z − x ≥ 0`` on ``z = xy`` in the unit box, Psatz degree 4 with an
+    affine multiplier of the equality: its products ``x²y, xy², xyz`` lie outside the Gram
+    basis ``{1, x, y, z}`` (term sparsity), so only the box argument can absorb their
+    rounding."""
+    from certify import SemialgebraicSet
+
+    x, y, z = variables("x y z")
+    box = {v: (-1.0, 1.0) for v in "xyz"}
+    s = SemialgebraicSet(["x", "y", "z"], equalities=[z - x * y], boxes=box)
+    prog = SOSProgram()
+    g = prog.scalar("g")
+    prog.add_nonneg(g - z - x, on=s, degree=4, terms="sparse",
+                    multiplier_degrees={"boxes": 0, "equalities": 1})
+    prog.minimize(g)
+    return prog, prog.sos[-1]
+
+
+def test_residual_outside_gram_basis_is_charged_on_the_box():
+    prog, con = _bilinear_bound()
+    sol = prog.solve(solver="clarabel")
+    assert check_sos(con, prog.blocks, sol.y).outside_max > 0  # float dust outside 𝔹+𝔹
+    assert sol.validated, sol.attempts
+    assert 2.0 <= sol.validated_bound < 2.0 + 1e-6  # max of x + xy on the box is 2
+    # a tampered multiplier puts real mass outside 𝔹+𝔹: the box charge pays for it with the
+    # objective, so whatever validates still bounds the true maximum
+    from certify.sos.outcome import objective
+
+    gram = np.zeros(prog.space.n, dtype=bool)
+    for b in prog.blocks:
+        gram[b.index] = True
+    y_dust = sol.certificate_y.copy()
+    y_dust[1:][~gram[1:]] += 1e-9
+    assert not check_sos(con, prog.blocks, y_dust).support_ok
+    v = validate(prog, y_dust, support=False, exact=False)  # no repair: the box pays
+    assert v.ok and v.argument.startswith("box-charge"), v.reason
+    assert 2.0 <= objective(prog, v.y) < 2.0 + 1e-6
+    for eps in (1e-9, 1e-4, 1e-1):
+        y_bad = sol.certificate_y.copy()
+        y_bad[1:][~gram[1:]] += eps
+        v = validate(prog, y_bad)
+        if v.ok:
+            assert objective(prog, v.y if v.y is not None else y_bad) >= 2.0

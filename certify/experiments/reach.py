@@ -29,11 +29,15 @@ PENDULUM_PARTITION = Uniform(2)
 """The pendulum's cells (full run): 2×2."""
 DI_PARTITION, DI_UNROLL = Greedy(8, start=2), 5
 """The double integrator's cells (full run): greedy from 2×2 to 8 cells, each unrolled."""
+RTANH_DEGREE = 4
+"""The Rtanh controllers' Psatz degree: their exact equality (v² + 4)φ = 4v is cubic and
+enters from degree 4 (with the lean multipliers of
+:func:`certify.loops.reach_step.lean_multipliers`, a step costs seconds); tanh, which has
+no exact polynomial encoding, stays at degree 2."""
 WHY_RTANH = (
-    "the paper's claim rests on Rtanh's exact equality (v² + 4)φ = 4v, which is cubic and "
-    "enters the Psatz only from degree 4; at degree 2 Rtanh is bounded by its CROWN lines "
-    "and local sector and tanh by its band and sector, the same kind of relaxation, and each "
-    "controller has its own true reachable set, so the ratios compare wrappings")
+    "Rtanh at degree 4 uses its exact equality (v² + 4)φ = 4v; tanh, which has no exact "
+    "polynomial encoding, is bounded by its band and sector at degree 2. Each controller "
+    "has its own true reachable set, so the ratios compare how tightly each set is wrapped")
 
 
 def double_integrator() -> certify.Plant:
@@ -99,13 +103,14 @@ def _pendulum(out: Path, act: str, steps: int, template, degree: int, partition,
         "seconds per step (summed over the cells): " + _per_step(r.timings)
         + (" ; Rtanh lines and sectors (certify.bounds.neuron_cuts)" if act != "tanh" and
            degree < 4 else "")
-        + (" ; exact Rtanh equality, term sparsity" if degree >= 4 else ""))
+        + (" ; exact Rtanh equality, term sparsity, lean multipliers" if degree >= 4 else ""))
     return row, s
 
 
 def run(out: Path, quick: bool = False) -> list[Row]:
     """Rows: the pendulum's reachable sets with the tanh controller, its Rtanh twin and the
-    tanh weights with Rtanh (six steps, Psatz degree 2, 8 template directions, the initial
+    tanh weights with Rtanh (six steps, Psatz degree 2 for tanh and :data:`RTANH_DEGREE`
+    for Rtanh, 8 template directions, the initial
     set in :data:`PENDULUM_PARTITION`; quick: two steps, box template, one cell, the swap
     left out), the per-step ratio Rtanh / tanh beside the paper's claim, and the double
     integrator against Reach-LP (five steps; one cell, and :data:`DI_PARTITION` unrolled;
@@ -116,7 +121,8 @@ def run(out: Path, quick: bool = False) -> list[Row]:
     steps, template, part = (2, "box", None) if quick else (6, 8, PENDULUM_PARTITION)
     for act in ("tanh", "rtanh") if quick else ("tanh", "rtanh", "rtanh-swap"):
         fig = f"reach_pendulum_{act}.png" if act != "rtanh-swap" else None
-        row, s = _pendulum(out, act, steps, template, 2, part, fig)
+        row, s = _pendulum(out, act, steps, template, 2 if act == "tanh" else RTANH_DEGREE,
+                           part, fig)
         rows.append(row)
         record[f"pendulum_{act}"] = s
         ratio[act] = s["ratios"]
@@ -127,7 +133,8 @@ def run(out: Path, quick: bool = False) -> list[Row]:
         tight = all(x <= 1 + 1e-9 for x in q)
         rows.append(Row(
             "reach", f"{other} sets at least as tight as tanh sets (area / sampled box, "
-            f"{other} over tanh, per step, degree 2)", "Rtanh tighter (Figs. ReachTanhAF, "
+            f"{other} over tanh, per step, degree {RTANH_DEGREE} against 2)",
+            "Rtanh tighter (Figs. ReachTanhAF, "
             "ReachRationalAF)", ", ".join(f"{x:.3f}" for x in q), "no certificate", 0.0,
             None, f"{'holds' if tight else 'does not hold'} at every step; {WHY_RTANH}",
             match="same claim" if tight else "does not match",

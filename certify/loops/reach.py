@@ -205,8 +205,10 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     Rtanh neuron's lines and local sector (:mod:`certify.bounds.neuron_cuts`). A facet
     whose certificate does not validate uses the better of the interval and Reach-LP
     bounds. ``multiplier_degrees`` (as :meth:`SOSProgram.add_nonneg` takes it; default
-    constant multipliers for the boxes and inequalities, ``{"boxes": 0, "inequalities":
-    0}``, which changes nothing at degree 2 and keeps degree 4 affordable).
+    :func:`certify.loops.reach_step.lean_multipliers`: constant multipliers for the boxes
+    and inequalities and affine ones for the equalities, which changes nothing at degree 2
+    and makes a degree-4 facet program of the paper's pendulum cost a second instead of
+    two minutes, docs/reach.md, "Degree 4").
 
     Raises :class:`PlantError` (continuous-time plant), :class:`DimensionError` (initial set
     of the wrong dimension), :class:`EmptySetError` (an unbounded initial set),
@@ -223,8 +225,7 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     part = as_partition(partition)
     options = {"template": template, "degree": degree, "sparse": sparse, "terms": terms,
                "solver": _solver(solver), "unroll": int(unroll), "cuts": cuts,
-               "multiplier_degrees": ({"boxes": 0, "inequalities": 0}
-                                      if multiplier_degrees is None else multiplier_degrees)}
+               "multiplier_degrees": multiplier_degrees}
     directions = template_directions(len(states), template)
     net = saturated(model, plant)
     job = _Cell(0, net, plant, init, int(steps), directions, options)

@@ -35,8 +35,8 @@ from certify.loops.reach_result import FacetRecord
 from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["FacetTask", "Step", "facet_program", "facet_record", "facet_tasks", "one_step",
-           "solve_facets", "unrolled_step"]
+__all__ = ["FacetTask", "Step", "facet_program", "facet_record", "facet_tasks",
+           "lean_multipliers", "one_step", "solve_facets", "unrolled_step"]
 
 log = logging.getLogger(__name__)
 
@@ -168,11 +168,30 @@ def solve_facets(programs: list, executor: Any, solver: str) -> list:
     return out
 
 
+def lean_multipliers(region: SemialgebraicSet, degree: int) -> dict[str, int]:
+    """The reach step's default multiplier degrees at Psatz degree ``degree``: constants for
+    the boxes and inequalities, and for every equality ``h`` the affine multiplier it fits,
+    ``min(1, degree − deg h)`` (the smallest over equalities sharing a label). At degree 2
+    this is the full Psatz. At degree 4 it keeps what the exact Rtanh equality
+    ``(v² + 4)φ = 4v`` contributes (its multiplier can be at most affine anyway) and drops
+    the cubic multipliers of the linear pre-activation equalities, which made the program
+    ~15× larger (docs/reach.md, "Degree 4")."""
+    out: dict[str, int] = {"boxes": 0, "inequalities": 0}
+    shared = set(region.inequality_labels)  # a label naming both kinds keeps the default
+    for h, lab in zip(region.equalities, region.equality_labels, strict=True):
+        if lab in shared:
+            continue
+        k = max(0, min(1, int(degree) - h.degree))
+        out[lab] = min(k, out.get(lab, k))
+    return out
+
+
 def facet_tasks(step: int, s: Step, directions: np.ndarray, degree: int,
                 multiplier_degrees: dict[str, int] | None, solver: str,
                 unrolled: bool = False, terms: str = "auto") -> list[FacetTask]:
     """One program per direction; ``terms="auto"`` is term sparsity (``"sparse"``) from
-    Psatz degree 4 on and the full bases below."""
+    Psatz degree 4 on and the full bases below; ``multiplier_degrees=None`` is
+    :func:`lean_multipliers`."""
     n = len(s.F)
     out = []
     for c in directions:
@@ -188,8 +207,9 @@ def facet_tasks(step: int, s: Step, directions: np.ndarray, degree: int,
         if margin:
             fallback = float(np.nextafter(fallback + margin, math.inf))
         t = ("sparse" if d >= 4 else "full") if terms == "auto" else terms
-        out.append(FacetTask(step, c, g, region, s.cliques, d, multiplier_degrees, solver,
-                             margin, fallback, unrolled, t))
+        md = lean_multipliers(region, d) if multiplier_degrees is None else multiplier_degrees
+        out.append(FacetTask(step, c, g, region, s.cliques, d, md, solver, margin, fallback,
+                             unrolled, t))
     return out
 
 

@@ -264,7 +264,8 @@ def pay(prog, y: np.ndarray, v) -> tuple[np.ndarray | None, str]:
         else:
             if not sign:
                 continue
-            step = float(need) * (1 + 2.0**-20) + 16 * EPS * abs(float(y[j - 1]))
+            # slack: the re-check's own rounding must not leave it a few ulps short
+            step = float(need) * (1 + 2.0**-20) + 256 * EPS * (1 + abs(float(y[j - 1])))
             y2 = np.array(y, dtype=np.float64, copy=True)
             y2[j - 1] += sign * step
             return y2, f"shortfall paid by moving y[{j - 1}] by {sign * step:.3g}"

@@ -126,7 +126,7 @@ def check_sos(con, blocks, y: np.ndarray, grams: list[np.ndarray] | None = None)
     if outside.any() and not _outside_zero(con, blocks, y, r, delta, outside):
         return SOSCheck(con.label, False, "residual has monomials outside the Gram basis "
                         f"𝔹+𝔹 (max {outside_max:.3g}, not exactly zero)", residual_max,
-                        outside_max, checks, support_ok=False)
+                        outside_max, checks, support_ok=False, residual=res)
     worst = min(checks, key=lambda b: b.margin)
     if worst.margin < 0:
         return SOSCheck(con.label, False,
