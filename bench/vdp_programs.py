@@ -64,8 +64,8 @@ def v_step(lam: Polynomial, v_degree: int, solver: str = "auto"):
 
 def at_points(prog: SOSProgram, v, points) -> PolyExpr:
     """``Σ_p V(p)`` as a scalar affine expression (a weighted sum of V's coefficient rows)."""
-    w = np.array([sum(float(np.prod(np.asarray(p, dtype=float) ** e)) for p in points)
-                  for e in v.exponents])
+    pts = np.asarray(points, dtype=float)
+    w = np.prod(pts[:, None, :] ** v.exponents[None, :, :], axis=2).sum(axis=0)
     row = sp.csr_matrix(w @ v.matrix)
     return PolyExpr._raw((), np.zeros((1, 0), dtype=np.int64), row, prog.space)
 

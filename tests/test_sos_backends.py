@@ -17,7 +17,7 @@ from certify import SOSProgram, variables
 from certify.errors import SolverError
 from certify.sos import solve_many
 from certify.sos.backends import Raw, choose, estimate_memory, flops, normalize
-from certify.sos.backends.primal import to_standard
+from certify.sos.backends.primal import standard, to_standard
 from certify.sos.backends.qics import block_schur, status_of
 from certify.sos.check.core import validate
 from certify.sos.compile import compile_program
@@ -136,7 +136,7 @@ def test_auto_picks_clarabel_for_small_and_qics_for_large_blocks():
     big = lyapunov_chain(5)  # Gram blocks of 20 and 55
     conic = compile_program(big)
     assert flops(conic, solver="qics") < flops(conic, solver="clarabel")
-    m = conic._standard.n_eq  # the estimate counts the rows left after eliminations
+    m = standard(conic).n_eq  # the estimate counts the rows left after eliminations
     assert m < conic.n_zero and flops(conic, solver="qics") < flops(
         list(conic.psd), conic.n_zero, solver="qics")
     assert choose(conic) == "qics"
@@ -156,6 +156,10 @@ def test_resolves_use_the_back_end_that_solved(monkeypatch):
 
     monkeypatch.setattr(solve_mod, "run", spy)
     prog, _ = bound_program()  # the optimum is on the PSD boundary: a re-solve is needed
+    sol = prog.solve(solver="qics")  # the shifted solve validates at once
+    assert sol.validated and used == ["qics"] and sol.attempts[0].startswith("shifted")
+    used.clear()
+    monkeypatch.setattr(solve_mod, "shift_first", lambda *a: False)  # the unshifted path
     sol = prog.solve(solver="qics")
     assert sol.validated and len(used) > 1 and set(used) == {"qics"}
 

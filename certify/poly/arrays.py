@@ -201,6 +201,39 @@ def row_scaled(m: sp.csr_matrix, w: np.ndarray) -> sp.csr_matrix:
     return assemble(rows, cols, w[rows] * data, m.shape[0], m.shape[1])[1]
 
 
+def is_canonical(exps: np.ndarray, c) -> bool:
+    """Whether ``(exps, c)`` is :func:`canonical`'s output already: distinct rows in
+    graded-lex order, no zero coefficient (a vector's entry, a matrix's stored entry or
+    empty row)."""
+    if isinstance(c, np.ndarray):
+        if not np.all(c != 0):
+            return False
+    elif not (np.all(c.data != 0) and np.all(c.indptr[1:] > c.indptr[:-1])):
+        return False
+    if len(exps) < 2 or exps.shape[1] == 0:
+        return len(exps) < 2
+    lin = grlex_key_weights(exps.max(axis=0))
+    if lin is None:
+        return False
+    keys = exps @ lin
+    return bool(np.all(keys[1:] > keys[:-1]))
+
+
+def take_scaled(c, keep: np.ndarray, w: np.ndarray):
+    """Rows ``keep`` of the coefficients ``c`` (a vector or CSR matrix), row ``i`` times
+    ``w[i]``: the products ``w_i · c_ij`` of :func:`row_scaled`, the pattern kept (callers
+    pass factors that keep every entry nonzero)."""
+    if isinstance(c, np.ndarray):
+        return c[keep] * w
+    starts = c.indptr[keep]
+    counts = c.indptr[keep + 1] - starts
+    indptr = np.zeros(len(keep) + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    idx = np.arange(indptr[-1]) - np.repeat(indptr[:-1] - starts, counts)
+    return csr(c.data[idx] * np.repeat(w, counts), c.indices[idx], indptr,
+               (len(keep), c.shape[1]))
+
+
 def _keep_rows(m: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
     """The rows ``keep`` (a mask) of ``m`` (the dropped rows are empty)."""
     return csr(m.data, m.indices, np.concatenate([[0], m.indptr[1:][keep]]),

@@ -119,6 +119,8 @@ class _Base:
         if missing:
             raise UndeclaredVariableError(
                 f"{self!r} uses {missing}, which are not among the target variables {dst}")
+        if dst == self.vars and A.is_canonical(self.exponents, self._c):
+            return self  # canonical over these variables already
         keep = [i for i, v in enumerate(self.vars) if v in dst]
         src = tuple(self.vars[i] for i in keep)
         e = A.lift(self.exponents[:, keep], src, dst)
@@ -146,6 +148,8 @@ class _Base:
         return _make(vars, e, c, space=space)
 
     def __radd__(self, other: Any) -> _Base:
+        if _is_scalar(other) and other == 0:  # sum(...) starts at 0: p + 0 is p, canonical
+            return self
         return self.__add__(other)
 
     def __neg__(self) -> _Base:
@@ -229,6 +233,9 @@ class _Base:
         keep = np.flatnonzero(mult > 0)
         e = self.exponents[keep].copy()
         e[:, k] -= 1
+        if A.is_canonical(self.exponents, self._c):  # lowering one exponent keeps the order, the
+            # rows distinct and (factors >= 1) every coefficient nonzero: canonical already
+            return _make(self.vars, e, A.take_scaled(self._c, keep, mult[keep]), space=space)
         c = self._c[keep]
         c = c * mult[keep] if isinstance(c, np.ndarray) else A.row_scaled(c, mult[keep])
         return _make(self.vars, *A.canonical(e, c), space=space)

@@ -37,6 +37,8 @@ class Conic:
     sign: float  # +1 minimise, −1 maximise (c = sign · objective)
     solvers: dict = field(default_factory=dict, repr=False)  # set-up back ends, for re-solves
     reuse: bool = False  # keep set-up back ends in ``solvers`` (parametric programs)
+    diag: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64), repr=False)
+    # the rows of the Gram diagonals ``Q_ii`` in the PSD cones (:mod:`certify.sos.shift`)
 
     @property
     def n(self) -> int:
@@ -125,6 +127,7 @@ def compile_program(prog, order: str = "clarabel", margin: bool = False,
     total = off + len(index)
     a = _csc(np.concatenate(vals), np.concatenate(rows), np.concatenate(cols), (total, n))
     b = np.concatenate(b_parts) if b_parts else np.zeros(0)
+    diag_rows = off + psd_row[np.flatnonzero(diag)]
 
     c = np.zeros(n)
     c0 = 0.0
@@ -138,7 +141,7 @@ def compile_program(prog, order: str = "clarabel", margin: bool = False,
         row = obj.toarray().ravel()
         c[:n_y] = sign * np.pad(row[1:], (0, n_y - (len(row) - 1)))
         c0 = sign * row[0]
-    return Conic(c, c0, a, b, n_zero, n_in, sizes, n_y, sign)
+    return Conic(c, c0, a, b, n_zero, n_in, sizes, n_y, sign, diag=diag_rows)
 
 
 

@@ -134,6 +134,32 @@ def select_blocks(vars: tuple[str, ...], support: np.ndarray, basis, cliques,
         raise DegreeError(f"terms must be 'full' or 'sparse', got {terms!r}")
     if len(support) == 0:
         return []
+    key = None
+    if basis is None or isinstance(basis, str):  # a function of these contents: remembered
+        key = (vars, support.shape, support.dtype.str, support.tobytes(), basis,
+               None if cliques is None else tuple(map(tuple, cliques)), newton, diagonal, terms)
+        hit = _BLOCKS.get(key)
+        if hit is not None:
+            for k in hit[0] if guard is not None else ():
+                guard(k)
+            return list(hit[1])
+    sizes, blocks = _select(vars, support, basis, cliques, newton, diagonal, guard, terms)
+    if key is not None:
+        if len(_BLOCKS) >= _BLOCKS_MAX:
+            _BLOCKS.clear()
+        for b in blocks:
+            b.setflags(write=False)
+        _BLOCKS[key] = (sizes, tuple(blocks))
+    return blocks
+
+
+_BLOCKS: dict = {}  # the arguments of select_blocks (by content) → (guarded sizes, bases)
+_BLOCKS_MAX = 256
+
+
+def _select(vars, support, basis, cliques, newton, diagonal, guard, terms
+            ) -> tuple[list[int], list[np.ndarray]]:
+    """:func:`select_blocks`, and the block sizes it passed to ``guard``."""
     if basis is not None and not isinstance(basis, str):
         blocks = [_explicit(basis, vars)]
         newton = diagonal = False
@@ -145,16 +171,17 @@ def select_blocks(vars: tuple[str, ...], support: np.ndarray, basis, cliques,
         blocks = candidate_blocks(vars, support, cliques)
     if newton:
         blocks = newton_filter(blocks, support)
+    sizes = [len(b) for b in blocks]
     if guard is not None:
-        for b in blocks:
-            guard(len(b))
+        for k in sizes:
+            guard(k)
     if diagonal:
         blocks = diagonal_filter(blocks, support)
     if terms == "sparse":
         blocks = term_filter([b for b in blocks if len(b)], support)
         if diagonal:
             blocks = diagonal_filter(blocks, support)
-    return [b for b in blocks if len(b)]
+    return sizes, [b for b in blocks if len(b)]
 
 
 def _explicit(basis, vars: tuple[str, ...]) -> np.ndarray:

@@ -236,10 +236,7 @@ class SOSProgram(ParametricMixin, PsatzMixin):
         of the equality rows; SCS: vectors and the sparse data)."""
         from certify.sos.backends import estimate_memory
 
-        sizes = self.block_sizes
-        m = int(sum(r.shape[0] for r in self.eq_rows.rows))
-        n_in = int(sum(r.shape[0] for r in self.ineq_rows.rows)) + int(
-            sum(len(i) for i in self.nonneg))
+        sizes, m, n_in = self._counts()
         return {
             "blocks": len(sizes),
             "largest_block": max(sizes, default=0),
@@ -255,17 +252,21 @@ class SOSProgram(ParametricMixin, PsatzMixin):
         ``solver`` (:meth:`size`; ``"auto"``: the smaller of Clarabel's and, when installed,
         qics's; MOSEK counts as a Schur-complement solver like qics) exceeds ``max_memory``
         (default: 80 % of physical memory)."""
-        from certify.sos.backends import available, physical_memory
+        from certify.sos.backends import available, estimate_memory, physical_memory
 
         limit = 0.8 * physical_memory() if max_memory is None else float(max_memory)
-        info = self.size()
-        mem = info["memory"]
         name = str(solver).lower()
         if name == "auto":
-            need = min(mem["clarabel"], mem["qics"]) if available("qics") else mem["clarabel"]
+            names = ("clarabel", "qics") if available("qics") else ("clarabel",)
         else:
-            need = mem.get({"mosek": "qics"}.get(name, name))
-        if need is not None and need > limit:
+            names = tuple(n for n in ({"mosek": "qics"}.get(name, name),)
+                          if n in ("clarabel", "qics", "scs"))  # a registered back end: none
+        if not names:
+            return
+        sizes, m, n_in = self._counts()
+        need = min(estimate_memory(sizes, m, n, n_in) for n in names)
+        if need > limit:
+            info = self.size()
             raise ProgramTooLargeError(
                 f"this program needs about {need / 2**30:,.1f} GiB with solver {solver!r} "
                 f"(limit {limit / 2**30:,.1f} GiB): {info['blocks']} Gram blocks, the largest "
@@ -282,6 +283,13 @@ class SOSProgram(ParametricMixin, PsatzMixin):
     @property
     def block_sizes(self) -> list[int]:
         return [b.size for b in self.blocks]
+
+    def _counts(self) -> tuple[list[int], int, int]:
+        """Gram block sizes, equality rows, scalar inequality rows."""
+        m = int(sum(r.shape[0] for r in self.eq_rows.rows))
+        n_in = int(sum(r.shape[0] for r in self.ineq_rows.rows)) + int(
+            sum(len(i) for i in self.nonneg))
+        return self.block_sizes, m, n_in
 
     # -- helpers -------------------------------------------------------------------------
     def _declared(self, names: tuple[str, ...]) -> tuple[str, ...]:

@@ -16,6 +16,7 @@ from certify.sos.backends import Raw, choose, flops, normalize, run
 from certify.sos.check.core import validate
 from certify.sos.compile import Conic, compile_program, compiled
 from certify.sos.outcome import BACKOFF, objective, objective_cut, set_certificate
+from certify.sos.shift import SHIFT_SOLVERS, epsilon, shift_cost, shifted
 from certify.sos.solution import Solution
 
 log = logging.getLogger(__name__)
@@ -39,6 +40,16 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
     auto, solver = solver == "auto", choose(conic) if solver == "auto" else solver
     t_compile = time.perf_counter() - t0
     tried: list[str] = []
+    shift_note = None  # why the shifted solve (certify.sos.shift) did not validate
+    if validate and shift_first(prog, conic, solver):
+        first = shifted_solve(prog, conic, solver, verbose, t_compile, options)
+        if first.validated:
+            first.tried = [solver] if auto else []
+            return first
+        log.info("the shifted solve did not validate (%s); solving unshifted",
+                 _brief(first.attempts[-1]))
+        shift_note = first.attempts[-1]
+        t_shift = first.timings["solve"] + first.timings.get("validate", 0.0)
     if auto and validate and first_order_first(prog, conic, options):
         first = first_order(prog, verbose)
         if first.validated:
@@ -59,6 +70,9 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
                    {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds},
                    parameters=prog.parameter_values() or None)
     review_status(sol, conic, raw)
+    if shift_note is not None:
+        sol.attempts.insert(0, shift_note)
+        sol.timings["shifted"] = t_shift
     if tried:
         sol.attempts[:0] = tried
         sol.tried = [FIRST_ORDER, solver]
@@ -139,6 +153,41 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
         t0 = time.perf_counter()
         facial_certify(sol, targets[-1], order, verbose, opts)
         sol.timings["facial"] = time.perf_counter() - t0
+
+
+def shift_first(prog, conic: Conic, solver: str) -> bool:
+    """Whether the first solve is the shifted one (:mod:`certify.sos.shift`): a program with
+    an objective and Gram blocks, on an interior-point back end. A feasibility program's
+    interior-point answer is strictly inside already (and has the margin re-solve)."""
+    return prog.objective is not None and bool(conic.psd) and solver in SHIFT_SOLVERS
+
+
+def shifted_solve(prog, conic: Conic, solver: str, verbose: bool, t_compile: float,
+                  options: dict) -> Solution:
+    """The shifted solve, checked in floating point (no exact checks: the unshifted path
+    has them); a validated certificate is recorded as of any solve."""
+    eps = epsilon(conic)
+    raw = run(shifted(conic, eps), solver, verbose, **options)
+    y = _values(prog, raw.x)
+    sol = Solution(prog, raw.status, solver, raw.solver_status, y, objective(prog, y),
+                   {"build": prog.build_time, "compile": t_compile, "solve": raw.seconds},
+                   parameters=prog.parameter_values() or None)
+    what = f"shifted solve ε={eps:.3g}"
+    if raw.status != "optimal" or y is None or not np.all(np.isfinite(y)):
+        sol.attempts.append(f"{what}: solver {raw.solver_status}")
+        return sol
+    why = shift_cost(eps, raw.gram_trace, sol.objective)
+    if why:
+        sol.attempts.append(f"{what}: {why}")
+        return sol
+    t0 = time.perf_counter()
+    check = validate(prog, y, exact=False)
+    sol.timings["validate"] = time.perf_counter() - t0
+    sol.attempts.append(f"{what}: {check.reason}")
+    sol.validation = check
+    if check.ok:
+        set_certificate(sol, check, y, raw.status)
+    return sol
 
 
 def _backoffs(sol: Solution, targets: list, order: str, verbose: bool, opts: dict) -> bool:

@@ -210,7 +210,8 @@ def test_resolve_is_logged_and_reprs_are_short(caplog):
     with caplog.at_level(logging.INFO, logger="certify.sos.solve"):
         sol = prog.solve()
     assert sol.validated
-    if not sol.attempts[0].startswith("solver optimum: 1 SOS constraints proved"):
+    if not sol.attempts[0].startswith(("solver optimum: 1 SOS constraints proved",
+                                       "shifted solve")):  # one solve: no re-solve
         assert any("re-solving" in r.message for r in caplog.records)
     assert len(repr(sol)) < 400 and len(repr(sol.validation)) < 800
 

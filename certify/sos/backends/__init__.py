@@ -133,7 +133,8 @@ def choose(conic: Conic | Sequence[int], n_eq: int | None = None, n_nonneg: int 
     machine's memory) is passed over when the other one fits."""
     limit = 0.8 * physical_memory() if max_memory is None else float(max_memory)
     cl = flops(conic, n_eq, "clarabel", n_nonneg)
-    if not available("qics"):
+    if not available("qics") or (cl < SMALL_FLOPS and estimate_memory(
+            conic, n_eq, "clarabel", n_nonneg) <= limit):  # small and fits: the rule's answer
         return "clarabel"
     fits = {s: estimate_memory(conic, n_eq, s, n_nonneg) <= limit for s in ("clarabel", "qics")}
     if fits["clarabel"] != fits["qics"]:

@@ -50,7 +50,8 @@ def run(conic: Conic, verbose: bool, **options: Any) -> Raw:
     status = STATUS.get(word, "failed")
     x = np.asarray(sol.x, dtype=np.float64) if status == "optimal" or len(sol.x) else None
     z = np.asarray(sol.z, dtype=np.float64) if len(sol.z) else None
-    return Raw(status, word, x, secs, z)
+    trace = float(z[conic.diag].sum()) if z is not None and status == "optimal" else None
+    return Raw(status, word, x, secs, z, trace)
 
 
 _ZEROS: dict = {}  # n → the empty n × n CSC matrix P (Clarabel copies what it reads)

@@ -198,10 +198,11 @@ def _svec(v: np.ndarray, sizes: list[int]) -> np.ndarray:
 
 
 def standard(conic: Conic):
-    """The standard primal form of ``conic`` (:func:`to_standard`), computed once per
-    compiled program and kept on it."""
-    std = getattr(conic, "_standard", None)
-    if std is None:
-        std = to_standard(conic)
-        conic._standard = std
-    return std
+    """The standard primal form of ``conic`` (:func:`to_standard`), kept on it while its
+    data ``b`` and ``c`` are those it was computed from (a parametric re-solve writes new
+    values into ``b``; :func:`certify.sos.compile.compiled`)."""
+    hit = getattr(conic, "_standard", None)
+    if hit is None or not (np.array_equal(hit[0], conic.b) and np.array_equal(hit[1], conic.c)):
+        hit = conic.b.copy(), conic.c.copy(), to_standard(conic)
+        conic._standard = hit
+    return hit[2]

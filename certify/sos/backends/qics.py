@@ -79,7 +79,17 @@ def run(conic: Conic, verbose: bool, **options: Any) -> Raw:
         status = status if x is not None else "failed"
     elif status == "unbounded" and np.all(np.isfinite(v)) and np.abs(v).max() > 0:
         x = std.recover(v / np.abs(v).max(), ray=True)  # checked by the caller
-    return Raw(status, word, x, secs)
+    return Raw(status, word, x, secs,
+               gram_trace=_gram_trace(info, len(std.psd)) if status == "optimal" else None)
+
+
+def _gram_trace(info: dict, n_psd: int) -> float | None:
+    """``Σ_k tr(Z_k)`` over the PSD cones of qics' dual ``z`` (the last ``n_psd`` cones,
+    each a full symmetric matrix: the multipliers of the Gram blocks ``Q_k ⪰ 0``)."""
+    mats = getattr(info.get("z_opt"), "mats", None)
+    if mats is None or len(mats) < n_psd:
+        return None
+    return float(sum(np.trace(np.asarray(m[0])) for m in mats[len(mats) - n_psd:]))
 
 
 def block_schur(solver) -> bool:
