@@ -170,6 +170,29 @@ def test_lean_multipliers_keep_degree_four_small_and_sound():
     assert succ[:, 1].max() <= s_lean.validated_bound  # x1⁺ = 0.9 x1 + 0.1 u: the network's
 
 
+def test_paper_pendulum_degree_four_rtanh_steps_hold_the_true_states():
+    """Two degree-4 steps of the paper's Rtanh twin (exact equality, term sparsity, lean
+    multipliers), 8 directions: validated, and every state of the Euler map written out in
+    numpy (tests/paper_pendulum.py, not the library's) from 10⁴ initial states lies in the
+    sets, which are within 2× of the sampled states' box and tighter than Reach-LP."""
+    import paper_pendulum
+
+    net = load_controller("paper-pendulum-rtanh")
+    x0 = [(0.4, 0.5), (0.4, 0.5)]
+    r = reach(net, certify.loops.plants.pendulum(), x0, 2, template=8, degree=4,
+              executor="serial", progress=False)
+    assert r.validated and not r.fallbacks
+    assert any(f.source == "sos" for f in r.records if f.step == 2)
+    z = np.random.default_rng(5).uniform(0.4, 0.5, size=(10_000, 2))
+    lin = propagate(net, certify.loops.plants.pendulum(), x0, 2)
+    for t in (1, 2):
+        z, _ = paper_pendulum.euler(net, z, 1, (np.inf, np.inf))
+        p = r.polytopes[t]
+        assert np.all(z @ p.A.T <= p.b + 1e-12), f"a true state leaves the step-{t} set"
+        box = float(np.prod(z.max(axis=0) - z.min(axis=0)))
+        assert p.area() <= 2 * box and p.area() < lin.areas()[t]
+
+
 @pytest.mark.slow
 def test_unrolling_is_sound_and_never_looser(double_integrator, di_result):
     """Never looser than step by step beyond the certificates' back-off (step 1 is the same

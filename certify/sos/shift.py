@@ -20,7 +20,7 @@ from certify.sos.compile import Conic
 
 SHIFT = 2e-8  # ε = SHIFT·(1 + ‖b‖∞): a few times the interior-point feasibility tolerance
 # (1e-8, relative), the error of λ_min(Q) at the solver's optimum; measured, docs/benchmarks.md
-SHIFT_COST = 1e-6  # the most (relative) a shifted optimum may lie below the optimum; above
+SHIFT_COST = 1e-5  # the most (relative) a shifted optimum may lie below the optimum; above
 # it the unshifted path, whose first back-off costs 1e-7 (certify.sos.outcome.BACKOFF), runs
 SHIFT_SOLVERS = ("clarabel", "qics")  # interior point: accurate enough for a margin of ε
 
