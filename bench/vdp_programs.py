@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
 
 from certify import Polynomial, SemialgebraicSet, SOSProgram, variables
+from certify.poly import arrays as A
 from certify.poly.polynomial import PolyExpr
 
 X1, X2 = variables("x1 x2")
@@ -66,7 +66,9 @@ def at_points(prog: SOSProgram, v, points) -> PolyExpr:
     """``Σ_p V(p)`` as a scalar affine expression (a weighted sum of V's coefficient rows)."""
     pts = np.asarray(points, dtype=float)
     w = np.prod(pts[:, None, :] ** v.exponents[None, :, :], axis=2).sum(axis=0)
-    row = sp.csr_matrix(w @ v.matrix)
+    rows, cols, data = A.triples(v.matrix)  # w @ matrix, summed per column in row order
+    row = A.assemble(np.zeros(len(cols), dtype=np.int64), cols, w[rows] * data, 1,
+                     v.matrix.shape[1])[1]
     return PolyExpr._raw((), np.zeros((1, 0), dtype=np.int64), row, prog.space)
 
 

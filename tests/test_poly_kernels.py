@@ -88,3 +88,118 @@ def test_unique_rows_with_large_exponents_falls_back():
     u1, i1 = A.unique_rows(e)
     u2, i2 = _ref_unique(e)
     assert np.array_equal(u1, u2) and np.array_equal(i1, i2)
+
+
+def _random_case(rng):
+    n, k = int(rng.integers(1, 4)), int(rng.integers(1, 10))
+    ta, tb = (int(x) for x in rng.integers(1, 8, 2))
+    ea, eb = rng.integers(0, 3, (ta, n)), rng.integers(0, 3, (tb, n))
+    sa = rng.random() < 0.5
+    sb = not sa and rng.random() < 0.5
+    return ea, eb, _coeffs(rng, ta, sa, k), _coeffs(rng, tb, sb, k)
+
+
+def _revalued(rng, c):
+    """The same pattern, new values (some of them cancelling ones of the first)."""
+    if isinstance(c, np.ndarray):
+        return rng.choice([1.0, -1.0, 0.5, 0.0], len(c))
+    m = c.copy()
+    m.data = rng.choice([1.0, -1.0, 0.5, 1 / 3], len(m.data))
+    return m
+
+
+def test_remembered_plans_match_the_scipy_route():
+    """Sums and products whose structure is remembered (a second call with the same
+    pattern, new values, cancellations included) give bitwise the reference results."""
+    from certify.poly import plans
+
+    plans.clear()
+    rng = np.random.default_rng(11)
+    for _ in range(400):
+        ea, eb, ca, cb = _random_case(rng)
+        for _ in range(3):
+            _same(plans.product(ea, ca, eb, cb), _ref_product(ea, ca, eb, cb))
+            if not isinstance(ca, np.ndarray):
+                stacked = sp.vstack([ca, cb if not isinstance(cb, np.ndarray) else
+                                     A.pad(A.as_sparse(cb), ca.shape[1])], format="csr")
+                _same(plans.add([ea, eb], [ca, cb]),
+                      _ref_canonical(np.vstack([ea, eb]), stacked))
+            elif isinstance(cb, np.ndarray):
+                _same(plans.add([ea, eb], [ca, cb]),
+                      _ref_canonical(np.vstack([ea, eb]), np.concatenate([ca, cb])))
+            ca, cb = _revalued(rng, ca), _revalued(rng, cb)
+        assert plans.is_canonical(ea, ca) == A.is_canonical(ea, ca)
+        u1, i1 = plans.unique_rows(ea)
+        u2, i2 = A.unique_rows(ea)
+        assert np.array_equal(u1, u2) and np.array_equal(i1, i2)
+
+
+def test_remembered_structure_is_read_only_and_values_are_new():
+    """A caller cannot change a remembered structure through a result, and changing a
+    result's values changes no later result."""
+    import pytest
+
+    from certify.poly import plans
+
+    plans.clear()
+    e = np.array([[0, 1], [1, 0], [1, 1]])
+    c = np.array([1.0, 2.0, 3.0])
+    e1, c1 = plans.product(e, c, e, c)
+    with pytest.raises(ValueError):
+        e1[0, 0] = 7
+    c1[:] = 0.0
+    e2, c2 = plans.product(e, c, e, c)
+    assert e2 is e1 and np.array_equal(c2, _ref_product(e, c, e, c)[1])
+    m = sp.csr_matrix(np.array([[0.0, 1.0, 0.0], [2.0, 0.0, 3.0], [0.0, 0.0, 4.0]]))
+    _, s1 = plans.add([e, e], [m, c])
+    s1.data[:] = 0.0
+    with pytest.raises(ValueError):
+        s1.indices[0] = 2
+    _same(plans.add([e, e], [m, c]), _ref_canonical(np.vstack([e, e]), sp.vstack(
+        [m, A.pad(A.as_sparse(c), 3)], format="csr")))
+
+
+def test_remembered_keys_do_not_collide():
+    """Inputs with the same bytes but another shape, or the same exponents with other
+    coefficient patterns, are different structures."""
+    from certify.poly import plans
+
+    plans.clear()
+    flat = np.array([[1, 0, 0, 1]])
+    square = flat.reshape(2, 2)
+    one = np.ones(1)
+    assert plans.product(flat, one, flat, one)[0].shape == (1, 4)
+    assert plans.product(square, np.ones(2), square, np.ones(2))[0].shape == (3, 2)
+    e = np.array([[0], [1]])
+    m1 = sp.csr_matrix(np.array([[1.0, 0.0], [0.0, 1.0]]))
+    m2 = sp.csr_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))
+    for m in (m1, m2, m1):
+        _same(plans.add([e, e], [m, m]), _ref_canonical(np.vstack([e, e]),
+                                                        sp.vstack([m, m], format="csr")))
+    _same(plans.add([e, e], [np.ones(2), np.ones(2)]), (e, np.full(2, 2.0)))
+
+
+def test_plan_budget_forgets_everything(monkeypatch):
+    from certify.poly import plans
+
+    plans.clear()
+    monkeypatch.setattr(plans, "BUDGET", 40)
+    e = np.array([[0, 1], [1, 0], [2, 2]])
+    for t in range(1, 4):
+        plans.product(e[:t], np.ones(t), e, np.ones(3))
+        assert plans._HELD[0] <= 40 and len(plans._PLANS) <= 2
+    plans.clear()
+    assert plans._HELD[0] == 0 and not plans._PLANS
+
+
+def test_fast_compressed_matrices_and_matvec_match_scipy():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        m = sp.random(6, 5, density=0.4, format="csr", random_state=int(rng.integers(1 << 30)))
+        x = rng.standard_normal(5)
+        assert np.array_equal(A.matvec(m, x), m @ x)
+        c = m.tocsc()
+        c.sort_indices()
+        fast = A.csc(c.data, c.indices, c.indptr, c.shape)
+        assert isinstance(fast, sp.csc_matrix) and (fast != c).nnz == 0
+        assert np.array_equal(fast @ x, c @ x)

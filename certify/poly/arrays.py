@@ -121,6 +121,13 @@ def triples(m: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rows, m.indices, m.data
 
 
+def matvec(m: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
+    """``m @ x`` for a CSR matrix, each row summed in storage order from 0 (as scipy's
+    ``csr_matvec`` sums, so bitwise its result), without the sparse-product dispatch."""
+    rows = np.repeat(np.arange(m.shape[0]), np.diff(m.indptr))
+    return np.bincount(rows, weights=m.data * x[m.indices], minlength=m.shape[0])
+
+
 def assemble(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n_rows: int,
              width: int) -> tuple[np.ndarray, sp.csr_matrix]:
     """The CSR matrix ``(n_rows, width)`` summing ``data`` at ``(rows, cols)``, exact zeros
@@ -157,36 +164,49 @@ def _unique_inverse(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def csr(data, indices, indptr, shape) -> sp.csr_matrix:
     """A CSR matrix from arrays already in canonical form (sorted column indices per row,
     no duplicates, one index dtype), without the constructor's format checks when this
-    scipy's matrices carry exactly the attributes :func:`_fast_csr_ok` verified."""
+    scipy's matrices carry exactly the attributes :func:`_fast_ok` verified."""
+    return _compressed(sp.csr_matrix, _FAST_CSR, data, indices, indptr, shape)
+
+
+def csc(data, indices, indptr, shape) -> sp.csc_matrix:
+    """:func:`csr` for a CSC matrix (sorted row indices per column)."""
+    return _compressed(sp.csc_matrix, _FAST_CSC, data, indices, indptr, shape)
+
+
+def _compressed(cls, fast: bool, data, indices, indptr, shape):
     idx = np.int32 if max(shape[0], shape[1], len(data)) < 2**31 - 1 else np.int64
     indices, indptr = indices.astype(idx, copy=False), indptr.astype(idx, copy=False)
-    if _FAST_CSR:
-        m = object.__new__(sp.csr_matrix)
+    if fast:
+        m = object.__new__(cls)
         m.__dict__.update(_shape=(int(shape[0]), int(shape[1])), maxprint=_MAXPRINT,
                           data=data, indices=indices, indptr=indptr)
         return m
-    return sp.csr_matrix((data, indices, indptr), shape=shape)
+    return cls((data, indices, indptr), shape=shape)
 
 
-def _fast_csr_ok() -> tuple[bool, int]:
-    """Whether a matrix made by setting ``_shape, maxprint, data, indices, indptr`` equals
-    the constructor's (same attributes, same entries): checked once, at import."""
+def _fast_ok(cls) -> tuple[bool, int]:
+    """Whether a ``cls`` matrix (CSR or CSC) made by setting ``_shape, maxprint, data,
+    indices, indptr`` equals the constructor's (same attributes, same entries): checked once
+    per format, at import."""
     d, i, p = np.array([1.0, -2.0]), np.array([0, 2], np.int32), np.array([0, 1, 2], np.int32)
-    ref = sp.csr_matrix((d, i, p), shape=(2, 3))
+    shape = (2, 3) if cls is sp.csr_matrix else (3, 2)
+    ref = cls((d, i, p), shape=shape)
     want = {"_shape", "maxprint", "data", "indices", "indptr"}
     if set(vars(ref)) != want:
         return False, 50
-    m = object.__new__(sp.csr_matrix)
-    m.__dict__.update(_shape=(2, 3), maxprint=ref.maxprint, data=d, indices=i, indptr=p)
+    m = object.__new__(cls)
+    m.__dict__.update(_shape=shape, maxprint=ref.maxprint, data=d, indices=i, indptr=p)
+    x = np.arange(float(shape[1]))
     try:
         ok = m.shape == ref.shape and (m != ref).nnz == 0 and np.array_equal(
-            (m @ np.arange(3.0)), ref @ np.arange(3.0)) and m.has_canonical_format
+            m @ x, ref @ x) and m.has_canonical_format
     except Exception:  # noqa: BLE001 — any failure: use the constructor
         ok = False
     return bool(ok), ref.maxprint
 
 
-_FAST_CSR, _MAXPRINT = _fast_csr_ok()
+_FAST_CSR, _MAXPRINT = _fast_ok(sp.csr_matrix)
+_FAST_CSC = _fast_ok(sp.csc_matrix)[0]
 
 
 def scaled(m: sp.csr_matrix, s: float) -> sp.csr_matrix:
@@ -205,11 +225,19 @@ def is_canonical(exps: np.ndarray, c) -> bool:
     """Whether ``(exps, c)`` is :func:`canonical`'s output already: distinct rows in
     graded-lex order, no zero coefficient (a vector's entry, a matrix's stored entry or
     empty row)."""
+    return nonzero_coeffs(c) and sorted_rows(exps)
+
+
+def nonzero_coeffs(c) -> bool:
+    """No zero coefficient: a vector's entry, a matrix's stored entry or empty row."""
     if isinstance(c, np.ndarray):
-        if not np.all(c != 0):
-            return False
-    elif not (np.all(c.data != 0) and np.all(c.indptr[1:] > c.indptr[:-1])):
-        return False
+        return bool((c != 0).all())
+    return bool((c.data != 0).all() and (c.indptr[1:] > c.indptr[:-1]).all())
+
+
+def sorted_rows(exps: np.ndarray) -> bool:
+    """Whether the rows are distinct and in graded-lex order (``False`` also where no int64
+    key fits, when :func:`is_canonical` cannot tell)."""
     if len(exps) < 2 or exps.shape[1] == 0:
         return len(exps) < 2
     lin = grlex_key_weights(exps.max(axis=0))
@@ -291,12 +319,19 @@ def outer_coeffs(ca, cb):
 def outer_triples(ca, cb) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The stored entries of :func:`outer_coeffs` (one factor sparse), ordered by pair row
     ``i·len(b) + j`` (products as ``sp.kron`` forms them)."""
+    rows, cols, pick = outer_pattern(ca, cb)
+    return rows, cols, outer_values(ca, cb, pick)
+
+
+def outer_pattern(ca, cb) -> tuple[np.ndarray, np.ndarray, tuple | None]:
+    """Rows and columns of :func:`outer_triples`, and what :func:`outer_values` needs to
+    form their values: ``None`` (``ca`` dense) or the entries ``(k, j)`` of ``ca.data`` and
+    ``cb`` multiplied. A function of the factors' lengths and sparsity patterns alone."""
     if isinstance(ca, np.ndarray):  # row i·Tb + r: ca[i] · cb[r, c]
-        rb, cols, db = triples(cb)
+        rb, cols, _ = triples(cb)
         tb = cb.shape[0]
         rows = (np.arange(len(ca))[:, None] * tb + rb[None, :]).reshape(-1)
-        data = (ca[:, None] * db[None, :]).reshape(-1)
-        return rows, np.tile(cols, len(ca)), data
+        return rows, np.tile(cols, len(ca)), None
     ra, cols, da = triples(ca)  # row r·Tb + j: ca[r, c] · cb[j]
     tb = len(cb)
     k = np.repeat(np.arange(len(da)), tb)
@@ -304,13 +339,19 @@ def outer_triples(ca, cb) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     p = ra[k] * tb + j
     order = np.lexsort((k, p))
     k, j, p = k[order], j[order], p[order]
-    return p, cols[k], da[k] * cb[j]
+    return p, cols[k], (k, j)
+
+
+def outer_values(ca, cb, pick: tuple | None) -> np.ndarray:
+    """The values of :func:`outer_triples` from :func:`outer_pattern`'s ``pick``."""
+    if pick is None:
+        return (ca[:, None] * cb.data[None, :]).reshape(-1)
+    k, j = pick
+    return ca.data[k] * cb[j]
 
 
 def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]:
-    """Canonical product of two polynomials over the same variables. When the mixed-radix
-    key of the sums fits, pair keys are an outer *sum* of row keys (the key is linear), so the
-    ``(Ta·Tb, n)`` exponent array is never formed."""
+    """Canonical product of two polynomials over the same variables."""
     if len(ea) == 0 or len(eb) == 0:
         n = ea.shape[1]
         zero = np.zeros(0) if isinstance(ca, np.ndarray) and isinstance(cb, np.ndarray) else None
@@ -318,23 +359,35 @@ def product(ea: np.ndarray, ca, eb: np.ndarray, cb) -> tuple[np.ndarray, object]
             k = (cb if isinstance(ca, np.ndarray) else ca).shape[1]
             zero = sp.csr_matrix((0, k))
         return np.zeros((0, n), dtype=np.int64), zero
+    rows = product_rows(ea, eb)
+    if rows is None:
+        e = (ea[:, None, :] + eb[None, :, :]).reshape(-1, ea.shape[1])
+        return canonical(e, outer_coeffs(ca, cb))
+    return _product_sums(*rows, ca, cb)
+
+
+def product_rows(ea: np.ndarray, eb: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The unique exponent rows of a product (graded-lex) and the map from term pair
+    ``i·len(eb) + j`` to its row, or ``None`` when no int64 key fits (huge exponents; the
+    caller forms the pair rows). When the mixed-radix key of the sums fits, pair keys are
+    an outer *sum* of row keys (the key is linear), so the ``(Ta·Tb, n)`` exponent array is
+    never formed."""
     mx = ea.max(axis=0) + eb.max(axis=0) if ea.shape[1] else np.zeros(0, dtype=np.int64)
     lin = grlex_key_weights(mx) if ea.shape[1] else None
     if lin is not None:  # pair keys in graded-lex order: the sorted keys are the order
         tb = len(eb)
         _, inv, first = _unique_inverse(np.add.outer(ea @ lin, eb @ lin).reshape(-1))
-        return _product_sums(ea[first // tb] + eb[first % tb], inv, ca, cb)
+        return ea[first // tb] + eb[first % tb], inv
     w = radix_weights(mx)
     if w is None:
-        e = (ea[:, None, :] + eb[None, :, :]).reshape(-1, ea.shape[1])
-        return canonical(e, outer_coeffs(ca, cb))
+        return None
     keys = (np.add.outer(ea @ w, eb @ w)).reshape(-1)
     ukeys, inv = np.unique(keys, return_inverse=True)
     uniq = decode(ukeys, w, mx)
     perm = grlex_perm(uniq)
     rank = np.empty_like(perm)
     rank[perm] = np.arange(len(perm))
-    return _product_sums(uniq[perm], rank[inv.reshape(-1)], ca, cb)
+    return uniq[perm], rank[inv.reshape(-1)]
 
 
 def _product_sums(uniq: np.ndarray, inv: np.ndarray, ca, cb):

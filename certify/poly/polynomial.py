@@ -33,6 +33,7 @@ from certify.errors import (
     UndeclaredVariableError,
 )
 from certify.poly import arrays as A
+from certify.poly import plans
 
 __all__ = [
     "Polynomial",
@@ -119,7 +120,7 @@ class _Base:
         if missing:
             raise UndeclaredVariableError(
                 f"{self!r} uses {missing}, which are not among the target variables {dst}")
-        if dst == self.vars and A.is_canonical(self.exponents, self._c):
+        if dst == self.vars and plans.is_canonical(self.exponents, self._c):
             return self  # canonical over these variables already
         keep = [i for i, v in enumerate(self.vars) if v in dst]
         src = tuple(self.vars[i] for i in keep)
@@ -144,7 +145,7 @@ class _Base:
             return NotImplemented
         space = _space(self, o)
         vars, ea, eb = self._align(o)
-        e, c = A.stack_canonical([ea, eb], [self._c, o._c])
+        e, c = plans.add([ea, eb], [self._c, o._c])
         return _make(vars, e, c, space=space)
 
     def __radd__(self, other: Any) -> _Base:
@@ -189,7 +190,7 @@ class _Base:
                 "linear in the decision variables; fix one factor (e.g. alternate) or use a "
                 "data polynomial")
         vars, ea, eb = a._align(b)
-        e, c = A.product(ea, a._c, eb, b._c)
+        e, c = plans.product(ea, a._c, eb, b._c)
         return _make(vars, e, c, space=space)
 
     def __rmul__(self, other: Any) -> _Base:
@@ -233,8 +234,8 @@ class _Base:
         keep = np.flatnonzero(mult > 0)
         e = self.exponents[keep].copy()
         e[:, k] -= 1
-        if A.is_canonical(self.exponents, self._c):  # lowering one exponent keeps the order, the
-            # rows distinct and (factors >= 1) every coefficient nonzero: canonical already
+        if plans.is_canonical(self.exponents, self._c):  # lowering one exponent keeps the
+            # order, the rows distinct and (factors >= 1) every coefficient nonzero
             return _make(self.vars, e, A.take_scaled(self._c, keep, mult[keep]), space=space)
         c = self._c[keep]
         c = c * mult[keep] if isinstance(c, np.ndarray) else A.row_scaled(c, mult[keep])
@@ -484,7 +485,7 @@ class Polynomial(_Base):
                 for _ in range(int(e.max())):
                     pows.append(pows[-1] * x[..., k])
                 table = torch.stack(pows, dim=-1)
-                mon = mon * table[..., torch.as_tensor(e, device=x.device)]
+                mon = mon * table[..., torch.tensor(e, device=x.device)]
         return mon @ torch.as_tensor(self._c, dtype=dtype, device=x.device)
 
     __call__ = evaluate
@@ -562,9 +563,15 @@ class PolyExpr(_Base):
     def decision(cls, space: DecisionSpace, vars: tuple[str, ...], exponents: np.ndarray,
                  index: np.ndarray) -> PolyExpr:
         """``Σ_t y_{index[t]} x^{exponents[t]}``: a polynomial with fresh coefficients."""
-        uniq, inv = A.unique_rows(np.asarray(exponents, dtype=np.int64))
-        keep, m = A.assemble(inv, 1 + np.asarray(index, dtype=np.int64), np.ones(len(inv)),
-                             len(uniq), 1 + space.n)
+        uniq, inv = plans.unique_rows(np.asarray(exponents, dtype=np.int64))
+        cols = 1 + np.asarray(index, dtype=np.int64)
+        if len(uniq) == len(inv):  # distinct rows: one entry each, the column of its term
+            at = np.empty_like(inv)
+            at[inv] = np.arange(len(inv))
+            m = A.csr(np.ones(len(inv)), cols[at], np.arange(len(inv) + 1),
+                      (len(uniq), 1 + space.n))
+            return cls._raw(vars, uniq, m, space)
+        keep, m = A.assemble(inv, cols, np.ones(len(inv)), len(uniq), 1 + space.n)
         return cls._raw(vars, *A.finish(uniq, keep, m), space)
 
     @property
@@ -596,7 +603,8 @@ class PolyExpr(_Base):
         full = np.concatenate([[1.0], np.asarray(y, dtype=np.float64)])[: m.shape[1]]
         if len(full) < m.shape[1]:
             raise DimensionError(f"{len(full) - 1} decision values for {m.shape[1] - 1} columns")
-        return Polynomial._raw(self.vars, *A.canonical(self.exponents, m @ full))
+        values = A.matvec(m, full)  # canonical form: the one-term sum (rows remembered)
+        return Polynomial._raw(self.vars, *plans.add([self.exponents], [values]))
 
     def _compare(self, other: Any, sense: str, flip: bool = False) -> LinearConstraint:
         diff = (other - self) if flip else (self - other)

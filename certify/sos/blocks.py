@@ -12,6 +12,7 @@ import scipy.sparse as sp
 
 from certify.errors import DimensionError
 from certify.poly import arrays as A
+from certify.poly import plans
 from certify.poly.polynomial import PolyExpr, Polynomial
 from certify.sos.gram import triangle
 
@@ -110,7 +111,7 @@ class _Rows:
 
 def _sum(exprs: list[PolyExpr]) -> PolyExpr:
     """The sum of PolyExprs over the same variables, in one canonical pass."""
-    e, c = A.stack_canonical([x.exponents for x in exprs], [x.matrix for x in exprs])
+    e, c = plans.add([x.exponents for x in exprs], [x.matrix for x in exprs])
     return PolyExpr._raw(exprs[0].vars, e, c, exprs[0].space)
 
 

@@ -155,16 +155,15 @@ def triples(m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _csc(vals: np.ndarray, rows: np.ndarray, cols: np.ndarray, shape) -> sp.csc_matrix:
     """The CSC matrix of the triplets, sorted by column then row (scipy's canonical form,
-    which the COO route gives too); triplets that repeat a position go the COO route,
-    which sums them."""
+    which the COO route gives too; built without the constructor's checks); triplets that
+    repeat a position go the COO route, which sums them."""
     order = np.lexsort((rows, cols))
     r, c = rows[order], cols[order]
     if len(r) > 1 and np.any((np.diff(c) == 0) & (np.diff(r) == 0)):
         return sp.csc_matrix((vals, (rows, cols)), shape=shape)
     indptr = np.zeros(shape[1] + 1, dtype=np.int64)
     np.cumsum(np.bincount(c, minlength=shape[1]), out=indptr[1:])
-    idx = np.int32 if max(shape[0], shape[1], len(r)) < 2**31 - 1 else np.int64
-    return sp.csc_matrix((vals[order], r.astype(idx), indptr.astype(idx)), shape=shape)
+    return A.csc(vals[order], r, indptr, shape)
 
 
 def compiled(prog, order: str = "clarabel") -> Conic:

@@ -32,7 +32,7 @@ def up(q: Fraction) -> float:
 def row_values(m: sp.spmatrix, y, rows=None) -> list[Fraction]:
     """``Σ_j C[t, j] · [1, y]_j`` exactly for each row ``t`` of ``m`` (all rows, or ``rows``);
     ``y`` holds floats or Fractions."""
-    m = sp.csr_matrix(m)
+    m = m if isinstance(m, sp.csr_matrix) else sp.csr_matrix(m)
     out = []
     cache: dict[int, Fraction] = {}
 
