@@ -132,13 +132,14 @@ def choose(conic: Conic | Sequence[int], n_eq: int | None = None, n_nonneg: int 
     a back end whose :func:`estimate_memory` exceeds ``max_memory`` (default 80 % of this
     machine's memory) is passed over when the other one fits."""
     limit = 0.8 * physical_memory() if max_memory is None else float(max_memory)
-    cl = flops(conic, n_eq, "clarabel", n_nonneg)
-    if not available("qics") or (cl < SMALL_FLOPS and estimate_memory(
-            conic, n_eq, "clarabel", n_nonneg) <= limit):  # small and fits: the rule's answer
+    if not available("qics"):
         return "clarabel"
-    fits = {s: estimate_memory(conic, n_eq, s, n_nonneg) <= limit for s in ("clarabel", "qics")}
-    if fits["clarabel"] != fits["qics"]:
-        return "clarabel" if fits["clarabel"] else "qics"
+    cl = flops(conic, n_eq, "clarabel", n_nonneg)
+    fits_cl = estimate_memory(conic, n_eq, "clarabel", n_nonneg) <= limit
+    if cl < SMALL_FLOPS and fits_cl:  # small and fits: no qics estimate needed
+        return "clarabel"
+    if fits_cl != (estimate_memory(conic, n_eq, "qics", n_nonneg) <= limit):
+        return "clarabel" if fits_cl else "qics"
     if cl < SMALL_FLOPS:
         return "clarabel"
     return "qics" if flops(conic, n_eq, "qics", n_nonneg) * QICS_ADVANTAGE < cl else "clarabel"
