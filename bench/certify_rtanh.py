@@ -7,7 +7,7 @@ pendulum (Euler, Δt = 0.2) with its 5 × 5 networks, ``task="roa"``, quadratic 
 Prints wall and CPU seconds of ``certify.certify`` for each controller and box, the
 certified areas, the Rtanh/tanh ratio of the wall times, and PASS / MISS against the
 target ratio ≤ 3. ``--keep-pre`` keeps the Rtanh pre-activation variables in the
-quadratic program (:mod:`certify.loops.elimination` switched off), for comparison.
+quadratic program (:mod:`certify.roa.elimination` switched off), for comparison.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ sys.path.insert(0, str(ROOT))
 
 import certify  # noqa: E402
 from certify.benchmarks import load_controller  # noqa: E402
-from certify.loops import elimination, plants  # noqa: E402
+from certify.loops import plants  # noqa: E402
+from certify.roa import elimination  # noqa: E402
 
 TARGET = 3.0
 

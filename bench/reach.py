@@ -16,7 +16,7 @@ sampled true states (1 is the limit for a box; a polytope with more facets can g
 it), and the cumulative runtime (with a partition: the cells' seconds summed), then each
 method's wall and CPU seconds (this process and its workers). ``--partition``:
 ``none``, ``uniform:K`` (K×K cells) or ``greedy:N[:K]`` (greedy simulation-guided
-bisection from K×K up to N cells, :class:`certify.loops.reach.Greedy`); the cells run on a
+bisection from K×K up to N cells, :class:`certify.reachability.reach.Greedy`); the cells run on a
 process pool of ``--workers``. ``cells``: cells per second of one partitioned reach,
 serial against a ``--workers``-worker Dask ``LocalCluster``, and whether the sets are the
 same. ``depth``: one step of ``reach`` (all four box
@@ -46,7 +46,7 @@ from torch import nn  # noqa: E402
 
 import certify  # noqa: E402
 from certify.benchmarks import load_controller  # noqa: E402
-from certify.loops.reach import Greedy, ReachResult, Uniform, propagate, reach  # noqa: E402
+from certify.reachability.reach import Greedy, ReachResult, Uniform, propagate, reach  # noqa: E402
 from torch_ratnn import Rtanh  # noqa: E402
 
 X0_DI = [(2.5, 3.0), (-0.25, 0.25)]

@@ -29,11 +29,11 @@ sys.path.insert(0, str(ROOT))
 import certify  # noqa: E402
 from certify.benchmarks import load_controller  # noqa: E402
 from certify.loops import plants  # noqa: E402
-from certify.loops.refine.annulus import RefineOptions, refine_levels  # noqa: E402
-from certify.loops.refine.candidate import fit_lyapunov  # noqa: E402
-from certify.loops.refine.cell_bounds import LoopBounds  # noqa: E402
-from certify.loops.refine.expressions import ExactPolynomial  # noqa: E402
-from certify.loops.refine.local import local_certificate  # noqa: E402
+from certify.roa.refine.annulus import RefineOptions, refine_levels  # noqa: E402
+from certify.roa.refine.candidate import fit_lyapunov  # noqa: E402
+from certify.roa.refine.cell_bounds import LoopBounds  # noqa: E402
+from certify.roa.refine.expressions import ExactPolynomial  # noqa: E402
+from certify.roa.refine.local import local_certificate  # noqa: E402
 
 
 def loop(name: str):

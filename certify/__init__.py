@@ -2,7 +2,7 @@
 
 The layers, each importing only those below it (docs/api.md):
 ``poly`` → ``sets`` → ``sos`` (with ``sos.check``) → ``bounds`` → ``encode`` →
-``loops`` → ``synthesis`` → ``experiments``, ``cli``.
+``loops`` → ``roa``, ``reachability`` → ``synthesis`` → ``experiments``, ``cli``.
 
 The polynomial, set and SOS layers load with ``import certify``; the layers from
 ``bounds`` up (which load torch) load on first use of one of their names
@@ -17,20 +17,20 @@ from certify.sets import SemialgebraicSet
 from certify.sos import Solution, SOSProgram
 
 _LAZY = {  # name → (module, attribute or None for the module itself)
-    **{m: (f"certify.{m}", None) for m in ("bounds", "encode", "loops", "synthesis",
-                                           "benchmarks", "experiments", "cli")},
+    **{m: (f"certify.{m}", None) for m in ("bounds", "encode", "loops", "roa", "reachability",
+                                           "synthesis", "benchmarks", "experiments", "cli")},
     "export": ("certify.encode", "export"),
     "register_encoding": ("certify.encode", "register_encoding"),
-    "Certificate": ("certify.loops", "Certificate"),
-    "CertifyOptions": ("certify.loops", "CertifyOptions"),
-    "RefineOptions": ("certify.loops", "RefineOptions"),
+    "Certificate": ("certify.roa", "Certificate"),
+    "CertifyOptions": ("certify.roa", "CertifyOptions"),
+    "RefineOptions": ("certify.roa", "RefineOptions"),
     "Plant": ("certify.loops", "Plant"),
     "PolynomialModel": ("certify.loops", "PolynomialModel"),
-    "ReachResult": ("certify.loops", "ReachResult"),
-    "certify": ("certify.loops", "certify"),
-    "load": ("certify.loops", "load"),
+    "ReachResult": ("certify.reachability", "ReachResult"),
+    "certify": ("certify.roa", "certify"),
+    "load": ("certify.roa", "load"),
     "plants": ("certify.loops", "plants"),
-    "reach": ("certify.loops", "reach"),
+    "reach": ("certify.reachability", "reach"),
     "synthesize": ("certify.synthesis", "synthesize"),
 }
 

@@ -14,7 +14,7 @@ import certify
 from certify.benchmarks import load_controller
 from certify.errors import InvalidParameterError
 from certify.loops import plants
-from certify.loops.refine import RefineOptions
+from certify.roa.refine import RefineOptions
 
 BOX = {"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)}
 

@@ -122,7 +122,7 @@ def test_certify_a_saved_controller(
     saved = tmp_path / "cert.json"
     small = ["--region", "x=-0.5:0.5", "v=-0.25:0.25", *one, "--save", str(saved)]
     assert cli.main([*args, *small]) == 0
-    loaded = certify.loops.certificate.read(saved)
+    loaded = certify.roa.certificate.read(saved)
     assert loaded.certified and loaded.box == {"x": (-0.5, 0.5), "v": (-0.25, 0.25)}
 
 

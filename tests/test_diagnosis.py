@@ -1,5 +1,5 @@
 """A refused closed-loop certificate says which condition failed, where, and what to try
-(certify.loops.diagnosis)."""
+(certify.roa.diagnosis)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Rtanh pre-activations substituted out of quadratic programs (certify.loops.elimination):
+"""Rtanh pre-activations substituted out of quadratic programs (certify.roa.elimination):
 the substituted sectors hold on the network's forward passes, the program shrinks to the
 tanh network's size, and the certificate is validated as before."""
 
@@ -11,9 +11,9 @@ import certify
 from certify.benchmarks import load_controller
 from certify.bounds.model import flatten
 from certify.loops import plants
-from certify.loops.elimination import eliminate_rtanh_pre, reduce_quadratic
 from certify.loops.loop import Loop, region_and_box
-from certify.loops.options import CertifyOptions
+from certify.roa.elimination import eliminate_rtanh_pre, reduce_quadratic
+from certify.roa.options import CertifyOptions
 
 BOX = {"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)}
 

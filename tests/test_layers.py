@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "certify"
-LAYERS = ("errors", "poly", "sets", "sos", "bounds", "encode", "loops", "synthesis",
-          "benchmarks", "experiments", "cli")
+LAYERS = ("errors", "poly", "sets", "sos", "bounds", "encode", "loops", "roa", "reachability",
+          "synthesis", "benchmarks", "experiments", "cli")
 """Lowest first: a module may import only from its own layer or those before it."""
 SOLVE_PATH = ("certify.sos.solve", "certify.sos.backends", "certify.sos.facial",
               "certify.sos.cvx", "certify.sos.parallel", "certify.sos.program")
@@ -151,3 +151,33 @@ def test_module_size_or_reason(module):
     if text.count("\n") > 520:
         doc = ast.get_docstring(ast.parse(text)) or ""
         assert "One piece" in doc, f"{module}: {text.count(chr(10))} lines and no reason given"
+
+
+def test_roa_and_reachability_are_siblings():
+    """Regions of attraction and reachable sets both stand on ``loops``; neither imports
+    the other."""
+    def package(name: str) -> str:
+        return (name.split(".") + [""])[1]
+
+    across = [(m, t) for m, ts in GRAPH.items() for t in ts
+              if {package(m), package(t)} == {"roa", "reachability"}]
+    assert across == []
+
+
+def _folders() -> dict[Path, list[str]]:
+    out: dict[Path, list[str]] = {}
+    for p in MODULES.values():
+        if p.name != "__init__.py":
+            out.setdefault(p.parent, []).append(p.stem)
+    return out
+
+
+@pytest.mark.parametrize("folder", sorted(_folders()), ids=lambda p: str(p.relative_to(ROOT)))
+def test_folders_are_rooms(folder):
+    """A folder holds at most 15 modules, and no three of them share a name prefix (the
+    prefix names a concern, which belongs in a sub-package)."""
+    names = _folders()[folder]
+    assert len(names) <= 15, f"{folder}: {len(names)} modules"
+    for prefix in {n.split("_")[0] for n in names}:
+        sharing = [n for n in names if n == prefix or n.startswith(prefix + "_")]
+        assert len(sharing) < 3, f"{folder}: {sharing} share the prefix {prefix!r}"

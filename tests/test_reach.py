@@ -15,7 +15,7 @@ import certify
 from certify import SemialgebraicSet
 from certify.benchmarks import load_controller
 from certify.errors import DimensionError, EmptySetError, PlantError
-from certify.loops.reach import Polytope, propagate, reach, saturated, template_directions
+from certify.reachability.reach import Polytope, propagate, reach, saturated, template_directions
 from torch_ratnn import Rtanh
 
 X0 = [(2.5, 3.0), (-0.25, 0.25)]
@@ -120,7 +120,7 @@ def test_rtanh_loop_sound_sparse_and_in_parallel():
 def test_degree_four_rtanh_steps_use_the_exact_equality_and_term_sparsity():
     """From degree 4 the cubic Rtanh equality stays in the Psatz set and ``terms="auto"``
     is term sparsity; below, the equality is left out and the bases are full."""
-    from certify.loops.reach_step import facet_program, facet_tasks, one_step
+    from certify.reachability.step import facet_program, facet_tasks, one_step
 
     net, plant = _rtanh_loop()
     prev = Polytope(np.vstack([np.eye(2), -np.eye(2)]), np.array([0.6, 0.1, -0.4, 0.1]),
@@ -143,7 +143,7 @@ def test_lean_multipliers_keep_degree_four_small_and_sound():
     full Psatz's; at degree 4 every equality multiplier is at most affine, the program is
     smaller, it validates, and its bound on x1⁺ (through the network) is never below the
     full degree-4 one (a subset of its certificates) nor below a sampled true successor."""
-    from certify.loops.reach_step import facet_program, facet_tasks, lean_multipliers, one_step
+    from certify.reachability.step import facet_program, facet_tasks, lean_multipliers, one_step
 
     net, plant = _rtanh_loop()
     prev = Polytope(np.vstack([np.eye(2), -np.eye(2)]), np.array([0.6, 0.1, -0.4, 0.1]),
@@ -277,7 +277,7 @@ def test_the_sin_enclosure_of_a_step_shrinks_with_its_box_and_holds(box):
     affine in the states (the Reach-LP lines apply)."""
     import sympy
 
-    from certify.loops.reach_model import pinned, polynomial_model_on
+    from certify.reachability.model import pinned, polynomial_model_on
 
     plant = certify.loops.plants.pendulum()
     pm = polynomial_model_on(plant, {"theta": box, "omega": (0.4, 0.5)})

@@ -12,7 +12,7 @@ import certify
 from certify.benchmarks import load_controller
 from certify.bounds.neuron_cuts import rtanh_cuts, without_cut_equalities
 from certify.encode import export
-from certify.loops.reach import propagate, reach
+from certify.reachability.reach import propagate, reach
 from torch_ratnn import Rtanh
 
 

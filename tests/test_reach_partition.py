@@ -12,8 +12,8 @@ from torch import nn
 import certify
 from certify.benchmarks import load_controller
 from certify.errors import InvalidParameterError
-from certify.loops.partition import bisect, facet_gaps, to_split, uniform_cells
-from certify.loops.reach import Greedy, Uniform, reach
+from certify.reachability.partition import bisect, facet_gaps, to_split, uniform_cells
+from certify.reachability.reach import Greedy, Uniform, reach
 
 X0 = [(2.5, 3.0), (-0.25, 0.25)]
 

@@ -19,8 +19,8 @@ from certify.bounds.batched import Enclosure, network_enclosure
 from certify.errors import InvalidParameterError
 from certify.loops.plant import Plant
 from certify.loops.plants import pendulum
-from certify.loops.refine import RefineOptions, refined_roa
-from certify.loops.refine.proof import RefinementProof
+from certify.roa.refine import RefineOptions, refined_roa
+from certify.roa.refine.proof import RefinementProof
 
 BOX = {"x1": (-3.0, 3.0), "x2": (-3.0, 3.0)}
 
@@ -132,7 +132,7 @@ def test_a_claim_is_only_made_with_the_proofs_own_v():
     """{V ≤ γ} is evaluated in floats: a proof whose V is not float64 exactly is refused."""
     from fractions import Fraction
 
-    from certify.loops.refine.expressions import ExactPolynomial
+    from certify.roa.refine.expressions import ExactPolynomial
 
     def proof(c: Fraction) -> RefinementProof:
         V = ExactPolynomial.from_dict(("x",), {(2,): c})

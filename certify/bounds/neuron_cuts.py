@@ -20,7 +20,7 @@ pre-activation, two kinds of inequalities hold on that graph and are at most qua
 
 Both hold at every point of the exported set (the pre-activation's box is sound), so adding
 them changes no certificate's validity, only its tightness. The same sector is derived for
-Lyapunov programs in :mod:`certify.loops.lyapunov`.
+Lyapunov programs in :mod:`certify.roa.lyapunov`.
 """
 
 from __future__ import annotations

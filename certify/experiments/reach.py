@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 import certify
 from certify.benchmarks import load_controller
 from certify.experiments.report import Row
-from certify.loops.reach import Greedy, ReachResult, Uniform, propagate
+from certify.reachability.reach import Greedy, ReachResult, Uniform, propagate
 
 X0_PENDULUM = [(0.4, 0.5), (0.4, 0.5)]
 X0_DI = [(2.5, 3.0), (-0.25, 0.25)]
@@ -32,7 +32,7 @@ DI_PARTITION, DI_UNROLL = Greedy(8, start=2), 5
 RTANH_DEGREE = 4
 """The Rtanh controllers' Psatz degree: their exact equality (v² + 4)φ = 4v is cubic and
 enters from degree 4 (with the lean multipliers of
-:func:`certify.loops.reach_step.lean_multipliers`, a step costs seconds); tanh, which has
+:func:`certify.reachability.step.lean_multipliers`, a step costs seconds); tanh, which has
 no exact polynomial encoding, stays at degree 2."""
 WHY_RTANH = (
     "Rtanh at degree 4 uses its exact equality (v² + 4)φ = 4v; tanh, which has no exact "

@@ -1,7 +1,7 @@
 """Exact centring and rounding for the loop programs: a plant or constraint polynomial
 shifted to the equilibrium, products of constraints, each expanded in exact rationals and
 rounded to float64 together with bounds on the rounding (charged to the certificate's
-margin, :mod:`certify.loops.margin`), and the small polynomial queries the programs share."""
+margin, :mod:`certify.roa.margin`), and the small polynomial queries the programs share."""
 
 from __future__ import annotations
 

@@ -18,7 +18,7 @@ use the inequalities: sound, maybe looser).
 
 Coefficient parameters (inexact plant coefficients, see :mod:`certify.loops.plant`) are
 set to their nearest float κ̃ (their brackets are charged to the margin,
-:mod:`certify.loops.margin`); uncertain parameters enter by their box vertices
+:mod:`certify.roa.margin`); uncertain parameters enter by their box vertices
 (continuous time, affine dependence)."""
 
 from __future__ import annotations

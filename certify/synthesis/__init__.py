@@ -313,7 +313,7 @@ def _u_max(plant) -> float | None:
 
 def _certificate(plant, problem, module, V, certified, reason, solutions, timings, gamma,
                  report):
-    from certify.loops.certificate import Certificate
+    from certify.roa.certificate import Certificate
 
     region = problem.user_region
     box = {str(v): tuple(b) for v, b in region.boxes.items()} if region is not None else {}

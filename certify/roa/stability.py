@@ -4,9 +4,9 @@ Squares": Proposition nflstability and eq. (sosroa)).
 
 The pieces, in the order the proof uses them: the closed loop in centred coordinates
 (:mod:`certify.loops.loop`, with the derived sectors of :mod:`certify.loops.sectors`),
-the Lyapunov program (:mod:`certify.loops.lyapunov`), the rounding charged to its margin
-(:mod:`certify.loops.margin`), the enlargement rounds (:mod:`certify.loops.enlarge`) and
-the level set of eq. (sosroa) (:mod:`certify.loops.level_set`)."""
+the Lyapunov program (:mod:`certify.roa.lyapunov`), the rounding charged to its margin
+(:mod:`certify.roa.margin`), the enlargement rounds (:mod:`certify.roa.enlarge`) and
+the level set of eq. (sosroa) (:mod:`certify.roa.level_set`)."""
 
 from __future__ import annotations
 
@@ -19,18 +19,18 @@ from torch import nn
 
 from certify.errors import InvalidParameterError
 from certify.loops.centring import Refused
-from certify.loops.certificate import Certificate
-from certify.loops.elimination import reduce_quadratic
-from certify.loops.enlarge import enlarge
-from certify.loops.level_set import ellipse_area, level_program
 from certify.loops.loop import Loop, check_inputs, parameter_vertices, region_and_box
-from certify.loops.lyapunov import lyapunov_program, solve_interior, solve_program
-from certify.loops.margin import charged
-from certify.loops.obligations import check_claim
-from certify.loops.options import SINGLE_LYAPUNOV_DEGREE, CertifyOptions, resolve_options
 from certify.loops.progress import reporting, solver_verbose
-from certify.loops.refine.roa import refined_roa, refinement_applies
 from certify.poly.polynomial import Polynomial
+from certify.roa.certificate import Certificate
+from certify.roa.elimination import reduce_quadratic
+from certify.roa.enlarge import enlarge
+from certify.roa.level_set import ellipse_area, level_program
+from certify.roa.lyapunov import lyapunov_program, solve_interior, solve_program
+from certify.roa.margin import charged
+from certify.roa.obligations import check_claim
+from certify.roa.options import SINGLE_LYAPUNOV_DEGREE, CertifyOptions, resolve_options
+from certify.roa.refine.roa import refined_roa, refinement_applies
 
 __all__ = ["certify"]
 
@@ -87,7 +87,7 @@ def _summary(cert: Certificate, seconds: float) -> None:
 
 
 def _diagnose(cert: Certificate) -> None:
-    """Attach the diagnosis of a refused certificate (:mod:`certify.loops.diagnosis`); a
+    """Attach the diagnosis of a refused certificate (:mod:`certify.roa.diagnosis`); a
     failure of the diagnosis itself is logged, never raised (it is a hint, not a proof)."""
     t0 = time.perf_counter()
     try:

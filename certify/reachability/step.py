@@ -18,8 +18,8 @@ from torch import nn
 from certify.bounds.neuron_cuts import rtanh_cuts, without_cut_equalities
 from certify.encode import export
 from certify.errors import DimensionError
-from certify.loops.polytope import Polytope
-from certify.loops.reach_model import (
+from certify.poly.polynomial import Polynomial
+from certify.reachability.model import (
     EPS,
     bound_component,
     interval_bound,
@@ -31,8 +31,8 @@ from certify.loops.reach_model import (
     slope_margin,
     support,
 )
-from certify.loops.reach_result import FacetRecord
-from certify.poly.polynomial import Polynomial
+from certify.reachability.polytope import Polytope
+from certify.reachability.result import FacetRecord
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["FacetTask", "Step", "facet_program", "facet_record", "facet_tasks",

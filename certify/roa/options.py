@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from certify.errors import DegreeError, InvalidParameterError
-from certify.loops.refine.annulus import RefineOptions
+from certify.roa.refine.annulus import RefineOptions
 
 __all__ = ["MIN_EPSILON", "SINGLE_LYAPUNOV_DEGREE", "SINGLE_PROGRAM", "CertifyOptions",
            "resolve_options"]
@@ -58,7 +58,7 @@ class CertifyOptions:
     equilibrium, no disturbances) and no option of the single program
     (:data:`SINGLE_PROGRAM`) was changed from its default, else one SOS program;
     ``"refine"`` always cell by cell (docs/certify.md, "Refinement"; its options in
-    ``refine``, a :class:`~certify.loops.refine.RefineOptions`); ``"single"`` one SOS
+    ``refine``, a :class:`~certify.roa.refine.RefineOptions`); ``"single"`` one SOS
     program on the region's box (Prop. nflstability)."""
 
     lyapunov_degree: int | None = None
@@ -100,7 +100,7 @@ class CertifyOptions:
             raise InvalidParameterError(
                 f"CertifyOptions(method={self.method!r}): must be one of {_METHODS}")
         if not isinstance(self.refine, RefineOptions):
-            raise InvalidParameterError("CertifyOptions(refine=...): a certify.loops.refine."
+            raise InvalidParameterError("CertifyOptions(refine=...): a certify.roa.refine."
                                         "RefineOptions")
         if isinstance(self.expand, bool) or not isinstance(self.expand, int) or self.expand < 0:
             raise InvalidParameterError(

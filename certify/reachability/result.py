@@ -11,8 +11,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from certify.loops.polytope import Polytope, projected_vertices
-from certify.loops.reach_model import sample_initial
+from certify.reachability.model import sample_initial
+from certify.reachability.polytope import Polytope, projected_vertices
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["FacetRecord", "ReachResult"]

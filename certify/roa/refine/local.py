@@ -22,9 +22,9 @@ from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
 from torch import nn
 
 from certify.bounds.batched import Enclosure, imul
-from certify.loops.refine.cell_bounds import LoopBounds
-from certify.loops.refine.expressions import ExactPolynomial
 from certify.poly.rounding import round_down
+from certify.roa.refine.cell_bounds import LoopBounds
+from certify.roa.refine.expressions import ExactPolynomial
 
 __all__ = ["LocalCertificate", "local_certificate", "exact_equilibrium"]
 

@@ -17,13 +17,13 @@ from typing import Any
 
 import numpy as np
 
-from certify.loops.refine.annulus import leaf_boundary, leaf_holds
-from certify.loops.refine.cell_bounds import LoopBounds
-from certify.loops.refine.cells import CellTree
-from certify.loops.refine.expressions import ExactPolynomial
-from certify.loops.refine.local import _decrease_margin, _inverse_diagonal, _jacobian
 from certify.poly.polynomial import Polynomial
 from certify.poly.rounding import round_down
+from certify.roa.refine.annulus import leaf_boundary, leaf_holds
+from certify.roa.refine.cell_bounds import LoopBounds
+from certify.roa.refine.cells import CellTree
+from certify.roa.refine.expressions import ExactPolynomial
+from certify.roa.refine.local import _decrease_margin, _inverse_diagonal, _jacobian
 
 __all__ = ["RefinementProof"]
 

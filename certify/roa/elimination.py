@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from certify.loops.options import SINGLE_LYAPUNOV_DEGREE
 from certify.loops.sectors import exact_sector
 from certify.poly.polynomial import Polynomial
+from certify.roa.options import SINGLE_LYAPUNOV_DEGREE
 
 __all__ = ["eliminate_rtanh_pre", "network_psatz_degree", "reduce_quadratic"]
 
@@ -111,7 +111,7 @@ def eliminate_rtanh_pre(loop: Any) -> list[str]:
 
 def reduce_quadratic(loop: Any, options: Any) -> list[str]:
     """:func:`eliminate_rtanh_pre` when the decrease program gives the network's constraints
-    Psatz degree ≤ 2 (``options``: a :class:`~certify.loops.options.CertifyOptions`);
+    Psatz degree ≤ 2 (``options``: a :class:`~certify.roa.options.CertifyOptions`);
     returns the removed variables (none otherwise)."""
     D = network_psatz_degree(loop, options.lyapunov_degree or SINGLE_LYAPUNOV_DEGREE,
                              options.multiplier_degree, options.network_degree)

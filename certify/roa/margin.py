@@ -15,8 +15,8 @@ import numpy as np
 
 from certify.loops.centring import shift_exact
 from certify.loops.loop import Loop, centred_box
-from certify.loops.lyapunov import decrease_polynomial
 from certify.poly.polynomial import Polynomial
+from certify.roa.lyapunov import decrease_polynomial
 
 __all__ = ["charged"]
 

@@ -1,4 +1,4 @@
-"""``certify.load(path)``: a saved :class:`~certify.loops.certificate.Certificate` read
+"""``certify.load(path)``: a saved :class:`~certify.roa.certificate.Certificate` read
 back, and re-validated against its plant and controller.
 
 Re-validation re-proves the saved claim from the saved V alone: the loop is rebuilt from
@@ -20,15 +20,15 @@ from typing import Any
 from torch import nn
 
 from certify.errors import InvalidParameterError
-from certify.loops.certificate import Certificate, read
-from certify.loops.elimination import reduce_quadratic
-from certify.loops.level_set import level_program
 from certify.loops.loop import Loop, parameter_vertices
-from certify.loops.lyapunov import _containment, _decrease_constraints, solve_program
-from certify.loops.margin import charged
-from certify.loops.options import CertifyOptions
-from certify.loops.refine.annulus import RefineOptions
-from certify.loops.refine.proof import RefinementProof
+from certify.roa.certificate import Certificate, read
+from certify.roa.elimination import reduce_quadratic
+from certify.roa.level_set import level_program
+from certify.roa.lyapunov import _containment, _decrease_constraints, solve_program
+from certify.roa.margin import charged
+from certify.roa.options import CertifyOptions
+from certify.roa.refine.annulus import RefineOptions
+from certify.roa.refine.proof import RefinementProof
 from certify.sos import SOSProgram
 
 __all__ = ["load", "revalidate"]

@@ -8,12 +8,12 @@ import logging
 
 import numpy as np
 
-from certify.loops.certificate import Certificate
 from certify.loops.loop import Loop
-from certify.loops.lyapunov import lyapunov_program, solve_interior
-from certify.loops.margin import charged
-from certify.loops.options import CertifyOptions
 from certify.poly.polynomial import Polynomial
+from certify.roa.certificate import Certificate
+from certify.roa.lyapunov import lyapunov_program, solve_interior
+from certify.roa.margin import charged
+from certify.roa.options import CertifyOptions
 
 __all__ = ["enlarge"]
 
@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 def enlarge(loop: Loop, Vc: Polynomial, why: str, opts: CertifyOptions, vertices: list,
             cert: Certificate) -> tuple[Polynomial, str]:
     """``opts.expand`` rounds from the validated V of the Lyapunov program (program 1 of
-    :mod:`certify.loops.lyapunov`): each re-solves it with the objective the mean of V over
+    :mod:`certify.roa.lyapunov`): each re-solves it with the objective the mean of V over
     the current set {V_k ≤ 1} ∩ box ∩ region. For a quadratic V = zᵀPz that is trace(M_k P)
     with M_k ∝ P_k⁻¹ (the second moment of the ellipsoid), the linearisation of log det P at
     P_k; log det is concave, so minimising its linearisation never increases it (V_k stays

@@ -26,8 +26,8 @@ import numpy as np
 
 from certify.errors import InvalidParameterError
 from certify.loops.executor import Cells
-from certify.loops.refine.cell_bounds import CellBounds, LoopBounds, evaluate_cells
-from certify.loops.refine.cells import CellTree
+from certify.roa.refine.cell_bounds import CellBounds, LoopBounds, evaluate_cells
+from certify.roa.refine.cells import CellTree
 
 __all__ = ["RefineOptions", "Refinement", "refine_levels", "leaf_labels", "leaf_holds"]
 
@@ -42,7 +42,7 @@ class RefineOptions:
     ``lyapunov_degree``: degree of the fitted candidate V (2, 4, 6, ...); ``candidate``:
     "auto" (the local certificate's quadratic V first, then V fitted to simulations unless
     the first is already ``enough`` of the simulated region of attraction; the larger
-    certified region is kept), "fit" (:mod:`certify.loops.refine.candidate`) or "local";
+    certified region is kept), "fit" (:mod:`certify.roa.refine.candidate`) or "local";
     ``grid``: root cells per side; ``max_depth``: halvings of a root cell
     (the smallest cell is 2^(−max_depth/n) of a root cell per side; deep cells are needed
     next to {V ≤ γ₀}, where the decrease is of the order of V itself, and near tangencies of

@@ -1,6 +1,6 @@
 """The level-set program of eq. (sosroa) (``task="roa"``): with V fixed, maximise γ with
 |z|^{2m}(V − γ) + p_k d_k SOS, p_k SOS, for each face (z_i − lo_i)(hi_i − z_i) of B and each
-region inequality d_k (:func:`certify.loops.obligations.level_set_faces`: none dropped).
+region inequality d_k (:func:`certify.roa.obligations.level_set_faces`: none dropped).
 At a point z ≠ z* with d_k(z) < 0 the identity gives |z|^{2m}(V − γ) ≥ −p_k d_k ≥ 0, so
 {V < γ} ⊆ B ∩ region; V decreases there, so it is invariant and a region of attraction.
 m = 1 as in the paper, larger where d_k's degree exceeds deg V + 2 (so that p_k exists).
@@ -13,9 +13,9 @@ import math
 import numpy as np
 
 from certify.loops.loop import Loop
-from certify.loops.lyapunov import on_state_equalities
-from certify.loops.obligations import level_set_faces
 from certify.poly.polynomial import Polynomial
+from certify.roa.lyapunov import on_state_equalities
+from certify.roa.obligations import level_set_faces
 from certify.sos import SOSProgram
 
 __all__ = ["ellipse_area", "level_program"]
@@ -23,7 +23,7 @@ __all__ = ["ellipse_area", "level_program"]
 
 def level_program(loop: Loop, V: Polynomial, degree: int):
     """Eq. (sosroa) (module docstring): maximise γ with |z|^{2m}(V − γ) + p_k d_k SOS for
-    every face of :func:`~certify.loops.obligations.level_set_faces`."""
+    every face of :func:`~certify.roa.obligations.level_set_faces`."""
     prog = SOSProgram()
     gamma = prog.scalar("gamma")
     zc = {s: Polynomial.variable(s) for s in loop.states}

@@ -21,7 +21,7 @@ enforced on the claimed set or the call is refused with the reason:
    needs the decrease on a neighbourhood of z*) and strictly inside B;
 6. the controller's output at z* is the plant's equilibrium input (otherwise z* is not an
    equilibrium of the loop);
-7. ε > 0 and the degrees: :class:`~certify.loops.options.CertifyOptions`.
+7. ε > 0 and the degrees: :class:`~certify.roa.options.CertifyOptions`.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Why a closed-loop certificate was refused, and what to try next.
 
-:func:`diagnose` reads a refused :class:`~certify.loops.certificate.Certificate` and says
+:func:`diagnose` reads a refused :class:`~certify.roa.certificate.Certificate` and says
 which condition of the programs of :func:`certify.certify` failed, a state where it fails,
 and the next thing to try. Which condition: program 1 asks for a V with V − (z_i/h_i)² SOS
 (positivity and {V ≤ 1} ⊆ box) and −ΔV − ε‖z‖² nonnegative on the box (the decrease,

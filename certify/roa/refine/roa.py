@@ -1,7 +1,7 @@
 """``refined_roa``: a region of attraction by refinement (docs/certify.md, "Refinement"):
 the local certificate (Lemma L), a candidate V (fitted to simulations or the local one),
 Theorem A's levels γ₀ < γ proved cell by cell, counterexample-guided refits, and the
-:class:`~certify.loops.certificate.Certificate` that carries the proof.
+:class:`~certify.roa.certificate.Certificate` that carries the proof.
 """
 
 from __future__ import annotations
@@ -16,20 +16,20 @@ import torch
 from torch import nn
 
 from certify.errors import InvalidParameterError
-from certify.loops.certificate import Certificate
-from certify.loops.refine.annulus import (
+from certify.poly.rounding import round_down, round_up
+from certify.roa.certificate import Certificate
+from certify.roa.refine.annulus import (
     Refinement,
     RefineOptions,
     leaf_boundary,
     leaf_labels,
     refine_levels,
 )
-from certify.loops.refine.candidate import fit_lyapunov, simulate, simulate_samples
-from certify.loops.refine.cell_bounds import LoopBounds
-from certify.loops.refine.expressions import ExactPolynomial
-from certify.loops.refine.local import exact_equilibrium, local_certificate
-from certify.loops.refine.proof import RefinementProof
-from certify.poly.rounding import round_down, round_up
+from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_samples
+from certify.roa.refine.cell_bounds import LoopBounds
+from certify.roa.refine.expressions import ExactPolynomial
+from certify.roa.refine.local import exact_equilibrium, local_certificate
+from certify.roa.refine.proof import RefinementProof
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["refined_roa", "refinement_applies"]

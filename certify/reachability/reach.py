@@ -9,13 +9,13 @@ step ``t`` bounds the support function of ``X_t`` in every template direction ``
                                                      the bounding box of X_{t−1}},
 
 a Positivstellensatz program (eq. (psatz), :meth:`SOSProgram.add_nonneg`) over the set
-:func:`certify.export` gives for the network (:mod:`certify.loops.reach_step`). Only
+:func:`certify.export` gives for the network (:mod:`certify.reachability.step`). Only
 *validated* bounds (``Solution.validated_bound``) enter ``b``; a facet whose certificate
 does not validate falls back to a sound interval bound and is recorded as such.
 ``X_t = {x : C x ≤ b}`` starts step ``t + 1``. With ``partition=``, the initial set is split
 into cells whose reachable sets are computed independently (on the executor of
 :mod:`certify.loops.executor`), and each step's set is their template hull
-(:mod:`certify.loops.partition`). :func:`propagate` is the closed-loop propagation with
+(:mod:`certify.reachability.partition`). :func:`propagate` is the closed-loop propagation with
 interval or CROWN-style linear bounds (the method of Reach-LP) for comparison.
 """
 
@@ -36,19 +36,8 @@ from certify.bounds.interval import interval_bounds
 from certify.bounds.linear import linear_bounds
 from certify.errors import InvalidParameterError
 from certify.loops.executor import Cells, describe_executor
-from certify.loops.partition import (
-    Box,
-    Greedy,
-    Uniform,
-    as_partition,
-    bisect,
-    facet_gaps,
-    hull,
-    to_split,
-    uniform_cells,
-)
-from certify.loops.polytope import Polytope, template_directions
-from certify.loops.reach_model import (
+from certify.poly.polynomial import Polynomial
+from certify.reachability.model import (
     as_initial_set,
     bound_component,
     check_plant,
@@ -60,8 +49,20 @@ from certify.loops.reach_model import (
     saturated,
     slope_margin,
 )
-from certify.loops.reach_result import FacetRecord, ReachResult
-from certify.loops.reach_step import (
+from certify.reachability.partition import (
+    Box,
+    Greedy,
+    Uniform,
+    as_partition,
+    bisect,
+    facet_gaps,
+    hull,
+    to_split,
+    uniform_cells,
+)
+from certify.reachability.polytope import Polytope, template_directions
+from certify.reachability.result import FacetRecord, ReachResult
+from certify.reachability.step import (
     facet_program,
     facet_record,
     facet_tasks,
@@ -69,7 +70,6 @@ from certify.loops.reach_step import (
     solve_facets,
     unrolled_step,
 )
-from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["FacetRecord", "Greedy", "Polytope", "ReachResult", "Uniform", "controller_lines",
@@ -205,7 +205,7 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     Rtanh neuron's lines and local sector (:mod:`certify.bounds.neuron_cuts`). A facet
     whose certificate does not validate uses the better of the interval and Reach-LP
     bounds. ``multiplier_degrees`` (as :meth:`SOSProgram.add_nonneg` takes it; default
-    :func:`certify.loops.reach_step.lean_multipliers`: constant multipliers for the boxes
+    :func:`certify.reachability.step.lean_multipliers`: constant multipliers for the boxes
     and inequalities and affine ones for the equalities, which changes nothing at degree 2
     and makes a degree-4 facet program of the paper's pendulum cost a second instead of
     two minutes, docs/reach.md, "Degree 4").
@@ -267,7 +267,7 @@ def _cell_executor(executor: Any) -> Any:
 def _partitioned(job: _Cell, part: Uniform | Greedy, executor: Any,
                  progress: bool) -> tuple[list[Box], list[_CellOut]]:
     """The cells of ``part`` and their reach, in cell order (greedy: refined by
-    :func:`certify.loops.partition.to_split` until the budget)."""
+    :func:`certify.reachability.partition.to_split` until the budget)."""
     from tqdm.auto import tqdm
 
     states = tuple(job.plant.states)

@@ -30,8 +30,8 @@ import torch
 from torch import nn
 
 from certify.errors import InvalidParameterError
-from certify.loops.diagnosis import Diagnosis, diagnose
 from certify.poly.polynomial import Polynomial
+from certify.roa.diagnosis import Diagnosis, diagnose
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["Certificate", "read", "FORMAT", "VERSION"]
@@ -70,12 +70,12 @@ class Certificate:
     details: dict[str, Any] = field(default_factory=dict)
     diagnosis: Diagnosis | None = None
     proof: Any = None
-    """A refined region of attraction's proof (:class:`certify.loops.refine.proof.
+    """A refined region of attraction's proof (:class:`certify.roa.refine.proof.
     RefinementProof`), re-checked by :meth:`verify`; None for single-program certificates."""
 
     def explain(self, n: int = 2000, seed: int = 0) -> Diagnosis:
         """Why the certificate was refused: the failed condition, a counterexample state and
-        what to try next (:func:`certify.loops.diagnosis.diagnose`; kept in ``diagnosis``)."""
+        what to try next (:func:`certify.roa.diagnosis.diagnose`; kept in ``diagnosis``)."""
         if self.diagnosis is None:
             self.diagnosis = diagnose(self, n, seed)
         return self.diagnosis
@@ -115,7 +115,7 @@ class Certificate:
 
     def contains(self, z: Any) -> np.ndarray:
         """Boolean (N,): the user states ``z`` lie in the certified set {V ≤ γ} ∩ box ∩
-        region, exactly the set the proof covers (:mod:`certify.loops.obligations`)."""
+        region, exactly the set the proof covers (:mod:`certify.roa.obligations`)."""
         if self.gamma is None:
             raise ValueError("no certified level set (task='stability' or not certified): "
                              f"{self.reason}")

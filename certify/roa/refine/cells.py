@@ -2,7 +2,7 @@
 one side at a time (docs/certify.md, "Refinement").
 
 :class:`CellTree` keeps every cell ever bounded (its box, its parent, how it was split and
-its :class:`~certify.loops.refine.cell_bounds.CellBounds`, tightened by its ancestors').
+its :class:`~certify.roa.refine.cell_bounds.CellBounds`, tightened by its ancestors').
 A split halves a side at the float ``0.5·(lo + hi)``, so the two halves tile the cell
 exactly and a tree is reproduced from its root grid and its split sides alone
 (:meth:`CellTree.encode`, :meth:`CellTree.decode`).
@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from certify.loops.refine.cell_bounds import CellBounds
+from certify.roa.refine.cell_bounds import CellBounds
 
 __all__ = ["CellTree"]
 

@@ -3,7 +3,7 @@
 :func:`refined_roa` is the driver; :class:`RefineOptions` its options.
 """
 
-from certify.loops.refine.annulus import RefineOptions
-from certify.loops.refine.roa import refined_roa
+from certify.roa.refine.annulus import RefineOptions
+from certify.roa.refine.roa import refined_roa
 
 __all__ = ["RefineOptions", "refined_roa"]

@@ -38,7 +38,7 @@ from scipy.optimize import linprog
 from scipy.sparse import csr_matrix, hstack, vstack
 from scipy.sparse import eye as speye
 
-from certify.loops.refine.expressions import ExactPolynomial
+from certify.roa.refine.expressions import ExactPolynomial
 
 __all__ = ["fit_lyapunov", "simulate", "simulate_samples"]
 

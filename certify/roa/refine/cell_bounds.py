@@ -23,7 +23,7 @@ import sympy as sp
 from torch import nn
 
 from certify.bounds.batched import Enclosure, network_enclosure
-from certify.loops.refine.expressions import ExactPolynomial, compile_expression, run_tape
+from certify.roa.refine.expressions import ExactPolynomial, compile_expression, run_tape
 
 __all__ = ["CellBounds", "LoopBounds"]
 
