@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1] / "certify"
 LAYERS = ("errors", "poly", "sets", "sos", "bounds", "encode", "loops", "roa", "reachability",
           "synthesis", "benchmarks", "experiments", "cli")
 """Lowest first: a module may import only from its own layer or those before it."""
-SOLVE_PATH = ("certify.sos.solve", "certify.sos.backends", "certify.sos.facial",
+SOLVE_PATH = ("certify.sos.solve", "certify.sos.backends", "certify.sos.boundary",
               "certify.sos.cvx", "certify.sos.parallel", "certify.sos.program")
 
 

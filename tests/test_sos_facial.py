@@ -1,4 +1,4 @@
-"""Facial reduction (certify.sos.facial): the face is a heuristic, the exact check is the
+"""Facial reduction (certify.sos.boundary.facial): the face is a heuristic, the exact check is the
 proof — wrong claims, wrong faces and tampered face certificates must all fail."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 
 from certify import SOSProgram, variables
 from certify.sos import validate
-from certify.sos.facial import Reduced, integer_columns, slice_kernels
+from certify.sos.boundary.facial import Reduced, integer_columns, slice_kernels
 from certify.sos.gram import triangle
 
 

@@ -1,5 +1,5 @@
 """One solve for a program with an objective: every Gram block shifted by εI
-(certify.sos.shift), else the unshifted path with its back-offs, exact checks and facial
+(certify.sos.boundary.shift), else the unshifted path with its back-offs, exact checks and facial
 reduction. Counts solves and attempts, never wall time."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 
 import certify.sos.solve as solve_mod
 from certify import SOSProgram, variables
-from certify.sos.shift import SHIFT_COST, shift_cost
+from certify.sos.boundary.shift import SHIFT_COST, shift_cost
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import vdp_programs as vdp  # noqa: E402

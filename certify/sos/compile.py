@@ -38,7 +38,7 @@ class Conic:
     solvers: dict = field(default_factory=dict, repr=False)  # set-up back ends, for re-solves
     reuse: bool = False  # keep set-up back ends in ``solvers`` (parametric programs)
     diag: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64), repr=False)
-    # the rows of the Gram diagonals ``Q_ii`` in the PSD cones (:mod:`certify.sos.shift`)
+    # the rows of the Gram diagonals ``Q_ii`` in the PSD cones (:mod:`certify.sos.boundary.shift`)
 
     @property
     def n(self) -> int:

@@ -1,7 +1,7 @@
 """What a validated solve leaves on its :class:`~certify.sos.solution.Solution`: the
 objective at a point, the objective cut used by back-off re-solves, and the recorded
 certificate (values, status, outward-rounded bound). Shared by the solve path
-(:mod:`certify.sos.solve`), the facial reduction (:mod:`certify.sos.facial`) and the cvxpy
+(:mod:`certify.sos.solve`), the facial reduction (:mod:`certify.sos.boundary.facial`) and the cvxpy
 path (:mod:`certify.sos.cvx`)."""
 
 from __future__ import annotations

@@ -25,9 +25,9 @@ class Solution:
     conservative than ``objective``, and ``certificate_status`` is that solve's status).
     ``validated`` is true only if the solve that produced the certificate reported
     ``optimal`` and its :class:`~certify.sos.check.core.Validation` passed. ``faces`` is set
-    when the certificate lies on a face found by facial reduction (:mod:`certify.sos.facial`):
-    block number → exact integer basis ``W`` (list of columns) with ``Q = W G Wᵀ``; the
-    certificate is then ``certificate_y`` together with ``faces``
+    when the certificate lies on a face found by facial reduction
+    (:mod:`certify.sos.boundary.facial`): block number → exact integer basis ``W`` (list of
+    columns) with ``Q = W G Wᵀ``; the certificate is then ``certificate_y`` together with ``faces``
     (``validate(program, certificate_y, faces=faces)`` re-checks it). ``parameters`` are the
     data values the program was solved and checked with (:mod:`certify.sos.parameters`).
     ``tried``: under ``solver="auto"``, the back ends used, in order: a first-order attempt

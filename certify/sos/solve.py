@@ -13,10 +13,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from certify.sos.backends import Raw, choose, flops, normalize, run
+from certify.sos.boundary.shift import SHIFT_SOLVERS, epsilon, shift_cost, shifted
 from certify.sos.check.core import validate
 from certify.sos.compile import Conic, compile_program, compiled
 from certify.sos.outcome import BACKOFF, objective, objective_cut, set_certificate
-from certify.sos.shift import SHIFT_SOLVERS, epsilon, shift_cost, shifted
 from certify.sos.solution import Solution
 
 log = logging.getLogger(__name__)
@@ -40,7 +40,7 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
     auto, solver = solver == "auto", choose(conic) if solver == "auto" else solver
     t_compile = time.perf_counter() - t0
     tried: list[str] = []
-    shift_note = None  # why the shifted solve (certify.sos.shift) did not validate
+    shift_note = None  # why the shifted solve (certify.sos.boundary.shift) did not validate
     if validate and shift_first(prog, conic, solver):
         first = shifted_solve(prog, conic, solver, verbose, t_compile, options)
         if first.validated:
@@ -98,7 +98,7 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
     validate that. If that fails too, the exact rational checks (:mod:`certify.sos.check.exact`)
     are tried on the solver's optimum and, if ``facial`` is set, a kernel forced on every
     Gram matrix is looked for and the program re-solved on that face
-    (:mod:`certify.sos.facial`). Cheap first: the floating-point check with its rounding
+    (:mod:`certify.sos.boundary.facial`). Cheap first: the floating-point check with its rounding
     bounds (no exact rational arithmetic) decides the optimum and every re-solve; the
     exact checks, whose cost grows fast with the Gram size, run only where that fails. An
     inaccurate solve itself is never validated. Re-solves are bounded by their number (two
@@ -147,7 +147,7 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
             set_certificate(sol, check, sol.y, sol.status)
             return
     if facial:  # a kernel forced on every Gram matrix? re-solve on that face
-        from certify.sos.facial import facial_certify
+        from certify.sos.boundary.facial import facial_certify
 
         log.info("re-solving on a face of the PSD cone: the back-offs did not validate")
         t0 = time.perf_counter()
@@ -156,9 +156,9 @@ def certify_solution(sol: Solution, order: str = "clarabel", verbose: bool = Fal
 
 
 def shift_first(prog, conic: Conic, solver: str) -> bool:
-    """Whether the first solve is the shifted one (:mod:`certify.sos.shift`): a program with
-    an objective and Gram blocks, on an interior-point back end. A feasibility program's
-    interior-point answer is strictly inside already (and has the margin re-solve)."""
+    """Whether the first solve is the shifted one (:mod:`certify.sos.boundary.shift`): a
+    program with an objective and Gram blocks, on an interior-point back end. A feasibility
+    program's interior-point answer is strictly inside already (and has the margin re-solve)."""
     return prog.objective is not None and bool(conic.psd) and solver in SHIFT_SOLVERS
 
 

@@ -18,4 +18,4 @@ class Raw:
     seconds: float
     z: np.ndarray | None = None  # the last dual iterate of the conic, where the solver gives one
     gram_trace: float | None = None  # Σ_k tr(Z_k) of the PSD cones' duals, where given
-    # (how fast the optimum moves as every Gram block is shifted: certify.sos.shift)
+    # (how fast the optimum moves as every Gram block is shifted: certify.sos.boundary.shift)

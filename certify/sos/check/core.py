@@ -247,7 +247,7 @@ def validate(prog, y: np.ndarray, exact: bool = True, faces: dict | None = None,
     :mod:`certify.sos.check.exact` (Gram matrices forced onto the boundary of the PSD cone), and a
     small program that fails everything else with an exact certificate of the whole program.
     ``faces`` (block number → exact rational face basis ``W``, from
-    :mod:`certify.sos.facial`) tells that check which face a block lies on.
+    :mod:`certify.sos.boundary.facial`) tells that check which face a block lies on.
     ``support=True``: if a coefficient outside ``∪(𝔹+𝔹)`` is not exactly zero or a linear
     row fails, repair ``y`` (:func:`certify.sos.check.support.repair`) and check everything again
     at the repaired values; on success the result records them as ``y`` and the method as

@@ -6,7 +6,7 @@ then follow Peyrl & Parrilo (2008) with one step of facial reduction:
 
 1. take the numerical kernel of each ``Q_k`` and round a reduced-echelon basis of it to small
    rationals ``V_k`` (within a tolerance set by the eigenvalue gap) — or use the exact face
-   basis given by :mod:`certify.sos.facial`;
+   basis given by :mod:`certify.sos.boundary.facial`;
 2. parametrise ``Q_k = W_k G_k W_kᵀ`` with ``W_k`` an exact rational basis of ``V_k^⊥``;
 3. bring the least-squares ``G_k`` onto the coefficient-matching equations
    ``Σ_{β_i+β_j=α} Q_ij = p_α`` (``p_α`` the exact rational value of ``C_α · [1, y]``):
@@ -158,7 +158,7 @@ def exact_check(con, blocks, y: np.ndarray, chk: SOSCheck,
     """Try to prove ``con`` exactly; returns ``chk`` (with an amended reason) on failure.
 
     ``faces`` maps a block number to an exact rational basis ``W`` (a list of columns) of
-    the face it lies on (from :mod:`certify.sos.facial`): that block is then parametrised
+    the face it lies on (from :mod:`certify.sos.boundary.facial`): that block is then parametrised
     as ``W G Wᵀ`` directly instead of by rounding its numerical kernel. Soundness does not
     depend on where ``W`` comes from: any rational ``W`` works, ``W G Wᵀ ⪰ 0`` when
     ``G ≻ 0``."""
