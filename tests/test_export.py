@@ -232,11 +232,11 @@ def square_bounds(m, lo, hi):
 
 def private_registries(monkeypatch) -> None:
     """Registrations in a test do not outlive it."""
-    from certify.bounds import model
-    from certify.encode import registry
+    import copy
 
-    monkeypatch.setattr(registry, "_ENCODERS", dict(registry._ENCODERS))
-    monkeypatch.setattr(model, "_BOUNDERS", dict(model._BOUNDERS))
+    from certify.bounds.rules import table
+
+    monkeypatch.setattr(table, "_RULES", copy.deepcopy(table._RULES))
 
 
 def test_user_registered_encoding(monkeypatch):

@@ -30,6 +30,7 @@ from certify.bounds.model import (
     unsupported,
     widen,
 )
+from certify.bounds.rules import builtin as _builtin  # noqa: F401  (the table's rows)
 
 __all__ = [
     "BUILTIN_BOUNDERS", "Bounder", "Box", "LayerBounds", "Relaxation", "affine_bounds",

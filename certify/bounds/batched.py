@@ -29,8 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 from torch import nn
 
-from certify.bounds.interval import as_numpy, flatten, unsupported
-from torch_ratnn import Rtanh
+from certify.bounds.interval import as_numpy, batchnorm_affine
+from certify.bounds.model import check_finite, flatten
+from certify.bounds.rules.table import rule_for
 
 __all__ = ["Enclosure", "network_enclosure"]
 
@@ -290,42 +291,76 @@ def _rtanh(e: Enclosure) -> Enclosure:
 
 
 def _relu(e: Enclosure, slope: float = 0.0) -> Enclosure:
+    """v (v ≥ 0), slope·v (v < 0) for any slope: the range is the hull of the values at the
+    ends and, across 0, at 0 (not monotone for a negative slope); the derivative's the hull
+    of 1 and the slope across the kink."""
     f = lambda x: np.where(x >= 0, x, slope * x)  # noqa: E731
-    lo, hi = f(e.lo), f(e.hi)
-    if slope:
+    a, b = f(e.lo), f(e.hi)
+    across = (e.lo < 0) & (e.hi > 0)
+    lo = np.where(across, np.minimum(np.minimum(a, b), 0.0), np.minimum(a, b))
+    hi = np.where(across, np.maximum(np.maximum(a, b), 0.0), np.maximum(a, b))
+    if slope not in (0.0, 1.0):
         lo, hi = dn(lo), up(hi)
     pos, neg = e.lo > 0, e.hi < 0
-    a, b = min(slope, 1.0), max(slope, 1.0)
-    dlo = np.where(pos, 1.0, np.where(neg, slope, a))
-    dhi = np.where(pos, 1.0, np.where(neg, slope, b))
+    s_lo, s_hi = min(slope, 1.0), max(slope, 1.0)
+    dlo = np.where(pos, 1.0, np.where(neg, slope, s_lo))
+    dhi = np.where(pos, 1.0, np.where(neg, slope, s_hi))
     return e.chain(lo, hi, dlo, dhi)
 
 
+# ---------------------------------------------------------------- the enclosure rules
+# ``rule(module, e)``: the enclosure of the module's output given its input's ``e``; the
+# module's configuration is checked by its rule (:mod:`certify.bounds.rules`) before.
+
+
+def linear_rule(m: nn.Linear, e: Enclosure) -> Enclosure:
+    return _linear(e, as_numpy(m.weight.detach()),
+                   None if m.bias is None else as_numpy(m.bias.detach()))
+
+
+def batchnorm_rule(m: nn.BatchNorm1d, e: Enclosure) -> Enclosure:
+    s, t = batchnorm_affine(m)
+    return _linear(e, np.diag(s), t)
+
+
+def identity_rule(m: nn.Module, e: Enclosure) -> Enclosure:
+    return e
+
+
+def tanh_rule(m: nn.Module, e: Enclosure) -> Enclosure:
+    return _tanh(e)
+
+
+def sigmoid_rule(m: nn.Module, e: Enclosure) -> Enclosure:
+    return _sigmoid(e)
+
+
+def rtanh_rule(m: nn.Module, e: Enclosure) -> Enclosure:
+    return _rtanh(e)
+
+
+def relu_rule(m: nn.Module, e: Enclosure) -> Enclosure:
+    return _relu(e)
+
+
+def leaky_relu_rule(m: nn.LeakyReLU, e: Enclosure) -> Enclosure:
+    return _relu(e, float(m.negative_slope))
+
+
+def hardtanh_rule(m: nn.Hardtanh, e: Enclosure) -> Enclosure:
+    return e.clip(float(m.min_val), float(m.max_val))
+
+
 def network_enclosure(model: nn.Module, x: Enclosure, root: str = "model") -> Enclosure:
-    """The enclosure of ``model``'s output (shape (N, outputs)) given its input's ``x``.
-    Supported: Linear, Tanh, Sigmoid, Rtanh, ReLU, LeakyReLU, Hardtanh, Identity, Dropout
-    (evaluation) and Flatten of 2-D data; anything else raises
-    :class:`~certify.errors.UnsupportedModuleError` naming the module."""
+    """The enclosure of ``model``'s output (shape (N, outputs)) given its input's ``x``, by
+    each module's ``"enclosure"`` rule (:mod:`certify.bounds.rules`); a module without one,
+    or in a configuration none bounds (training mode), raises
+    :class:`~certify.errors.UnsupportedModuleError` naming it before any work."""
+    steps = [(position, m, rule_for(position, m, "enclosure")) for position, m in
+             flatten(model, root)]
+    for position, m, _ in steps:
+        check_finite(position, m)
     e = x
-    for position, m in flatten(model, root):
-        if isinstance(m, nn.Linear):
-            w = as_numpy(m.weight.detach())
-            b = None if m.bias is None else as_numpy(m.bias.detach())
-            e = _linear(e, w, b)
-        elif isinstance(m, nn.Tanh):
-            e = _tanh(e)
-        elif isinstance(m, nn.Sigmoid):
-            e = _sigmoid(e)
-        elif isinstance(m, Rtanh):
-            e = _rtanh(e)
-        elif isinstance(m, nn.ReLU):
-            e = _relu(e)
-        elif isinstance(m, nn.LeakyReLU):
-            e = _relu(e, float(m.negative_slope))
-        elif isinstance(m, nn.Hardtanh):
-            e = e.clip(float(m.min_val), float(m.max_val))
-        elif isinstance(m, (nn.Identity, nn.Dropout, nn.Flatten)):
-            continue
-        else:
-            raise unsupported(position, m)
+    for _, m, fn in steps:
+        e = fn(m, e)
     return e

@@ -38,9 +38,6 @@ from certify.bounds.model import (
     describe,
     flatten,
     input_box,
-    register_bounder,
-    registered_bounder,
-    unsupported,
     widen,
 )
 from certify.bounds.rigorous import (
@@ -53,6 +50,7 @@ from certify.bounds.rigorous import (
     round_up,
     sqrt_enclosure,
 )
+from certify.bounds.rules.table import rule_for
 from certify.errors import (
     InvalidParameterError,
     UnsupportedModuleError,
@@ -96,8 +94,7 @@ def interval_bounds(model: nn.Module, input_box_spec: Any) -> list[LayerBounds]:
     _, lo, hi = input_box(input_box_spec)
     modules = flatten(model)
     for position, module in modules:  # unsupported modules fail before any work
-        if registered_bounder(type(module)) is None:
-            raise unsupported(position, module)
+        rule_for(position, module, "interval")
     records = []
     for index, (position, module) in enumerate(modules):
         records.append(interval_step(index, position, module, lo, hi))
@@ -110,9 +107,7 @@ def interval_step(index: int, position: str, module: nn.Module, lo: np.ndarray,
     """The :class:`LayerBounds` of one module (flattened ``index`` at ``position``) whose
     inputs lie in ``[lo, hi]``, by its registered bounder; raises as
     :func:`interval_bounds` does."""
-    bounder = registered_bounder(type(module))
-    if bounder is None:
-        raise unsupported(position, module)
+    bounder = rule_for(position, module, "interval")
     check_features(position, module, lo.size)
     check_finite(position, module)
     try:
@@ -262,25 +257,6 @@ def _identity(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
     return lo.copy(), hi.copy()
 
 
-def _dropout(m: nn.Dropout, lo: np.ndarray, hi: np.ndarray) -> Box:
-    """Dropout in eval mode is the identity; in training mode it is random."""
-    if m.training and m.p > 0:
-        raise UnsupportedModuleError(
-            "nn.Dropout is in training mode (call model.eval()): only an eval-mode Dropout, "
-            "the identity, has an encoding")
-    return lo.copy(), hi.copy()
-
-
-def _flatten(m: nn.Flatten, lo: np.ndarray, hi: np.ndarray) -> Box:
-    """Flatten of a (batch, features) input, the identity (any other start_dim reshapes)."""
-    if m.start_dim not in (1, -1):
-        raise UnsupportedModuleError(
-            f"nn.Flatten(start_dim={m.start_dim}) reshapes more than a vector of features; "
-            "export encodes networks on (batch, features) inputs, where Flatten(1) is the "
-            "identity")
-    return lo.copy(), hi.copy()
-
-
 def _exact_interval(values: list[Fraction]) -> tuple[float, float]:
     return round_down(min(values)), round_up(max(values))
 
@@ -312,8 +288,6 @@ def _relu(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
 
 def _hardtanh(m: nn.Hardtanh, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict[str, Box]]:
     a, b = float(m.min_val), float(m.max_val)
-    if not a < b:
-        raise InvalidParameterError(f"Hardtanh limits must satisfy min_val < max_val, got {a}, {b}")
     post = np.clip(lo, a, b), np.clip(hi, a, b)  # exact
     aux0 = widen(np.maximum(lo - a, 0.0), np.maximum(hi - a, 0.0), np.abs(lo) + np.abs(hi) + abs(a))
     aux1 = widen(np.maximum(lo - b, 0.0), np.maximum(hi - b, 0.0), np.abs(lo) + np.abs(hi) + abs(b))
@@ -471,8 +445,8 @@ def _refined_controller(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> tuple[B
 BUILTIN_BOUNDERS: dict[type, Bounder] = {
     nn.Linear: _linear,
     nn.Identity: _identity,
-    nn.Dropout: _dropout,
-    nn.Flatten: _flatten,
+    nn.Dropout: _identity,
+    nn.Flatten: _identity,
     nn.LeakyReLU: _leaky_relu,
     nn.BatchNorm1d: _batchnorm,
     nn.ReLU: _relu,
@@ -488,7 +462,5 @@ BUILTIN_BOUNDERS: dict[type, Bounder] = {
     RationalLayer: _rational_layer,
     RefinedRationalController: _refined_controller,
 }
-"""The bounders of the modules ``certify.export`` encodes out of the box."""
-
-for _type, _fn in BUILTIN_BOUNDERS.items():
-    register_bounder(_type, _fn)
+"""The interval rules of the built-in modules (their configurations checked by
+:mod:`certify.bounds.rules.builtin` before any is called)."""

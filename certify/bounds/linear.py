@@ -53,9 +53,10 @@ from certify.bounds.interval import (
 )
 from certify.bounds.model import Box, LayerBounds, flatten, input_box, widen
 from certify.bounds.rigorous import poly, rational_range
+from certify.bounds.rules.table import rule
 from torch_ratnn import IReLU, Rsig, Rtanh
 
-__all__ = ["Relaxation", "linear_bounds", "relaxation"]
+__all__ = ["SHAPES", "Relaxation", "linear_bounds", "relaxation"]
 
 _ROOT_RTOL = 1e-10
 
@@ -148,7 +149,7 @@ def _rsig_f(v: np.ndarray) -> np.ndarray:
     return (v + 4) ** 2 / (2 * (v * v + 16))
 
 
-_SHAPES: dict[type, Callable[[nn.Module], _Shape]] = {
+SHAPES: dict[type, Callable[[nn.Module], _Shape]] = {
     nn.ReLU: lambda m: _Shape(lambda v: np.maximum(v, 0.0), lambda v: (v > 0) * 1.0,
                               _kinks(0.0), (0.0, 1.0)),
     nn.Tanh: lambda m: _Shape(np.tanh, lambda v: 1 - np.tanh(v) ** 2, _tanh_critical),
@@ -171,8 +172,8 @@ def _hardtanh_shape(m: nn.Module) -> _Shape:
                   _kinks(lo, hi), (0.0, 1.0))
 
 
-_SHAPES[nn.Hardtanh] = _hardtanh_shape
-_SHAPES[nn.ReLU6] = _hardtanh_shape
+SHAPES[nn.Hardtanh] = _hardtanh_shape
+SHAPES[nn.ReLU6] = _hardtanh_shape
 
 
 def relaxation(module: nn.Module, lo: np.ndarray, hi: np.ndarray,
@@ -180,7 +181,8 @@ def relaxation(module: nn.Module, lo: np.ndarray, hi: np.ndarray,
     """Sound lines below and above ``module`` (an elementwise activation) on each
     ``[lo_i, hi_i]``, or ``None`` for a module without a relaxation. ``post`` (interval
     bounds of the outputs) is used for neurons whose interval is not finite."""
-    make = _SHAPES.get(type(module))
+    r = rule(type(module))
+    make = None if r is None else r.relaxation
     if make is None:
         return None
     shape = make(module)

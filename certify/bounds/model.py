@@ -14,11 +14,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from certify.bounds.rules.table import describe, register_rule, rule, unsupported
 from certify.errors import (
     DimensionError,
     EmptySetError,
     InvalidParameterError,
-    UnsupportedModuleError,
 )
 from torch_ratnn import RationalLayer, RefinedRationalController
 
@@ -49,7 +49,6 @@ Bounder = Callable[[nn.Module, np.ndarray, np.ndarray], Box | tuple[Box, dict[st
 
 _TINY = np.finfo(np.float64).tiny
 _RTOL = 1e-12
-_BOUNDERS: dict[type, Bounder] = {}
 
 
 @dataclass(frozen=True)
@@ -76,13 +75,6 @@ def widen(lo: np.ndarray, hi: np.ndarray, scale: Any = None, rtol: float = _RTOL
     margin = rtol * s + _TINY
     # Overflow to inf and inf·0 leave NaN: nothing is known then, and the whole line is sound.
     return np.nan_to_num(lo - margin, nan=-np.inf), np.nan_to_num(hi + margin, nan=np.inf)
-
-
-def describe(position: str, module: nn.Module) -> str:
-    """``"model[3] (nn.GELU)"``: a module's place and class, as error messages show it."""
-    cls = type(module)
-    owner = "nn." if cls.__module__.startswith("torch.nn") else ""
-    return f"{position} ({owner}{cls.__qualname__})"
 
 
 def flatten(model: nn.Module, root: str = "model") -> list[tuple[str, nn.Module]]:
@@ -130,25 +122,12 @@ def check_finite(position: str, module: nn.Module) -> None:
 
 
 def register_bounder(module_type: type, bounder: Bounder) -> None:
-    """Make :func:`interval_bounds` propagate through ``module_type`` with ``bounder``.
-    Users normally call :func:`certify.register_encoding`, which calls this."""
-    if not isinstance(module_type, type):
-        raise TypeError(f"module_type must be a class, got {module_type!r}")
-    _BOUNDERS[module_type] = bounder
-
-
-def unsupported(position: str, module: nn.Module) -> UnsupportedModuleError:
-    """The error for a module with no encoding (shared with :mod:`certify.export`)."""
-    return UnsupportedModuleError(
-        f"{describe(position, module)} has no semi-algebraic encoding; supported are "
-        f"{', '.join(sorted(_type_name(t) for t in _BOUNDERS))}. "
-        "For a module of your own, register an encoding with "
-        "certify.register_encoding(module_type, encoder, bounder)"
-    )
-
-
-def _type_name(cls: type) -> str:
-    return ("nn." if cls.__module__.startswith("torch.nn") else "") + cls.__qualname__
+    """Make :func:`interval_bounds` propagate through ``module_type`` with ``bounder`` (its
+    ``"interval"`` rule, :mod:`certify.bounds.rules`). Users normally call
+    :func:`certify.register_encoding`, which calls this."""
+    if not callable(bounder):
+        raise TypeError(f"bounder must be callable, got {bounder!r}")
+    register_rule(module_type, interval=bounder)
 
 
 def input_box(spec: SemialgebraicSet | Mapping[str, Sequence[float]] | Any) -> tuple[
@@ -223,4 +202,5 @@ def check_features(position: str, module: nn.Module, n: int) -> None:
 
 def registered_bounder(module_type: type) -> Bounder | None:
     """The bounder registered for exactly ``module_type``, or None."""
-    return _BOUNDERS.get(module_type)
+    r = rule(module_type)
+    return None if r is None else r.interval

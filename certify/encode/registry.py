@@ -18,7 +18,8 @@ from typing import TYPE_CHECKING
 
 from torch import nn
 
-from certify.bounds.model import Bounder, register_bounder, unsupported
+from certify.bounds.model import Bounder
+from certify.bounds.rules.table import register_rule, rule, rule_for
 from certify.poly.polynomial import Polynomial
 
 if TYPE_CHECKING:
@@ -30,14 +31,12 @@ Encoder = Callable[[nn.Module, "EncodingContext"], Sequence[Polynomial]]
 """``encoder(module, ctx)`` adds the module's variables and constraints through ``ctx`` and
 returns the module's outputs, one polynomial per output feature."""
 
-_ENCODERS: dict[type, Encoder] = {}
-
-
 def register_encoding(
     module_type: type, encoder: Encoder | None = None, *, bounder: Bounder
 ) -> Callable[[Encoder], Encoder] | Encoder:
     """Register ``encoder`` and ``bounder`` (see :data:`Encoder`,
-    :data:`certify.bounds.model.Bounder`) for modules of exactly ``module_type``; replaces an
+    :data:`certify.bounds.model.Bounder`) for modules of exactly ``module_type`` as its
+    ``"encoding"`` and ``"interval"`` rules (:mod:`certify.bounds.rules`); replaces an
     earlier registration. Without ``encoder``, returns a decorator."""
     if not isinstance(module_type, type):
         raise TypeError(f"module_type must be a class, got {module_type!r}")
@@ -45,22 +44,20 @@ def register_encoding(
         raise TypeError(f"bounder must be callable, got {bounder!r}")
 
     def add(fn: Encoder) -> Encoder:
-        register_bounder(module_type, bounder)
-        _ENCODERS[module_type] = fn
+        register_rule(module_type, interval=bounder, encoding=fn)
         return fn
 
     return add if encoder is None else add(encoder)
 
 
 def encoder_for(position: str, module: nn.Module) -> Encoder:
-    """The encoder registered for ``type(module)``, else :class:`UnsupportedModuleError`
-    naming the module, its position and :func:`register_encoding`."""
-    try:
-        return _ENCODERS[type(module)]
-    except KeyError:
-        raise unsupported(position, module) from None
+    """The encoder registered for ``type(module)`` after its configuration check, else
+    :class:`UnsupportedModuleError` naming the module, its position and
+    :func:`register_encoding`."""
+    return rule_for(position, module, "encoding")
 
 
 def is_registered(module_type: type) -> bool:
     """Whether ``module_type`` (exactly) has an encoding."""
-    return module_type in _ENCODERS
+    r = rule(module_type)
+    return r is not None and r.encoding is not None

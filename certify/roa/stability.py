@@ -17,7 +17,7 @@ from typing import Any
 
 from torch import nn
 
-from certify.errors import InvalidParameterError
+from certify.errors import InvalidParameterError, UnsupportedModuleError
 from certify.loops.centring import Refused
 from certify.loops.loop import Loop, check_inputs, parameter_vertices, region_and_box
 from certify.loops.progress import reporting, solver_verbose
@@ -25,6 +25,7 @@ from certify.poly.polynomial import Polynomial
 from certify.roa.certificate import Certificate
 from certify.roa.elimination import reduce_quadratic
 from certify.roa.enlarge import enlarge
+from certify.roa.equilibrium import EquilibriumUndecided, equilibrium_residual
 from certify.roa.level_set import ellipse_area, level_program
 from certify.roa.lyapunov import lyapunov_program, solve_interior, solve_program
 from certify.roa.margin import charged
@@ -119,11 +120,30 @@ def _refines(task: str, opts: CertifyOptions, model: nn.Module, plant: Any, regi
     return why is None
 
 
+def _no_equilibrium(model: nn.Module, plant: Any) -> str | None:
+    """The residual that shows the plant's equilibrium is not one of the loop, decided
+    exactly (:func:`certify.roa.equilibrium.equilibrium_residual`); None when it is, or when
+    no exact value exists (then the single program's float check and refinement's own
+    exact check decide)."""
+    try:
+        why = equilibrium_residual(model, plant)
+    except (EquilibriumUndecided, UnsupportedModuleError):
+        return None
+    return None if why is None else f"no equilibrium at z*: {why}"
+
+
 def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOptions
            ) -> Certificate:
     """The programs of :func:`certify`, with resolved options."""
     t_start = time.perf_counter()
     check_inputs(model, plant)
+    refusal = _no_equilibrium(model, plant)
+    if refusal is not None:
+        reg, box = region_and_box(region, plant)
+        cert = Certificate(False, refusal, task, None, None, (), reg, {}, {}, plant, model,
+                           box=box)
+        cert.details["options"] = opts
+        return cert
     if _refines(task, opts, model, plant, region):
         ref = opts.refine if opts.lyapunov_degree is None else \
             replace(opts.refine, lyapunov_degree=opts.lyapunov_degree)

@@ -17,41 +17,28 @@ from __future__ import annotations
 from fractions import Fraction
 
 import numpy as np
-import sympy as sp
 from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
 from torch import nn
 
 from certify.bounds.batched import Enclosure, imul
 from certify.poly.rounding import round_down
+from certify.roa.equilibrium import EquilibriumUndecided, equilibrium_residual
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial
 
 __all__ = ["LocalCertificate", "local_certificate", "exact_equilibrium"]
 
-_ZERO_AT_ZERO = (nn.Tanh, nn.ReLU, nn.LeakyReLU, nn.Hardtanh, nn.Identity, nn.Dropout)
-
-
 def exact_equilibrium(model: nn.Module, plant) -> str | None:
-    """None when π(z*) = u* and f(z*, u*) = 0 (F(z*, u*) = z*) hold exactly, else why not."""
-    from certify.bounds.interval import flatten
-    from torch_ratnn import Rtanh
-
+    """None when the equilibrium is the origin and π(z*) = u*, f(z*, u*) = 0
+    (F(z*, u*) = z*) hold exactly (:func:`certify.roa.equilibrium.equilibrium_residual`),
+    else why not. A module without an exact rule raises, naming it."""
     if any(v != 0.0 for v in plant.equilibrium.values()) or any(
             u != 0.0 for u in plant.input_equilibrium):
         return "the equilibrium is not the origin (shift the plant's states and inputs)"
-    for pos, m in flatten(model):
-        if isinstance(m, nn.Linear):
-            if m.bias is not None and bool((m.bias != 0).any()):
-                return (f"{pos} has a non-zero bias, so π(0) = 0 holds in floats at best; "
-                        "the controller's output at the equilibrium must be the equilibrium "
-                        "input exactly (train without biases, or subtract π(0))")
-        elif not isinstance(m, _ZERO_AT_ZERO + (Rtanh,)):
-            return f"{pos} ({type(m).__name__}) is not known to map 0 to 0"
-    subs = {sp.Symbol(s): 0 for s in plant.states} | {sp.Symbol(u): 0 for u in plant.inputs}
-    for k, e in enumerate(plant.dynamics):
-        if sp.simplify(e.subs(subs)) != 0:
-            return f"the dynamics of {plant.states[k]} do not vanish exactly at the origin"
-    return None
+    try:
+        return equilibrium_residual(model, plant)
+    except EquilibriumUndecided as err:
+        return str(err)
 
 
 class LocalCertificate:
