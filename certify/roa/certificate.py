@@ -87,6 +87,11 @@ class Certificate:
         if self.proof is None:
             raise ValueError("only refined certificates carry a proof to re-check "
                              "(method='refine')")
+        if self.plant is None or self.controller is None:
+            raise InvalidParameterError(
+                "verify() re-checks the proof on the loop, which a certificate read without "
+                "its plant and controller does not have: certify.load(path, plant=..., "
+                "controller=...)")
         ok, why = self.proof.verify(self.controller, self.plant)
         p = self.proof
         if ok and (self.gamma != p.gamma or self.V != p.polynomial() or
@@ -320,17 +325,33 @@ def read(path: str | Path, plant: Any = None, controller: nn.Module | None = Non
                 f"the {what} passed to load is not the one {path} was certified for "
                 f"(fingerprint {rec(given)['fingerprint'][:12]}… ≠ {str(saved)[:12]}…)")
     region = None if d.get("region") is None else SemialgebraicSet.from_dict(d["region"])
+    states, box = _by_name(d, plant, path)
     cert = Certificate(
         bool(d["certified"]), str(d["reason"]), str(d["task"]), _poly_from(d.get("V")),
-        d.get("gamma"), tuple(d.get("states", ())), region, {}, dict(d.get("timings", {})),
-        plant, controller, d.get("area"), d.get("volume"),
-        {k: (float(a), float(b)) for k, (a, b) in d.get("box", {}).items()})
+        d.get("gamma"), states, region, {}, dict(d.get("timings", {})),
+        plant, controller, d.get("area"), d.get("volume"), box)
     if plant is not None and tuple(cert.states) != tuple(plant.states):
         cert.model = plant.polynomial_model(box=cert.box)
     cert.details.update(V_centered=_poly_from(d.get("V_centered")),
                         center=dict(d.get("center", {})), options=d.get("options", {}),
                         saved=d)
     return cert
+
+
+def _by_name(d: dict[str, Any], plant: Any, path: Path) -> tuple[
+        tuple[str, ...], dict[str, tuple[float, float]]]:
+    """The saved states and box matched by name, never by key order: in the plant's order
+    of states when the plant is given (the order :meth:`Certificate.contains` reads columns
+    in), else in the saved ``"states"`` order; a file whose names disagree is refused."""
+    states = tuple(str(s) for s in d.get("states", ()))
+    raw = d.get("box", {})
+    box = {str(k): (float(v[0]), float(v[1])) for k, v in raw.items()}
+    users = tuple(plant.states) if plant is not None else tuple(s for s in states if s in box)
+    if set(box) != set(users) or len(box) != len(raw):
+        raise InvalidParameterError(
+            f"{path}: the saved \"box\" names {sorted(box)}, but the states are "
+            f"{sorted(users)}; the file was edited or is for another plant")
+    return (users if set(states) == set(users) else states), {s: box[s] for s in users}
 
 
 def versions() -> dict[str, str]:

@@ -18,7 +18,7 @@ from certify.roa.lyapunov import on_state_equalities
 from certify.roa.obligations import level_set_faces
 from certify.sos import SOSProgram
 
-__all__ = ["ellipse_area", "level_program"]
+__all__ = ["ellipse_area", "level_program", "quadratic_area"]
 
 
 def level_program(loop: Loop, V: Polynomial, degree: int):
@@ -44,7 +44,12 @@ def ellipse_area(Vc: Polynomial, loop: Loop, gamma: float) -> float | None:
     {V ≤ γ}, proved inside the box, is that ellipse); None otherwise."""
     if len(loop.states) != 2 or tuple(loop.states) != tuple(loop.plant.states):
         return None
-    q = Vc.with_vars(tuple(loop.states))
+    return quadratic_area(Vc, tuple(loop.states), gamma)
+
+
+def quadratic_area(Vc: Polynomial, states: tuple[str, ...], gamma: float) -> float | None:
+    """πγ/√det P of a quadratic form V = zᵀPz in the two ``states``; None otherwise."""
+    q = Vc.with_vars(states)
     if not q.n_terms or np.any(q.exponents.sum(axis=1) != 2):
         return None
     p00, p11 = q.coefficient([2, 0]), q.coefficient([0, 2])

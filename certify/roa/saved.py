@@ -17,21 +17,24 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from torch import nn
 
 from certify.errors import InvalidParameterError
 from certify.loops.loop import Loop, parameter_vertices
+from certify.poly.polynomial import Polynomial
 from certify.roa.certificate import Certificate, read
 from certify.roa.elimination import reduce_quadratic
-from certify.roa.level_set import level_program
+from certify.roa.level_set import level_program, quadratic_area
 from certify.roa.lyapunov import _containment, _decrease_constraints, solve_program
 from certify.roa.margin import charged
 from certify.roa.options import CertifyOptions
 from certify.roa.refine.annulus import RefineOptions
 from certify.roa.refine.proof import RefinementProof
+from certify.roa.refine.roa import sampled_size
 from certify.sos import SOSProgram
 
-__all__ = ["load", "revalidate"]
+__all__ = ["load", "rederive", "revalidate"]
 
 
 def load(path: str | Path, plant: Any = None, controller: nn.Module | None = None,
@@ -44,9 +47,69 @@ def load(path: str | Path, plant: Any = None, controller: nn.Module | None = Non
     proof = cert.details["saved"].get("proof")
     if proof is not None:
         cert.proof = RefinementProof.from_json(proof)
+    if check and cert.certified:
+        why = rederive(cert)
+        if why is not None:
+            cert.certified = False
+            cert.reason = f"the saved file does not hold: {why}"
     if check and cert.certified and plant is not None and controller is not None:
         revalidate(cert)
     return cert
+
+
+def _differs(saved: float | None, derived: float | None) -> bool:
+    if saved is None or derived is None:
+        return saved is not derived
+    return not abs(float(saved) - derived) <= 1e-9 * max(1.0, abs(derived))
+
+
+def rederive(cert: Certificate) -> str | None:
+    """Every field a certificate derives from its proof computed again from the proof's own
+    data (V from the proof or from V_centered and the centre, the area or volume of
+    {V ≤ γ} ∩ box), and set; the first saved field that disagrees, named, else None."""
+    p = cert.proof
+    if p is not None:
+        V = p.polynomial()
+        for name, saved, derived in (("V", cert.V, V), ("gamma", cert.gamma, p.gamma),
+                                     ("box", cert.box, p.region_box)):
+            if saved != derived:
+                return f'"{name}" is not the proof\'s'
+        lo = np.array([cert.box[s][0] for s in cert.box])
+        hi = np.array([cert.box[s][1] for s in cert.box])
+        size = sampled_size(p.V, p.gamma, lo, hi)
+    else:
+        Vc = cert.details.get("V_centered")
+        if Vc is None or cert.V is None:
+            return '"V" or "V_centered" is missing'
+        centre = cert.details.get("center", {})
+        V = Vc.subs({s: Polynomial.variable(s) - centre[s] for s in Vc.vars
+                     if centre.get(s, 0.0) != 0.0})
+        if V != cert.V:
+            return '"V" is not "V_centered" shifted by "center" (the V that was proved)'
+        size = _single_size(cert, Vc)
+    if cert.task != "roa" or cert.gamma is None:
+        return None
+    field = "area" if len(cert.box) == 2 else "volume"
+    saved = getattr(cert, field)
+    if size is not None and _differs(saved, size):
+        return f'"{field}" = {saved} is not the recomputed {size:.6g}'
+    return None
+
+
+def _single_size(cert: Certificate, Vc: Polynomial) -> float | None:
+    """The size a single-program certificate reports: the exact ellipse area of a quadratic
+    V in two user states, else the Monte Carlo estimate (None where V is over recast states
+    and the plant is not given)."""
+    if cert.task != "roa" or cert.gamma is None:
+        return None
+    states = tuple(cert.box)
+    if len(states) == 2 and tuple(cert.states) == states:
+        exact = quadratic_area(Vc, states, cert.gamma)
+        if exact is not None:
+            return exact
+    if tuple(cert.states) != states and cert.model is None:
+        return None
+    return cert.estimate_size()
 
 
 def _options(saved: Any) -> CertifyOptions:
@@ -93,6 +156,9 @@ def _reprove(cert: Certificate) -> tuple[bool, str]:
     opts = _options(cert.details.get("options"))
     loop = Loop(cert.controller, cert.plant, cert.region, cert.box, opts.taylor_degree,
                 opts.bounds, opts.linear)
+    saved_centre = cert.details.get("center", {})
+    if any(saved_centre.get(s, 0.0) != loop.center[s] for s in loop.states):
+        return False, '"center" is not the rebuilt loop\'s centre'
     loop.network_degree, loop.terms = opts.network_degree, opts.terms
     reduce_quadratic(loop, opts)
     vertices = parameter_vertices(loop, opts.lyapunov_degree)

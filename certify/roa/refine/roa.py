@@ -32,7 +32,7 @@ from certify.roa.refine.local import exact_equilibrium, local_certificate
 from certify.roa.refine.proof import RefinementProof
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["refined_roa", "refinement_applies"]
+__all__ = ["refined_roa", "refinement_applies", "sampled_size"]
 
 log = logging.getLogger(__name__)
 
@@ -101,8 +101,10 @@ def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> R
                            box, tree.edges, tree.encode(by_row.__getitem__), counts)
 
 
-def _area(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray,
-          n: int = 200_000) -> float:
+def sampled_size(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray,
+                 n: int = 200_000) -> float:
+    """The area (volume) of {V ≤ γ} ∩ [lo, hi] by 200 000 uniform samples of seed 0: the
+    number a refined certificate reports, recomputed as it is on load."""
     z = np.random.default_rng(0).uniform(lo, hi, (n, len(lo)))
     return float(np.prod(hi - lo) * np.mean(V.evaluate(z) <= gamma))
 
@@ -172,7 +174,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         bounds = LoopBounds(model, plant, V, box, loc.V, loc.gamma, loc.box)
         ref = refine_levels(bounds, lo, hi, opt)
         cert.timings[f"cells #{rnd}"] = time.perf_counter() - t0
-        area = _area(V, ref.gamma, lo, hi)
+        area = sampled_size(V, ref.gamma, lo, hi)
         log.info("refine round %d (%s V): γ₀ = %.4g, γ = %.4g, area ≈ %.4g, %s", rnd, kind,
                  ref.gamma0, ref.gamma, area, ref.counts)
         cert.details[f"round {rnd}"] = {"gamma0": ref.gamma0, "gamma": ref.gamma,
