@@ -14,6 +14,7 @@ import certify
 from certify.benchmarks import load_controller
 from certify.errors import InvalidParameterError
 from certify.loops import plants
+from certify.roa.level_set import quadratic_area
 from certify.roa.refine import RefineOptions
 
 BOX = {"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)}
@@ -60,6 +61,13 @@ def test_a_tampered_level_is_not_revalidated(saved, tmp_path: Path) -> None:
     d["gamma"] = 50.0  # {V ≤ 50} is far outside the box
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(d))
+    back = certify.load(bad, plant=plant, controller=net)
+    assert not back.certified  # the area of {V ≤ 50} ∩ box no longer matches, or the proof
+    assert "re-validation failed" in back.reason or '"area"' in back.reason
+    loaded = certify.load(bad, plant=plant, controller=net, check=False)
+    exact = quadratic_area(loaded.details["V_centered"], tuple(loaded.box), 50.0)
+    d["area"] = exact if exact is not None else loaded.estimate_size()  # consistent with γ
+    bad.write_text(json.dumps(d))  # so that re-validation itself must refuse γ = 50
     back = certify.load(bad, plant=plant, controller=net)
     assert not back.certified and "re-validation failed" in back.reason
 
