@@ -233,6 +233,9 @@ def _setup_hints(cert: Any) -> list[str]:
     r = cert.reason
     if "disturbances" in r:
         return ["certify.reach(model, plant, ...) bounds the states under disturbances"]
+    if "marginally stable" in r:
+        return ["the linearisation at the equilibrium is not asymptotically stable: a "
+                "controller that makes it so (or method='single' with a higher degree)"]
     if "centring" in r or "equilibrium" in r:
         return ["make the controller's output at the equilibrium the equilibrium input "
                 "(e.g. subtract model(z*) from the last layer's bias)"]

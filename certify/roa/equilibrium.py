@@ -14,7 +14,7 @@ from typing import Any
 import sympy as sp
 from torch import nn
 
-from certify.bounds.model import describe, flatten
+from certify.bounds.model import check_finite, describe, flatten
 from certify.bounds.rules.exact import NotExact
 from certify.bounds.rules.table import rule_for
 
@@ -35,6 +35,7 @@ def _controller_at(model: nn.Module, z: list[Fraction]) -> tuple[list[Fraction],
     v, culprit = list(z), ""
     for position, m in flatten(model):
         fn = rule_for(position, m, "exact")
+        check_finite(position, m)
         before = v
         try:
             v = fn(m, v)

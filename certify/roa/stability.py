@@ -137,9 +137,9 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
     """The programs of :func:`certify`, with resolved options."""
     t_start = time.perf_counter()
     check_inputs(model, plant)
+    reg, box = region_and_box(region, plant)  # a finite box with z* inside, on either path
     refusal = _no_equilibrium(model, plant)
     if refusal is not None:
-        reg, box = region_and_box(region, plant)
         cert = Certificate(False, refusal, task, None, None, (), reg, {}, {}, plant, model,
                            box=box)
         cert.details["options"] = opts
@@ -153,7 +153,6 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
         return cert
     opts = replace(opts, lyapunov_degree=opts.lyapunov_degree or SINGLE_LYAPUNOV_DEGREE,
                    method="single")
-    reg, box = region_and_box(region, plant)
     timings: dict[str, float] = {}
     cert = Certificate(False, "", task, None, None, (), reg, {}, timings, plant, model,
                        box=box)

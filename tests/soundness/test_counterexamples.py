@@ -239,3 +239,35 @@ def test_verify_without_plant_and_controller_names_what_is_needed(refined_file):
     bare = certify.load(path)
     with pytest.raises(InvalidParameterError, match=r"certify\.load\(path, plant=.*controller="):
         bare.verify()
+
+
+# ---------------------------------------------------------------- 5: clean refusals
+
+
+def test_marginal_discrete_loop_is_refused_cleanly():
+    """x⁺ = x − x³: the linearisation x⁺ = x is marginal (the discrete Lyapunov equation is
+    singular); the exact map from 0.5 creeps to 0 only like 1/√(2k), so no exponential
+    certificate exists at the origin — a refusal, not a LinAlgError."""
+    plant = Plant((x,), (u,), [x - x**3 + u], time="discrete", region={"x": (-1, 1)})
+    z = 0.5
+    for _ in range(1000):
+        z = z - z**3
+    assert 0.02 < z < 0.03  # ~1/√(2·1000): the convergence is not exponential
+    c = certify.certify(nn.Sequential(linear([[0.0]])), plant, task="roa")
+    assert refused(c, "marginally stable"), c.reason
+
+
+@pytest.mark.parametrize("w", [float("nan"), float("inf"), 1e200])
+def test_non_finite_or_huge_weights_are_refused_naming_the_module(w):
+    plant = Plant((x,), (u,), [x / 2 + u], time="discrete", region={"x": (-1, 1)})
+    with pytest.raises(InvalidParameterError, match=r"model\[0\].*weight"):
+        certify.certify(nn.Sequential(linear([[w]])), plant, task="roa")
+
+
+@pytest.mark.parametrize("box", [(-1, float("inf")), (float("-inf"), 1)])
+def test_an_infinite_region_bound_is_refused(box):
+    from certify.errors import EmptySetError
+
+    plant = Plant((x,), (u,), [x / 2 + u], time="discrete")
+    with pytest.raises(EmptySetError, match="'x'"):
+        certify.certify(nn.Sequential(linear([[0.0]])), plant, task="roa", region={"x": box})

@@ -13,7 +13,7 @@ from fractions import Fraction
 import numpy as np
 from torch import nn
 
-from certify.bounds.model import flatten
+from certify.bounds.model import check_finite, flatten
 from certify.bounds.rules.table import rule_for
 from certify.errors import InvalidParameterError
 
@@ -34,6 +34,7 @@ def pi_at(model: nn.Module, z: Sequence[Fraction | float | int], root: str = "mo
     v = [Fraction(c) for c in z]
     for position, m in flatten(model, root):
         fn = rule_for(position, m, "exact")
+        check_finite(position, m)
         try:
             v = fn(m, v)
         except NotExact as err:

@@ -109,11 +109,13 @@ def local_certificate(bounds: LoopBounds, region_box: dict[str, tuple[float, flo
     zero = np.zeros(n)
     jlo, jhi = _jacobian(bounds, zero, zero)
     A = 0.5 * (jlo + jhi)
-    if bounds.time == "continuous":
-        P = solve_continuous_lyapunov(A.T, -np.eye(n))
-    else:
-        Ad = A + np.eye(n)
-        P = solve_discrete_lyapunov(Ad.T, np.eye(n))
+    try:  # a marginal linearisation (an eigenvalue on the stability boundary) is singular
+        if bounds.time == "continuous":
+            P = solve_continuous_lyapunov(A.T, -np.eye(n))
+        else:
+            P = solve_discrete_lyapunov(A.T + np.eye(n), np.eye(n))
+    except (np.linalg.LinAlgError, ValueError):
+        return None
     if not np.all(np.isfinite(P)) or np.linalg.eigvalsh(0.5 * (P + P.T)).min() <= 0:
         return None
     P = 0.5 * (P + P.T)
