@@ -59,8 +59,20 @@ def round_up(q: Fraction | float) -> float:
     return -round_down(-q)
 
 
+_SMALL, _LARGE = Fraction(2) ** -900, Fraction(2) ** 900
+
+
 def sqrt_enclosure(q: Fraction) -> tuple[Fraction, Fraction]:
-    """Rationals ``lo ≤ √q ≤ hi`` (floats, checked by exact squaring), ``q ≥ 0``."""
+    """Rationals ``lo ≤ √q ≤ hi`` (floats, checked by exact squaring), ``q ≥ 0``. Beyond
+    the range 2⁻⁹⁰⁰ ≤ q ≤ 2⁹⁰⁰ (float overflow, or subnormals whose float root is far off) the
+    integer square root r of n·d (q = n/d) brackets √q = √(nd)/d by r/d and (r + 1)/d,
+    relatively tight since nd ≥ 2⁹⁰⁰; rounding gives ±inf or the float range's end."""
+    q = Fraction(q)
+    if q < 0:
+        raise ValueError(f"sqrt_enclosure of the negative number {float(q):.6g}")
+    if q and not _SMALL <= q <= _LARGE:
+        r = math.isqrt(q.numerator * q.denominator)
+        return Fraction(r, q.denominator), Fraction(r + 1, q.denominator)
     s = math.sqrt(float(q))
     lo, hi = s, s
     while lo > 0 and Fraction(lo) ** 2 > q:
