@@ -17,6 +17,8 @@ from typing import Any
 
 from torch import nn
 
+from certify.bounds.model import flatten
+from certify.bounds.rules.table import check_configuration
 from certify.errors import InvalidParameterError, UnsupportedModuleError
 from certify.loops.centring import Refused
 from certify.loops.loop import Loop, check_inputs, parameter_vertices, region_and_box
@@ -136,6 +138,8 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
            ) -> Certificate:
     """The programs of :func:`certify`, with resolved options."""
     t_start = time.perf_counter()
+    for position, m in flatten(model):  # training mode etc., before any forward pass
+        check_configuration(position, m)
     check_inputs(model, plant)
     reg, box = region_and_box(region, plant)  # a finite box with z* inside, on either path
     refusal = _no_equilibrium(model, plant)

@@ -24,8 +24,8 @@ from torch import nn
 
 from certify.errors import InvalidParameterError, UnsupportedModuleError
 
-__all__ = ["MODES", "Rule", "describe", "known", "register_rule", "rule", "rule_for",
-           "unsupported"]
+__all__ = ["MODES", "Rule", "check_configuration", "describe", "known", "register_rule", "rule",
+           "rule_for", "unsupported"]
 
 MODES = ("interval", "enclosure", "relaxation", "exact", "encoding")
 
@@ -86,12 +86,20 @@ def rule_for(position: str, module: nn.Module, mode: str) -> Callable[..., Any]:
     fn = None if r is None else getattr(r, mode)
     if fn is None:
         raise unsupported(position, module, mode)
-    if r.check is not None:
-        try:
-            r.check(module)
-        except (InvalidParameterError, UnsupportedModuleError) as err:
-            raise type(err)(f"{describe(position, module)}: {err}") from None
+    check_configuration(position, module)
     return fn
+
+
+def check_configuration(position: str, module: nn.Module) -> None:
+    """Run the ``check`` of ``module``'s rule, if it has one (a Dropout in training mode,
+    odd Hardtanh limits), with the module named in the error."""
+    r = _RULES.get(type(module))
+    if r is None or r.check is None:
+        return
+    try:
+        r.check(module)
+    except (InvalidParameterError, UnsupportedModuleError) as err:
+        raise type(err)(f"{describe(position, module)}: {err}") from None
 
 
 def describe(position: str, module: nn.Module) -> str:
