@@ -71,7 +71,9 @@ def equilibrium_residual(model: nn.Module, plant: Any) -> str | None:
             return (f"the controller's output at the equilibrium z* = {_show(z)} is "
                     f"π(z*) = {_show(u)}{where}, not the equilibrium input {_show(u_star)} "
                     f"(residual {float(got - want):.6g} in {plant.inputs[j]!r}), so z* is "
-                    "not an equilibrium of the loop")
+                    "not an equilibrium of the loop; make the network output the equilibrium "
+                    "input there (cancel its biases, keep 0 inside every Hardtanh) or give "
+                    "the Plant the matching input_equilibrium=")
     subs = {sp.Symbol(s): sp.Rational(c) for s, c in zip(plant.states, z, strict=True)}
     subs |= {sp.Symbol(n): sp.Rational(c) for n, c in zip(plant.inputs, u_sat, strict=True)}
     subs |= {sp.Symbol(k): sp.Rational(Fraction(float(a))) for k, (a, b) in

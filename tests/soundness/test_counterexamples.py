@@ -108,6 +108,7 @@ def _abs_loop(a: float) -> tuple[Plant, nn.Sequential]:
     return plant, net
 
 
+@pytest.mark.slow
 def test_leaky_relu_with_negative_slope_loop_claims_no_diverging_state():
     """The loop of :func:`_abs_loop` with a = 0.9: every state the certificate claims, on
     the line x = a·y, is iterated with the exact map in floats; none may diverge."""
