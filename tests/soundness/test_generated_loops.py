@@ -26,7 +26,11 @@ from certify.errors import CertifyError
 from certify.roa.refine import RefineOptions
 
 x, y, u = sympy.symbols("x y u")
-OPTIONS = CertifyOptions(refine=RefineOptions(max_cells=5_000, samples=300, lyapunov_degree=4))
+OPTIONS = CertifyOptions(method="refine", refine=RefineOptions(max_cells=5_000, samples=300,
+                                                               lyapunov_degree=4))
+"""Refinement, the default path of ``task="roa"`` on a box (``method="auto"`` hands the
+loops it does not apply to to the single program, whose claims tests/soundness/
+test_loops_hypothesis.py and test_sos_adversarial.py judge; here they are refused)."""
 
 
 @dataclass
@@ -137,20 +141,21 @@ def _claimed(cert, box: np.ndarray, rng: np.random.Generator, m: int = 60) -> np
 
 def _false_claims(loop: Loop, z0: np.ndarray) -> int:
     """Claimed states whose trajectories do not reach the origin: the exact map iterated
-    2000 times (discrete) or solve_ivp to t = 60 (continuous)."""
+    5000 times (discrete) or solve_ivp to t = 3000 (continuous; a decay as slow as
+    e^{−t/16} is drawn, so a short horizon would misjudge a true claim)."""
     if not len(z0):
         return 0
     if loop.plant.time == "discrete":
         z = z0.copy()
         with np.errstate(all="ignore"):
-            for _ in range(2000):
+            for _ in range(5000):
                 z = loop.step(z)
                 z[~np.isfinite(z)] = 1e9
                 z = np.clip(z, -1e9, 1e9)
         return int(np.sum(np.abs(z).max(axis=1) > 1e-4))
     bad = 0
     for p in z0:
-        sol = solve_ivp(lambda t, s: loop.step(s[None])[0], (0, 60), p, rtol=1e-8, atol=1e-11,
+        sol = solve_ivp(lambda t, s: loop.step(s[None])[0], (0, 3000), p, rtol=1e-8, atol=1e-11,
                         events=lambda t, s: np.abs(s).max() - 1e6)
         bad += int(sol.status != 0 or np.abs(sol.y[:, -1]).max() > 1e-3)
     return bad
