@@ -7,29 +7,34 @@ V(z) ≤ γ₀ lies in L; (b) every z ∈ S with V(z) > γ₀ has ΔV(z) ≤ −
 (discrete time), or ∇V·f(z) ≤ −ε (continuous time) with V > γ on the boundary of R. Then S
 is a region of attraction. (Proof in docs/certify.md: V drops by ε per step, or at rate ε,
 while in S ∖ {V ≤ γ₀}, S cannot be left, so {V ≤ γ₀} ∩ R ⊂ L is reached in finite time.)
+With γ ≤ γ₀, (a) alone makes S ⊂ L a region of attraction, so γ is never below γ₀.
 
 The driver covers R by the cells of a :class:`CellTree` and checks (a) and (b) on each cell
 by :class:`LoopBounds`: first γ₀, the largest level whose cells all satisfy (a) (cells in
 increasing order of their least V, split where (a) fails; a failing cell at the smallest
-size puts γ₀ below its least V), then γ in the same way for (a) and (b). A cell budget that
-runs out puts γ below the least V of the cells still open.
+size puts γ₀ below its least V), then γ in the same way for (a) and (b). A cell budget or
+a time limit that runs out puts γ below the least V of the cells still open.
 """
 
 from __future__ import annotations
 
 import functools
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from certify.bounds.batched import Enclosure
 from certify.errors import InvalidParameterError
 from certify.loops.executor import Cells
 from certify.roa.refine.cell_bounds import CellBounds, LoopBounds, evaluate_cells
 from certify.roa.refine.cells import CellTree
+from certify.roa.refine.expressions import ExactPolynomial
 
-__all__ = ["RefineOptions", "Refinement", "refine_levels", "leaf_labels", "leaf_holds"]
+__all__ = ["RefineOptions", "Refinement", "refine_levels", "leaf_labels", "leaf_holds",
+           "memory_estimate", "root_grid"]
 
 log = logging.getLogger(__name__)
 
@@ -43,23 +48,33 @@ class RefineOptions:
     "auto" (the local certificate's quadratic V first, then V fitted to simulations unless
     the first is already ``enough`` of the simulated region of attraction; the larger
     certified region is kept), "fit" (:mod:`certify.roa.refine.candidate`) or "local";
-    ``grid``: root cells per side; ``max_depth``: halvings of a root cell
+    ``grid``: root cells per side (None: :func:`root_grid`, at most 32 per side and
+    4096 roots, so 32 in two states, 16 in three, 8 in four, 4 in six); ``max_depth``:
+    halvings of a root cell
     (the smallest cell is 2^(−max_depth/n) of a root cell per side; deep cells are needed
     next to {V ≤ γ₀}, where the decrease is of the order of V itself, and near tangencies of
     {V ≤ γ} with {ΔV = 0}; only cells that fail are split, so depth costs only where it is
     used); ``max_cells``: the
-    budget of cells bounded; ``epsilon``: the decrease margin ε; ``executor``/``workers``:
-    where cells run (:mod:`certify.loops.executor`); ``batch``: cells split per round;
+    budget of cells bounded (checked against the root grid before any work);
+    ``time_limit``: seconds of cell work per candidate V (None: no limit; like the cell
+    budget, a limit that is reached caps γ below the cells still open); ``max_memory``:
+    bytes the cell tree and the cell batches may take, estimated before any work
+    (:func:`memory_estimate`; more is refused); ``epsilon``: the decrease margin ε;
+    ``executor``/``workers``: where cells run (:mod:`certify.loops.executor`); ``batch``:
+    cells split per round;
     ``samples``: simulated initial states for the fit; ``cegis_rounds``: refits on failed
     cells; ``enough``: the fraction of the simulated region of attraction (in the box) at
     which no further fit weight or counterexample round is tried; ``progress``: a progress
-    bar over cells; ``seed``: of the samples."""
+    bar over cells (its total: the cells bounded plus those the open cells still need at
+    least, never more than the budget); ``seed``: of the samples."""
 
     lyapunov_degree: int = 6
     candidate: str = "auto"
-    grid: int = 32
+    grid: int | None = None
     max_depth: int = 20
     max_cells: int = 400_000
+    time_limit: float | None = None
+    max_memory: float = 4e9
     epsilon: float = 1e-9
     executor: object = "serial"
     workers: int | None = None
@@ -80,8 +95,18 @@ class RefineOptions:
                                         "'fit' or 'local'")
         for name in ("grid", "max_depth", "max_cells", "batch", "samples"):
             v = getattr(self, name)
+            if v is None and name == "grid":
+                continue
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InvalidParameterError(f"RefineOptions({name}={v!r}): a positive int")
+        for name in ("time_limit", "max_memory"):
+            v = getattr(self, name)
+            if v is None and name == "time_limit":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < np.inf:
+                raise InvalidParameterError(f"RefineOptions({name}={v!r}): a positive finite "
+                                            "number" + (" of seconds, or None" if name ==
+                                                        "time_limit" else " of bytes"))
         if not (isinstance(self.cegis_rounds, int) and self.cegis_rounds >= 0):
             raise InvalidParameterError(f"RefineOptions(cegis_rounds={self.cegis_rounds!r}): "
                                         "an int ≥ 0")
@@ -95,7 +120,9 @@ class RefineOptions:
 
 @dataclass
 class Refinement:
-    """The outcome of :func:`refine_levels`: the tree, γ₀, γ and counts of cells."""
+    """The outcome of :func:`refine_levels`: the tree, γ₀, γ, counts of cells, the cells that
+    failed at the smallest size, and what capped γ (``limit``: "depth", "budget", "time" or
+    "" when every cell was settled; ``limit_row``: the cell whose least V set the cap)."""
 
     tree: CellTree
     gamma0: float
@@ -103,6 +130,29 @@ class Refinement:
     epsilon: float
     counts: dict[str, int] = field(default_factory=dict)
     failed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    limit: str = ""
+    limit_row: int = -1
+
+
+def root_grid(n: int, options: RefineOptions) -> int:
+    """Root cells per side: ``options.grid``, else the largest k ≤ 32 with kⁿ ≤ 4096."""
+    if options.grid is not None:
+        return options.grid
+    k = 32
+    while k > 2 and k ** n > 4096:
+        k -= 1
+    return k
+
+
+def memory_estimate(n: int, width: int, options: RefineOptions, chunk: int = 4096) -> float:
+    """Bytes a refinement of ``n`` states may hold at its peak: the tree's rows (box, links,
+    bounds; twice, as the buffers grow by doubling) for every cell the budget allows, and
+    one chunk of cells enclosed with gradients through a network of ``width`` neurons (all
+    layers together; value and gradient bounds of every intermediate)."""
+    rows = options.max_cells + 2 * options.batch
+    per_row = 2 * (16 * n + 32 + 34)
+    per_cell = 8 * 2 * (1 + n) * (2 * width + 16 * n + 64) * 2
+    return float(rows * per_row + min(chunk, rows) * per_cell)
 
 
 def leaf_holds(b: CellBounds, gamma0: float, gamma: float, eps: float,
@@ -111,7 +161,8 @@ def leaf_holds(b: CellBounds, gamma0: float, gamma: float, eps: float,
     touching the region's boundary in continuous time, where V > γ is needed)."""
     a = b.loc_ok | (b.v_lo > gamma0)
     decrease = (b.dv_hi <= -eps) & b.plus_ok & ~boundary
-    cond_b = (b.v_hi <= gamma0) | (b.v_lo > gamma) | decrease
+    # γ ≤ γ₀: S ⊂ {V ≤ γ₀} ∩ R ⊂ L by (a), nothing to decrease
+    cond_b = (b.v_hi <= gamma0) | (b.v_lo > gamma) | decrease | (gamma <= gamma0)
     return a, cond_b
 
 
@@ -120,7 +171,8 @@ def leaf_labels(b: CellBounds, gamma0: float, gamma: float, eps: float, boundary
     """How each leaf satisfies Theorem A: "o" outside {V ≤ γ}, "i" inside {V ≤ γ₀} and the
     local certificate, "b" the decrease proved by bounds, "x" not proved."""
     a, cond_b = leaf_holds(b, gamma0, gamma, eps, boundary)
-    out = np.where(b.v_lo > gamma, "o", np.where(b.v_hi <= gamma0, "i", "b"))
+    inner = (b.v_hi <= gamma0) | (gamma <= gamma0)
+    out = np.where(b.v_lo > gamma, "o", np.where(inner, "i", "b"))
     return np.where(a & cond_b, out, "x")
 
 
@@ -132,12 +184,16 @@ class _Runner:
     def __init__(self, bounds: LoopBounds, options: RefineOptions):
         self.cells = Cells(options.executor, options.workers)
         self.fn = functools.partial(evaluate_cells, bounds)
+        self.V = bounds.V
         self.count = 0
         self.bar = None
+        self.start = time.perf_counter()
+        self.deadline = np.inf if options.time_limit is None else \
+            self.start + float(options.time_limit)
         if options.progress:
             from tqdm.auto import tqdm
 
-            self.bar = tqdm(total=options.max_cells, desc="cells", unit="cell")
+            self.bar = tqdm(total=0, desc="cells", unit="cell")
 
     def __call__(self, parts: list) -> list[CellBounds]:
         out = self.cells.map(self.fn, parts)
@@ -147,54 +203,114 @@ class _Runner:
             self.bar.update(n)
         return out
 
+    def left(self, open_cells: int, budget: int) -> None:
+        """Show the work left: each open cell needs at least its two halves bounded."""
+        if self.bar is not None:
+            self.bar.total = min(budget, self.count + 2 * open_cells)
+            self.bar.refresh()
+
     def close(self) -> None:
         self.cells.close()
         if self.bar is not None:
             self.bar.close()
 
 
+@dataclass
+class _Cap:
+    """The level below which every open cell is settled, and what set it."""
+
+    level: float = np.inf
+    limit: str = ""
+    row: int = -1
+
+    def lower(self, tree: CellTree, rows: np.ndarray, limit: str) -> None:
+        v = tree.bounds.v_lo[rows]
+        k = int(np.argmin(v))
+        if v[k] < self.level:
+            self.level, self.limit, self.row = float(v[k]), limit, int(rows[k])
+
+
+def _v_axis(V: ExactPolynomial, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Per cell, the side whose width contributes most to the range of V (x = z: refinement
+    needs the equilibrium at the origin)."""
+    z = Enclosure.boxes(lo, hi)
+    v = V.enclose([z[i] for i in range(lo.shape[1])])
+    return np.argmax(np.maximum(np.abs(v.glo), np.abs(v.ghi)) * (hi - lo), axis=1)
+
+
 def _phase(tree: CellTree, run: _Runner, ok: Callable[[CellBounds, float], np.ndarray],
-           options: RefineOptions, counts: dict[str, int], name: str, failed: list) -> float:
+           options: RefineOptions, counts: dict[str, int], name: str, failed: list,
+           by_v: Callable[[CellBounds], np.ndarray]) -> _Cap:
     """Refine until every leaf with least V ≤ the cap satisfies ``ok``; returns the cap (a
-    level strictly below the least V of every leaf that does not)."""
-    cap = np.inf
+    level strictly below the least V of every leaf that does not). A cell is split along
+    the side that contributes most to the bound that fails: V's range where ``by_v`` (the
+    cell must leave {V ≤ γ₀} or enter the local certificate), else the decrease."""
+    cap = _Cap()
     max_depth = options.max_depth
     while True:
         leaves = tree.leaves()
         b = tree.bounds.take(leaves)
-        bad = ~ok(b, _below(cap)) & (b.v_lo <= _below(cap))
+        bad = ~ok(b, _below(cap.level)) & (b.v_lo <= _below(cap.level))
         open_ = leaves[bad]
         if not len(open_):
             return cap
         deep = tree.depth[open_] >= max_depth
         if deep.any():
-            cap = min(cap, float(tree.bounds.v_lo[open_[deep]].min()))
+            cap.lower(tree, open_[deep], "depth")
             failed.append(open_[deep])
             counts["failed"] = counts.get("failed", 0) + int(deep.sum())
             continue
-        if run.count >= options.max_cells:
-            cap = min(cap, float(tree.bounds.v_lo[open_].min()))
-            counts["budget"] = 1
-            log.info("%s: cell budget %d spent; level capped at %.6g", name, options.max_cells,
-                     cap)
+        spent = "budget" if run.count >= options.max_cells else \
+            "time" if time.perf_counter() >= run.deadline else ""
+        if spent:
+            cap.lower(tree, open_, spent)
+            counts[spent] = 1
+            log.info("%s: %s spent with %d cells open; level capped at %.6g", name,
+                     "cell budget" if spent == "budget" else "time limit", len(open_),
+                     cap.level)
             return cap
+        run.left(len(open_), options.max_cells)
         order = np.argsort(tree.bounds.v_lo[open_], kind="stable")
         take = open_[order[: options.batch]]
-        new = tree.halve(take, tree.bounds.axis[take])
+        axes = tree.bounds.axis[take].copy()
+        v_side = by_v(tree.bounds.take(take))
+        if v_side.any():
+            axes[v_side] = _v_axis(run.V, tree.lo[take[v_side]], tree.hi[take[v_side]])
+        new = tree.halve(take, axes)
         tree.evaluate(new, run)
         counts["split"] = counts.get("split", 0) + len(take)
         if run.bar is not None:
-            run.bar.set_postfix(split=counts["split"], failed=counts.get("failed", 0),
-                                level=f"{cap:.4g}", refresh=False)
-        log.debug("%s: split %d cells (%d cells bounded, cap %.6g)", name, len(take),
-                  run.count, cap)
+            run.bar.set_postfix(open=len(open_), failed=counts.get("failed", 0),
+                                level=f"{cap.level:.4g}", refresh=False)
+        log.debug("%s: split %d cells (%d cells bounded, %d open, cap %.6g)", name, len(take),
+                  run.count, len(open_), cap.level)
+
+
+def _width(model) -> int:
+    """Neurons of the controller: the outputs of its parametrised layers, all together."""
+    return int(sum(p.shape[0] for name, p in model.named_parameters()
+                   if name.endswith("weight") and p.dim() >= 1))
 
 
 def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarray,
                   options: RefineOptions) -> Refinement:
-    """γ₀ then γ of Theorem A on a tree over the region's box (module docstring)."""
+    """γ₀ then γ of Theorem A on a tree over the region's box (module docstring); the root
+    grid, the cell budget and the memory they take are checked before any work."""
     n = len(region_lo)
-    tree = CellTree.grid(region_lo, region_hi, [options.grid] * n)
+    k = root_grid(n, options)
+    if k ** n > options.max_cells:
+        raise InvalidParameterError(
+            f"RefineOptions(grid={k}) makes {k}^{n} = {k ** n:,} root cells in {n} states, "
+            f"beyond max_cells={options.max_cells:,}: lower grid or raise max_cells")
+    width = _width(bounds.model)
+    need = memory_estimate(n, width, options)
+    if need > options.max_memory:
+        raise InvalidParameterError(
+            f"refinement of {n} states with max_cells={options.max_cells:,} needs about "
+            f"{need / 2**30:.1f} GiB (cells and their bounds through {width} neurons), "
+            f"beyond RefineOptions(max_memory={options.max_memory:.3g}) bytes: lower "
+            "max_cells or raise max_memory")
+    tree = CellTree.grid(region_lo, region_hi, [k] * n)
     run = _Runner(bounds, options)
     counts: dict[str, int] = {}
     eps = float(options.epsilon)
@@ -209,8 +325,11 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
     failed: list = []
     try:
         tree.evaluate(np.arange(tree.size), run)
-        cap0 = _phase(tree, run, lambda b, c: b.loc_ok | (b.v_lo > c), options, counts, "γ₀", [])
-        gamma0 = _below(cap0) if np.isfinite(cap0) else float(tree.bounds.v_hi.max())
+        cap0 = _phase(tree, run, lambda b, c: b.loc_ok | (b.v_lo > c), options, counts, "γ₀", [],
+                      lambda b: np.ones(len(b.v_lo), dtype=bool))
+        gamma0 = _below(cap0.level) if np.isfinite(cap0.level) else \
+            float(tree.bounds.v_hi.max())
+        counts["cells_gamma0"] = run.count
         log.info("refine: γ₀ = %.6g after %d cells", gamma0, run.count)
 
         def ok(b: CellBounds, c: float) -> np.ndarray:
@@ -218,14 +337,19 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
             a, cond_b = leaf_holds(b, gamma0, c, eps, boundary(b, rows))
             return a & cond_b
 
-        cap = _phase(tree, run, ok, options, counts, "γ", failed)
-        gamma = _below(cap) if np.isfinite(cap) else float(tree.bounds.v_hi.max())
+        cap = _phase(tree, run, ok, options, counts, "γ", failed,
+                     lambda b: ~(b.loc_ok | (b.v_lo > gamma0)))
+        gamma = _below(cap.level) if np.isfinite(cap.level) else float(tree.bounds.v_hi.max())
+        gamma = max(gamma, gamma0)  # {V ≤ γ₀} ∩ R lies in L: Theorem A with γ = γ₀
+        if cap0.limit and not cap.limit:
+            cap = cap0
     finally:
         run.close()
     counts["cells"] = run.count
+    counts["roots"] = tree.n_roots
     log.info("refine: γ = %.6g (γ₀ = %.6g), %d cells bounded", gamma, gamma0, run.count)
     rows = np.concatenate(failed) if failed else np.zeros(0, dtype=int)
-    return Refinement(tree, gamma0, gamma, eps, counts, rows)
+    return Refinement(tree, gamma0, gamma, eps, counts, rows, cap.limit, cap.row)
 
 
 def leaf_boundary(tree: CellTree, rows: np.ndarray, region_lo: np.ndarray,

@@ -115,9 +115,11 @@ def _decrease_margin(P: np.ndarray, jlo: np.ndarray, jhi: np.ndarray, time: str)
 
 
 def local_certificate(bounds: LoopBounds, region_box: dict[str, tuple[float, float]],
-                      levels: int = 14) -> LocalCertificate | None:
-    """The largest box B = 2⁻ᵏ·(the region's half widths), k = 1..``levels``, on which
-    Lemma L holds, and its certificate; None when none does."""
+                      levels: int = 30, steps: int = 12) -> LocalCertificate | None:
+    """The largest box B on which Lemma L holds, among the boxes t·(√(P⁻¹)ᵢᵢ)ᵢ clipped to
+    the region (those of the ellipsoids {V_loc ≤ t²}, so that γ_loc = t² when B is not
+    clipped): t halved from the region's size at most ``levels`` times until Lemma L holds,
+    then bisected ``steps`` times; None when no box is found."""
     n = len(bounds.states)
     zero = np.zeros(n)
     jlo, jhi = _jacobian(bounds, zero, zero)
@@ -137,20 +139,38 @@ def local_certificate(bounds: LoopBounds, region_box: dict[str, tuple[float, flo
     inv_diag = _inverse_diagonal(Pq)
     if inv_diag is None:
         return None
-    half = np.array([0.5 * (region_box[s][1] - region_box[s][0]) for s in bounds.states])
-    for k in range(1, levels + 1):
-        b = half * 2.0 ** -k
-        b = np.minimum(b, [min(-region_box[s][0], region_box[s][1]) for s in bounds.states])
-        if np.any(b <= 0):
-            return None
+    # the box of the ellipsoid {V_loc ≤ t²}: half widths t·√(P⁻¹)ᵢᵢ, inside the region
+    shape = np.sqrt([float(d) for d in inv_diag])
+    room = np.array([min(-region_box[s][0], region_box[s][1]) for s in bounds.states])
+    if np.any(room <= 0):
+        return None
+
+    def box_at(t: float) -> np.ndarray:
+        return np.minimum(t * shape, room)
+
+    def holds(t: float) -> float | None:
+        b = box_at(t)
         jlo, jhi = _jacobian(bounds, -b, b)
-        margin = _decrease_margin(P, jlo, jhi, bounds.time)
-        if margin < 0:
-            gamma = min(round_down(Fraction(float(bi)) ** 2 / d) for bi, d in
-                        zip(b, inv_diag, strict=True))
-            box = {s: (-float(bi), float(bi)) for s, bi in zip(bounds.states, b, strict=True)}
-            return LocalCertificate(V, gamma, box, margin)
-    return None
+        m = _decrease_margin(P, jlo, jhi, bounds.time)
+        return m if m < 0 else None
+
+    t_hi = float(np.max(room / shape))  # beyond it the box is the region's
+    t_lo, m_lo = t_hi, holds(t_hi)
+    k = 0
+    while m_lo is None:
+        if k == levels:
+            return None
+        t_hi, t_lo, k = t_lo, 0.5 * t_lo, k + 1
+        m_lo = holds(t_lo)
+    for _ in range(steps if k else 0):  # the largest t at which Lemma L holds, to 2⁻ˢᵗᵉᵖˢ
+        t = 0.5 * (t_lo + t_hi)
+        m = holds(t)
+        t_lo, t_hi, m_lo = (t, t_hi, m) if m is not None else (t_lo, t, m_lo)
+    b = box_at(t_lo)
+    gamma = min(round_down(Fraction(float(bi)) ** 2 / d) for bi, d in
+                zip(b, inv_diag, strict=True))
+    box = {s: (-float(bi), float(bi)) for s, bi in zip(bounds.states, b, strict=True)}
+    return LocalCertificate(V, gamma, box, m_lo)
 
 
 def _inverse_diagonal(P: list[list[Fraction]]) -> list[Fraction] | None:

@@ -101,10 +101,59 @@ def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> R
                            box, tree.edges, tree.encode(by_row.__getitem__), counts)
 
 
+_SAMPLES = 200_000
+
+
 def _area(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray,
-          n: int = 200_000) -> float:
+          n: int = _SAMPLES) -> float:
     z = np.random.default_rng(0).uniform(lo, hi, (n, len(lo)))
     return float(np.prod(hi - lo) * np.mean(V.evaluate(z) <= gamma))
+
+
+def _at(ref: Refinement, row: int) -> str:
+    t = ref.tree
+    c = 0.5 * (t.lo[row] + t.hi[row])
+    w = t.hi[row] - t.lo[row]
+    return "(" + ", ".join(f"{a:.3g}±{b / 2:.2g}" for a, b in zip(c, w, strict=True)) + ")"
+
+
+def shortfall(ref: Refinement, V: ExactPolynomial, loc, lo: np.ndarray, hi: np.ndarray,
+              opt: RefineOptions, rec: dict) -> str:
+    """Why the proved level is no larger: what capped γ and where, the local certificate's
+    box, V's sign on the box and the fit's sampled decrease region."""
+    parts = []
+    if ref.limit:
+        where = _at(ref, ref.limit_row)
+        v = float(ref.tree.bounds.v_lo[ref.limit_row])
+        lb = np.array([b for _, b in loc.box.values()])
+        c = 0.5 * (ref.tree.lo[ref.limit_row] + ref.tree.hi[ref.limit_row])
+        near = bool(np.all(np.abs(c) <= 4 * lb))
+        place = (" next to the equilibrium (within 4× the local certificate's box)" if near
+                 else "")
+        if ref.limit == "depth":
+            parts.append(f"{ref.counts.get('failed', 0)} cells of the smallest size "
+                         f"(max_depth={opt.max_depth}) fail Theorem A, the first at {where}"
+                         f"{place}, V ≥ {v:.3g} there (raise max_depth only if the cells "
+                         "are still large against the distance to the equilibrium)")
+        elif ref.limit == "budget":
+            parts.append(f"the cell budget (max_cells={opt.max_cells:,}, "
+                         f"{ref.counts.get('cells', 0):,} bounded) ran out with cells open, "
+                         f"the lowest at {where}{place}, V ≥ {v:.3g} (raise max_cells)")
+        else:
+            parts.append(f"the time limit (time_limit={opt.time_limit} s) was reached with "
+                         f"cells open, the lowest at {where}{place}, V ≥ {v:.3g} (raise "
+                         "time_limit)")
+    parts.append(f"γ₀ = {ref.gamma0:.3g}, the local certificate (Lemma L) holds on "
+                 + "{" + ", ".join(f"{s}: ±{b:.2g}" for s, (_, b) in loc.box.items()) + "}")
+    z = np.random.default_rng(1).uniform(lo, hi, (20_000, len(lo)))
+    vmin = float(V.evaluate(z).min())
+    if vmin < 0:
+        parts.append(f"V is negative at sampled states of the box (min {vmin:.3g}): not a "
+                     "positive definite candidate")
+    if "sampled_area" in rec:
+        parts.append(f"the fitted V's sampled decrease region is {rec['sampled_area']:.3g} "
+                     f"of a sampled true region {rec.get('true_area', float('nan')):.3g}")
+    return "; ".join(parts)
 
 
 def refined_roa(model: nn.Module, plant, region: Any = None,
@@ -148,7 +197,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         truth = float(np.prod(hi - lo) * sims[2][:opt.samples].mean())
         cert.timings["simulate"] = time.perf_counter() - t0
         cert.details["simulated_area"] = truth
-    best: tuple[float, ExactPolynomial, Refinement] | None = None
+    best: tuple[float, ExactPolynomial, Refinement, dict] | None = None
     extra = outside = None
     plan = ["local"] * (opt.candidate != "fit") + \
         ["fit"] * ((1 + opt.cegis_rounds) if opt.candidate != "local" else 0)
@@ -177,8 +226,8 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
                  ref.gamma0, ref.gamma, area, ref.counts)
         cert.details[f"round {rnd}"] = {"gamma0": ref.gamma0, "gamma": ref.gamma,
                                         "area": area, **ref.counts, **rec}
-        if best is None or area > best[0]:
-            best = (area, V, ref)
+        if best is None or area > best[0] or (area == best[0] and ref.gamma > best[2].gamma):
+            best = (area, V, ref, rec)
         if truth is not None and best[0] >= opt.enough * truth:
             break  # already `enough` of the simulated truth
         if kind == "local" or rnd + 1 == len(plan):
@@ -192,11 +241,14 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         _, conv = simulate(model, plant, pts, lo, hi)
         extra = pts[conv] if extra is None else np.vstack([extra, pts[conv]])
         outside = pts[~conv] if outside is None else np.vstack([outside, pts[~conv]])
-    area, V, ref = best
-    if not ref.gamma > 0:  # {V ≤ γ} is at most the equilibrium: nothing was proved
-        cert.reason = (f"no level of V was proved (γ = {ref.gamma:.3g}, counts {ref.counts}): "
-                       "the cell budget was spent next to the equilibrium; raise "
-                       "RefineOptions(max_cells=...) or max_depth")
+    area, V, ref, rec = best
+    if not ref.gamma > 0 or area <= 0:
+        what = (f"no level of V was proved (γ = {ref.gamma:.3g})" if not ref.gamma > 0 else
+                f"the proved set {{V ≤ {ref.gamma:.3g}}} holds none of {_SAMPLES:,} uniform "
+                f"samples of the box (volume below {np.prod(hi - lo) / _SAMPLES:.2g}), so no "
+                "region of measurable size is claimed")
+        cert.reason = f"{what}: {shortfall(ref, V, loc, lo, hi, opt, rec)}"
+        cert.details["refused"] = {"gamma": ref.gamma, "gamma0": ref.gamma0, **ref.counts}
         cert.timings["total"] = time.perf_counter() - t_start
         return cert
     proof = _proof(ref, V, loc, box, plant.time == "continuous")
@@ -213,5 +265,9 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     cert.reason = (f"region of attraction {{V ≤ {ref.gamma:.4g}}} ∩ region by refinement "
                    f"(Theorem A): {proof.counts.get('leaves_b', 0)} cells proved by bounds, "
                    f"γ₀ = {ref.gamma0:.4g} from the local certificate (Lemma L)")
+    if ref.gamma <= ref.gamma0:
+        cert.reason += (f"; only the level γ₀ of the local certificate was proved (area "
+                        f"≈ {area:.3g} of the box's {np.prod(hi - lo):.3g}): "
+                        f"{shortfall(ref, V, loc, lo, hi, opt, rec)}")
     cert.timings["total"] = time.perf_counter() - t_start
     return cert

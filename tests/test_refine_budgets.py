@@ -1,0 +1,103 @@
+"""Refinement's budgets and honest outcomes (docs/certify.md, "Refinement"): the root grid,
+the cell budget, memory and time checked before or during work, no claim of a set of volume
+0, and failure messages that name what capped the level; claimed sets checked by solve_ivp."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import sympy as sp
+import torch
+from scipy.integrate import solve_ivp
+from torch import nn
+
+from certify.errors import InvalidParameterError
+from certify.loops.plant import Plant
+from certify.roa.refine import RefineOptions, refined_roa
+from certify.roa.refine.annulus import memory_estimate, root_grid
+
+
+def _zero() -> nn.Module:
+    net = nn.Linear(2, 1, bias=False, dtype=torch.float64)
+    nn.init.zeros_(net.weight)
+    return net
+
+
+def _vdp() -> Plant:
+    x1, x2, u = sp.symbols("x1 x2 u")
+    return Plant((x1, x2), (u,), [-x2, x1 + (x1**2 - 1) * x2 + 0 * u])
+
+
+def _rhs(t, x):
+    return [-x[1], x[0] + (x[0] ** 2 - 1) * x[1]]
+
+
+def _box(b: float) -> dict[str, tuple[float, float]]:
+    return {"x1": (-b, b), "x2": (-b, b)}
+
+
+LOCAL = {"candidate": "local", "lyapunov_degree": 2}
+
+
+def test_the_default_root_grid_shrinks_with_the_dimension():
+    opts = RefineOptions()
+    assert [root_grid(n, opts) for n in (1, 2, 3, 4, 6)] == [32, 32, 16, 8, 4]
+    assert root_grid(3, RefineOptions(grid=5)) == 5
+    # a 6-state default fits in well under a GiB; the rows grow with max_cells
+    assert memory_estimate(6, 64, opts) < 2**30
+    assert memory_estimate(6, 64, RefineOptions(max_cells=10**8)) > 2**34
+
+
+def test_budgets_are_checked_before_any_work():
+    with pytest.raises(InvalidParameterError, match=r"grid=64.*4,096 root cells.*max_cells"):
+        refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, grid=64,
+                                                              max_cells=1000))
+    with pytest.raises(InvalidParameterError, match="max_memory"):
+        refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, max_memory=1e6))
+    for bad in ({"time_limit": 0}, {"time_limit": float("inf")}, {"max_memory": -1.0},
+                {"grid": 0}):
+        with pytest.raises(InvalidParameterError, match=next(iter(bad))):
+            RefineOptions(**bad)
+
+
+def test_a_failure_names_the_limit_that_was_reached_and_only_its_hint():
+    c = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, grid=4, max_cells=100))
+    assert not c.certified
+    assert "cell budget (max_cells=100" in c.reason and "raise max_cells" in c.reason
+    assert "max_depth" not in c.reason and "local certificate (Lemma L) holds on" in c.reason
+    c = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, grid=4, max_depth=4))
+    assert not c.certified
+    assert "smallest size (max_depth=4)" in c.reason and "max_cells" not in c.reason
+
+
+def test_shallow_cells_keep_the_level_of_the_local_certificate_and_say_so():
+    """At max_depth=8 the cells next to {V = γ₀} are too large to prove the decrease: the
+    claim is {V ≤ γ₀} (inside the local certificate), said so, and re-checked."""
+    c = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, grid=4, max_depth=8))
+    assert c.certified, c.reason
+    assert c.gamma == c.proof.gamma0 > 0 and "only the level γ₀" in c.reason
+    assert "smallest size (max_depth=8)" in c.reason and "max_cells" not in c.reason
+    deeper = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, grid=4,
+                                                                   max_depth=10))
+    assert deeper.gamma > 10 * c.gamma and "only the level" not in deeper.reason
+    ok, why = c.proof.verify(_zero(), _vdp())
+    assert ok, why
+    for z in c.sample(10, seed=3):
+        sol = solve_ivp(_rhs, (0, 40), z, rtol=1e-9, atol=1e-11)
+        assert np.abs(sol.y[:, -1]).max() < 1e-3
+
+
+def test_a_time_limit_caps_the_level_and_is_named():
+    c = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, time_limit=1e-9))
+    assert not c.certified and "time limit (time_limit=1e-09 s)" in c.reason
+    assert "max_cells" not in c.reason and "max_depth" not in c.reason
+
+
+def test_a_set_too_small_to_measure_is_not_claimed():
+    """On x ±1000 the level γ₀ is an ellipse of area about 0.6 in a box of 4·10⁶: none of
+    the uniform samples of the box lands in it, so nothing is claimed."""
+    c = refined_roa(_zero(), _vdp(), _box(1000.0), RefineOptions(**LOCAL, grid=4, max_depth=40,
+                                                                 max_cells=75_000))
+    assert not c.certified and c.proof is None and c.area is None
+    assert "holds none of 200,000 uniform samples" in c.reason
+    assert "cell budget" in c.reason
