@@ -93,11 +93,14 @@ def test_a_time_limit_caps_the_level_and_is_named():
     assert "max_cells" not in c.reason and "max_depth" not in c.reason
 
 
-def test_a_set_too_small_to_measure_is_not_claimed():
-    """On x ±1000 the level γ₀ is an ellipse of area about 0.6 in a box of 4·10⁶: none of
-    the uniform samples of the box lands in it, so nothing is claimed."""
-    c = refined_roa(_zero(), _vdp(), _box(1000.0), RefineOptions(**LOCAL, grid=4, max_depth=40,
-                                                                 max_cells=75_000))
-    assert not c.certified and c.proof is None and c.area is None
-    assert "holds none of 200,000 uniform samples" in c.reason
-    assert "cell budget" in c.reason
+def test_a_small_set_in_a_large_box_is_measured_where_the_cells_are():
+    """On x ±1000 the proved ellipse has an area of about 0.16 in a box of 4·10⁶ (no uniform
+    sample of the box would land in it): the area is sampled in the cells that can meet
+    {V ≤ γ} and matches the ellipse's exact area πγ/√det."""
+    c = refined_roa(_zero(), _vdp(), _box(1000.0), RefineOptions(**LOCAL, grid=4,
+                                                                 max_depth=24))
+    assert c.certified, c.reason
+    q = {k: float(v) for k, v in c.proof.V.as_dict().items()}
+    a, b, d = q[(2, 0)], q.get((1, 1), 0.0), q[(0, 2)]
+    exact = np.pi * c.gamma / np.sqrt(a * d - b * b / 4)
+    assert 0.01 < exact < 1.0 and abs(c.area - exact) < 0.02 * exact

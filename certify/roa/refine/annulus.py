@@ -50,7 +50,7 @@ class RefineOptions:
     certified region is kept), "fit" (:mod:`certify.roa.refine.candidate`) or "local";
     ``grid``: root cells per side (None: :func:`root_grid`, at most 32 per side and
     4096 roots, so 32 in two states, 16 in three, 8 in four, 4 in six); ``max_depth``:
-    halvings of a root cell
+    halvings of a root cell (None: 10 per state, so 20 in two states)
     (the smallest cell is 2^(−max_depth/n) of a root cell per side; deep cells are needed
     next to {V ≤ γ₀}, where the decrease is of the order of V itself, and near tangencies of
     {V ≤ γ} with {ΔV = 0}; only cells that fail are split, so depth costs only where it is
@@ -71,7 +71,7 @@ class RefineOptions:
     lyapunov_degree: int = 6
     candidate: str = "auto"
     grid: int | None = None
-    max_depth: int = 20
+    max_depth: int | None = None
     max_cells: int = 400_000
     time_limit: float | None = None
     max_memory: float = 4e9
@@ -95,7 +95,7 @@ class RefineOptions:
                                         "'fit' or 'local'")
         for name in ("grid", "max_depth", "max_cells", "batch", "samples"):
             v = getattr(self, name)
-            if v is None and name == "grid":
+            if v is None and name in ("grid", "max_depth"):
                 continue
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InvalidParameterError(f"RefineOptions({name}={v!r}): a positive int")
@@ -121,8 +121,9 @@ class RefineOptions:
 @dataclass
 class Refinement:
     """The outcome of :func:`refine_levels`: the tree, γ₀, γ, counts of cells, the cells that
-    failed at the smallest size, and what capped γ (``limit``: "depth", "budget", "time" or
-    "" when every cell was settled; ``limit_row``: the cell whose least V set the cap)."""
+    failed at the smallest size, and what capped γ (``limit``: "depth", "budget", "time",
+    "sample" or "face" (:func:`sampled_levels`), "" when nothing did; ``limit_row``: the
+    cell whose least V set the cap, ``limit_point`` the sampled state)."""
 
     tree: CellTree
     gamma0: float
@@ -132,6 +133,12 @@ class Refinement:
     failed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     limit: str = ""
     limit_row: int = -1
+    limit_point: np.ndarray | None = None
+
+
+def depth_limit(n: int, options: RefineOptions) -> int:
+    """Halvings of a root cell: ``options.max_depth``, else 10 per state."""
+    return options.max_depth if options.max_depth is not None else 10 * n
 
 
 def root_grid(n: int, options: RefineOptions) -> int:
@@ -222,6 +229,7 @@ class _Cap:
     level: float = np.inf
     limit: str = ""
     row: int = -1
+    point: np.ndarray | None = None
 
     def lower(self, tree: CellTree, rows: np.ndarray, limit: str) -> None:
         v = tree.bounds.v_lo[rows]
@@ -238,15 +246,53 @@ def _v_axis(V: ExactPolynomial, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.argmax(np.maximum(np.abs(v.glo), np.abs(v.ghi)) * (hi - lo), axis=1)
 
 
+def sampled_levels(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray, eps: float,
+                   n: int = 20_000, seed: int = 0) -> tuple[_Cap, _Cap]:
+    """Caps that no proof can pass, from the bounds at sampled states (points as cells): for
+    γ₀, 0.9× the least V at a sampled state outside the local certificate (near it and in
+    the box); for γ, the least V at a sampled state where V does not decrease by ε (or the
+    step leaves the box; in continuous time, on the box's faces). The cells then refine
+    only below these levels; every level they prove is proved by cells."""
+    rng = np.random.default_rng(seed)
+    d = len(lo)
+    scale = 2.0 ** -np.repeat(np.arange(6), -(-n // 6))[:n, None]  # boxes 1 … 1/32 of R
+    z = np.clip(rng.uniform(lo, hi, (n, d)) * scale, lo, hi)  # R contains the equilibrium 0
+    face = rng.uniform(lo, hi, (n // 4, d))
+    side = rng.integers(0, d, n // 4)
+    face[np.arange(n // 4), side] = np.where(rng.random(n // 4) < 0.5, lo[side], hi[side])
+    b = bounds((z, z))
+    fails = ((b.dv_hi > -eps) | ~b.plus_ok) & ~b.loc_ok  # L needs no decrease
+    cap = _Cap()
+    if fails.any():
+        k = int(np.argmin(np.where(fails, b.v_lo, np.inf)))
+        cap = _Cap(float(b.v_lo[k]), "sample", -1, z[k])
+    if bounds.time == "continuous":
+        bf = bounds((face, face))
+        k = int(np.argmin(bf.v_lo))
+        if bf.v_lo[k] < cap.level:
+            cap = _Cap(float(bf.v_lo[k]), "face", -1, face[k])
+    cap0 = _Cap(cap.level, cap.limit, -1, cap.point)
+    if bounds.local_lo is not None:
+        near = rng.uniform(np.maximum(2 * bounds.local_lo, lo), np.minimum(2 * bounds.local_hi,
+                                                                             hi), (n, d))
+        bn = bounds((near, near))
+        out = np.concatenate([~bn.loc_ok, ~b.loc_ok])
+        v = np.concatenate([bn.v_lo, b.v_lo])
+        if out.any() and 0.9 * float(v[out].min()) < cap0.level:
+            cap0 = _Cap(0.9 * float(v[out].min()))
+    return cap0, cap
+
+
 def _phase(tree: CellTree, run: _Runner, ok: Callable[[CellBounds, float], np.ndarray],
            options: RefineOptions, counts: dict[str, int], name: str, failed: list,
-           by_v: Callable[[CellBounds], np.ndarray]) -> _Cap:
+           by_v: Callable[[CellBounds], np.ndarray], start: _Cap) -> _Cap:
     """Refine until every leaf with least V ≤ the cap satisfies ``ok``; returns the cap (a
     level strictly below the least V of every leaf that does not). A cell is split along
     the side that contributes most to the bound that fails: V's range where ``by_v`` (the
-    cell must leave {V ≤ γ₀} or enter the local certificate), else the decrease."""
-    cap = _Cap()
-    max_depth = options.max_depth
+    cell must leave {V ≤ γ₀} or enter the local certificate), else the decrease. ``start``:
+    the first cap (a level no proof can exceed, from samples)."""
+    cap = start
+    max_depth = depth_limit(tree.lo.shape[1], options)
     while True:
         leaves = tree.leaves()
         b = tree.bounds.take(leaves)
@@ -323,10 +369,12 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
         return np.any((lo <= region_lo) | (hi >= region_hi), axis=1)
 
     failed: list = []
+    start0, start = sampled_levels(bounds, region_lo, region_hi, eps, seed=options.seed)
+    log.info("refine: sampled caps γ₀ ≤ %.6g, γ ≤ %.6g", start0.level, start.level)
     try:
         tree.evaluate(np.arange(tree.size), run)
         cap0 = _phase(tree, run, lambda b, c: b.loc_ok | (b.v_lo > c), options, counts, "γ₀", [],
-                      lambda b: np.ones(len(b.v_lo), dtype=bool))
+                      lambda b: np.ones(len(b.v_lo), dtype=bool), start0)
         gamma0 = _below(cap0.level) if np.isfinite(cap0.level) else \
             float(tree.bounds.v_hi.max())
         counts["cells_gamma0"] = run.count
@@ -338,18 +386,16 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
             return a & cond_b
 
         cap = _phase(tree, run, ok, options, counts, "γ", failed,
-                     lambda b: ~(b.loc_ok | (b.v_lo > gamma0)))
+                     lambda b: ~(b.loc_ok | (b.v_lo > gamma0)), start)
         gamma = _below(cap.level) if np.isfinite(cap.level) else float(tree.bounds.v_hi.max())
         gamma = max(gamma, gamma0)  # {V ≤ γ₀} ∩ R lies in L: Theorem A with γ = γ₀
-        if cap0.limit and not cap.limit:
-            cap = cap0
     finally:
         run.close()
     counts["cells"] = run.count
     counts["roots"] = tree.n_roots
     log.info("refine: γ = %.6g (γ₀ = %.6g), %d cells bounded", gamma, gamma0, run.count)
     rows = np.concatenate(failed) if failed else np.zeros(0, dtype=int)
-    return Refinement(tree, gamma0, gamma, eps, counts, rows, cap.limit, cap.row)
+    return Refinement(tree, gamma0, gamma, eps, counts, rows, cap.limit, cap.row, cap.point)
 
 
 def leaf_boundary(tree: CellTree, rows: np.ndarray, region_lo: np.ndarray,

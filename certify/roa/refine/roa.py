@@ -104,10 +104,20 @@ def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> R
 _SAMPLES = 200_000
 
 
-def _area(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray,
-          n: int = _SAMPLES) -> float:
-    z = np.random.default_rng(0).uniform(lo, hi, (n, len(lo)))
-    return float(np.prod(hi - lo) * np.mean(V.evaluate(z) <= gamma))
+def _area(V: ExactPolynomial, ref: Refinement, n: int = _SAMPLES) -> float:
+    """The volume of {V ≤ γ} ∩ R by Monte Carlo within the leaves that can meet it (least V
+    ≤ γ; the others lie outside it), each sampled in proportion to its volume."""
+    t = ref.tree
+    leaves = t.leaves()
+    leaves = leaves[t.bounds.v_lo[leaves] <= ref.gamma]
+    if not len(leaves):
+        return 0.0
+    lo, hi = t.lo[leaves], t.hi[leaves]
+    vol = np.prod(hi - lo, axis=1)
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(leaves), size=n, p=vol / vol.sum())
+    z = rng.uniform(lo[pick], hi[pick])
+    return float(vol.sum() * np.mean(V.evaluate(z) <= ref.gamma))
 
 
 def _at(ref: Refinement, row: int) -> str:
@@ -122,7 +132,14 @@ def shortfall(ref: Refinement, V: ExactPolynomial, loc, lo: np.ndarray, hi: np.n
     """Why the proved level is no larger: what capped γ and where, the local certificate's
     box, V's sign on the box and the fit's sampled decrease region."""
     parts = []
-    if ref.limit:
+    if ref.limit in ("sample", "face"):
+        z = ", ".join(f"{v:.3g}" for v in ref.limit_point)
+        v = float(V.evaluate(ref.limit_point[None])[0])
+        parts.append(f"V does not decrease at the sampled state ({z}), where V = {v:.3g}"
+                     if ref.limit == "sample" else
+                     f"V = {v:.3g} on the box's boundary at the sampled state ({z}) (in "
+                     "continuous time Theorem A needs V > γ there)")
+    elif ref.limit:
         where = _at(ref, ref.limit_row)
         v = float(ref.tree.bounds.v_lo[ref.limit_row])
         lb = np.array([b for _, b in loc.box.values()])
@@ -221,7 +238,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         bounds = LoopBounds(model, plant, V, box, loc.V, loc.gamma, loc.box)
         ref = refine_levels(bounds, lo, hi, opt)
         cert.timings[f"cells #{rnd}"] = time.perf_counter() - t0
-        area = _area(V, ref.gamma, lo, hi)
+        area = _area(V, ref)
         log.info("refine round %d (%s V): γ₀ = %.4g, γ = %.4g, area ≈ %.4g, %s", rnd, kind,
                  ref.gamma0, ref.gamma, area, ref.counts)
         cert.details[f"round {rnd}"] = {"gamma0": ref.gamma0, "gamma": ref.gamma,
@@ -244,9 +261,8 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     area, V, ref, rec = best
     if not ref.gamma > 0 or area <= 0:
         what = (f"no level of V was proved (γ = {ref.gamma:.3g})" if not ref.gamma > 0 else
-                f"the proved set {{V ≤ {ref.gamma:.3g}}} holds none of {_SAMPLES:,} uniform "
-                f"samples of the box (volume below {np.prod(hi - lo) / _SAMPLES:.2g}), so no "
-                "region of measurable size is claimed")
+                f"the proved set {{V ≤ {ref.gamma:.3g}}} holds none of {_SAMPLES:,} samples "
+                "of the cells that can meet it, so no region of measurable size is claimed")
         cert.reason = f"{what}: {shortfall(ref, V, loc, lo, hi, opt, rec)}"
         cert.details["refused"] = {"gamma": ref.gamma, "gamma0": ref.gamma0, **ref.counts}
         cert.timings["total"] = time.perf_counter() - t_start
