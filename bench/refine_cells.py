@@ -1,13 +1,15 @@
 """Refinement of a region of attraction (docs/certify.md, "Refinement"): cells per second
-serially and on a 2-worker Dask ``LocalCluster`` in one run, and how the cost grows with
-the certified area as the cell budget grows.
+serially, on a local process pool and on a Dask ``LocalCluster`` (``--workers`` each) in
+one run, and how the cost grows with the certified area as the cell budget grows.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/refine_cells.py [--loop vdp|tanh] [--workers 2]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/refine_cells.py [--loop vdp|tanh|lag3]
+        [--workers 2] [--budgets 10000 40000 160000]
 
 The loop: reversed Van der Pol (ẋ₁ = −x₂, ẋ₂ = x₁ + (x₁² − 1)x₂, zero controller, box
 ±3², true ROA area 13.72) or the paper's pendulum with its 5 × 5 tanh controller (box ±π ×
-±8). One candidate V is fitted once (so every run proves the same V) and the cells are
-bounded with the given executor; the certified areas of serial and Dask runs must agree.
+±8), or the 3-state pendulum with an actuator lag of ``bench/dimensions.py`` (its local
+quadratic V: no fit). One candidate V is fitted once (so every run proves the same V) and
+the cells are bounded with each executor; the certified areas must agree.
 """
 
 from __future__ import annotations
@@ -44,6 +46,11 @@ def loop(name: str):
         net = nn.Linear(2, 1, bias=False, dtype=torch.float64)
         nn.init.zeros_(net.weight)
         return net, plant, {"x1": (-3.0, 3.0), "x2": (-3.0, 3.0)}
+    if name == "lag3":
+        sys.path.insert(0, str(ROOT / "bench"))
+        import dimensions
+
+        return dimensions.train(3), dimensions.plant(3), dimensions.BOXES[3]
     box = {"theta": (-float(np.pi), float(np.pi)), "omega": (-8.0, 8.0)}
     return load_controller("paper-pendulum-tanh"), plants.pendulum(), box
 
@@ -55,7 +62,7 @@ def area(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray) -> fl
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--loop", choices=("vdp", "tanh"), default="vdp")
+    p.add_argument("--loop", choices=("vdp", "tanh", "lag3"), default="vdp")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--budgets", type=int, nargs="*", default=[10_000, 40_000, 160_000])
     args = p.parse_args()
@@ -68,8 +75,11 @@ def main() -> None:
     probe = LoopBounds(net, plant, ExactPolynomial.from_dict(states, {}), box, None, 0.0, {})
     loc = local_certificate(probe, box)
     t0 = time.perf_counter()
-    V, _ = fit_lyapunov(net, plant, lo, hi, 6, quadratic=loc.V)
-    print(f"fit: {time.perf_counter() - t0:.1f} s (degree 6, once)\n")
+    if args.loop == "lag3":
+        V = loc.V
+    else:
+        V, _ = fit_lyapunov(net, plant, lo, hi, 6, quadratic=loc.V)
+        print(f"fit: {time.perf_counter() - t0:.1f} s (degree 6, once)\n")
     bounds = LoopBounds(net, plant, V, box, loc.V, loc.gamma, loc.box)
 
     from distributed import Client, LocalCluster
@@ -77,20 +87,25 @@ def main() -> None:
     with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster, Client(cluster) as client:
         client.run(lambda: None)
-        print("| cell budget | executor | cells | wall s | cells/s | γ | area |")
-        print("|---:|---|---:|---:|---:|---:|---:|")
+        print("| cell budget | executor | cells | wall s | cells/s | speed-up | γ | area |")
+        print("|---:|---|---:|---:|---:|---:|---:|---:|")
+        base = 0.0
         for budget in args.budgets:
             areas = []
-            for label, ex in (("serial", "serial"), (f"Dask, {args.workers} workers", client)):
+            for label, ex in (("serial", "serial"),
+                              (f"process pool, {args.workers} workers", args.workers),
+                              (f"Dask, {args.workers} workers", client)):
                 opt = RefineOptions(max_cells=budget, executor=ex)
                 t0 = time.perf_counter()
                 ref = refine_levels(bounds, lo, hi, opt)
                 wall = time.perf_counter() - t0
                 cells = ref.counts.get("cells", 0)
                 areas.append(area(V, ref.gamma, lo, hi))
+                base = base if label != "serial" else wall
                 print(f"| {budget} | {label} | {cells} | {wall:.1f} | {cells / wall:.0f} | "
-                      f"{ref.gamma:.5g} | {areas[-1]:.3f} |")
-            print(f"| | same level serial and Dask: {areas[0] == areas[1]} | | | | | |")
+                      f"{base / wall:.2f}× | {ref.gamma:.5g} | {areas[-1]:.3f} |")
+            same = len(set(areas)) == 1
+            print(f"| | same level on every executor: {same} | | | | | | |")
 
 
 if __name__ == "__main__":

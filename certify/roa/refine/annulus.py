@@ -210,6 +210,12 @@ class _Runner:
             self.bar.update(n)
         return out
 
+    def chunk(self, cells: int) -> int:
+        """Cells per task: one task per worker (at least 256 cells, at most 4096), so that a
+        round's cells run on every worker; the results do not depend on it."""
+        w = self.cells.workers
+        return 4096 if w <= 1 else int(min(4096, max(256, -(-cells // w))))
+
     def left(self, open_cells: int, budget: int) -> None:
         """Show the work left: each open cell needs at least its two halves bounded."""
         if self.bar is not None:
@@ -323,7 +329,7 @@ def _phase(tree: CellTree, run: _Runner, ok: Callable[[CellBounds, float], np.nd
         if v_side.any():
             axes[v_side] = _v_axis(run.V, tree.lo[take[v_side]], tree.hi[take[v_side]])
         new = tree.halve(take, axes)
-        tree.evaluate(new, run)
+        tree.evaluate(new, run, chunk=run.chunk(len(new)))
         counts["split"] = counts.get("split", 0) + len(take)
         if run.bar is not None:
             run.bar.set_postfix(open=len(open_), failed=counts.get("failed", 0),
@@ -372,7 +378,7 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
     start0, start = sampled_levels(bounds, region_lo, region_hi, eps, seed=options.seed)
     log.info("refine: sampled caps γ₀ ≤ %.6g, γ ≤ %.6g", start0.level, start.level)
     try:
-        tree.evaluate(np.arange(tree.size), run)
+        tree.evaluate(np.arange(tree.size), run, chunk=run.chunk(tree.size))
         cap0 = _phase(tree, run, lambda b, c: b.loc_ok | (b.v_lo > c), options, counts, "γ₀", [],
                       lambda b: np.ones(len(b.v_lo), dtype=bool), start0)
         gamma0 = _below(cap0.level) if np.isfinite(cap0.level) else \

@@ -173,6 +173,17 @@ def shortfall(ref: Refinement, V: ExactPolynomial, loc, lo: np.ndarray, hi: np.n
     return "; ".join(parts)
 
 
+def fit_plan(n: int, opt: RefineOptions) -> list[tuple[str, int]]:
+    """The candidates in order: the local quadratic V, then (in three states or more) a
+    degree-4 fit before one of ``lyapunov_degree``, then the counterexample-guided refits."""
+    plan = [("local", 2)] if opt.candidate != "fit" else []
+    if opt.candidate != "local":
+        if n >= 3 and opt.lyapunov_degree > 4:
+            plan.append(("fit", 4))
+        plan += [("fit", opt.lyapunov_degree)] * (1 + opt.cegis_rounds)
+    return plan
+
+
 def refined_roa(model: nn.Module, plant, region: Any = None,
                 options: RefineOptions | None = None) -> Certificate:
     """A region of attraction {V ≤ γ} ∩ region of ``plant`` + ``model`` by refinement
@@ -216,24 +227,25 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         cert.details["simulated_area"] = truth
     best: tuple[float, ExactPolynomial, Refinement, dict] | None = None
     extra = outside = None
-    plan = ["local"] * (opt.candidate != "fit") + \
-        ["fit"] * ((1 + opt.cegis_rounds) if opt.candidate != "local" else 0)
-    for rnd, kind in enumerate(plan):
+    plan = fit_plan(len(states), opt)
+    for rnd, (kind, degree) in enumerate(plan):
         t0 = time.perf_counter()
         if kind == "local":
             V, rec = loc.V, {"candidate": "local"}
         else:
-            V, rec = fit_lyapunov(model, plant, lo, hi, opt.lyapunov_degree, n=opt.samples,
+            V, rec = fit_lyapunov(model, plant, lo, hi, degree, n=opt.samples,
                                   seed=opt.seed, extra=extra, sims=sims, quadratic=loc.V,
                                   outside=outside, enough=opt.enough)
-            rec["candidate"] = "fit"
+            rec.update(candidate="fit", degree=degree)
         cert.timings[f"fit #{rnd}"] = time.perf_counter() - t0
         if best is not None and rec.get("sampled_area", np.inf) <= best[0]:
             log.info("refine round %d: the fitted V's sampled decrease region (%.4g) is not "
                      "larger than the proved %.4g; no cells for it", rnd,
                      rec["sampled_area"], best[0])
             cert.details[f"round {rnd}"] = {"area": None, "skipped": True, **rec}
-            break
+            if degree == opt.lyapunov_degree:
+                break
+            continue
         t0 = time.perf_counter()
         bounds = LoopBounds(model, plant, V, box, loc.V, loc.gamma, loc.box)
         ref = refine_levels(bounds, lo, hi, opt)
