@@ -21,6 +21,7 @@ from certify.roa.certificate import Certificate
 from certify.roa.refine.annulus import (
     Refinement,
     RefineOptions,
+    depth_limit,
     leaf_boundary,
     leaf_labels,
     refine_levels,
@@ -149,8 +150,8 @@ def shortfall(ref: Refinement, V: ExactPolynomial, loc, lo: np.ndarray, hi: np.n
                  else "")
         if ref.limit == "depth":
             parts.append(f"{ref.counts.get('failed', 0)} cells of the smallest size "
-                         f"(max_depth={opt.max_depth}) fail Theorem A, the first at {where}"
-                         f"{place}, V ≥ {v:.3g} there (raise max_depth only if the cells "
+                         f"(max_depth={depth_limit(len(lo), opt)}) fail Theorem A, the first "
+                         f"at {where}{place}, V ≥ {v:.3g} there (raise max_depth only if the cells "
                          "are still large against the distance to the equilibrium)")
         elif ref.limit == "budget":
             parts.append(f"the cell budget (max_cells={opt.max_cells:,}, "
