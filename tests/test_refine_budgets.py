@@ -138,3 +138,13 @@ def test_three_states_with_the_local_v_certify_and_converge():
     for z in c.sample(10, seed=2):
         sol = solve_ivp(rhs, (0, 30), z, rtol=1e-8, atol=1e-10)
         assert np.abs(sol.y[:, -1]).max() < 1e-3
+
+
+def test_a_process_pool_gives_the_serial_proof():
+    """Cells in tasks of one per worker on a 2-process pool (the bounds shipped once per
+    worker): the same levels and leaves as in this process."""
+    opts = {**LOCAL, "grid": 4, "max_depth": 10}
+    serial = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**opts))
+    pool = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**opts, executor=2))
+    assert serial.certified and pool.certified
+    assert pool.proof.gamma == serial.proof.gamma and pool.proof.codes == serial.proof.codes

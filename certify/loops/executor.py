@@ -99,13 +99,17 @@ class Cells:
         if self.kind == "process pool":
             if len(cells) == 1:
                 return [fn(cells[0])]
-            if self._owned is None:
+            if self._owned is None or fn is not self._shipped:
                 # spawned, not forked: a fork of a process whose solver or BLAS threads
-                # hold a lock deadlocks the child (seen with Clarabel after other solves)
+                # hold a lock deadlocks the child (seen with Clarabel after other solves);
+                # the function (with the data it binds) goes once per worker, not per task
+                self.close()
                 self._owned = ProcessPoolExecutor(
-                    max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+                    max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_install, initargs=(fn,))
+                self._shipped = fn
             chunk = max(1, len(cells) // (4 * self.workers))
-            return list(self._owned.map(fn, cells, chunksize=chunk))
+            return list(self._owned.map(_installed, cells, chunksize=chunk))
         if self._pool is not None:
             return list(self._pool.map(fn, cells))
         return [fn(c) for c in cells]
@@ -124,6 +128,18 @@ class Cells:
 
 def _apply(cell: Any, fn: Callable[[Any], Any]) -> Any:
     return fn(cell)
+
+
+_INSTALLED: list[Callable[[Any], Any]] = []
+
+
+def _install(fn: Callable[[Any], Any]) -> None:
+    """A pool worker's initializer: keep the function for :func:`_installed`."""
+    _INSTALLED[:] = [fn]
+
+
+def _installed(cell: Any) -> Any:
+    return _INSTALLED[0](cell)
 
 
 def run_cells(fn: Callable[[Any], Any], cells: Iterable[Any], executor: Any = "serial",
