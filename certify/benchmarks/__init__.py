@@ -7,16 +7,19 @@ The weights live in ``certify/data/<name>/`` with their MIT licences and sources
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["CONTROLLERS", "load_controller"]
+__all__ = ["CONTROLLERS", "PUBLISHED", "NeuralLyapunov", "Published", "load_controller",
+           "load_published"]
 
 CONTROLLERS = ("yin2021-pendulum", "nfl-veripy-double-integrator", "paper-pendulum-tanh",
-               "paper-pendulum-rtanh", "paper-pendulum-rtanh-swap")
+               "paper-pendulum-rtanh", "paper-pendulum-rtanh-swap", "yang2024-pendulum")
+PUBLISHED = ("yang2024-pendulum",)
 _DATA = Path(__file__).parent.parent / "data"
 
 
@@ -40,6 +43,11 @@ def load_controller(name: str) -> nn.Sequential:
     - ``"yin2021-pendulum"``: u = sat₀.₇(W3 tanh(W2 tanh(W1 x))), no biases (Yin et al. 2022).
     - ``"nfl-veripy-double-integrator"``: u = clip(W3 relu(W2 relu(W1 x + b1) + b2) + b3, −1, 1)
       (Everett et al. 2021).
+    - ``"yang2024-pendulum"``: u = net(x) − net(0), net a ReLU 2-8-8-8-1 network with
+      biases (Yang et al. 2024); net(0) is the float64 value, subtracted by a last
+      ``nn.Linear(1, 1)`` of weight 1 (so the forward is their float64 forward bit for
+      bit; π(0) is 0 up to that rounding). The plant clamps u to ±6
+      (:func:`load_published`).
     - ``"paper-pendulum-tanh"`` / ``"paper-pendulum-rtanh"``: the 5-layer × 5-neuron tanh
       controller of the paper's pendulum and its Rtanh twin, trained the same way by
       ``examples/train_pendulum.py``; ``"paper-pendulum-rtanh-swap"``: the tanh weights with
@@ -61,6 +69,8 @@ def load_controller(name: str) -> nn.Sequential:
         )
     if name.startswith("paper-pendulum-"):
         return _paper_pendulum(name.removeprefix("paper-pendulum-"))
+    if name == "yang2024-pendulum":
+        return _centred(_relu_net(name, "ctrl", 4, nn.ReLU))
     raise KeyError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
 
 
@@ -79,3 +89,68 @@ def _paper_pendulum(kind: str) -> nn.Sequential:
     file = "tanh.pt" if kind != "rtanh" else "rtanh.pt"
     net.load_state_dict(torch.load(_DATA / "paper-pendulum" / file, weights_only=True))
     return net.eval()
+
+
+def _relu_net(name: str, prefix: str, layers: int, act: type[nn.Module],
+              **kw: float) -> nn.Sequential:
+    mods: list[nn.Module] = []
+    for i in range(1, layers + 1):
+        mods.append(_linear(_csv(name, f"{prefix}_W{i}.csv"), _csv(name, f"{prefix}_b{i}.csv")))
+        if i < layers:
+            mods.append(act(**kw))
+    return nn.Sequential(*mods).eval()
+
+
+def _centred(net: nn.Sequential) -> nn.Sequential:
+    """net(x) − net(0) as one ``nn.Sequential``: net, then x ↦ 1·x − fl(net(0))."""
+    with torch.no_grad():
+        c = net(torch.zeros(1, net[0].in_features, dtype=torch.float64))[0]
+    k = len(c)
+    shift = _linear(torch.eye(k, dtype=torch.float64), -c)
+    return nn.Sequential(*net, shift).eval()
+
+
+class NeuralLyapunov(nn.Module):
+    """V(x) = |φ(x) − φ(0)| + ‖(εI + RᵀR) x‖₁ (Yang et al. 2024, their
+    ``NeuralNetworkLyapunov`` with ``absolute_output`` and ``V_psd_form="L1"``)."""
+
+    def __init__(self, phi: nn.Sequential, R: torch.Tensor, eps: float):
+        super().__init__()
+        self.phi = phi
+        self.register_buffer("R", R)
+        self.eps = eps
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        t = self.phi(x) - self.phi(torch.zeros_like(x[:1]))
+        M = self.eps * torch.eye(x.shape[-1], dtype=x.dtype) + self.R.T @ self.R
+        return t.abs() + (x @ M).abs().sum(dim=-1, keepdim=True)
+
+
+@dataclass
+class Published:
+    """A published closed loop: the controller, the plant, the authors' Lyapunov function and
+    level (their verified set is {V ≤ level} ∩ box), and the box."""
+
+    model: nn.Sequential
+    plant: object
+    lyapunov: nn.Module
+    level: float
+    box: dict[str, tuple[float, float]]
+
+
+def load_published(name: str) -> Published:
+    """The published loop ``name`` (one of :data:`PUBLISHED`; ``certify/data/README.md``).
+
+    - ``"yang2024-pendulum"``: Yang, Dai, Shi, Hsieh, Tedrake & Zhang (ICML 2024), state
+      feedback: their controller (:func:`load_controller`), ``plants.yang_pendulum()``,
+      their V (LeakyReLU(0.01) 2-16-16-8-1 φ, R 3×2, ε = 0.01) with level 672 on
+      [−12, 12]².
+    """
+    from certify.loops import plants
+
+    if name == "yang2024-pendulum":
+        phi = _relu_net(name, "lyap", 4, nn.LeakyReLU, negative_slope=0.01)
+        V = NeuralLyapunov(phi, _csv(name, "lyap_R.csv"), 0.01).eval()
+        return Published(load_controller(name), plants.yang_pendulum(), V, 672.0,
+                         {"theta": (-12.0, 12.0), "omega": (-12.0, 12.0)})
+    raise KeyError(f"unknown published loop {name!r}; available: {', '.join(PUBLISHED)}")

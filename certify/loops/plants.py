@@ -12,7 +12,7 @@ from typing import Any
 from certify.loops.plant import Plant
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["pendulum", "pendulum_synthesis", "yin_pendulum", "one_dimensional",
+__all__ = ["pendulum", "pendulum_synthesis", "yin_pendulum", "yang_pendulum", "one_dimensional",
            "three_dimensional"]
 
 
@@ -22,14 +22,14 @@ def _q(x: Any):
     return sympy.Rational(str(x)) if isinstance(x, float) else sympy.sympify(x)
 
 
-def _pendulum(m, l, mu, g, u_max, dt, time, name) -> Plant:  # noqa: E741
+def _pendulum(m, l, mu, g, u_max, dt, time, name, region=None) -> Plant:  # noqa: E741
     import sympy
 
     th, om, u = sympy.symbols("theta omega u")
     m, l, mu, g = (_q(v) for v in (m, l, mu, g))  # noqa: E741
     acc = (m * g * l * sympy.sin(th) - mu * om + u) / (m * l**2)
     plant = Plant((th, om), (u,), [om, sympy.expand(acc)], time="continuous",
-                  input_saturation=(-float(u_max), float(u_max)), name=name)
+                  input_saturation=(-float(u_max), float(u_max)), name=name, region=region)
     if time == "continuous":
         return plant
     disc = plant.euler(_q(dt))
@@ -72,6 +72,17 @@ def yin_pendulum(m: float = 0.15, l: float = 0.5, mu: float = 0.05, g: float = 1
     ``certify.benchmarks.load_controller("yin2021-pendulum")``: Euler, Δt = 0.02,
     u saturated at ±0.7."""
     return _pendulum(m, l, mu, g, u_max, dt, "discrete", "Yin et al. pendulum")
+
+
+def yang_pendulum(m: float = 0.15, l: float = 0.5, beta: float = 0.1,  # noqa: E741
+                  g: float = 9.81, u_max: float = 6.0, dt: float = 0.05, box: float = 12.0
+                  ) -> Plant:
+    """The pendulum of Yang et al. (ICML 2024) that goes with
+    ``certify.benchmarks.load_published("yang2024-pendulum")``: θ̈ = (m g l sin θ − β θ̇ +
+    sat(u))/(m l²), explicit Euler with Δt = 0.05 (θ⁺ = θ + Δt θ̇), u clamped to ±6, region
+    [−12, 12]²."""
+    return _pendulum(m, l, beta, g, u_max, dt, "discrete", "Yang et al. pendulum",
+                     region={"theta": (-box, box), "omega": (-box, box)})
 
 
 def one_dimensional(u_max: float = 10.0, z_max: float = 10.0) -> Plant:
