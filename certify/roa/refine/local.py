@@ -10,6 +10,14 @@ xᵀ(JᵀPJ − P)x (continuous: xᵀ(PJ + JᵀP)x), a symmetric matrix in an in
 strictly on B ∖ {0}, and the ellipsoid {V_loc ≤ γ_loc}, inside B by γ_loc ≤ bᵢ²/(P⁻¹)ᵢᵢ
 (exact), is a region of attraction (its successors stay in it: it is a sublevel set of
 V_loc in the whole space).
+
+When the loop's fixed point is not exactly z* (a network with biases: π(z*) = u* holds in
+floats at best), d = F(z*) − z* (continuous: f(z*)) is enclosed instead of assumed zero.
+With μ = −(the margin) and λ̄ ≥ λ_max(P), the decrease bound makes the map a contraction in
+the norm ‖x‖_P on B (rate ρ ≤ √(1 − μ/λ̄); continuous: the flow contracts at rate μ/λ̄), and
+‖d‖_P ≤ μ√γ_loc/(2λ̄) keeps the ellipsoid invariant, so it holds exactly one equilibrium
+z_e, ‖z_e‖_P ≤ 2λ̄‖d‖_P/μ, and every trajectory from it converges to z_e
+(:func:`offset_holds`; docs/certify.md, "Networks with biases").
 """
 
 from __future__ import annotations
@@ -26,40 +34,105 @@ from certify.poly.rounding import round_down
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial
 
-__all__ = ["LocalCertificate", "local_certificate", "exact_equilibrium"]
+__all__ = ["LocalCertificate", "local_certificate", "exact_equilibrium", "origin_refusal",
+           "offset_holds"]
 
-_ZERO_AT_ZERO = (nn.Tanh, nn.ReLU, nn.LeakyReLU, nn.Hardtanh, nn.Identity, nn.Dropout)
 
-
-def exact_equilibrium(model: nn.Module, plant) -> str | None:
-    """None when π(z*) = u* and f(z*, u*) = 0 (F(z*, u*) = z*) hold exactly, else why not."""
-    from certify.bounds.interval import flatten
-    from torch_ratnn import Rtanh
-
+def origin_refusal(plant) -> str | None:
+    """Why refinement cannot start from ``plant``'s equilibrium, or None (it is the origin)."""
     if any(v != 0.0 for v in plant.equilibrium.values()) or any(
             u != 0.0 for u in plant.input_equilibrium):
         return "the equilibrium is not the origin (shift the plant's states and inputs)"
+    return None
+
+
+def _exact_output(model: nn.Module) -> list[Fraction] | str:
+    """π(0) in exact rationals of the float64 parameters, or why it is not rational."""
+    from certify.bounds.interval import flatten
+    from torch_ratnn import Rtanh
+
+    h: list[Fraction] | None = None
     for pos, m in flatten(model):
         if isinstance(m, nn.Linear):
-            if m.bias is not None and bool((m.bias != 0).any()):
-                return (f"{pos} has a non-zero bias, so π(0) = 0 holds in floats at best; "
-                        "the controller's output at the equilibrium must be the equilibrium "
-                        "input exactly (train without biases, or subtract π(0))")
-        elif not isinstance(m, _ZERO_AT_ZERO + (Rtanh,)):
-            return f"{pos} ({type(m).__name__}) is not known to map 0 to 0"
-    subs = {sp.Symbol(s): 0 for s in plant.states} | {sp.Symbol(u): 0 for u in plant.inputs}
+            W = m.weight.detach().tolist()
+            b = [0.0] * len(W) if m.bias is None else m.bias.detach().tolist()
+            x = h if h is not None else [Fraction(0)] * len(W[0])
+            h = [sum((Fraction(w) * v for w, v in zip(row, x, strict=True)), Fraction(bi))
+                 for row, bi in zip(W, b, strict=True)]
+        elif h is None or isinstance(m, (nn.Identity, nn.Dropout)):
+            continue
+        elif isinstance(m, nn.ReLU):
+            h = [max(v, Fraction(0)) for v in h]
+        elif isinstance(m, nn.LeakyReLU):
+            a = Fraction(float(m.negative_slope))
+            h = [v if v >= 0 else a * v for v in h]
+        elif isinstance(m, nn.Hardtanh):
+            lo, hi = Fraction(float(m.min_val)), Fraction(float(m.max_val))
+            h = [min(max(v, lo), hi) for v in h]
+        elif isinstance(m, Rtanh):
+            h = [4 * v / (v * v + 4) for v in h]
+        elif isinstance(m, nn.Tanh) and not any(h):
+            continue
+        else:
+            return f"{pos} ({type(m).__name__}) has no exact rational value there"
+    return h if h is not None else "the controller has no layers"
+
+
+def exact_equilibrium(model: nn.Module, plant) -> str | None:
+    """None when π(z*) = u* and f(z*, u*) = 0 (F(z*, u*) = z*) hold exactly in rationals
+    (the saturation applied), else why not."""
+    why = origin_refusal(plant)
+    if why is not None:
+        return why
+    u = _exact_output(model)
+    if isinstance(u, str):
+        return u
+    if plant.input_saturation is not None:
+        u = [min(max(v, Fraction(lo)), Fraction(hi)) for v, (lo, hi) in
+             zip(u, plant.input_saturation, strict=True)]
+    if any(u):
+        j = next(i for i, v in enumerate(u) if v)
+        return (f"π(0) = {float(u[j]):.3g} ≠ 0 exactly in {plant.inputs[j]} (the network's "
+                "biases, evaluated in exact arithmetic)")
+    subs = {sp.Symbol(s): 0 for s in plant.states} | {sp.Symbol(v): 0 for v in plant.inputs}
     for k, e in enumerate(plant.dynamics):
         if sp.simplify(e.subs(subs)) != 0:
             return f"the dynamics of {plant.states[k]} do not vanish exactly at the origin"
     return None
 
 
+def _offset(bounds: LoopBounds) -> np.ndarray:
+    """Upper bounds of |dᵢ|, d = F(0) − 0 (continuous: f(0)), rigorous."""
+    zero = np.zeros((1, len(bounds.states)))
+    _, _, _, h = bounds._pipeline(Enclosure.boxes(zero, zero, gradient=False))
+    return np.array([max(abs(float(e.lo[0])), abs(float(e.hi[0]))) for e in h])
+
+
+def offset_holds(bounds: LoopBounds, P: np.ndarray, margin: float, gamma: float,
+                 exact: bool) -> float | None:
+    """With the decrease margin (< 0) on the local box: None unless the ellipsoid
+    {xᵀPx ≤ γ} stays invariant under the offset d (module docstring); else the bound on
+    ‖z_e‖_P of the equilibrium it holds (0.0 when ``exact``: z_e = 0)."""
+    if exact:
+        return 0.0
+    if not margin < 0:
+        return None
+    lam = float(np.abs(P).sum(axis=1).max()) * (1 + 1e-12)  # λ̄ ≥ λ_max(P) (Gershgorin)
+    d = float(np.linalg.norm(_offset(bounds))) * (1 + 1e-12)
+    d_p = np.sqrt(lam) * d * (1 + 1e-12)  # ‖d‖_P ≤ √λ̄ |d|
+    mu = -margin
+    if not 2 * d_p <= 0.5 * mu * np.sqrt(gamma) / lam:  # half of the bound: float room
+        return None
+    return 2 * lam * d_p / mu * (1 + 1e-9)
+
+
 class LocalCertificate:
     """{V_loc ≤ gamma} ⊂ ``box`` (user states) is a region of attraction."""
 
     def __init__(self, V: ExactPolynomial, gamma: float, box: dict[str, tuple[float, float]],
-                 margin: float):
+                 margin: float, drift: float = 0.0):
         self.V, self.gamma, self.box, self.margin = V, gamma, box, margin
+        self.drift = drift  # ‖z_e‖_P ≤ drift for the equilibrium z_e it holds (0: exact)
 
     def __repr__(self) -> str:
         return f"LocalCertificate(gamma={self.gamma:.4g}, box={self.box})"
@@ -115,9 +188,10 @@ def _decrease_margin(P: np.ndarray, jlo: np.ndarray, jhi: np.ndarray, time: str)
 
 
 def local_certificate(bounds: LoopBounds, region_box: dict[str, tuple[float, float]],
-                      levels: int = 14) -> LocalCertificate | None:
+                      levels: int = 14, exact: bool = True) -> LocalCertificate | None:
     """The largest box B = 2⁻ᵏ·(the region's half widths), k = 1..``levels``, on which
-    Lemma L holds, and its certificate; None when none does."""
+    Lemma L holds, and its certificate; None when none does. ``exact``: the fixed point is
+    exactly the origin; otherwise its offset is charged (:func:`offset_holds`)."""
     n = len(bounds.states)
     zero = np.zeros(n)
     jlo, jhi = _jacobian(bounds, zero, zero)
@@ -148,8 +222,11 @@ def local_certificate(bounds: LoopBounds, region_box: dict[str, tuple[float, flo
         if margin < 0:
             gamma = min(round_down(Fraction(float(bi)) ** 2 / d) for bi, d in
                         zip(b, inv_diag, strict=True))
+            drift = offset_holds(bounds, P, margin, float(gamma), exact)
+            if drift is None:
+                continue
             box = {s: (-float(bi), float(bi)) for s, bi in zip(bounds.states, b, strict=True)}
-            return LocalCertificate(V, gamma, box, margin)
+            return LocalCertificate(V, gamma, box, margin, drift)
     return None
 
 

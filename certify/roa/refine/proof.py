@@ -23,7 +23,13 @@ from certify.roa.refine.annulus import leaf_boundary, leaf_holds
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.cells import CellTree
 from certify.roa.refine.expressions import ExactPolynomial
-from certify.roa.refine.local import _decrease_margin, _inverse_diagonal, _jacobian
+from certify.roa.refine.local import (
+    _decrease_margin,
+    _inverse_diagonal,
+    _jacobian,
+    exact_equilibrium,
+    offset_holds,
+)
 
 __all__ = ["RefinementProof"]
 
@@ -93,7 +99,7 @@ class RefinementProof:
         if not (self.epsilon > 0 and self.gamma >= 0):
             return False, f"ε = {self.epsilon} must be positive and γ = {self.gamma} ≥ 0"
         bounds = self.bounds(model, plant)
-        ok, why = self._local(bounds)
+        ok, why = self._local(bounds, exact_equilibrium(model, plant) is None)
         if not ok:
             return False, why
         tree, labels = CellTree.decode(self.edges, self.codes)
@@ -113,9 +119,10 @@ class RefinementProof:
         return True, (f"{len(leaves)} cells re-checked (Theorem A), local certificate "
                       f"re-checked (Lemma L)")
 
-    def _local(self, bounds: LoopBounds) -> tuple[bool, str]:
+    def _local(self, bounds: LoopBounds, exact: bool) -> tuple[bool, str]:
         """Lemma L for (V_loc, γ_loc, local box): V_loc quadratic, positive definite, its
-        decrease matrix negative definite on the box, the ellipsoid inside the box."""
+        decrease matrix negative definite on the box, the ellipsoid inside the box, and
+        invariant under the fixed point's offset unless it is ``exact``ly the origin."""
         states = bounds.states
         n = len(states)
         if any(sum(a) != 2 for a, _ in self.V_loc.terms):
@@ -144,6 +151,8 @@ class RefinementProof:
         margin = _decrease_margin(Pf, jlo, jhi, bounds.time)
         if not margin < 0:
             return False, f"Lemma L fails on the local box (margin {margin:.3g})"
+        if offset_holds(bounds, Pf, margin, self.gamma_loc, exact) is None:
+            return False, "the fixed point's offset from the origin breaks the local ellipsoid"
         return True, ""
 
     # ------------------------------------------------------------ pictures

@@ -28,7 +28,7 @@ from certify.roa.refine.annulus import (
 from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_samples
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial
-from certify.roa.refine.local import exact_equilibrium, local_certificate
+from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
 from certify.roa.refine.proof import RefinementProof
 from certify.sets.semialgebraic import SemialgebraicSet
 
@@ -73,7 +73,7 @@ def _region_box(region: Any, plant) -> dict[str, tuple[float, float]]:
 
 
 def refinement_applies(model: nn.Module, plant, region: Any) -> str | None:
-    """None when :func:`refined_roa` applies (a box region, an exact equilibrium at the
+    """None when :func:`refined_roa` applies (a box region, the plant's equilibrium at the
     origin, no disturbances), else why not."""
     try:
         _region_box(region, plant)
@@ -81,7 +81,7 @@ def refinement_applies(model: nn.Module, plant, region: Any) -> str | None:
         return str(e)
     if any(hi > lo for lo, hi in plant.disturbances.values()):
         return "the plant has disturbances"
-    return exact_equilibrium(model, plant)
+    return origin_refusal(plant)
 
 
 def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> RefinementProof:
@@ -99,6 +99,22 @@ def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> R
         counts[f"leaves_{k}"] = int(np.sum(labels == k))
     return RefinementProof(V, ref.gamma0, ref.gamma, ref.epsilon, loc.V, loc.gamma, loc.box,
                            box, tree.edges, tree.encode(by_row.__getitem__), counts)
+
+
+def _equilibrium_box(loc) -> dict[str, float]:
+    """Per state, a bound on |z_e,i| ≤ √((P⁻¹)ᵢᵢ)·‖z_e‖_P (the local certificate's drift)."""
+    from certify.roa.refine.local import _inverse_diagonal
+
+    q = loc.V.as_dict()
+    states = loc.V.vars
+    n = len(states)
+    P = [[Fraction(0)] * n for _ in range(n)]
+    for a, c in q.items():
+        i, j = [k for k in range(n) for _ in range(a[k])]
+        P[i][j] = P[j][i] = c if i == j else c / 2
+    inv = _inverse_diagonal(P)
+    return {s: float(np.sqrt(float(d)) * loc.drift * (1 + 1e-9)) for s, d in
+            zip(states, inv, strict=True)}
 
 
 def _area(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray,
@@ -128,17 +144,20 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         cert.reason = ("the plant has disturbances: asymptotic stability of an equilibrium "
                        "cannot hold under persistent disturbances (use reachability)")
         return cert
-    why = exact_equilibrium(model, plant)
+    why = origin_refusal(plant)
     if why is not None:
-        cert.reason = f"refinement needs an exact equilibrium: {why}"
+        cert.reason = f"refinement needs the equilibrium at the origin: {why}"
         return cert
+    inexact = exact_equilibrium(model, plant)
     probe = LoopBounds(model, plant, ExactPolynomial.from_dict(states, {}), box, None, 0.0, {})
-    loc = local_certificate(probe, box)
+    loc = local_certificate(probe, box, exact=inexact is None)
     cert.timings["local"] = time.perf_counter() - t_start
     if loc is None:
         cert.reason = ("no local certificate: the linearisation's Lyapunov function does not "
                        "decrease on any box around the equilibrium (Lemma L) — the "
-                       "equilibrium is unstable or only marginally stable")
+                       "equilibrium is unstable or only marginally stable"
+                       + ("" if inexact is None else f", or the offset of the fixed point "
+                          f"({inexact}) is too large for the contraction argument"))
         return cert
     log.info("refine: local certificate γ_loc = %.4g on %s", loc.gamma, loc.box)
     sims = truth = None
@@ -213,5 +232,11 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     cert.reason = (f"region of attraction {{V ≤ {ref.gamma:.4g}}} ∩ region by refinement "
                    f"(Theorem A): {proof.counts.get('leaves_b', 0)} cells proved by bounds, "
                    f"γ₀ = {ref.gamma0:.4g} from the local certificate (Lemma L)")
+    if inexact is not None:
+        zb = _equilibrium_box(loc)
+        cert.details["equilibrium_box"] = zb
+        cert.reason += (f"; of the loop's unique equilibrium z_e in the local ellipsoid, "
+                        f"|z_e| ≤ {max(zb.values()):.2g} per state, not exactly the origin: "
+                        f"{inexact}")
     cert.timings["total"] = time.perf_counter() - t_start
     return cert

@@ -1,0 +1,94 @@
+"""Published controllers through the plain call: the Yang et al. (ICML 2024) pendulum
+(``certify.benchmarks.load_published("yang2024-pendulum")``, their weights), certified by
+``certify.certify(model, plant, task="roa", region=box)`` with no options, beside their own
+verified set {V_nn ≤ 672} ∩ box (Monte Carlo area of their V) and the simulated true region
+of attraction in the box; every number an independent numpy loop of their Euler map
+computes (not the library's simulator), and samples of the certified set checked to converge
+in it. Table: docs/certify.md, "Published controllers".
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/external.py [--samples 200000] [--check 2000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import resource
+import time
+
+import numpy as np
+import torch
+
+import certify
+from certify.benchmarks import load_published
+
+
+def _their_map(z: np.ndarray, net: torch.nn.Module, steps: int) -> np.ndarray:
+    """Their loop, written out: u = clamp(π(z), ±6), θ⁺ = θ + Δt θ̇,
+    θ̇⁺ = θ̇ + Δt((−β/ml²) θ̇ + (g/l) sin θ + u/ml²); the box is left → NaN."""
+    m, ln, beta, g, dt = 0.15, 0.5, 0.1, 9.81, 0.05
+    ml2 = m * ln * ln
+    z = z.copy()
+    for _ in range(steps):
+        with torch.no_grad():
+            u = np.clip(net(torch.from_numpy(z)).numpy()[:, 0], -6.0, 6.0)
+        acc = (-beta / ml2) * z[:, 1] + (g / ln) * np.sin(z[:, 0]) + u / ml2
+        z = np.stack([z[:, 0] + dt * z[:, 1], z[:, 1] + dt * acc], 1)
+        z[np.abs(z).max(axis=1) > 12.0] = np.nan
+    return z
+
+
+def _converged(z: np.ndarray, net: torch.nn.Module, steps: int = 2000) -> np.ndarray:
+    end = _their_map(z, net, steps)
+    return np.nan_to_num(np.abs(end).max(axis=1), nan=np.inf) < 1e-6
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=200_000)
+    ap.add_argument("--check", type=int, default=2000)
+    args = ap.parse_args()
+    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, OMP_NUM_THREADS="
+          f"{os.environ.get('OMP_NUM_THREADS')}, {platform.processor() or platform.machine()}")
+    pub = load_published("yang2024-pendulum")
+    lo = np.array([b[0] for b in pub.box.values()])
+    hi = np.array([b[1] for b in pub.box.values()])
+    full = float(np.prod(hi - lo))
+    z = np.random.default_rng(0).uniform(lo, hi, (args.samples, 2))
+    with torch.no_grad():
+        theirs = full * float(np.mean(pub.lyapunov(torch.from_numpy(z)).numpy()[:, 0]
+                                      <= pub.level))
+    t0 = time.perf_counter()
+    truth = full * float(np.mean(_converged(z[:50_000], pub.model)))
+    t_truth = time.perf_counter() - t0
+
+    t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF).ru_utime
+    cert = certify.certify(pub.model, pub.plant, task="roa", region=pub.box)
+    wall = time.perf_counter() - t0
+    cpu = resource.getrusage(resource.RUSAGE_SELF).ru_utime - c0
+    print(f"certified: {cert.certified} ({cert.details.get('method')}): {cert.reason}")
+    ok = None
+    if cert.certified:
+        s = cert.sample(args.check, seed=3)
+        ok = int(_converged(s, pub.model).sum())
+    area = cert.area if cert.certified else 0.0
+    print()
+    print("| loop | ours (plain call) | theirs {V_nn ≤ 672} ∩ box | simulated true | "
+          "ours / true | wall s | CPU s | certified samples converging |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print(f"| Yang et al. pendulum, [−12, 12]² | {area:.1f} | {theirs:.1f} | {truth:.1f} | "
+          f"{area / truth:.0%} | {wall:.0f} | {cpu:.0f} | "
+          f"{'—' if ok is None else f'{ok}/{args.check}'} |")
+    print(f"\n(true region: 50 000 of the samples through their map, 2000 steps, "
+          f"{t_truth:.0f} s; their area and ours: {args.samples} samples)")
+    print("rounds:", {k: v.get("area") for k, v in cert.details.items()
+                      if k.startswith("round")}, "timings:",
+          {k: round(v, 1) for k, v in cert.timings.items()})
+    verdict = cert.certified and area >= theirs and ok == args.check
+    print(f"{'PASS' if verdict else 'MISS'}: certified area {area:.1f} vs their {theirs:.1f} "
+          f"(goal ≥ their area, aim ≥ 400), all certified samples converge: {ok == args.check}")
+
+
+if __name__ == "__main__":
+    main()
