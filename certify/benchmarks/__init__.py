@@ -111,19 +111,35 @@ def _centred(net: nn.Sequential) -> nn.Sequential:
 
 
 class NeuralLyapunov(nn.Module):
-    """V(x) = |φ(x) − φ(0)| + ‖(εI + RᵀR) x‖₁ (Yang et al. 2024, their
-    ``NeuralNetworkLyapunov`` with ``absolute_output`` and ``V_psd_form="L1"``)."""
+    """V(x) = |φ(x) − φ(0)| + ‖M x‖₁ with M = εI + RᵀR (Yang et al. 2024, their
+    ``NeuralNetworkLyapunov`` with ``absolute_output`` and ``V_psd_form="L1"``). M is
+    formed once in float64 (``psd.weight`` = Mᵀ); V is this function of the float64
+    weights, which :meth:`enclosure` bounds on boxes (``RefineOptions(candidate=V)``)."""
 
     def __init__(self, phi: nn.Sequential, R: torch.Tensor, eps: float):
         super().__init__()
         self.phi = phi
-        self.register_buffer("R", R)
-        self.eps = eps
+        n = R.shape[1]
+        M = eps * torch.eye(n, dtype=torch.float64) + R.transpose(0, 1) @ R
+        self.psd = _linear(M.T.contiguous(), None)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         t = self.phi(x) - self.phi(torch.zeros_like(x[:1]))
-        M = self.eps * torch.eye(x.shape[-1], dtype=x.dtype) + self.R.T @ self.R
-        return t.abs() + (x @ M).abs().sum(dim=-1, keepdim=True)
+        return t.abs() + self.psd(x).abs().sum(dim=-1, keepdim=True)
+
+    def enclosure(self, x):
+        """The enclosure of V on the boxes of ``x`` (:class:`certify.bounds.batched.
+        Enclosure`, values (N, n)), one value per box."""
+        from certify.bounds.batched import Enclosure, network_enclosure
+
+        zero = np.zeros((1, x.lo.shape[-1]))
+        c = network_enclosure(self.phi, Enclosure.boxes(zero, zero, gradient=False))
+        phi = network_enclosure(self.phi, x)[0]
+        v = (phi - phi.constant_like(float(c.lo[0, 0]), float(c.hi[0, 0]))).abs()
+        a = network_enclosure(self.psd, x)
+        for k in range(a.lo.shape[-1]):
+            v = v + a[k].abs()
+        return v
 
 
 @dataclass

@@ -162,6 +162,13 @@ class Enclosure:
         lo = np.maximum(lo, 0.0)
         return self.chain(lo, hi, lo, hi) if self.glo is not None else Enclosure(lo, hi)
 
+    def abs(self) -> Enclosure:
+        """|self|: exact values, derivative ±1 off zero, [−1, 1] across it."""
+        pos, neg = self.lo >= 0, self.hi <= 0
+        lo = np.where(pos, self.lo, np.where(neg, -self.hi, 0.0))
+        hi = np.maximum(-self.lo, self.hi)
+        return self.chain(lo, hi, np.where(pos, 1.0, -1.0), np.where(neg, -1.0, 1.0))
+
     def clip(self, a: np.ndarray | float, b: np.ndarray | float) -> Enclosure:
         """min(max(self, a), b): exact values, derivative 1 inside, 0 outside, [0, 1] across."""
         lo, hi = np.clip(self.lo, a, b), np.clip(self.hi, a, b)

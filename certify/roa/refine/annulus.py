@@ -21,6 +21,7 @@ import functools
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,9 @@ class RefineOptions:
     ``lyapunov_degree``: degree of the fitted candidate V (2, 4, 6, ...); ``candidate``:
     "auto" (the local certificate's quadratic V first, then V fitted to simulations unless
     the first is already ``enough`` of the simulated region of attraction; the larger
-    certified region is kept), "fit" (:mod:`certify.roa.refine.candidate`) or "local";
+    certified region is kept), "fit" (:mod:`certify.roa.refine.candidate`), "local", or a
+    user's V, a Polynomial or a torch module (:mod:`certify.roa.refine.user_candidate`), which
+    is then the only candidate;
     ``grid``: root cells per side; ``max_depth``: halvings of a root cell
     (the smallest cell is 2^(−max_depth/n) of a root cell per side; deep cells are needed
     next to {V ≤ γ₀}, where the decrease is of the order of V itself, and near tangencies of
@@ -56,7 +59,7 @@ class RefineOptions:
     bar over cells; ``seed``: of the samples."""
 
     lyapunov_degree: int = 6
-    candidate: str = "auto"
+    candidate: Any = "auto"
     grid: int = 32
     max_depth: int = 20
     max_cells: int = 400_000
@@ -75,7 +78,7 @@ class RefineOptions:
                 or self.lyapunov_degree < 2 or self.lyapunov_degree % 2:
             raise InvalidParameterError(f"RefineOptions(lyapunov_degree={self.lyapunov_degree!r})"
                                         ": an even int ≥ 2")
-        if self.candidate not in ("auto", "fit", "local"):
+        if isinstance(self.candidate, str) and self.candidate not in ("auto", "fit", "local"):
             raise InvalidParameterError(f"RefineOptions(candidate={self.candidate!r}): 'auto', "
                                         "'fit' or 'local'")
         for name in ("grid", "max_depth", "max_cells", "batch", "samples"):

@@ -54,7 +54,10 @@ class RefinementProof:
     def polynomial(self) -> Polynomial:
         """V as the float :class:`Polynomial` a certificate's claim {V ≤ γ} is evaluated with:
         the same polynomial, since every coefficient of the proof's V is a float64 number
-        (else ValueError: the claim would not be the proved set)."""
+        (else ValueError: the claim would not be the proved set). A user's module V
+        (:class:`~certify.roa.refine.user_candidate.ModuleV`) is returned as it is."""
+        if not isinstance(self.V, ExactPolynomial):
+            return self.V
         if not self.V.terms:
             return Polynomial.zero(self.V.vars)
         coeffs = [float(c) for _, c in self.V.terms]

@@ -30,6 +30,7 @@ from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial
 from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
 from certify.roa.refine.proof import RefinementProof
+from certify.roa.refine.user_candidate import user_candidate
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["refined_roa", "refinement_applies"]
@@ -161,7 +162,12 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         return cert
     log.info("refine: local certificate γ_loc = %.4g on %s", loc.gamma, loc.box)
     sims = truth = None
-    if opt.candidate != "local":
+    mode = opt.candidate if isinstance(opt.candidate, str) else "user"
+    if mode == "user":
+        V_user = user_candidate(opt.candidate, states)
+        if plant.time == "continuous" and not isinstance(V_user, ExactPolynomial):
+            V_user.lie()  # raises: a module V is for discrete time
+    if mode not in ("local", "user"):
         t0 = time.perf_counter()
         sims = simulate_samples(model, plant, lo, hi, opt.samples, opt.seed)
         truth = float(np.prod(hi - lo) * sims[2][:opt.samples].mean())
@@ -169,12 +175,14 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         cert.details["simulated_area"] = truth
     best: tuple[float, ExactPolynomial, Refinement] | None = None
     extra = outside = None
-    plan = ["local"] * (opt.candidate != "fit") + \
-        ["fit"] * ((1 + opt.cegis_rounds) if opt.candidate != "local" else 0)
+    plan = ["user"] if mode == "user" else ["local"] * (mode != "fit") + \
+        ["fit"] * ((1 + opt.cegis_rounds) if mode != "local" else 0)
     for rnd, kind in enumerate(plan):
         t0 = time.perf_counter()
         if kind == "local":
             V, rec = loc.V, {"candidate": "local"}
+        elif kind == "user":
+            V, rec = V_user, {"candidate": "user"}
         else:
             V, rec = fit_lyapunov(model, plant, lo, hi, opt.lyapunov_degree, n=opt.samples,
                                   seed=opt.seed, extra=extra, sims=sims, quadratic=loc.V,
@@ -200,7 +208,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
             best = (area, V, ref)
         if truth is not None and best[0] >= opt.enough * truth:
             break  # already `enough` of the simulated truth
-        if kind == "local" or rnd + 1 == len(plan):
+        if kind != "fit" or rnd + 1 == len(plan):
             continue
         if not len(ref.failed):
             break  # nothing left to prove with this V
