@@ -4,7 +4,9 @@
 verified set {V_nn ≤ 672} ∩ box (Monte Carlo area of their V) and the simulated true region
 of attraction in the box; every number an independent numpy loop of their Euler map
 computes (not the library's simulator), and samples of the certified set checked to converge
-in it. Table: docs/certify.md, "Published controllers".
+in it; then their own V re-verified on their loop by ``RefineOptions(candidate=V)``
+(``max_depth=32``, ``max_cells=1_500_000``) and the proof re-checked (``verify``). Table:
+docs/certify.md, "Published controllers".
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/external.py [--samples 200000] [--check 2000]
 """
@@ -22,6 +24,7 @@ import torch
 
 import certify
 from certify.benchmarks import load_published
+from certify.roa.refine import RefineOptions, refined_roa
 
 
 def _their_map(z: np.ndarray, net: torch.nn.Module, steps: int) -> np.ndarray:
@@ -85,9 +88,26 @@ def main() -> None:
     print("rounds:", {k: v.get("area") for k, v in cert.details.items()
                       if k.startswith("round")}, "timings:",
           {k: round(v, 1) for k, v in cert.timings.items()})
+    t0 = time.perf_counter()
+    opts = RefineOptions(candidate=pub.lyapunov, max_depth=32, max_cells=1_500_000)
+    again = refined_roa(pub.model, pub.plant, pub.box, opts)
+    t_again = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    checked = again.certified and again.verify()
+    t_verify = time.perf_counter() - t0
+    ok2 = int(_converged(again.sample(args.check, seed=4), pub.model).sum()) \
+        if again.certified else None
+    print(f"\ntheir V through candidate=: certified {again.certified}, γ = {again.gamma} "
+          f"(their level {pub.level}), area {again.area}, {t_again:.0f} s, "
+          f"cells {again.details.get('round 0', {}).get('cells')}; verify() {checked} in "
+          f"{t_verify:.0f} s; samples converging {ok2}/{args.check}")
     verdict = cert.certified and area >= theirs and ok == args.check
+    verdict &= bool(again.certified and again.gamma >= pub.level and checked
+                    and ok2 == args.check)
     print(f"{'PASS' if verdict else 'MISS'}: certified area {area:.1f} vs their {theirs:.1f} "
-          f"(goal ≥ their area, aim ≥ 400), all certified samples converge: {ok == args.check}")
+          f"(goal ≥ their area, aim ≥ 400), all certified samples converge: {ok == args.check}; "
+          f"their V re-verified with γ ≥ {pub.level}: "
+          f"{bool(again.gamma and again.gamma >= pub.level)}")
 
 
 if __name__ == "__main__":
