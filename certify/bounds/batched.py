@@ -162,6 +162,25 @@ class Enclosure:
         lo = np.maximum(lo, 0.0)
         return self.chain(lo, hi, lo, hi) if self.glo is not None else Enclosure(lo, hi)
 
+    def reciprocal(self) -> Enclosure:
+        """1/self, rounded outward, derivative −1/x², where 0 ∉ [lo, hi]; unbounded (±inf,
+        so no bound that uses it holds) where the interval reaches 0."""
+        ok = (self.lo > 0) | (self.hi < 0)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            a, b = 1.0 / self.hi, 1.0 / self.lo
+            lo = np.where(ok, dn(np.minimum(a, b)), -np.inf)
+            hi = np.where(ok, up(np.maximum(a, b)), np.inf)
+            if self.glo is None:
+                return Enclosure(lo, hi)
+            near = np.minimum(np.abs(self.lo), np.abs(self.hi))
+            far = np.maximum(np.abs(self.lo), np.abs(self.hi))
+            dlo = np.where(ok, -up(up(1.0 / dn(near * near))), -np.inf)
+            dhi = np.where(ok, -dn(dn(1.0 / up(far * far))), np.inf)
+            out = self.chain(lo, hi, dlo, dhi)
+        out.glo = np.where(np.isnan(out.glo), -np.inf, out.glo)
+        out.ghi = np.where(np.isnan(out.ghi), np.inf, out.ghi)
+        return out
+
     def abs(self) -> Enclosure:
         """|self|: exact values, derivative ±1 off zero, [−1, 1] across it."""
         pos, neg = self.lo >= 0, self.hi <= 0

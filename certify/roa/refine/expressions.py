@@ -24,7 +24,7 @@ from certify.bounds.batched import Enclosure
 from certify.errors import NotPolynomialError
 from certify.poly.rounding import round_down, round_up
 
-__all__ = ["ExactPolynomial", "compile_expression", "run_tape"]
+__all__ = ["ExactPolynomial", "compile_expression", "run_tape", "vanishing_denominator"]
 
 Monomial = tuple[int, ...]
 
@@ -134,7 +134,9 @@ class ExactPolynomial:
 def compile_expression(expr: Any, names: Sequence[str],
                        intervals: Mapping[str, tuple[float, float]]) -> tuple:
     """A picklable tape of ``expr``: nested tuples ("var", i), ("const", lo, hi),
-    ("add", ...), ("mul", ...), ("pow", e, k), ("sin" | "cos" | "exp", e). ``names``: the
+    ("add", ...), ("mul", ...), ("pow", e, k), ("reciprocal" | "sin" | "cos" | "exp", e)
+    (q⁻ᵏ is (1/q)ᵏ; a cell where q's enclosure reaches 0 gets no bound, and
+    :func:`vanishing_denominator` refuses a q that vanishes on the region). ``names``: the
     symbols that are enclosure inputs (states then inputs); ``intervals``: the others
     (parameters) as intervals. Raises :class:`NotPolynomialError` naming an unsupported
     term."""
@@ -163,13 +165,44 @@ def compile_expression(expr: Any, names: Sequence[str],
             return ("mul",) + tuple(walk(a) for a in e.args)
         if isinstance(e, sp.Pow) and e.exp.is_Integer and int(e.exp) >= 1:
             return ("pow", walk(e.base), int(e.exp))
+        if isinstance(e, sp.Pow) and e.exp.is_Integer and int(e.exp) <= -1:
+            return ("pow", ("reciprocal", walk(e.base)), -int(e.exp))
         if isinstance(e, (sp.sin, sp.cos, sp.exp)):
             return (type(e).__name__, walk(e.args[0]))
         raise NotPolynomialError(
             f"the plant term {e} is not supported by per-cell enclosures (use +, ×, "
-            "non-negative integer powers, sin, cos, exp)")
+            "integer powers, sin, cos, exp)")
 
     return walk(sp.sympify(expr))
+
+
+def vanishing_denominator(dynamics: Sequence[Any], states: Sequence[str],
+                          box: Mapping[str, tuple[float, float]], others: Mapping[str, Any],
+                          points: int = 20_000) -> str | None:
+    """Where a denominator q of the plant (a base with a negative power) vanishes or changes
+    sign on a grid of the box (other symbols at their interval's ends), or None."""
+    import itertools
+
+    import sympy as sp
+
+    qs = {p.base for e in dynamics for p in sp.sympify(e).atoms(sp.Pow)
+          if p.exp.is_Integer and int(p.exp) < 0}
+    k = max(3, int(points ** (1 / max(1, len(states)))))
+    axes = [np.linspace(box[s][0], box[s][1], k) for s in states]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, len(states))
+    for q in sorted(qs, key=str):
+        names = sorted(str(v) for v in q.free_symbols if str(v) not in states)
+        f = sp.lambdify([sp.Symbol(s) for s in states] + [sp.Symbol(v) for v in names], q,
+                        "numpy")
+        ends = [tuple(float(x) for x in others.get(v, (0.0, 0.0))) for v in names]
+        for corner in itertools.product(*ends) if ends else [()]:
+            vals = np.broadcast_to(np.asarray(f(*grid.T, *corner), float), (len(grid),))
+            bad = (vals == 0) | ~np.isfinite(vals) | (np.sign(vals) != np.sign(vals[0]))
+            if bad.any():
+                z = dict(zip(states, grid[int(np.flatnonzero(bad)[0])].round(6).tolist(),
+                             strict=True))
+                return f"the plant's denominator {q} vanishes on the region near {z}"
+    return None
 
 
 def run_tape(tape: tuple, xs: Sequence[Enclosure]) -> Enclosure:

@@ -27,7 +27,7 @@ from certify.roa.refine.annulus import (
 )
 from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_samples
 from certify.roa.refine.cell_bounds import LoopBounds
-from certify.roa.refine.expressions import ExactPolynomial
+from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominator
 from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
 from certify.roa.refine.proof import RefinementProof
 from certify.roa.refine.user_candidate import user_candidate
@@ -148,6 +148,11 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     why = origin_refusal(plant)
     if why is not None:
         cert.reason = f"refinement needs the equilibrium at the origin: {why}"
+        return cert
+    sat = dict(zip(plant.inputs, plant.input_saturation or (), strict=False))
+    why = vanishing_denominator(plant.dynamics, states, box, {**plant.parameters, **sat})
+    if why is not None:
+        cert.reason = why
         return cert
     inexact = exact_equilibrium(model, plant)
     probe = LoopBounds(model, plant, ExactPolynomial.from_dict(states, {}), box, None, 0.0, {})
