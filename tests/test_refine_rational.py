@@ -2,33 +2,20 @@
 terms"): 1/q is enclosed where q's enclosure stays off 0, a cell reaching 0 gets no bound,
 and a q that vanishes on the region is refused with where. Checked on the cart-pole of the
 earlier method's baseline (Yang et al. 2024, ``baselines/nlc_discrete``; its LQR gain K) and
-a 2-state pendulum with a rational inertia, by numpy written out here."""
+a 2-state pendulum with a rational inertia, by numpy written out here (their formulas)."""
 
 import numpy as np
 import sympy as sp
 import torch
 from torch import nn
 
+from certify.benchmarks import load_published
 from certify.bounds.batched import Enclosure
 from certify.loops.plant import Plant
 from certify.roa.refine import RefineOptions, refined_roa
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial
 from certify.roa.refine.local import local_certificate
-
-# their K (baselines/nlc_discrete, models/cartpole.pth; shared/benchmarks/nlc-cartpole/K.csv)
-K_CARTPOLE = [[1.1522760391235352, 1.8105635643005371, 34.225383758544922, 11.526222229003906]]
-
-
-def _cartpole() -> Plant:
-    x, xd, th, thd, F = sp.symbols("x x_dot theta theta_dot F")
-    g, mc, mp, ln = sp.Rational(98, 10), 1, sp.Rational(1, 10), 1
-    den = mc + mp * sp.sin(th) ** 2
-    xdd = (F + mp * sp.sin(th) * (ln * thd**2 - g * sp.cos(th))) / den
-    thdd = (-F * sp.cos(th) - mp * ln * thd**2 * sp.cos(th) * sp.sin(th)
-            + (mc + mp) * g * sp.sin(th)) / (ln * den)
-    return Plant((x, xd, th, thd), (F,), [xd, xdd, thd, thdd], time="continuous",
-                 input_saturation=(-30, 30)).euler(sp.Rational(1, 20))
 
 
 def _cartpole_step(z: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -55,12 +42,8 @@ def test_reciprocal_encloses_values_and_slopes_and_is_unbounded_across_zero():
 
 
 def test_cartpole_cells_enclose_the_map_and_lemma_l_holds():
-    cp = _cartpole()
-    K = np.array(K_CARTPOLE)
-    net = nn.Linear(4, 1, bias=False, dtype=torch.float64)
-    with torch.no_grad():
-        net.weight.copy_(torch.from_numpy(K))
-    box = {s: (-1.0, 1.0) for s in cp.states}
+    pub = load_published("nlc-cartpole")
+    cp, net, box = pub.plant, pub.model, pub.box
     b = LoopBounds(net, cp, ExactPolynomial.from_dict(cp.states, {}), box, None, 0.0, {})
     rng = np.random.default_rng(1)
     lo = rng.uniform(-1, 0.8, (1000, 4))

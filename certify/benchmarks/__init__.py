@@ -18,8 +18,9 @@ __all__ = ["CONTROLLERS", "PUBLISHED", "NeuralLyapunov", "Published", "load_cont
            "load_published"]
 
 CONTROLLERS = ("yin2021-pendulum", "nfl-veripy-double-integrator", "paper-pendulum-tanh",
-               "paper-pendulum-rtanh", "paper-pendulum-rtanh-swap", "yang2024-pendulum")
-PUBLISHED = ("yang2024-pendulum",)
+               "paper-pendulum-rtanh", "paper-pendulum-rtanh-swap", "yang2024-pendulum",
+               "nlc-cartpole")
+PUBLISHED = ("yang2024-pendulum", "nlc-cartpole")
 _DATA = Path(__file__).parent.parent / "data"
 
 
@@ -48,6 +49,8 @@ def load_controller(name: str) -> nn.Sequential:
       ``nn.Linear(1, 1)`` of weight 1 (so the forward is their float64 forward bit for
       bit; π(0) is 0 up to that rounding). The plant clamps u to ±6
       (:func:`load_published`).
+    - ``"nlc-cartpole"``: F = K z, no bias (the earlier method's cart-pole baseline in Yang
+      et al.'s repository); the plant clamps F to ±30.
     - ``"paper-pendulum-tanh"`` / ``"paper-pendulum-rtanh"``: the 5-layer × 5-neuron tanh
       controller of the paper's pendulum and its Rtanh twin, trained the same way by
       ``examples/train_pendulum.py``; ``"paper-pendulum-rtanh-swap"``: the tanh weights with
@@ -71,6 +74,8 @@ def load_controller(name: str) -> nn.Sequential:
         return _paper_pendulum(name.removeprefix("paper-pendulum-"))
     if name == "yang2024-pendulum":
         return _centred(_relu_net(name, "ctrl", 4, nn.ReLU))
+    if name == "nlc-cartpole":
+        return nn.Sequential(_linear(_csv(name, "K.csv"), None)).eval()
     raise KeyError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
 
 
@@ -161,6 +166,9 @@ def load_published(name: str) -> Published:
       feedback: their controller (:func:`load_controller`), ``plants.yang_pendulum()``,
       their V (LeakyReLU(0.01) 2-16-16-8-1 φ, R 3×2, ε = 0.01) with level 672 on
       [−12, 12]².
+    - ``"nlc-cartpole"``: ``plants.cartpole()`` with F = K z, their V a ReLU 4-32-32-1
+      ``nn.Sequential`` without biases, level 4.915 on [−1, 1]⁴ (their verification leaves
+      out the hole |zᵢ| < 0.1).
     """
     from certify.loops import plants
 
@@ -169,4 +177,11 @@ def load_published(name: str) -> Published:
         V = NeuralLyapunov(phi, _csv(name, "lyap_R.csv"), 0.01).eval()
         return Published(load_controller(name), plants.yang_pendulum(), V, 672.0,
                          {"theta": (-12.0, 12.0), "omega": (-12.0, 12.0)})
+    if name == "nlc-cartpole":
+        mods: list[nn.Module] = []
+        for i in (1, 2, 3):
+            mods += [_linear(_csv(name, f"lyap_W{i}.csv"), None)] + [nn.ReLU()] * (i < 3)
+        box = {s: (-1.0, 1.0) for s in ("x", "x_dot", "theta", "theta_dot")}
+        return Published(load_controller(name), plants.cartpole(), nn.Sequential(*mods).eval(),
+                         4.915, box)
     raise KeyError(f"unknown published loop {name!r}; available: {', '.join(PUBLISHED)}")

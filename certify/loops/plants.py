@@ -12,8 +12,8 @@ from typing import Any
 from certify.loops.plant import Plant
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["pendulum", "pendulum_synthesis", "yin_pendulum", "yang_pendulum", "one_dimensional",
-           "three_dimensional"]
+__all__ = ["pendulum", "pendulum_synthesis", "yin_pendulum", "yang_pendulum", "cartpole",
+           "one_dimensional", "three_dimensional"]
 
 
 def _q(x: Any):
@@ -83,6 +83,30 @@ def yang_pendulum(m: float = 0.15, l: float = 0.5, beta: float = 0.1,  # noqa: E
     [−12, 12]²."""
     return _pendulum(m, l, beta, g, u_max, dt, "discrete", "Yang et al. pendulum",
                      region={"theta": (-box, box), "omega": (-box, box)})
+
+
+def cartpole(g: float = 9.8, m_cart: float = 1.0, m_pole: float = 0.1, l: float = 1.0,  # noqa: E741
+             f_max: float = 30.0, dt: float = 0.05, box: float = 1.0) -> Plant:
+    """The cart-pole of the earlier method's baseline in Yang et al.'s repository
+    (``baselines/nlc_discrete/cartpole.py``), states (x, ẋ, θ, θ̇), explicit Euler with
+    Δt = 0.05, F clamped to ±30, region [−1, 1]⁴; the mass matrix inverted in closed form:
+    ẍ = (F + m_p sin θ (l θ̇² − g cos θ))/q, θ̈ = (−F cos θ − m_p l θ̇² cos θ sin θ +
+    (m_c + m_p) g sin θ)/(l q), q = m_c + m_p sin²θ (a rational term, q ≥ m_c)."""
+    import sympy
+
+    x, xd, th, thd, F = sympy.symbols("x x_dot theta theta_dot F")
+    g, mc, mp, ln = (_q(v) for v in (g, m_cart, m_pole, l))
+    q = mc + mp * sympy.sin(th) ** 2
+    xdd = (F + mp * sympy.sin(th) * (ln * thd**2 - g * sympy.cos(th))) / q
+    thdd = (-F * sympy.cos(th) - mp * ln * thd**2 * sympy.cos(th) * sympy.sin(th)
+            + (mc + mp) * g * sympy.sin(th)) / (ln * q)
+    region = {s: (-box, box) for s in ("x", "x_dot", "theta", "theta_dot")}
+    plant = Plant((x, xd, th, thd), (F,), [xd, xdd, thd, thdd], time="continuous",
+                  input_saturation=(-float(f_max), float(f_max)), region=region,
+                  name="cart-pole (NLC baseline)")
+    disc = plant.euler(_q(dt))
+    disc.name = "cart-pole (NLC baseline)"
+    return disc
 
 
 def one_dimensional(u_max: float = 10.0, z_max: float = 10.0) -> Plant:

@@ -95,3 +95,35 @@ def test_controller_has_biases_and_is_zero_at_zero_up_to_rounding() -> None:
         if k < 3:
             h = [max(v, Fraction(0)) for v in h]
     assert abs(h[0]) < 1e-13
+
+
+def _their_cartpole(state: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+    """baselines/nlc_discrete/cartpole.py's Cartpole.forward (state_next), in float64."""
+    force = F.linear(state, K)
+    force = (-30.0) + F.relu(force - (-30.0))
+    force = 30.0 - F.relu(30.0 - force)
+    x, x_dot, theta, theta_dot = (state[:, i:i + 1] for i in range(4))
+    c, s = torch.cos(theta), torch.sin(theta)
+    temp = 1.0 + 0.1 * s**2
+    thetaacc = (-force * c - 0.1 * 1.0 * theta_dot**2 * c * s + 1.1 * 9.8 * s) / (1.0 * temp)
+    xacc = (force + 0.1 * s * (1.0 * theta_dot**2 - 9.8 * c)) / temp
+    return torch.cat([x + 0.05 * x_dot, x_dot + 0.05 * xacc, theta + 0.05 * theta_dot,
+                      theta_dot + 0.05 * thetaacc], dim=-1)
+
+
+def test_cartpole_matches_their_baseline():
+    pub = load_published("nlc-cartpole")
+    K = torch.from_numpy(np.loadtxt("certify/data/nlc-cartpole/K.csv", delimiter=",",
+                                    ndmin=2))
+    z = torch.from_numpy(np.random.default_rng(2).uniform(-1, 1, (4000, 4)))
+    with torch.no_grad():
+        u = pub.plant.saturate(pub.model(z))
+        step = pub.plant.step(z, u, [], [])
+        theirs = _their_cartpole(z, K)
+        terms = 1 + z.abs().sum(1, keepdim=True) + 0.05 * (u.abs() + 12)
+        assert torch.max(torch.abs(step - theirs) / terms) <= 1e-15
+        W = [torch.from_numpy(np.loadtxt(f"certify/data/nlc-cartpole/lyap_W{i}.csv",
+                                         delimiter=",", ndmin=2)) for i in (1, 2, 3)]
+        V = F.linear(F.relu(F.linear(F.relu(F.linear(z, W[0])), W[1])), W[2])
+        assert torch.equal(pub.lyapunov(z), V)
+    assert pub.level == 4.915 and pub.plant.n_states == 4
