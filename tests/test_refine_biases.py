@@ -91,3 +91,17 @@ def test_a_large_offset_is_refused_and_a_proof_does_not_transfer_to_it():
     proof = refined_roa(good, plant, BOX, OPTS).proof
     ok, msg = proof.verify(bad, plant)
     assert not ok
+
+
+def test_the_single_program_uses_the_phases_the_box_fixes():
+    """On θ, ω ±0.01 every ReLU of the biased twin is active, so its export is the affine
+    controller Kx (φ − v = 0 per neuron) and one SOS program certifies it as it does the
+    bias-free twin (with the three ReLU constraints per neuron it was infeasible)."""
+    plant = pendulum(time="continuous")
+    box = {"theta": (-0.01, 0.01), "omega": (-0.01, 0.01)}
+    single = certify.CertifyOptions(method="single")
+    for net in (_twin(), _biased(0.0)):
+        c = certify.certify(net, plant, task="roa", region=box, options=single)
+        assert c.certified, c.reason
+        for z in c.sample(5, seed=4):
+            assert _converges(net, z)

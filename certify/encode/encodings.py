@@ -83,8 +83,24 @@ def encode_batchnorm(m: nn.BatchNorm1d, ctx: EncodingContext) -> Polys:
     return ys
 
 
-def _relu(ctx: EncodingContext, v: Polynomial, phi: Polynomial, label: str) -> None:
-    """φ = max(v, 0) exactly: φ ≥ 0, φ − v ≥ 0, φ(φ − v) = 0."""
+def _phase(ctx: EncodingContext, i: int, shift: float = 0.0) -> int:
+    """+1 when the rigorous bounds put pre-activation i − ``shift`` ≥ 0 on the whole box,
+    −1 when ≤ 0, else 0: a neuron of fixed phase is exactly affine there
+    (docs/certify.md, "Networks with biases")."""
+    lo, hi = ctx.bounds.pre
+    if float(lo[i]) - shift >= 0:
+        return 1
+    return -1 if float(hi[i]) - shift <= 0 else 0
+
+
+def _relu(ctx: EncodingContext, v: Polynomial, phi: Polynomial, label: str,
+          phase: int = 0) -> None:
+    """φ = max(v, 0) exactly: φ ≥ 0, φ − v ≥ 0, φ(φ − v) = 0; for a fixed ``phase`` the one
+    equality φ − v = 0 (active) or φ = 0 (inactive)."""
+    if phase:
+        ctx.equality(phi - v if phase > 0 else phi,
+                     f"{label}: ReLU {'active' if phase > 0 else 'inactive'} on the box")
+        return
     ctx.inequality(phi, f"{label}: ReLU φ ≥ 0")
     ctx.inequality(phi - v, f"{label}: ReLU φ − v ≥ 0")
     ctx.equality(phi * (phi - v), f"{label}: ReLU φ(φ − v) = 0")
@@ -95,7 +111,7 @@ def encode_relu(m: nn.Module, ctx: EncodingContext) -> Polys:
     vs = ctx.pre()
     phis = ctx.neuron_variables("post", ctx.bounds.post)
     for i, (v, phi) in enumerate(zip(vs, phis, strict=True)):
-        _relu(ctx, v, phi, f"neuron{i}")
+        _relu(ctx, v, phi, f"neuron{i}", _phase(ctx, i))
     return phis
 
 
@@ -113,6 +129,12 @@ def encode_leaky_relu(m: nn.LeakyReLU, ctx: EncodingContext) -> Polys:
         n = ctx.neuron_variables("aux1", ctx.bounds.internal["aux1"])
     phis = ctx.neuron_variables("post", ctx.bounds.post)
     for i, (v, phi) in enumerate(zip(vs, phis, strict=True)):
+        phase = _phase(ctx, i)
+        if phase:
+            ctx.equality(phi - v if phase > 0 else phi - alpha * v,
+                         f"neuron{i}: LeakyReLU {'active' if phase > 0 else 'inactive'} "
+                         "on the box")
+            continue
         if direct:
             ctx.inequality(phi - v, f"neuron{i}: LeakyReLU φ − v ≥ 0")
             ctx.inequality(phi - alpha * v, f"neuron{i}: LeakyReLU φ − αv ≥ 0")
@@ -136,8 +158,8 @@ def encode_hardtanh(m: nn.Hardtanh, ctx: EncodingContext) -> Polys:
     r1 = ctx.neuron_variables("aux1", internal["aux1"])
     phis = ctx.neuron_variables("post", ctx.bounds.post)
     for i, v in enumerate(vs):
-        _relu(ctx, v - a, r0[i], f"neuron{i}.aux0")
-        _relu(ctx, v - b, r1[i], f"neuron{i}.aux1")
+        _relu(ctx, v - a, r0[i], f"neuron{i}.aux0", _phase(ctx, i, a))
+        _relu(ctx, v - b, r1[i], f"neuron{i}.aux1", _phase(ctx, i, b))
         ctx.equality(phis[i] - a - r0[i] + r1[i], f"neuron{i}: saturation φ = a + aux0 − aux1")
     return phis
 
