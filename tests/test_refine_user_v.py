@@ -64,7 +64,7 @@ def _relu_v(rows: list[list[float]]) -> nn.Sequential:
     return V
 
 
-def test_a_users_module_v_in_discrete_time_and_bad_candidates_are_named():
+def test_a_users_module_v_in_discrete_time_and_bad_candidates_are_named(tmp_path):
     """x⁺ = A x with A = [[0.4, −0.3], [0.3, 0.4]] (a contraction by ½ and a rotation):
     the hexagonal norm |x1| + |x2| + |x1 − x2| decreases, as a ReLU nn.Sequential V; a V
     that vanishes on a line (|x1 + x2|) proves no level (Theorem A's (a) fails)."""
@@ -75,6 +75,8 @@ def test_a_users_module_v_in_discrete_time_and_bad_candidates_are_named():
     c = refined_roa(_zero(), plant, BOX, RefineOptions(candidate=hexagon, max_cells=60_000))
     assert c.certified and c.area > 30.0, c.reason
     assert c.verify(), c.details.get("verify")
+    with pytest.raises(InvalidParameterError, match="cannot be saved"):
+        c.save(tmp_path / "c.json")
     A = np.array([[0.4, -0.3], [0.3, 0.4]])
     z = c.sample(200, seed=2).T
     for _ in range(200):

@@ -258,6 +258,7 @@ class Certificate:
     # ------------------------------------------------------------ keeping a result
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready record of the module docstring."""
+        proof = None if self.proof is None else self.proof.to_json()  # first: may refuse
         d: dict[str, Any] = {
             "format": FORMAT, "version": VERSION, "task": self.task,
             "certified": self.certified, "reason": self.reason,
@@ -274,8 +275,8 @@ class Certificate:
             "validation": {k: _solution_record(v) for k, v in self.solutions.items()},
             "timings": dict(self.timings),
         }
-        if self.proof is not None:
-            d["proof"] = self.proof.to_json()
+        if proof is not None:
+            d["proof"] = proof
         return d
 
     def save(self, path: str | Path) -> Path:
