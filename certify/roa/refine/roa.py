@@ -128,8 +128,11 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
                 options: RefineOptions | None = None) -> Certificate:
     """A region of attraction {V ≤ γ} ∩ region of ``plant`` + ``model`` by refinement
     (module docstring). ``certified`` is False, with the reason, when the loop has
-    disturbances, its equilibrium is not exact, Lemma L holds on no box (an unstable or
-    marginal linearisation), or the fit fails."""
+    disturbances, the plant's equilibrium is not the origin, a plant denominator vanishes
+    on the region, Lemma L holds on no box (an unstable or marginal linearisation, or a
+    fixed point too far from the origin), or the fit fails. A fixed point that is not
+    exactly the origin (biases) makes the claim about the loop's unique equilibrium near it
+    (docs/certify.md, "Networks with biases")."""
     opt = options or RefineOptions()
     t_start = time.perf_counter()
     box = _region_box(region, plant)
