@@ -2,8 +2,10 @@
 section "Non-linear Inverted Pendulum"): φ(x) = T(x) + r with T the Taylor polynomial of
 degree k about the equilibrium and Lagrange's remainder r = φ⁽ᵏ⁺¹⁾(ξ)(x − x*)ᵏ⁺¹/(k+1)!
 bounded on a box of x by |r| ≤ R and the sector a ≤ r/(x − x*) ≤ b, both computed in
-interval arithmetic and rounded outward; and the rigorous range of an affine expression
-over a box ∩ polytope (an LP bound made exact by duality, :func:`lp_bound`)."""
+interval arithmetic and rounded outward; the same for a rational term's reciprocal 1/q,
+q ranging over an interval off 0 (:func:`expression_range`; docs/certify.md, "Rational
+plant terms"); and the rigorous range of an affine expression over a box ∩ polytope (an LP
+bound made exact by duality, :func:`lp_bound`)."""
 
 from __future__ import annotations
 
@@ -18,8 +20,8 @@ import numpy as np
 from certify.errors import EmptySetError
 from certify.poly.polynomial import Polynomial
 
-__all__ = ["Enclosure", "affine_box", "box_max", "enclose", "lp_bound", "round_down_float",
-           "round_up_float"]
+__all__ = ["Enclosure", "affine_box", "box_max", "enclose", "expression_range", "lp_bound",
+           "round_down_float", "round_up_float"]
 
 
 def _sympy():
@@ -56,7 +58,11 @@ def _sin_range(lo: float, hi: float) -> tuple[float, float]:
 
 
 def _derivative_range(fname: str, order: int, lo: float, hi: float) -> tuple[float, float]:
-    """An enclosure of the ``order``-th derivative of sin/cos/exp on [lo, hi]."""
+    """An enclosure of the ``order``-th derivative of sin/cos/exp, or of the reciprocal
+    1/y (``(−1)^order order!/y^(order+1)``, [lo, hi] off 0), on [lo, hi]."""
+    if fname == "reciprocal":
+        ends = [(-1) ** order * math.factorial(order) / y ** (order + 1) for y in (lo, hi)]
+        return _widen(min(ends), max(ends), 1e-14)
     if fname == "exp":
         return _widen(math.exp(lo), math.exp(hi), 1e-14)
     shift = (order + (1 if fname == "cos" else 0)) * math.pi / 2
@@ -97,10 +103,12 @@ class Enclosure:
 def enclose(fname: str, arg: Any, center: Any, box: tuple[float, float], degree: int,
              name: str) -> Enclosure:
     """The enclosure of fname(arg) for ``arg`` (a state or an affine expression of states)
-    ranging over ``box`` around ``center`` = arg at the equilibrium."""
+    ranging over ``box`` around ``center`` = arg at the equilibrium; ``fname="reciprocal"``:
+    1/arg, for ``arg`` a polynomial whose range ``box`` excludes 0 (any ``center`` ≠ 0 in
+    it: Lagrange's ξ lies between the centre and the argument)."""
     sp = _sympy()
     s = sp.Dummy("s")
-    fn = getattr(sp, fname)
+    fn = (lambda t: 1 / t) if fname == "reciprocal" else getattr(sp, fname)
     taylor = sp.series(fn(s), s, center, degree + 1).removeO()
     c = float(center)
     lo, hi = box
@@ -118,8 +126,46 @@ def enclose(fname: str, arg: Any, center: Any, box: tuple[float, float], degree:
             parts.append(_imul(deriv, _ipow(_widen(xs[0] - c, xs[1] - c, 1e-15), degree)))
     a, b = _widen(min(p[0] for p in parts) / fact, max(p[1] for p in parts) / fact, 1e-14)
     bound = round_up_float(max(abs(a), abs(b)) * max(abs(d[0]), abs(d[1])) * (1 + 1e-14))
-    return Enclosure(f"{fname}({arg})", str(arg), name, sp.expand(taylor.subs(s, arg)), c,
+    term = f"1/({arg})" if fname == "reciprocal" else f"{fname}({arg})"
+    return Enclosure(term, str(arg), name, sp.expand(taylor.subs(s, arg)), c,
                      box, (a, b), bound, arg)
+
+
+def expression_range(e: Any, boxes: Mapping[str, tuple[float, float]]) -> tuple[float, float]:
+    """An interval containing the values of the sympy expression ``e`` (+, ×, integer
+    powers, sin, cos, exp of symbols and numbers) for symbols in ``boxes``, rounded
+    outward; a negative power of an interval containing 0 gives (−inf, inf)."""
+    sp = _sympy()
+    if e.is_Number or e.is_NumberSymbol:
+        return _widen(float(e), float(e), 1e-15)
+    if isinstance(e, sp.Symbol):
+        if e.name not in boxes:
+            raise EmptySetError(f"the range of a plant term needs a bounded box of {e.name}")
+        return tuple(float(t) for t in boxes[e.name])  # type: ignore[return-value]
+    parts = [expression_range(a, boxes) for a in e.args]
+    if isinstance(e, sp.Add):
+        lo, hi = math.fsum(p[0] for p in parts), math.fsum(p[1] for p in parts)
+        return _widen(lo, hi, 1e-15)
+    if isinstance(e, sp.Mul):
+        out = parts[0]
+        for p in parts[1:]:
+            out = _imul(out, p)
+        return out
+    if isinstance(e, sp.Pow) and e.exp.is_Integer:
+        k = int(e.exp)
+        base = parts[0]
+        if k >= 0:
+            return _ipow(base, k)
+        if base[0] <= 0 <= base[1]:
+            return -math.inf, math.inf
+        inv = _widen(*sorted((1 / base[0], 1 / base[1])), 1e-15)
+        return _ipow(inv, -k)
+    if isinstance(e, (sp.sin, sp.cos)):
+        shift = 0.0 if isinstance(e, sp.sin) else math.pi / 2
+        return _sin_range(parts[0][0] + shift, parts[0][1] + shift)
+    if isinstance(e, sp.exp):
+        return _widen(math.exp(parts[0][0]), math.exp(parts[0][1]), 1e-14)
+    raise EmptySetError(f"no interval range for the plant term {e}")
 
 
 def affine_box(arg: Any, boxes: dict[str, tuple[float, float]],

@@ -1,8 +1,10 @@
 """The plant as polynomials (:class:`PolynomialModel`, built by :func:`polynomial_model`):
 sin/cos of a state recast into new states with sin² + cos² − 1 = 0, as the paper does for
 the pendulum (continuous time), or enclosed by sound Taylor polynomials with remainder
-variables (:mod:`certify.loops.enclosure`); inexact coefficients become coefficient
-parameters with float brackets (:mod:`certify.loops.plant`, "Exact coefficients")."""
+variables (:mod:`certify.loops.enclosure`), as is the reciprocal 1/q of a rational term
+p/q whose q stays off 0 on the box (docs/certify.md, "Rational plant terms"); inexact
+coefficients become coefficient parameters with float brackets (:mod:`certify.loops.plant`,
+"Exact coefficients")."""
 
 from __future__ import annotations
 
@@ -15,7 +17,14 @@ from typing import Any
 import numpy as np
 
 from certify.errors import DimensionError, EmptySetError, NotPolynomialError
-from certify.loops.enclosure import Enclosure, affine_box, enclose, round_down_float, round_up_float
+from certify.loops.enclosure import (
+    Enclosure,
+    affine_box,
+    enclose,
+    expression_range,
+    round_down_float,
+    round_up_float,
+)
 from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
@@ -134,11 +143,15 @@ def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
     equilibrium = dict(plant.equilibrium)
     enclosures: list[Enclosure] = []
     replace: dict[Any, Any] = {}
+    reciprocals: list[Any] = []
     for e in dyn + equalities:
         for atom in _nonpolynomial_atoms(e, set(plant.states)):
             fname = type(atom).__name__
             arg = atom.args[0] if atom.args else None
-            if atom in replace:
+            if atom in replace or atom in reciprocals:
+                continue
+            if isinstance(atom, sp.Pow):
+                reciprocals.append(atom)
                 continue
             single = isinstance(arg, sp.Symbol) and arg.name in plant.states
             syms = arg.free_symbols if arg is not None else set()
@@ -187,6 +200,16 @@ def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
                            taylor_degree, f"r_{fname}_{x}")
             enclosures.append(enc)
             replace[atom] = enc.taylor + sp.Symbol(enc.remainder)
+    inverse: dict[Any, Any] = {}
+    for atom in sorted(reciprocals, key=sp.count_ops):  # an inner 1/q first
+        q = atom.base
+        if q not in inverse:
+            enc = _reciprocal(q, q.xreplace(replace), plant,
+                              {**boxes, **plant.parameters, **plant.disturbances}, about,
+                              taylor_degree, f"r_inv_{len(inverse)}")
+            enclosures.append(enc)
+            inverse[q] = enc.taylor + sp.Symbol(enc.remainder)
+        replace[atom] = sp.expand(inverse[q] ** -int(atom.exp))
     dyn = [sp.expand(e.xreplace(replace)) for e in dyn]
     equalities = [sp.expand(e.xreplace(replace)) for e in equalities]
     for fname, x in rec.values():
@@ -242,6 +265,45 @@ def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
         {k: v for k, v in boxes.items() if k in plant.states})
 
 
+def _reciprocal(q: Any, q_model: Any, plant: Any, boxes: dict[str, tuple[float, float]],
+                about: Mapping[str, float], degree: int, name: str) -> Enclosure:
+    """The enclosure of 1/q (q a denominator of the plant, ``q_model`` its polynomial form
+    in the model's variables) over the range of q on ``boxes``, about q at ``about``
+    (parameters at their midpoints); a q whose range, or whose hull with the centre, may
+    reach 0 is refused with the place of its smallest |q| on a grid of the box."""
+    sp = _sympy()
+    others = [v.name for v in q.free_symbols if v.name not in plant.states and
+              v.name not in plant.parameters and v.name not in plant.disturbances]
+    if others:
+        raise NotPolynomialError(
+            f"the plant's denominator {q} depends on {sorted(others)}: only states, "
+            "parameters and disturbances may appear in a denominator")
+    missing = sorted(v.name for v in q.free_symbols if v.name not in boxes)
+    if missing:
+        raise EmptySetError(f"the reciprocal of the plant's denominator {q} needs bounded "
+                            f"boxes of {missing}: pass box= or give the plant a region")
+    lo, hi = expression_range(q, boxes)
+    at = {sp.Symbol(k): sp.Rational(v) for k, v in about.items()}
+    at.update({sp.Symbol(k): sp.Rational(0.5 * (a + b)) for k, (a, b) in
+               {**plant.parameters, **plant.disturbances}.items()})
+    center = sp.Rational(float(sp.N(q.xreplace(at), 30)))
+    if not (lo > 0 or hi < 0) or not (float(center) * lo > 0):
+        names = sorted(v.name for v in q.free_symbols)
+        f = sp.lambdify([sp.Symbol(v) for v in names], q, "numpy")
+        k = max(3, int(20_000 ** (1 / max(1, len(names)))))
+        grid = np.stack(np.meshgrid(*[np.linspace(*boxes[v], k) for v in names],
+                                    indexing="ij"), -1).reshape(-1, len(names))
+        vals = np.abs(np.broadcast_to(np.asarray(f(*grid.T), float), (len(grid),)))
+        i = int(np.argmin(vals))
+        where = dict(zip(names, grid[i].round(6).tolist(), strict=True))
+        raise NotPolynomialError(
+            f"the plant's denominator {q} may vanish on the box "
+            f"{ {v: boxes[v] for v in names} }: its range there is within [{lo:.6g}, "
+            f"{hi:.6g}] (centre {float(center):.6g}); smallest |q| on a grid {vals[i]:.3g} "
+            f"near {where}. Restrict the region to where {q} stays away from 0")
+    return enclose("reciprocal", q_model, center, (lo, hi), degree, name)
+
+
 def _bracket(c: Any) -> tuple[float, float]:
     """Two floats around the real number ``c`` (a sympy number), rounded outward."""
     sp = _sympy()
@@ -278,10 +340,10 @@ def _nonpolynomial_atoms(e: Any, states: set[str]) -> list[Any]:
             seen.add(s)
             uniq.append(s)
     for s in uniq:
-        if isinstance(s, sp.Pow):
+        if isinstance(s, sp.Pow) and not s.exp.is_Integer:
             raise NotPolynomialError(
-                f"the term {s} (power {s.exp}) is not polynomial; clear denominators or "
-                "introduce a new state with an equality")
+                f"the term {s} (power {s.exp}) is not polynomial or rational; introduce a "
+                "new state with an equality")
     return uniq
 
 

@@ -197,7 +197,7 @@ def facet_tasks(step: int, s: Step, directions: np.ndarray, degree: int,
     for c in directions:
         g, a = support(s.F, c)
         d = max(int(degree), g.degree + g.degree % 2)
-        region = without_cut_equalities(s.region, d)
+        region = _within_degree(without_cut_equalities(s.region, d), d)
         fallback = interval_bound(g, s.region.boxes)
         if s.lines is not None:
             fallback = min(fallback, bound_component(g, s.states, s.outputs, s.region.boxes,
@@ -211,6 +211,21 @@ def facet_tasks(step: int, s: Step, directions: np.ndarray, degree: int,
         out.append(FacetTask(step, c, g, region, s.cliques, d, md, solver, margin, fallback,
                              unrolled, t))
     return out
+
+
+def _within_degree(region: SemialgebraicSet, degree: int) -> SemialgebraicSet:
+    """``region`` without the remainder sectors of degree above ``degree`` (a rational
+    term's 1/q with q of degree ≥ 2; its remainder keeps its box): a Psatz of that degree
+    cannot use them, and dropping a constraint only enlarges the set."""
+    keep = [k for k, (g, lab) in enumerate(zip(region.inequalities, region.inequality_labels,
+                                                strict=True))
+            if g.degree <= degree or "remainder sector" not in lab]
+    if len(keep) == len(region.inequalities):
+        return region
+    return SemialgebraicSet(region.variables, region.equalities,
+                            [region.inequalities[k] for k in keep], region.boxes,
+                            equality_labels=region.equality_labels,
+                            inequality_labels=[region.inequality_labels[k] for k in keep])
 
 
 def _renamed(p: Polynomial, names: Mapping[str, str]) -> Polynomial:
