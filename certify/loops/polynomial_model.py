@@ -269,8 +269,9 @@ def _reciprocal(q: Any, q_model: Any, plant: Any, boxes: dict[str, tuple[float, 
                 about: Mapping[str, float], degree: int, name: str) -> Enclosure:
     """The enclosure of 1/q (q a denominator of the plant, ``q_model`` its polynomial form
     in the model's variables) over the range of q on ``boxes``, about q at ``about``
-    (parameters at their midpoints); a q whose range, or whose hull with the centre, may
-    reach 0 is refused with the place of its smallest |q| on a grid of the box."""
+    (parameters at their midpoints; about the range's midpoint when that point lies across
+    0); a q whose range may reach 0 is refused with the place of its smallest |q| on a grid
+    of the box."""
     sp = _sympy()
     others = [v.name for v in q.free_symbols if v.name not in plant.states and
               v.name not in plant.parameters and v.name not in plant.disturbances]
@@ -283,11 +284,7 @@ def _reciprocal(q: Any, q_model: Any, plant: Any, boxes: dict[str, tuple[float, 
         raise EmptySetError(f"the reciprocal of the plant's denominator {q} needs bounded "
                             f"boxes of {missing}: pass box= or give the plant a region")
     lo, hi = expression_range(q, boxes)
-    at = {sp.Symbol(k): sp.Rational(v) for k, v in about.items()}
-    at.update({sp.Symbol(k): sp.Rational(0.5 * (a + b)) for k, (a, b) in
-               {**plant.parameters, **plant.disturbances}.items()})
-    center = sp.Rational(float(sp.N(q.xreplace(at), 30)))
-    if not (lo > 0 or hi < 0) or not (float(center) * lo > 0):
+    if not (lo > 0 or hi < 0):
         names = sorted(v.name for v in q.free_symbols)
         f = sp.lambdify([sp.Symbol(v) for v in names], q, "numpy")
         k = max(3, int(20_000 ** (1 / max(1, len(names)))))
@@ -299,8 +296,14 @@ def _reciprocal(q: Any, q_model: Any, plant: Any, boxes: dict[str, tuple[float, 
         raise NotPolynomialError(
             f"the plant's denominator {q} may vanish on the box "
             f"{ {v: boxes[v] for v in names} }: its range there is within [{lo:.6g}, "
-            f"{hi:.6g}] (centre {float(center):.6g}); smallest |q| on a grid {vals[i]:.3g} "
-            f"near {where}. Restrict the region to where {q} stays away from 0")
+            f"{hi:.6g}]; smallest |q| on a grid {vals[i]:.3g} near {where}. Restrict the "
+            f"region to where {q} stays away from 0")
+    at = {sp.Symbol(k): sp.Rational(v) for k, v in about.items()}
+    at.update({sp.Symbol(k): sp.Rational(0.5 * (a + b)) for k, (a, b) in
+               {**plant.parameters, **plant.disturbances}.items()})
+    center = sp.Rational(float(sp.N(q.xreplace(at), 30)))
+    if float(center) * lo <= 0:  # q at z* across 0 from the range (z* off the box)
+        center = sp.Rational(lo + (hi - lo) / 2)
     return enclose("reciprocal", q_model, center, (lo, hi), degree, name)
 
 
