@@ -131,6 +131,8 @@ def test_errors_name_the_offending_piece():
     with pytest.raises(NotPolynomialError, match="sin"):
         Plant((x, y), (u,), [sympy.sin(x * y), u]).polynomial_model(box={"x": (-1, 1)})
     with pytest.raises(NotPolynomialError, match="power"):
+        Plant((x,), (u,), [u * sympy.sqrt(1 + x**2)]).polynomial_model()
+    with pytest.raises(EmptySetError, match=r"denominator x\*\*2 \+ 1 needs bounded boxes"):
         Plant((x,), (u,), [u / (1 + x**2)]).polynomial_model()
     with pytest.raises(EmptySetError, match="box"):
         Plant((x,), (u,), [sympy.sin(x) + u], time="discrete").polynomial_model()
