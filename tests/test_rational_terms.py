@@ -12,6 +12,7 @@ from scipy.integrate import solve_ivp
 from torch import nn
 
 import certify
+from certify.benchmarks import load_published
 from certify.errors import NotPolynomialError
 from certify.loops.plant import Plant
 from certify.reachability.reach import reach
@@ -123,3 +124,31 @@ def test_a_vanishing_denominator_is_refused_with_where():
         certify.certify(net, cont, task="roa", region=[(-1, 1), (-1, 1)],
                         options=certify.CertifyOptions(method="single"))
     assert plant.polynomial_model({"x1": (0.6, 1.0), "x2": (-1.0, 1.0)}).enclosures
+
+
+def _cartpole_step(z: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """The earlier method's cart-pole (Yang et al. 2024, ``baselines/nlc_discrete``)."""
+    g, mc, mp, ln, dt = 9.8, 1.0, 0.1, 1.0, 0.05
+    x, xd, th, thd = z.T
+    den = mc + mp * np.sin(th) ** 2
+    xdd = (F + mp * np.sin(th) * (ln * thd**2 - g * np.cos(th))) / den
+    thdd = (-F * np.cos(th) - mp * ln * thd**2 * np.cos(th) * np.sin(th)
+            + (mc + mp) * g * np.sin(th)) / (ln * den)
+    return np.stack([x + dt * xd, xd + dt * xdd, th + dt * thd, thd + dt * thdd], 1)
+
+
+def test_a_cartpole_reach_step_holds_every_true_successor():
+    """Its 1/(m_c + m_p sin²θ) in reach; the facets of degree-7 objectives that no Psatz
+    of the step can match fall back to their interval bounds, recorded."""
+    pub = load_published("nlc-cartpole")
+    lo, hi = 0.05, 0.1
+    r = reach(pub.model, pub.plant, {s: (lo, hi) for s in pub.plant.states}, 1,
+              executor="serial", progress=False)
+    assert all(f.source == "interval" and "DegreeError" in f.status or f.validated
+               for f in r.fallbacks)
+    z = np.random.default_rng(4).uniform(lo, hi, (5000, 4))
+    with torch.no_grad():
+        F = np.clip(pub.model(torch.from_numpy(z)).numpy()[:, 0], -30, 30)
+    assert r.polytopes[1].contains(_cartpole_step(z, F)).all()
+    box = r.polytopes[1].box()
+    assert box["x_dot"][1] - box["x_dot"][0] < 0.5

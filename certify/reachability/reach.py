@@ -63,11 +63,10 @@ from certify.reachability.partition import (
 from certify.reachability.polytope import Polytope, template_directions
 from certify.reachability.result import FacetRecord, ReachResult
 from certify.reachability.step import (
-    facet_program,
+    built_and_solved,
     facet_record,
     facet_tasks,
     one_step,
-    solve_facets,
     unrolled_step,
 )
 from certify.sets.semialgebraic import SemialgebraicSet
@@ -135,8 +134,7 @@ def _run_cell(cell: _Cell, executor: Any = "serial", progress: bool = False) -> 
         if 2 <= t <= o["unroll"]:
             u = unrolled_step(cell.net, cell.plant, polytopes, init, t, o["sparse"], o["cuts"])
             tasks += facet_tasks(t, u, *args, unrolled=True, terms=o["terms"])
-        programs = [facet_program(task) for task in tasks]
-        sols = solve_facets(programs, executor, o["solver"])
+        programs, sols = built_and_solved(tasks, executor, o["solver"])
         step = [facet_record(*x) for x in zip(tasks, programs, sols, strict=True)]
         for r in step:
             r.cell = cell.index

@@ -17,7 +17,7 @@ from torch import nn
 
 from certify.bounds.neuron_cuts import rtanh_cuts, without_cut_equalities
 from certify.encode import export
-from certify.errors import DimensionError
+from certify.errors import DegreeError, DimensionError
 from certify.poly.polynomial import Polynomial
 from certify.reachability.model import (
     EPS,
@@ -35,7 +35,7 @@ from certify.reachability.polytope import Polytope
 from certify.reachability.result import FacetRecord
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["FacetTask", "Step", "facet_program", "facet_record", "facet_tasks",
+__all__ = ["FacetTask", "Step", "built_and_solved", "facet_program", "facet_record", "facet_tasks",
            "lean_multipliers", "one_step", "solve_facets", "unrolled_step"]
 
 log = logging.getLogger(__name__)
@@ -145,7 +145,25 @@ def facet_record(task: FacetTask, prog: Any, sol: Any) -> FacetRecord:
     return FacetRecord(
         task.step, task.direction, sos if use_sos else task.interval,
         "sos" if use_sos else "interval", status, validated, sos, task.interval, objective,
-        secs, len(prog.blocks), max(prog.block_sizes, default=0), validation, task.unrolled)
+        secs, 0 if prog is None else len(prog.blocks),
+        0 if prog is None else max(prog.block_sizes, default=0), validation, task.unrolled)
+
+
+def built_and_solved(tasks: list[FacetTask], executor: Any, solver: str) -> tuple[list, list]:
+    """The facet programs and their solutions; a program that cannot be built (a
+    :class:`DegreeError`: its Psatz cannot match the objective's terms, e.g. an odd top
+    degree) is ``None`` with the error as its solution, so the facet falls back to its
+    sound bound."""
+    programs: list = []
+    for task in tasks:
+        try:
+            programs.append(facet_program(task))
+        except DegreeError as err:
+            programs.append(err)
+    built = [p for p in programs if not isinstance(p, DegreeError)]
+    solved = iter(solve_facets(built, executor, solver))
+    sols = [p if isinstance(p, DegreeError) else next(solved) for p in programs]
+    return [None if isinstance(p, DegreeError) else p for p in programs], sols
 
 
 def solve_facets(programs: list, executor: Any, solver: str) -> list:
