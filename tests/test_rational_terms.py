@@ -102,6 +102,29 @@ def test_the_single_program_certifies_a_rational_loop_whose_claim_converges():
         assert np.abs(sol.y[:, -1]).max() < 1e-3
 
 
+def test_the_single_program_with_sin_inside_the_denominator():
+    """The continuous pendulum with the rational inertia m l²(1 + ½ sin²θ), u = −2θ − ½ω
+    (no saturation) on [−½, ½] × [−1, 1]: sin θ is enclosed inside q as well."""
+    m, ln, mu, g = sp.Rational(3, 20), sp.Rational(1, 2), sp.Rational(1, 2), 10
+    acc = (m * g * ln * sp.sin(TH) - mu * OM + U) / (m * ln**2 * (1 + sp.sin(TH) ** 2 / 2))
+    plant = Plant((TH, OM), (U,), [OM, acc], time="continuous")
+    net = nn.Linear(2, 1, bias=False, dtype=torch.float64)
+    with torch.no_grad():
+        net.weight.copy_(torch.tensor([[-2.0, -0.5]], dtype=torch.float64))
+    c = certify.certify(net, plant, task="roa", region=[(-0.5, 0.5), (-1, 1)],
+                        options=certify.CertifyOptions(method="single"))
+    assert c.certified and c.area > 0.5, c.reason
+
+    def f(_t, z):
+        uu = -2.0 * z[0] - 0.5 * z[1]
+        return [z[1], (0.15 * 10 * 0.5 * np.sin(z[0]) - 0.5 * z[1] + uu) / (
+            0.15 * 0.25 * (1 + np.sin(z[0]) ** 2 / 2))]
+
+    for z0 in c.sample(15, seed=5):
+        sol = solve_ivp(f, (0, 60), z0, rtol=1e-9, atol=1e-12, method="LSODA")
+        assert np.abs(sol.y[:, -1]).max() < 1e-3
+
+
 def test_an_unstable_rational_loop_is_not_certified():
     """u = x₁ + 2x₂ makes ẋ₂ = x₂/(1 + x₁²/4): x₂ grows from any x₂ ≠ 0."""
     net, plant = _rational_loop((1.0, 2.0))
