@@ -147,6 +147,11 @@ def test_a_vanishing_denominator_is_refused_with_where():
         certify.certify(net, cont, task="roa", region=[(-1, 1), (-1, 1)],
                         options=certify.CertifyOptions(method="single"))
     assert plant.polynomial_model({"x1": (0.6, 1.0), "x2": (-1.0, 1.0)}).enclosures
+    # (x₁ − 1)² + 1 ≥ 1, written expanded: its interval range on [−3, 3] is [−4, 17], the
+    # bisection shows it off 0
+    off = Plant((X1, X2), (U,), [X2, U / (X1**2 - 2 * X1 + 2)], time="discrete")
+    (inv,) = off.polynomial_model({"x1": (-3.0, 3.0), "x2": (-1.0, 1.0)}).enclosures
+    assert 0 < inv.box[0] <= 1 and 17 <= inv.box[1] < 17.1
 
 
 def _cartpole_step(z: np.ndarray, F: np.ndarray) -> np.ndarray:

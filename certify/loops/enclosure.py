@@ -21,6 +21,7 @@ from certify.errors import EmptySetError
 from certify.poly.polynomial import Polynomial
 
 __all__ = ["Enclosure", "affine_box", "box_max", "enclose", "expression_range", "lp_bound",
+           "split_range",
            "round_down_float", "round_up_float"]
 
 
@@ -166,6 +167,30 @@ def expression_range(e: Any, boxes: Mapping[str, tuple[float, float]]) -> tuple[
     if isinstance(e, sp.exp):
         return _widen(math.exp(parts[0][0]), math.exp(parts[0][1]), 1e-14)
     raise EmptySetError(f"no interval range for the plant term {e}")
+
+
+def split_range(e: Any, boxes: Mapping[str, tuple[float, float]],
+                pieces: int = 4096) -> tuple[float, float]:
+    """:func:`expression_range` of ``e``, as the hull over sub-boxes: a piece whose range
+    contains 0 is bisected along its widest symbol of ``e`` (up to ``pieces`` pieces), so a
+    q that stays off 0 but whose interval range on the whole box does not (such as
+    (x − 1)² + 1 written expanded) gets a range off 0 when the bisection shows it."""
+    names = sorted(v.name for v in e.free_symbols)
+    todo = [dict(boxes)]
+    done: list[tuple[float, float]] = []
+    while todo:
+        box = todo.pop()
+        lo, hi = expression_range(e, box)
+        width = {v: box[v][1] - box[v][0] for v in names}
+        if (lo > 0 or hi < 0) or not names or len(todo) + len(done) >= pieces or \
+                max(width.values()) <= 0:
+            done.append((lo, hi))
+            continue
+        v = max(names, key=width.__getitem__)
+        a, b = box[v]
+        mid = a + (b - a) / 2
+        todo += [{**box, v: (a, mid)}, {**box, v: (mid, b)}]
+    return min(p[0] for p in done), max(p[1] for p in done)
 
 
 def affine_box(arg: Any, boxes: dict[str, tuple[float, float]],

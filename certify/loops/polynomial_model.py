@@ -21,9 +21,9 @@ from certify.loops.enclosure import (
     Enclosure,
     affine_box,
     enclose,
-    expression_range,
     round_down_float,
     round_up_float,
+    split_range,
 )
 from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
@@ -283,7 +283,7 @@ def _reciprocal(q: Any, q_model: Any, plant: Any, boxes: dict[str, tuple[float, 
     if missing:
         raise EmptySetError(f"the reciprocal of the plant's denominator {q} needs bounded "
                             f"boxes of {missing}: pass box= or give the plant a region")
-    lo, hi = expression_range(q, boxes)
+    lo, hi = split_range(q, boxes)
     if not (lo > 0 or hi < 0):
         names = sorted(v.name for v in q.free_symbols)
         f = sp.lambdify([sp.Symbol(v) for v in names], q, "numpy")
