@@ -15,6 +15,10 @@ uncertain parameters, disturbances and input saturation.
   |r| ≤ R and the sector (r − a(x − x*))(b(x − x*) − r) ≥ 0 with a ≤ r/(x − x*) ≤ b. Both
   constants are computed in interval arithmetic and rounded outward. The sector vanishes
   at the equilibrium, so constant Positivstellensatz multipliers can use it;
+- **rational terms** p/q (negative integer powers): 1/q is enclosed the same way, as a
+  Taylor polynomial in q about q(z*) plus a remainder, over q's interval range on the box,
+  which must exclude 0 (a q that may vanish there is refused naming the box and the grid
+  point of smallest |q|; docs/certify.md, "Rational plant terms");
 - anything else raises :class:`~certify.errors.NotPolynomialError` naming the term.
 
 **Exact coefficients.** The dynamics are kept as exact sympy expressions (Python floats
