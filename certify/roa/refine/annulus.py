@@ -23,6 +23,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -47,7 +48,9 @@ class RefineOptions:
     ``lyapunov_degree``: degree of the fitted candidate V (2, 4, 6, ...); ``candidate``:
     "auto" (the local certificate's quadratic V first, then V fitted to simulations unless
     the first is already ``enough`` of the simulated region of attraction; the larger
-    certified region is kept), "fit" (:mod:`certify.roa.refine.candidate`) or "local";
+    certified region is kept), "fit" (:mod:`certify.roa.refine.candidate`), "local", or a
+    user's V, a Polynomial or a torch module (:mod:`certify.roa.refine.user_candidate`), which
+    is then the only candidate;
     ``grid``: root cells per side (None: :func:`root_grid`, at most 32 per side and
     4096 roots, so 32 in two states, 16 in three, 8 in four, 4 in six); ``max_depth``:
     halvings of a root cell (None: 10 per state, so 20 in two states)
@@ -69,7 +72,7 @@ class RefineOptions:
     least, never more than the budget); ``seed``: of the samples."""
 
     lyapunov_degree: int = 6
-    candidate: str = "auto"
+    candidate: Any = "auto"
     grid: int | None = None
     max_depth: int | None = None
     max_cells: int = 400_000
@@ -90,7 +93,7 @@ class RefineOptions:
                 or self.lyapunov_degree < 2 or self.lyapunov_degree % 2:
             raise InvalidParameterError(f"RefineOptions(lyapunov_degree={self.lyapunov_degree!r})"
                                         ": an even int ≥ 2")
-        if self.candidate not in ("auto", "fit", "local"):
+        if isinstance(self.candidate, str) and self.candidate not in ("auto", "fit", "local"):
             raise InvalidParameterError(f"RefineOptions(candidate={self.candidate!r}): 'auto', "
                                         "'fit' or 'local'")
         for name in ("grid", "max_depth", "max_cells", "batch", "samples"):
