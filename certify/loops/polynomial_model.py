@@ -6,6 +6,7 @@ parameters with float brackets (:mod:`certify.loops.plant`, "Exact coefficients"
 
 from __future__ import annotations
 
+import difflib
 import itertools
 import math
 from collections.abc import Iterable, Mapping, Sequence
@@ -16,7 +17,7 @@ import numpy as np
 
 from certify.errors import DimensionError, EmptySetError, NotPolynomialError
 from certify.loops.enclosure import Enclosure, affine_box, enclose, round_down_float, round_up_float
-from certify.poly.polynomial import Polynomial
+from certify.poly.polynomial import Polynomial, _var_name
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["PolynomialModel", "box_pairs", "polynomial_model"]
@@ -31,16 +32,45 @@ def _sympy():
 
 
 def box_pairs(box: Any, names: tuple[str, ...], what: str) -> dict[str, tuple[float, float]]:
+    """A box over ``names`` from any of its documented forms (docs/api.md): a mapping
+    ``{state: (lo, hi)}`` (names or variables), a sequence of ``(lo, hi)`` pairs in the order
+    of ``names``, or a :class:`SemialgebraicSet` (its boxes). Raises :class:`DimensionError`
+    for a flat list of numbers, a name that is not one of ``names`` (listing them), a wrong
+    number of pairs or an interval that is not a pair."""
     if box is None:
         return {}
     if isinstance(box, SemialgebraicSet):
         return dict(box.boxes)
     if isinstance(box, Mapping):
-        return {str(k): (float(v[0]), float(v[1])) for k, v in box.items()}
+        out = {}
+        for k, v in box.items():
+            key = k if isinstance(k, str) else (_var_name(k) if isinstance(k, Polynomial)
+                                                 else str(k))
+            if key not in names:
+                near = difflib.get_close_matches(key, names, n=1)
+                hint = f" (did you mean {near[0]!r}?)" if near else ""
+                raise DimensionError(f"{what}: {key!r} is not a state{hint}; the states are "
+                                     f"{names}")
+            out[key] = _pair(key, v, what)
+        return out
+    if isinstance(box, str | bytes) or not isinstance(box, Iterable):
+        raise DimensionError(f"{what}: expected {{state: (lo, hi)}} or a sequence of (lo, hi) "
+                             f"pairs for the states {names}, got {box!r}")
     pairs = list(box)
+    if pairs and all(np.ndim(p) == 0 for p in pairs):
+        hint = [tuple(pairs[i:i + 2]) for i in range(0, len(pairs), 2)]
+        raise DimensionError(f"{what}: a box is one (lo, hi) pair per state {names}, got the "
+                             f"flat list {pairs}; write e.g. {hint} or {{state: (lo, hi)}}")
     if len(pairs) != len(names):
         raise DimensionError(f"{what}: {len(pairs)} intervals for the {len(names)} states {names}")
-    return {n: (float(lo), float(hi)) for n, (lo, hi) in zip(names, pairs, strict=True)}
+    return {n: _pair(n, p, what) for n, p in zip(names, pairs, strict=True)}
+
+
+def _pair(name: str, v: Any, what: str) -> tuple[float, float]:
+    if isinstance(v, str | bytes) or np.ndim(v) != 1 or len(v) != 2:
+        raise DimensionError(f"{what}: the interval of {name!r} must be a pair (lo, hi), "
+                             f"got {v!r}")
+    return float(v[0]), float(v[1])
 
 
 @dataclass

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from certify.errors import InvalidParameterError
+from certify.loops.polynomial_model import box_pairs
 from certify.poly.rounding import round_down, round_up
 from certify.roa.certificate import Certificate
 from certify.roa.refine.annulus import (
@@ -44,7 +45,7 @@ def _region_box(region: Any, plant) -> dict[str, tuple[float, float]]:
             "refinement needs a bounded region: pass region={state: (lo, hi)} or give the "
             "plant a region")
     if not isinstance(region, SemialgebraicSet):
-        region = SemialgebraicSet.box({s: tuple(region[s]) for s in plant.states})
+        region = SemialgebraicSet.box(box_pairs(region, plant.states, "region"))
     missing = [s for s in plant.states if s not in region.boxes]
     if missing or region.equalities or any(
             p.degree > 1 or len([v for v in p.vars if p.degree_in(v)]) > 1
