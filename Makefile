@@ -1,11 +1,11 @@
-# The two commands of the README: `make demo` and `make test`.
+# The two commands of the README: `make demo` and `make test`; `make fuzz` before a release.
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 PIP    := $(VENV)/bin/pip
 STAMP  := $(VENV)/.installed
 TSTAMP := $(VENV)/.installed-test
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test fuzz lint bench clean
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -27,6 +27,20 @@ demo: $(STAMP)
 test: $(TSTAMP)
 	$(VENV)/bin/ruff check .
 	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist worksteal --durations=15
+
+# The property tests (pytest's `hypothesis` marker) with fresh random draws from SEED and
+# FUZZ_FACTOR times their examples (tests/conftest.py); `make test` draws fixed ones.
+# A failure is reproduced by `make fuzz SEED=<the seed printed>`; keep it as an @example.
+ifndef SEED
+SEED := $(shell od -An -N4 -tu4 /dev/urandom | tr -d ' ')
+endif
+FUZZ_FACTOR ?= 10
+
+fuzz: $(TSTAMP)
+	@echo "make fuzz: hypothesis seed $(SEED), $(FUZZ_FACTOR)x examples (rerun: make fuzz SEED=$(SEED))"
+	OMP_NUM_THREADS=1 FUZZ_FACTOR=$(FUZZ_FACTOR) $(PY) -m pytest -q -n auto --dist worksteal \
+		-m hypothesis --hypothesis-profile=fuzz --hypothesis-seed=$(SEED)
+	@echo "make fuzz: passed with hypothesis seed $(SEED)"
 
 bench: $(TSTAMP)
 	$(PY) bench/activations.py
