@@ -1,4 +1,4 @@
-"""The ``ratnn`` command line.
+"""The ratnn command line: the paper's results, and certificates of your own controllers.
 
     ratnn reproduce [NAME ...] [--quick] [--out DIR]   # the paper's results into DIR
     ratnn list                                         # experiments, plants, controllers
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
         return args.command(args)
     except (CertifyError, KeyError, FileNotFoundError) as error:
         message = error.args[0] if isinstance(error, KeyError) and error.args else error
-        print(f"ratnn {args.name}: {message}", file=sys.stderr)
+        print(f"ratnn {args.name}: {_flags(str(message))}", file=sys.stderr)
         return 2
 
 
@@ -47,8 +47,25 @@ class CommandError(CertifyError):
     """A command's input cannot be used; the message says why and what to do."""
 
 
+# the library's words for its keyword arguments, as this command's flags
+_FLAGS = ((r"region=\{state: \(lo, hi\)\}|region=", "--region STATE=LO:HI ..."),
+          (r"method='(\w+)'", r"--method \1"), (r"lyapunov_degree=", "--lyapunov-degree "),
+          (r"solver=", "--solver "))
+
+
+def _flags(message: str) -> str:
+    """``message`` (of the library, written for Python callers) with this command's flags
+    in place of the keyword arguments it names."""
+    for pattern, flag in _FLAGS:
+        message = re.sub(pattern, flag, message)
+    return message
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="ratnn", description=__doc__.splitlines()[0])
+    summary, _, usage = __doc__.partition("\n\n")
+    parser = argparse.ArgumentParser(prog="ratnn", description=summary,
+                                     epilog=textwrap.dedent(usage.split("\n\n")[0]),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(required=True, metavar="COMMAND")
 
     rep = sub.add_parser("reproduce", help="run the paper's experiments, write report.md")
@@ -129,9 +146,12 @@ def _certify(args: argparse.Namespace) -> int:
     region = None if args.region is None else _region(args.region, plant.states)
     options = certify.CertifyOptions(lyapunov_degree=args.lyapunov_degree, solver=args.solver,
                                      method=args.method)
+    if region is None and getattr(plant, "region", None) is None:
+        raise CommandError(f"the plant {args.plant} has no region: pass --region STATE=LO:HI "
+                           f"for each of its states {list(plant.states)}")
     cert = run(model, plant, task=args.task, region=region, options=options)
     print(f"{args.task} of {args.model.name} with plant {args.plant}: "
-          f"{'certified' if cert.certified else 'NOT certified'} ({cert.reason})")
+          f"{'certified' if cert.certified else 'NOT certified'} ({_flags(cert.reason)})")
     for label, value in (("gamma", cert.gamma), ("area", cert.area), ("volume", cert.volume)):
         if value is not None:
             print(f"  {label} = {value:.6g}")

@@ -191,3 +191,33 @@ def test_reproduce_keeps_solver_warnings_in_the_log(
     assert code == 0 and "overflow" not in capsys.readouterr().err
     assert "50 × RuntimeWarning overflow encountered in add" in \
         (tmp_path / runner.LOG_FILE).read_text()
+
+
+def test_help_is_plain_text_and_names_every_flag(capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    top = capsys.readouterr().out
+    assert "``" not in top and "ratnn certify MODEL.pt" in top
+    with pytest.raises(SystemExit):
+        cli.main(["certify", "--help"])
+    sub = capsys.readouterr().out
+    for flag in ("--region", "--save", "--method", "--plant", "--task"):
+        assert flag in sub
+    usage = (ROOT / "docs" / "api.md").read_text().split("## The `ratnn` command")[1]
+    for flag in ("--region", "--save", "--method", "--plot"):
+        assert flag in usage
+
+
+def test_library_messages_use_the_command_flags(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    assert cli._flags("a box: pass region={state: (lo, hi)} or method='single'") == \
+        "a box: pass --region STATE=LO:HI ... or --method single"
+    plant_file = tmp_path / "plant.py"
+    plant_file.write_text(PLANT_FILE.replace(', region={"x": (-1.0, 1.0), "v": (-1.0, 1.0)}',
+                                             ""))
+    model = torch.nn.Sequential(torch.nn.Linear(2, 1, bias=False)).double()
+    torch.save(model, tmp_path / "m.pt")
+    assert cli.main(["certify", str(tmp_path / "m.pt"), "--plant", str(plant_file)]) == 2
+    err = capsys.readouterr().err
+    assert "--region STATE=LO:HI" in err and "['x', 'v']" in err and "region=" not in err
