@@ -149,3 +149,16 @@ def test_registry_modules_have_run() -> None:
     for name, (module, description) in EXPERIMENTS.items():
         assert callable(importlib.import_module(module).run), name
         assert description and set(STATUSES) >= {"validated", "failed"}
+
+
+def test_the_report_states_the_degree_of_the_certificates_v() -> None:
+    from types import SimpleNamespace
+
+    from certify.experiments.report import v_degree
+    from certify.poly import variables
+
+    x, y = variables("x y")
+    quadratic = SimpleNamespace(V=x * x + y * y)
+    sextic = SimpleNamespace(V=x**6 + x * y + y * y)
+    assert v_degree(quadratic, 6) == "degree-2 V (kept over the degree-6 fit)"
+    assert v_degree(sextic, 6) == "degree-6 V"

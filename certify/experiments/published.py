@@ -41,7 +41,7 @@ from torch import nn
 import certify
 from certify import plants
 from certify.benchmarks import load_controller
-from certify.experiments.report import Row
+from certify.experiments.report import Row, v_degree
 from certify.poly.polynomial import Polynomial
 from certify.sets.semialgebraic import SemialgebraicSet
 
@@ -240,7 +240,7 @@ def run(out: Path, quick: bool = False) -> list[Row]:
         _figure(out / "published.png", cert, qc)
         ratio = cert.area / true["area"]
         ours["ratio_to_simulated"] = ratio
-        note = (f"refinement on θ ∈ ±4, ω ∈ ±14: degree-{options.lyapunov_degree} V, "
+        note = (f"refinement on θ ∈ ±4, ω ∈ ±14: {v_degree(cert, options.lyapunov_degree)}, "
                 f"≤ {options.max_cells} cells, {options.cegis_rounds} refits; simulated ROA "
                 f"≈ {true['area']:.3g} (grid {true['grid']}²), certified / simulated = "
                 f"{ratio:.3f}; check({ours['check_samples']}): {failures} failures")

@@ -13,10 +13,19 @@ import json
 import re
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 STATUSES = ("validated", "not certified", "no certificate", "failed")
 MATCHES = ("matches", "same claim", "does not match", "not compared")
 TOLERANCE = 0.05  # two numbers match when |ours − paper| ≤ 5 % of |paper|
+
+def v_degree(cert: Any, fitted: int) -> str:
+    """The degree of the certificate's own V, as a report states it: refinement keeps the V
+    of the larger proved set, the local quadratic one or the one fitted at degree ``fitted``
+    (docs/certify.md, "Refinement")."""
+    d = cert.V.degree
+    return f"degree-{d} V" + ("" if d == fitted else f" (kept over the degree-{fitted} fit)")
+
 
 # Every figure and number of the paper's results: (what, the paper's label or value that a
 # row's ``paper`` field names when it reproduces it). The report says which are covered.

@@ -29,7 +29,7 @@ from matplotlib.figure import Figure
 import certify
 from certify import plants
 from certify.benchmarks import load_controller
-from certify.experiments.report import Row
+from certify.experiments.report import Row, v_degree
 
 log = logging.getLogger(__name__)
 
@@ -92,8 +92,8 @@ def run(out: Path, quick: bool = False) -> list[Row]:
     rows, record = [], {}
     fig = Figure(figsize=(4.5 * len(kinds), 4))
     axes = fig.subplots(1, len(kinds))
-    setting = (f"refinement on θ ∈ ±π, ω ∈ ±8: degree-{options.lyapunov_degree} V, "
-               f"≤ {options.max_cells} cells, {options.cegis_rounds} refits")
+    setting = (f"refinement on θ ∈ ±π, ω ∈ ±8: ≤ {options.max_cells} cells, "
+               f"{options.cegis_rounds} refits")
     for ax, kind in zip(np.atleast_1d(axes), kinds, strict=True):
         t0 = time.perf_counter()
         net = load_controller(f"paper-pendulum-{kind}")
@@ -115,8 +115,9 @@ def run(out: Path, quick: bool = False) -> list[Row]:
         cert.plot(ax=ax, trajectories=12, label=f"{{V ≤ γ}}, area {cert.area:.3g}")
         ax.set_title(f"{kind}: degree-{cert.V.degree} V, certified {cert.area:.3g} of "
                      f"{simulated:.3g}", fontsize=9)
-        note = (f"{setting}; simulated ROA {simulated:.3g} (grid 61²), certified / simulated "
-                f"= {ratio:.2f}; check({rec['check_samples']}): 0 failures")
+        note = (f"{setting}; {v_degree(cert, options.lyapunov_degree)}; simulated ROA "
+                f"{simulated:.3g} (grid 61²), certified / simulated = {ratio:.2f}; "
+                f"check({rec['check_samples']}): 0 failures")
         rows.append(Row("roa", f"region of attraction area, {what}", paper, f"{cert.area:.3g}",
                         "validated", secs, "roa.png", note, match_reason=why))
         if not quick and kind != "rtanh-swap":

@@ -288,6 +288,10 @@ class Certificate:
     def __repr__(self) -> str:
         size = f", area={self.area:.4g}" if self.area is not None else (
             f", volume={self.volume:.4g}" if self.volume is not None else "")
+        truth = self.details.get("simulated_area")
+        if size and self.certified and truth:
+            size += (f" of {truth:.4g} simulated "
+                     f"({(self.area or self.volume or 0.0) / truth:.0%})")
         g = f", gamma={self.gamma:.4g}" if self.gamma is not None else ""
         t = self.timings.get("total", sum(self.timings.values()))
         text = (f"Certificate({self.task}, certified={self.certified}{g}{size}, "
