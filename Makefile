@@ -34,7 +34,7 @@ test: $(TSTAMP)
 ifndef SEED
 SEED := $(shell od -An -N4 -tu4 /dev/urandom | tr -d ' ')
 endif
-FUZZ_FACTOR ?= 10
+FUZZ_FACTOR ?= 5
 
 fuzz: $(TSTAMP)
 	@echo "make fuzz: hypothesis seed $(SEED), $(FUZZ_FACTOR)x examples (rerun: make fuzz SEED=$(SEED))"

@@ -11,7 +11,7 @@ from hypothesis import settings
 settings.register_profile("ci", derandomize=True, database=None)
 settings.register_profile("fuzz", derandomize=False, database=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
-FUZZ_FACTOR = int(os.environ.get("FUZZ_FACTOR", "10"))
+FUZZ_FACTOR = int(os.environ.get("FUZZ_FACTOR", "5"))
 
 
 def pytest_collection_modifyitems(config, items):

@@ -1,7 +1,16 @@
 """The plain call as a new user meets it: what ``print(cert)`` says, what is shown while it
 works, and that it runs in a plain script."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
 from certify.roa.certificate import Certificate
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_print_shows_the_certified_share_of_the_simulated_region():
@@ -11,3 +20,63 @@ def test_print_shows_the_certified_share_of_the_simulated_region():
     refused = Certificate(False, "no", "roa", None, None, ("x", "y"), None,
                           details={"simulated_area": 10.0})
     assert "simulated" not in repr(refused)
+
+
+SCRIPT = """
+import certify
+from certify.benchmarks import load_controller
+from certify.loops import plants
+from certify.reachability import Greedy
+
+plant = certify.Plant(("x0", "x1"), ("u",), ["x0 + x1 + u/2", "x1 + u"], time="discrete",
+                      input_saturation=(-1.0, 1.0))
+net = load_controller("nfl-veripy-double-integrator")
+{guard}r = certify.reach(net, plant, [(2.5, 3.0), (-0.25, 0.25)], 1,
+{indent}                  partition=Greedy(3, per_round=1, samples=500), progress=False)
+{indent}print("REACH", len(r.cells), r.validated, r.options["executor"])
+"""
+
+ROA = """
+opts = certify.CertifyOptions(verbose=False, refine=certify.RefineOptions(grid=16, samples=500))
+cert = certify.certify(load_controller("paper-pendulum-tanh"), plants.pendulum(), "roa",
+                       region=[(-0.3, 0.3), (-0.6, 0.6)], options=opts)
+print("ROA", cert.certified, cert.details.get("method"))
+"""
+
+
+def _run_script(tmp_path, guarded: bool) -> str:
+    """Run the script as a user does, ``python script.py`` (no main guard unless
+    ``guarded``, refinement only in the plain one); its standard output."""
+    text = SCRIPT.format(guard='if __name__ == "__main__":\n    ' if guarded else "",
+                         indent="    " if guarded else "") + ("" if guarded else ROA)
+    path = tmp_path / ("guarded.py" if guarded else "plain.py")
+    path.write_text(text)
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+           "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([sys.executable, str(path)], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done.stdout
+
+
+def test_a_plain_script_without_a_main_guard_runs_reach_and_refinement(tmp_path):
+    out = _run_script(tmp_path, guarded=False)
+    assert out.count("REACH") == 1  # no worker re-ran the script
+    assert "REACH 3 True serial" in out
+    assert "ROA True refinement" in out
+
+
+@pytest.mark.slow  # two spawned workers import torch: ~35 s on a loaded 2-core machine
+def test_a_guarded_script_keeps_the_process_pool(tmp_path):
+    out = _run_script(tmp_path, guarded=True)
+    pool = "process pool" if (os.cpu_count() or 1) > 1 else "serial"
+    assert out.count("REACH") == 1 and f"REACH 3 True {pool}" in out
+
+
+def test_spawn_refusal_reads_the_main_guard(tmp_path):
+    from certify.sos.parallel import _under_main_guard
+
+    path = tmp_path / "s.py"
+    path.write_text("import x\nx.run()\nif __name__ == '__main__':\n    x.run()\n    y = 1\n")
+    assert [_under_main_guard(str(path), n) for n in (1, 2, 3, 4, 5)] == \
+        [False, False, False, True, True]

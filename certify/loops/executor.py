@@ -8,6 +8,10 @@ workers or the machine's load.
 
 ``executor`` is one of
 
+- ``"auto"``: a local process pool (one worker per core) where that is safe, else in this
+  process (:func:`certify.sos.parallel.spawn_refusal`: a script calling it outside
+  ``if __name__ == "__main__":``, or a notebook's own classes, would break spawned workers);
+  decided at the first batch, the reason logged;
 - ``"serial"`` (or ``None`` where a caller's default is serial): in this process;
 - ``"process"``: a local :class:`concurrent.futures.ProcessPoolExecutor` with one worker per
   core (``workers=`` to choose), started once per :class:`Cells` and reused across batches;
@@ -33,6 +37,7 @@ from concurrent.futures import Executor, ProcessPoolExecutor
 from typing import Any
 
 from certify.errors import InvalidParameterError
+from certify.sos.parallel import spawn_refusal
 
 __all__ = ["Cells", "describe_executor", "run_cells"]
 
@@ -47,6 +52,8 @@ def describe_executor(executor: Any) -> str:
     """A short name of ``executor`` for logs and certificates."""
     if executor is None or executor == "serial":
         return "serial"
+    if executor == "auto":
+        return "auto"
     if executor == "process" or isinstance(executor, int) and not isinstance(executor, bool):
         return "process pool"
     if _is_dask_client(executor):
@@ -66,7 +73,7 @@ class Cells:
         self._pool: Executor | None = None
         self.workers = 1
         self.kind = describe_executor(executor)
-        if executor is None or executor == "serial":
+        if executor is None or executor == "serial" or executor == "auto":
             pass
         elif executor == "process" or (isinstance(executor, int) and not isinstance(
                 executor, bool)):
@@ -82,7 +89,7 @@ class Cells:
             self._pool = executor
         else:
             raise InvalidParameterError(
-                f"executor={executor!r} is not one of 'serial', 'process', a number of "
+                f"executor={executor!r} is not one of 'auto', 'serial', 'process', a number of "
                 "processes, a concurrent.futures.Executor or a dask.distributed.Client")
 
     def map(self, fn: Callable[[Any], Any], cells: Sequence[Any]) -> list[Any]:
@@ -90,6 +97,8 @@ class Cells:
         cells = list(cells)
         if not cells:
             return []
+        if self.kind == "auto":
+            self._choose(fn, cells[0])
         if self._client is not None:
             if fn is not self._shipped:  # the function (its bound data) goes once per worker
                 self._shipped = fn
@@ -109,6 +118,16 @@ class Cells:
         if self._pool is not None:
             return list(self._pool.map(fn, cells))
         return [fn(c) for c in cells]
+
+    def _choose(self, fn: Callable[[Any], Any], cell: Any) -> None:
+        """``"auto"``: a process pool of one worker per core where spawning is safe."""
+        n = os.cpu_count() or 1
+        why = spawn_refusal((fn, cell)) if n > 1 else "one core"
+        if why is None:
+            self.kind, self.workers = "process pool", n
+        else:
+            self.kind = "serial"
+            log.info("cells run in this process: %s", why)
 
     def close(self) -> None:
         if self._owned is not None:

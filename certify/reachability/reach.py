@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -35,7 +34,7 @@ from torch import nn
 from certify.bounds.interval import interval_bounds
 from certify.bounds.linear import linear_bounds
 from certify.errors import InvalidParameterError
-from certify.loops.executor import Cells, describe_executor
+from certify.loops.executor import Cells
 from certify.poly.polynomial import Polynomial
 from certify.reachability.model import (
     as_initial_set,
@@ -191,12 +190,14 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
     4 on and ``"full"`` below. ``partition``: ``None`` (one cell), an integer ``k``
     (``kⁿ`` equal cells), :class:`Uniform` or :class:`Greedy` (simulation-guided
     bisection up to a cell budget); each cell's sets are computed on their own and every
-    step's set is their template hull. ``executor``: where independent work runs. Without
-    a partition the facet programs of a step: ``None`` (a local process pool when there
-    is more than one core), ``"serial"``, ``"process"``, a number of processes, or any
-    executor with ``.map`` (a ``concurrent.futures`` executor, a Dask ``Client``). With a
-    partition the cells, by :class:`certify.loops.executor.Cells` (``None``: a process pool
-    when there is more than one core); the result does not depend on it. ``unroll``:
+    step's set is their template hull. ``executor``: where independent work runs. Without a
+    partition the facet programs of a step: ``None`` (a local process pool when there is more
+    than one core and spawning is safe), ``"serial"``, ``"process"``, a number of processes, or
+    any executor with ``.map`` (a ``concurrent.futures`` executor, a Dask ``Client``). With a
+    partition the cells, by :class:`certify.loops.executor.Cells` (``None``: ``"auto"``, a
+    process pool where spawning is safe, else this process); the result does not depend on it. A
+    plain script without ``if __name__ == "__main__":`` works with the defaults
+    (:func:`certify.sos.parallel.spawn_refusal`). ``unroll``:
     steps ``2 … unroll`` are also bounded by the exact multi-step unrolling from the
     initial set (of each cell), and the tighter bound of each facet is kept (recorded as
     ``FacetRecord.unrolled``). ``cuts``: add the controller's CROWN lines
@@ -240,12 +241,12 @@ def reach(model: nn.Module, plant: Any, initial_set: SemialgebraicSet | Any, ste
         cells: list[Box] = []
         bounds, timings, records = out.bounds, out.timings, out.records
     else:
-        cells, outs = _partitioned(job, part, executor, progress)
+        cells, outs, ran_on = _partitioned(job, part, executor, progress)
         bounds = hull([o.bounds for o in outs])
         timings = [float(sum(o.timings[t] for o in outs)) for t in range(int(steps))]
         records = [r for o in outs for r in o.records]
         options["partition"] = part
-        options["executor"] = describe_executor(_cell_executor(executor))
+        options["executor"] = ran_on
     polytopes = [_box_polytope(init, states)] + [Polytope(directions, b, states)
                                                  for b in bounds]
     return ReachResult(polytopes, timings, records, plant, model, init, "sos", options,
@@ -259,15 +260,13 @@ def _wraps(executor: Any) -> bool:
 
 
 def _cell_executor(executor: Any) -> Any:
-    if executor is None:
-        return "process" if (os.cpu_count() or 1) > 1 else "serial"
-    return executor
+    return "auto" if executor is None else executor
 
 
 def _partitioned(job: _Cell, part: Uniform | Greedy, executor: Any,
-                 progress: bool) -> tuple[list[Box], list[_CellOut]]:
+                 progress: bool) -> tuple[list[Box], list[_CellOut], str]:
     """The cells of ``part`` and their reach, in cell order (greedy: refined by
-    :func:`certify.reachability.partition.to_split` until the budget)."""
+    :func:`certify.reachability.partition.to_split` until the budget), and what ran them."""
     from tqdm.auto import tqdm
 
     states = tuple(job.plant.states)
@@ -303,11 +302,12 @@ def _partitioned(job: _Cell, part: Uniform | Greedy, executor: Any,
             cells = [cells[k] for k in keep] + halves
             outs = [outs[k] for k in keep] + fresh
             bar.update(len(split))
+        ran_on = runner.kind
     bar.close()
     for i, o in enumerate(outs):  # renumber the cells' records in the final order
         for r in o.records:
             r.cell = i
-    return cells, outs
+    return cells, outs, ran_on
 
 
 def _sampled(job: _Cell, part: Greedy) -> np.ndarray:
