@@ -80,3 +80,54 @@ def test_spawn_refusal_reads_the_main_guard(tmp_path):
     path.write_text("import x\nx.run()\nif __name__ == '__main__':\n    x.run()\n    y = 1\n")
     assert [_under_main_guard(str(path), n) for n in (1, 2, 3, 4, 5)] == \
         [False, False, False, True, True]
+
+
+def _single(verbose):
+    import certify
+    from certify.benchmarks import load_controller
+    from certify.loops import plants
+
+    return certify.certify(load_controller("paper-pendulum-tanh"), plants.pendulum(), "roa",
+                           region={"theta": (-0.3, 0.3), "omega": (-0.6, 0.6)},
+                           options=certify.CertifyOptions(method="single", verbose=verbose))
+
+
+def test_the_default_shows_the_phase_in_a_terminal_and_false_silences_it(monkeypatch, capfd):
+    from certify.loops import progress
+
+    monkeypatch.setattr(progress, "interactive", lambda: True)
+    monkeypatch.setattr(progress, "SHOW_AFTER", 0.0)
+    assert _single(None).certified
+    shown = capfd.readouterr().err.replace("\r", "\n")
+    assert "certify: solving the Lyapunov program · variables" in shown
+    assert "certify: certified, area" in shown
+    assert _single(False).certified
+    assert capfd.readouterr().err == ""
+
+
+def test_the_default_prints_nothing_where_no_one_watches(capfd):
+    # pytest's captured stderr is not a terminal: a log file or CI output stays clean
+    assert _single(None).certified
+    assert capfd.readouterr().err == ""
+
+
+def test_refinement_reports_its_phases(monkeypatch):
+    import certify
+    from certify.benchmarks import load_controller
+    from certify.loops import plants, progress
+
+    seen = []
+    monkeypatch.setattr(progress, "interactive", lambda: True)
+    monkeypatch.setattr(progress._Status, "set",
+                        lambda self, phase, fields: seen.append((phase, dict(fields))))
+    opts = certify.CertifyOptions(refine=certify.RefineOptions(grid=16, samples=500))
+    cert = certify.certify(load_controller("paper-pendulum-tanh"), plants.pendulum(), "roa",
+                           region=[(-0.3, 0.3), (-0.6, 0.6)], options=opts)
+    assert cert.certified
+    phases = [p for p, _ in seen if p]
+    for words in ("local certificate", "simulating", "proving cells"):
+        assert any(words in p for p in phases), phases
+    fitted = any(isinstance(r, dict) and r.get("candidate") == "fit"  # the local V may do
+                 for r in cert.details.values())
+    assert fitted == any("fitting a degree-6 V" in p for p in phases)
+    assert any("cells" in f and "failing" in f for _, f in seen)

@@ -51,9 +51,11 @@ class CertifyOptions:
     variables (e.g. 2 with ``lyapunov_degree=4``). ``terms="sparse"``: the decrease
     constraint's Gram blocks split by term sparsity (a sound restriction). ``expand``:
     rounds of the log-det re-weighting that enlarges {V ≤ 1} (``task="roa"``).
-    ``solver``: the SOS engine's solver (``"auto"`` picks by size). ``verbose``: True (or
-    1) a summary of each stage on stderr, with a line every 15 s of a long solve; 2 also
-    the solvers' own output (:mod:`certify.loops.progress`). ``method`` (``task="roa"``):
+    ``solver``: the SOS engine's solver (``"auto"`` picks by size). ``verbose``: None (the
+    default) a status line in a terminal or notebook once a call takes over 2 s (phase,
+    cells, level, time); False nothing; True (or 1) a summary of each stage on stderr, with
+    a line every 15 s of a long solve; 2 also the solvers' own output
+    (:mod:`certify.loops.progress`). ``method`` (``task="roa"``):
     ``"auto"`` (the default) refines whenever that applies (a box region, an exact
     equilibrium, no disturbances) and no option of the single program
     (:data:`SINGLE_PROGRAM`) was changed from its default, else one SOS program;
@@ -72,7 +74,7 @@ class CertifyOptions:
     terms: str = "full"
     expand: int = 0
     solver: str = "auto"
-    verbose: bool | int = False
+    verbose: bool | int | None = None
     method: str = "auto"
     refine: RefineOptions = field(default_factory=RefineOptions)
 

@@ -20,7 +20,7 @@ from torch import nn
 from certify.errors import InvalidParameterError
 from certify.loops.centring import Refused
 from certify.loops.loop import Loop, check_inputs, parameter_vertices, region_and_box
-from certify.loops.progress import reporting, solver_verbose
+from certify.loops.progress import note, reporting, solver_verbose
 from certify.poly.polynomial import Polynomial
 from certify.roa.certificate import Certificate
 from certify.roa.elimination import reduce_quadratic
@@ -64,13 +64,19 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any =
             f"Lyapunov degree as options=certify.CertifyOptions(lyapunov_degree={region!r})")
     opts = resolve_options(options, deprecated)
     t_start = time.perf_counter()
-    with reporting(opts.verbose):
+    with reporting(opts.verbose) as status:
         cert = _prove(model, plant, task, region,
                       replace(opts, verbose=solver_verbose(opts.verbose)))
         cert.details["options"] = replace(cert.details["options"], verbose=opts.verbose)
         if not cert.certified:
+            note("diagnosing the refusal")
             _diagnose(cert)
         _summary(cert, time.perf_counter() - t_start)
+        if status is not None:
+            size = cert.area if cert.area is not None else cert.volume
+            status.final = ("certified" + (f", {'area' if cert.area is not None else 'volume'}"
+                                           f" {size:.4g}" if size is not None else "")
+                            if cert.certified else "NOT certified (see cert.reason)")
     return cert
 
 
@@ -144,6 +150,7 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
         return cert
     try:
         t0 = time.perf_counter()
+        note("building the Lyapunov program")
         loop = Loop(model, plant, reg, box, opts.taylor_degree, opts.bounds, opts.linear)
         check_claim(loop)
         loop.network_degree = opts.network_degree
@@ -165,6 +172,7 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
     log.info("certify: %d variables, Psatz degree %d, Gram blocks %s", len(loop.vars), D,
              sorted(prog.block_sizes)[-5:])
     t0 = time.perf_counter()
+    note("solving the Lyapunov program", variables=len(loop.vars), degree=D)
     sol = solve_interior(prog, opts.solver, opts.verbose) if task == "roa" else \
         solve_program(prog, opts.solver, opts.verbose)
     timings["lyapunov"] = time.perf_counter() - t0
@@ -181,6 +189,7 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
         return cert
     if task == "roa" and opts.expand:
         t0 = time.perf_counter()
+        note("enlarging {V ≤ 1}", rounds=opts.expand)
         Vc, why = enlarge(loop, Vc, why, opts, vertices, cert)
         timings["expand"] = time.perf_counter() - t0
     cert.details["V_centered"] = Vc
@@ -204,6 +213,7 @@ def _level_set(cert: Certificate, loop: Loop, Vc: Polynomial, opts: CertifyOptio
     Lyapunov program's containment), and the size of {V ≤ γ}."""
     gamma = 1.0 if not loop.region_ineqs else None
     t0 = time.perf_counter()
+    note("solving the level-set program")
     lprog, _ = level_program(loop, Vc, opts.lyapunov_degree)
     lsol = solve_program(lprog, opts.solver, opts.verbose)
     cert.timings["level_set"] = time.perf_counter() - t0

@@ -26,6 +26,7 @@ import numpy as np
 
 from certify.errors import InvalidParameterError
 from certify.loops.executor import Cells
+from certify.loops.progress import note
 from certify.roa.refine.cell_bounds import CellBounds, LoopBounds, evaluate_cells
 from certify.roa.refine.cells import CellTree
 
@@ -183,6 +184,8 @@ def _phase(tree: CellTree, run: _Runner, ok: Callable[[CellBounds, float], np.nd
         new = tree.halve(take, tree.bounds.axis[take])
         tree.evaluate(new, run)
         counts["split"] = counts.get("split", 0) + len(take)
+        note(f"proving cells for {name} (Theorem A)", cells=run.count,
+             failing=counts.get("failed", 0), level_below=cap if np.isfinite(cap) else None)
         if run.bar is not None:
             run.bar.set_postfix(split=counts["split"], failed=counts.get("failed", 0),
                                 level=f"{cap:.4g}", refresh=False)

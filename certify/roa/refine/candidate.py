@@ -64,35 +64,65 @@ def _feature_gradients(x: np.ndarray, mons: list[tuple[int, ...]]) -> np.ndarray
     return out
 
 
+CAP = 20_000  # steps a trajectory may run (discrete steps, or RK4 steps of 0.02 time units)
+SETTLED = 1e-2  # ‖z − z*‖∞ below which, over a whole batch of steps, a trajectory has converged
+
+
 def simulate_samples(model, plant, lo: np.ndarray, hi: np.ndarray, n: int, seed: int,
-                     horizon: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     horizon: float | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """``n`` uniform initial states and n/4 on the box's faces (where a fitted V tends to
-    dip), their trajectories (·, T, states) and whether each converged (within 1e-2 of the
-    equilibrium at the end, never outside the box)."""
+    dip), their first trajectories (·, T, states), whether each converged and how many
+    stayed undecided (:func:`simulate`)."""
     rng = np.random.default_rng(seed)
     face = rng.uniform(lo, hi, (n // 4, len(lo)))
     side = rng.integers(0, len(lo), n // 4)
     face[np.arange(n // 4), side] = np.where(rng.random(n // 4) < 0.5, lo[side], hi[side])
     z0 = np.vstack([rng.uniform(lo, hi, (n, len(lo))), face])
-    tr, conv = simulate(model, plant, z0, lo, hi, horizon)
-    return z0, tr, conv
+    tr, conv, undecided = simulate(model, plant, z0, lo, hi, horizon)
+    return z0, tr, conv, undecided
 
 
 def simulate(model, plant, z0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-             horizon: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Trajectories from ``z0`` over ``horizon`` (default 30) time units and whether each
-    converged (module docstring)."""
-    if plant.time == "discrete":
-        steps = int(min(3000, max(200, math.ceil((horizon or 30.0) / float(plant.dt)))))
-        tr = plant.simulate(model, torch.as_tensor(z0), steps).numpy()
-    else:
-        steps = int(math.ceil((horizon or 30.0) / 0.02))
-        tr = plant.simulate(model, torch.as_tensor(z0), steps, dt=0.02).numpy()
+             horizon: float | None = None, cap: int = CAP
+             ) -> tuple[np.ndarray, np.ndarray, int]:
+    """Trajectories from ``z0``, whether each converged, and how many are undecided.
+
+    Each trajectory runs, in batches of doubling length, until it has left the box (or is no
+    longer finite: not converged) or has *settled* — stayed within :data:`SETTLED` of the
+    equilibrium over the whole second half of a batch (converged) or come to rest elsewhere
+    (another equilibrium: not converged) — or has run ``cap``
+    steps (undecided, counted as not converged). The verdict is the trajectories' own, not
+    a horizon's: a discrete-time plant whose ``dt`` was left at its default 1 converges in as
+    many steps as with its true Δt. The returned trajectories are the first batch (over
+    ``horizon`` time units, default 30, when the plant's Δt says how many steps that is:
+    200 to 3000 steps), the part the fit samples."""
     eq = np.array([plant.equilibrium[s] for s in plant.states])
-    finite = np.isfinite(tr).all(axis=(1, 2))
-    inside = np.all((tr >= lo) & (tr <= hi), axis=(1, 2))
-    near = np.abs(np.nan_to_num(tr[:, -1], nan=1e9) - eq).max(axis=1) < 1e-2
-    return tr, finite & inside & near
+    if plant.time == "discrete":
+        first = int(min(3000, max(200, math.ceil((horizon or 30.0) / float(plant.dt)))))
+        run = lambda z, k: plant.simulate(model, torch.as_tensor(z), k).numpy()  # noqa: E731
+    else:
+        first = int(math.ceil((horizon or 30.0) / 0.02))
+        run = lambda z, k: plant.simulate(model, torch.as_tensor(z), k, dt=0.02).numpy()  # noqa: E731
+    tr = run(z0, first)
+    conv = np.zeros(len(z0), dtype=bool)
+    active = np.arange(len(z0))
+    seg, done, k = tr, first, first
+    while True:
+        finite = np.isfinite(seg).all(axis=(1, 2))
+        inside = finite & np.all((seg >= lo) & (seg <= hi), axis=(1, 2))
+        tail = np.nan_to_num(seg[:, seg.shape[1] // 2:], nan=1e9)
+        settled = inside & (np.abs(tail - eq).max(axis=(1, 2)) < SETTLED)
+        still = np.abs(tail - tail[:, -1:]).max(axis=(1, 2)) < 1e-3 * SETTLED  # elsewhere
+        conv[active[settled]] = True
+        going = inside & ~settled & ~still
+        active, last = active[going], seg[going, -1]
+        if not len(active) or done >= cap:
+            break
+        k = min(2 * k, cap - done)
+        seg = run(last, k)
+        done += k
+    return tr, conv, int(len(active))
 
 
 def _decrease_rows(model, plant, tr: np.ndarray, conv: np.ndarray, mons, scale, eq,
@@ -153,7 +183,8 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     eq = np.array([plant.equilibrium[s] for s in plant.states])
     half = np.maximum(np.abs(lo - eq), np.abs(hi - eq))
     scale = 2.0 ** np.ceil(np.log2(half))
-    z0, tr, conv = sims if sims is not None else simulate_samples(model, plant, lo, hi, n, seed)
+    z0, tr, conv, _ = sims if sims is not None else simulate_samples(model, plant, lo, hi, n,
+                                                                      seed)
     mons = _monomials(len(lo), degree)
     if outside is not None and len(outside):
         z0 = np.vstack([z0, outside])
@@ -168,7 +199,7 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
         De, ne, Fe = _decrease_at(model, plant, extra, mons, scale, eq)
         D, nrm, F = np.vstack([D, De]), np.concatenate([nrm, ne]), np.vstack([F, Fe])
         w = np.concatenate([w, 5 * np.ones(len(De))])
-    step = float(plant.dt) if plant.time == "discrete" else 1.0
+    step = _step_length(model, plant, eq) if plant.time == "discrete" else 1.0
     T = _tie(mons, scale, quadratic)
     X, D, F = X @ T, D @ T, F @ T
     k = max(2, int(round(20_000 ** (1 / len(lo)))))
@@ -207,6 +238,22 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     cover = float(np.mean(vals[conv] <= 1.0)) if conv.any() else 0.0
     return V, {"samples": len(z0), "converged": int(conv.sum()), "coverage": cover,
                "sampled_area": best, "true_area": true_area}
+
+
+def _step_length(model, plant, eq: np.ndarray) -> float:
+    """The time a discrete step stands for in the decay rate asked of V: the plant's Δt, but
+    at most 3·(−ln ρ) for ρ the spectral radius of the closed loop's Jacobian at the
+    equilibrium (central differences), so that a plant whose ``dt`` was left at its default
+    1 is not asked to decay 1/Δt times faster than it can (the paper's pendulum and Yin et
+    al.'s loop, with their Δt, ask rate·Δt ≈ 0.1–0.2·(−ln ρ): unchanged)."""
+    dt = float(plant.dt)
+    h = 1e-6 * np.maximum(1.0, np.abs(eq))
+    pts = np.vstack([eq + np.diag(h), eq - np.diag(h)])
+    f = _Score._next(model, plant, pts)
+    n = len(eq)
+    J = ((f[:n] - f[n:]) / (2 * h[:, None])).T
+    rho = float(np.max(np.abs(np.linalg.eigvals(J)))) if np.all(np.isfinite(J)) else np.inf
+    return min(dt, 3.0 * -math.log(rho)) if 0.0 < rho < 1.0 else dt
 
 
 class _Score:

@@ -17,6 +17,7 @@ from torch import nn
 
 from certify.errors import InvalidParameterError
 from certify.loops.polynomial_model import box_pairs
+from certify.loops.progress import note
 from certify.poly.rounding import round_down, round_up
 from certify.roa.certificate import Certificate
 from certify.roa.refine.annulus import (
@@ -26,7 +27,7 @@ from certify.roa.refine.annulus import (
     leaf_labels,
     refine_levels,
 )
-from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_samples
+from certify.roa.refine.candidate import CAP, fit_lyapunov, simulate, simulate_samples
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial
 from certify.roa.refine.local import exact_equilibrium, local_certificate
@@ -133,6 +134,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     if why is not None:
         cert.reason = f"refinement needs an exact equilibrium: {why}"
         return cert
+    note("local certificate (Lemma L)")
     probe = LoopBounds(model, plant, ExactPolynomial.from_dict(states, {}), box, None, 0.0, {})
     loc = local_certificate(probe, box)
     cert.timings["local"] = time.perf_counter() - t_start
@@ -145,10 +147,15 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     sims = truth = None
     if opt.candidate != "local":
         t0 = time.perf_counter()
+        note("simulating the true region of attraction", trajectories=opt.samples * 5 // 4)
         sims = simulate_samples(model, plant, lo, hi, opt.samples, opt.seed)
         truth = float(np.prod(hi - lo) * sims[2][:opt.samples].mean())
         cert.timings["simulate"] = time.perf_counter() - t0
         cert.details["simulated_area"] = truth
+        cert.details["simulated_undecided"] = sims[3]
+        if sims[3]:
+            log.info("refine: %d of %d simulated trajectories neither converged nor left the "
+                     "box in %d steps (counted as not converging)", sims[3], len(sims[2]), CAP)
     best: tuple[float, ExactPolynomial, Refinement] | None = None
     extra = outside = None
     plan = ["local"] * (opt.candidate != "fit") + \
@@ -158,6 +165,8 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         if kind == "local":
             V, rec = loc.V, {"candidate": "local"}
         else:
+            note(f"fitting a degree-{opt.lyapunov_degree} V to the simulations", round=rnd,
+                 proved=None if best is None else best[0])
             V, rec = fit_lyapunov(model, plant, lo, hi, opt.lyapunov_degree, n=opt.samples,
                                   seed=opt.seed, extra=extra, sims=sims, quadratic=loc.V,
                                   outside=outside, enough=opt.enough)
@@ -190,7 +199,8 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         t = ref.tree
         pts = np.concatenate([0.5 * (t.lo[rows] + t.hi[rows])] + [
             np.random.default_rng(rnd).uniform(t.lo[rows], t.hi[rows]) for _ in range(2)])
-        _, conv = simulate(model, plant, pts, lo, hi)
+        note("simulating from the failed cells", states=len(pts))
+        _, conv, _ = simulate(model, plant, pts, lo, hi)
         extra = pts[conv] if extra is None else np.vstack([extra, pts[conv]])
         outside = pts[~conv] if outside is None else np.vstack([outside, pts[~conv]])
     area, V, ref = best
