@@ -47,6 +47,12 @@ def test_readme_example_with_a_too_large_region_explains_itself() -> None:
     # the suggested region is smaller than the refused one and holds the equilibrium
     for s, (lo, hi) in d.region.items():
         assert refused.box[s][0] < lo < 0.0 < hi < refused.box[s][1]
+    # and fresh samples of it all converge under the independent numpy map (the next
+    # diagnosis, on that region, would not refuse it for a failing sample)
+    box = np.array([d.region["theta"], d.region["omega"]])
+    fresh = np.random.default_rng(7).uniform(box[:, 0], box[:, 1], (2000, 2))
+    z, _ = paper_pendulum.euler(scope["net"], fresh, 3000, (1e9, 1e9))
+    assert np.abs(z).max() < 1e-3
 
 
 def test_a_region_that_certifies_has_nothing_to_explain() -> None:
@@ -103,3 +109,44 @@ def test_a_long_call_reports_that_it_is_still_working(capfd: pytest.CaptureFixtu
     with reporting(False, "silent", every=0.05):
         time.sleep(0.1)
     assert capfd.readouterr().err == ""
+
+
+def test_slow_convergence_is_not_failure_and_cycles_are() -> None:
+    from types import SimpleNamespace
+
+    from certify.roa.diagnosis import _by_simulation
+
+    x, u = sympy.symbols("x u")
+    slow = certify.Plant((x,), (u,), [sympy.Rational(199, 200) * x + u], time="discrete")
+    zero = nn.Sequential(nn.Linear(1, 1, bias=False)).double()
+    with torch.no_grad():
+        zero[0].weight.zero_()
+    z0 = np.linspace(-1.0, 1.0, 41)[:, None]  # 0.995ᵏ: ~900 steps to 1e-2 (400 were used)
+    lo, hi = np.array([-1.0]), np.array([1.0])
+    cert = SimpleNamespace(plant=slow, controller=zero)
+    assert _by_simulation(cert, z0, np.zeros(1), lo, hi) is None
+    flip = certify.Plant((x,), (u,), [-x + u], time="discrete")  # x, −x, x, ...: a 2-cycle
+    found = _by_simulation(SimpleNamespace(plant=flip, controller=zero), z0, np.zeros(1), lo,
+                           hi)
+    assert found is not None and "40 of 41" in found["explanation"]
+    assert "cycle" in found["evidence"]
+
+
+def test_refusal_hints_fit_the_refusal() -> None:
+    from types import SimpleNamespace
+
+    from certify.roa.diagnosis import _setup_hints
+
+    def hints(reason: str) -> str:
+        return " ".join(_setup_hints(SimpleNamespace(reason=reason)))
+
+    local = ("no local certificate: the linearisation's Lyapunov function does not decrease "
+             "on any box around the equilibrium (Lemma L) — the equilibrium is unstable")
+    assert "equilibrium input" not in hints(local) and "unstable" in hints(local)
+    output = ("the controller's output at the equilibrium {'x': 0.0} is 0.5 (after the "
+              "plant's saturation), not the equilibrium input 0, so the equilibrium is not")
+    assert "equilibrium input" in hints(output)
+    bias = "refinement needs an exact equilibrium: layer 2 has a non-zero bias, so π(0) = 0"
+    assert "bias" in hints(bias) and "method='single'" in hints(bias)
+    budget = "no level of V was proved (γ = 0, counts {}): the cell budget was spent"
+    assert "max_cells" in hints(budget)

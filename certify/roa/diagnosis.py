@@ -17,8 +17,10 @@ Where it fails is found by the true closed loop (float64 simulation, not a proof
    continuous time) at the sampled states: a state where even it does not decrease, or
    an unstable linearisation.
 
-The suggested smaller region is the box shrunk about the equilibrium until it holds no
-failing sample. These are hints: only a validated certificate proves anything.
+Trajectories run until they decide (converge, come to rest elsewhere, diverge), so slow
+convergence is not failure. The suggested smaller region is the box shrunk about the
+equilibrium until fresh samples of it all converge. These are hints: only a validated
+certificate proves anything.
 """
 
 from __future__ import annotations
@@ -29,10 +31,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from certify.loops.trajectories import CAP, REST, STEP, periodic, settle
+
 __all__ = ["Diagnosis", "diagnose"]
 
 SAMPLES = 2000
 SHRINK = 0.9  # the suggested region: this fraction of the largest failure-free scaling
+FIRST = 256  # the first batch of steps of the simulations (they run on until they decide)
 
 
 @dataclass
@@ -83,7 +88,7 @@ def diagnose(cert: Any, n: int = SAMPLES, seed: int = 0) -> Diagnosis:
     bad = diag.pop("bad", None)
     region = None
     if bad is not None and len(bad):
-        region = _shrunk(bad, zs, lo, hi, plant.states)
+        region = _shrunk(cert, z0, bad, zs, lo, hi)
     d = Diagnosis("decrease", diag["explanation"], diag.get("state"), diag.get("evidence", ""),
                   region=region)
     d.suggestions = _hints(cert, region, found=bad is not None and len(bad) > 0)
@@ -107,34 +112,59 @@ def _sample(cert: Any, n: int, seed: int) -> np.ndarray:
     return z
 
 
-def _steps(plant: Any) -> tuple[int, float | None]:
-    if plant.time == "discrete":
-        return 400, None
-    dt = float(plant.dt) if plant.dt is not None else 0.01
-    return int(round(20.0 / dt)), dt
+def _converges(cert: Any, z0: np.ndarray, zs: np.ndarray, lo: np.ndarray, hi: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Which trajectories from ``z0`` reach the equilibrium, and which are undecided
+    (:func:`certify.loops.trajectories.settle`, run until each decides, so slow convergence
+    is not failure); one that leaves the box may come back, so only divergence (10⁶ box
+    widths) counts as leaving."""
+    far = 1e6 * (hi - lo)
+    _, conv, undecided = settle(cert.controller, cert.plant, z0, zs - far, zs + far, FIRST)
+    return conv, undecided
 
 
 def _by_simulation(cert: Any, z0: np.ndarray, zs: np.ndarray, lo: np.ndarray,
                    hi: np.ndarray) -> dict[str, Any] | None:
-    """The first sampled state whose trajectory does not reach the equilibrium."""
-    steps, dt = _steps(cert.plant)
-    tr = cert.plant.simulate(cert.controller, torch.as_tensor(z0), steps, dt=dt).numpy()
-    finite = np.isfinite(tr).all(axis=(1, 2))
-    end = np.where(finite, np.abs(np.nan_to_num(tr[:, -1]) - zs).max(axis=1), np.inf)
-    bad = ~(end < 1e-3)
+    """The sampled state nearest the equilibrium whose trajectory does not reach it."""
+    conv, undecided = _converges(cert, z0, zs, lo, hi)
+    bad = ~conv & ~undecided
     if not bad.any():
         return None
     i = int(np.argmin(np.where(bad, np.abs(z0 - zs).max(axis=1), np.inf)))
-    out = (tr[i] < lo) | (tr[i] > hi)
-    if out.any(axis=1).any():
-        k = int(np.argmax(out.any(axis=1)))
-        where = f"its trajectory leaves the box at step {k}, at ({_fmt(tr[i, k])})"
-    else:
-        where = f"its trajectory stays in the box but ends at ({_fmt(tr[i, -1])})"
+    slow = f" ({int(undecided.sum())} more undecided after {CAP} steps)" \
+        if undecided.any() else ""
     return {"state": z0[i], "bad": z0[bad],
             "explanation": f"{int(bad.sum())} of {len(z0)} sampled states of the box do not "
-                           "reach the equilibrium, so no V decreases on the whole box",
-            "evidence": f"simulated {steps} steps: {where}"}
+                           f"reach the equilibrium{slow}, so no V decreases on the whole box",
+            "evidence": _fate(cert, z0[i], lo, hi)}
+
+
+def _fate(cert: Any, z: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> str:
+    """Where the trajectory from ``z`` first leaves the box, and where it ends."""
+    plant, steps, done, last, left = cert.plant, FIRST, 0, z[None], None
+    dt = None if plant.time == "discrete" else STEP
+    end = "runs on without converging"
+    while done < CAP:
+        tr = plant.simulate(cert.controller, torch.as_tensor(last), steps, dt=dt).numpy()[0]
+        if not np.isfinite(tr).all():
+            end = "diverges"
+            break
+        out = ((tr < lo) | (tr > hi)).any(axis=1)
+        if left is None and out.any():
+            k = int(np.argmax(out))
+            left = f"leaves the box at step {done + k}, at ({_fmt(tr[k])}), and "
+        tail = tr[len(tr) // 2:]
+        if np.abs(tail - tail[-1]).max() < REST:
+            end = f"comes to rest at ({_fmt(tr[-1])})"
+            break
+        if periodic(tail[None])[0]:
+            end = f"ends on a cycle through ({_fmt(tr[-1])})"
+            break
+        if np.abs(tr[-1]).max() > 1e6 * np.abs(hi - lo).max():
+            end = "diverges"
+            break
+        done, last, steps = done + steps, tr[-1:], 2 * steps
+    return f"simulated: its trajectory {left or 'stays in the box and '}{end}"
 
 
 def _closed_loop(cert: Any) -> tuple[Any, str]:
@@ -193,17 +223,27 @@ def _by_linearisation(cert: Any, z0: np.ndarray, zs: np.ndarray) -> dict[str, An
                         "linearisation (the simulated loop)"}
 
 
-def _shrunk(bad: np.ndarray, zs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-            states: tuple[str, ...]) -> dict[str, tuple[float, float]] | None:
+def _shrunk(cert: Any, z0: np.ndarray, bad: np.ndarray, zs: np.ndarray, lo: np.ndarray,
+            hi: np.ndarray, rounds: int = 6, seed: int = 1
+            ) -> dict[str, tuple[float, float]] | None:
     """The box scaled about z* by SHRINK × the largest factor that excludes every failing
-    sample (in the norm of the box's half-widths on each side)."""
-    d = bad - zs
-    width = np.where(d >= 0, hi - zs, zs - lo)
-    s = SHRINK * float(np.min(np.max(np.abs(d) / width, axis=1)))
-    if not s > 1e-3:
-        return None
-    return {v: (float(zs[j] - s * (zs[j] - lo[j])), float(zs[j] + s * (hi[j] - zs[j])))
-            for j, v in enumerate(states)}
+    sample (in the norm of the box's half-widths on each side), checked as the next
+    diagnosis would check it: fresh samples of the smaller box, and shrunk again past any
+    that fail; None when ``rounds`` shrinks do not give a box whose samples all converge."""
+    s, rng = 1.0, np.random.default_rng(seed)
+    for _ in range(rounds):
+        d = bad - zs
+        width = np.where(d >= 0, hi - zs, zs - lo) * s
+        s *= SHRINK * float(np.min(np.max(np.abs(d) / width, axis=1)))
+        if not s > 1e-3:
+            return None
+        slo, shi = zs - s * (zs - lo), zs + s * (hi - zs)
+        fresh = rng.uniform(slo, shi, (len(z0), len(zs)))
+        conv, undecided = _converges(cert, fresh, zs, slo, shi)
+        bad = fresh[~conv & ~undecided]
+        if not len(bad):
+            return {v: (float(slo[j]), float(shi[j])) for j, v in enumerate(cert.plant.states)}
+    return None
 
 
 def _hints(cert: Any, region: dict | None, found: bool) -> list[str]:
@@ -212,7 +252,7 @@ def _hints(cert: Any, region: dict | None, found: bool) -> list[str]:
     out = []
     if region is not None:
         box = ", ".join(f"{v!r}: ({lo:.3g}, {hi:.3g})" for v, (lo, hi) in region.items())
-        out.append(f"a smaller region, region={{{box}}} (no failing sample inside)")
+        out.append(f"a smaller region, region={{{box}}} (fresh samples of it all converge)")
     else:
         zs = cert.plant.equilibrium
         box = ", ".join(f"{v!r}: ({zs[v] + 0.75 * (lo - zs[v]):.3g}, "
@@ -229,14 +269,32 @@ def _hints(cert: Any, region: dict | None, found: bool) -> list[str]:
     return out
 
 
+_SETUP_HINTS = (  # (words of the refusal, what to try), the first match wins
+    ("disturbances", "certify.reach(model, plant, ...) bounds the states under disturbances"),
+    ("not the equilibrium input", "make the controller's output at the equilibrium the "
+     "equilibrium input (e.g. subtract model(z*) from the last layer's bias), or give the "
+     "Plant the matching input_equilibrium="),
+    ("non-zero bias", "train without biases or subtract π(0) from the last layer's bias, so "
+     "that π(0) = 0 holds exactly; or method='single' (one SOS program, which centres the "
+     "loop in floats)"),
+    ("not the origin", "shift the plant's states and inputs so that the equilibrium is the "
+     "origin, or method='single'"),
+    ("not known to map 0 to 0", "method='single' (one SOS program)"),
+    ("do not vanish exactly", "write the dynamics so that they vanish exactly at the "
+     "equilibrium (exact coefficients), or method='single'"),
+    ("centring the plant", "an equilibrium whose values are exact in float64 (e.g. dyadic), "
+     "or shift the plant's states so that it is the origin"),
+    ("no local certificate", "the linearisation at the equilibrium is unstable or only "
+     "marginally stable: no region of attraction exists around it for this controller "
+     "(check the closed loop's eigenvalues, e.g. with method='single' and cert.explain())"),
+    ("no level of V was proved", "RefineOptions(max_cells=...) or max_depth= (more cells "
+     "next to the equilibrium), or a smaller region"),
+)
+
+
 def _setup_hints(cert: Any) -> list[str]:
-    r = cert.reason
-    if "disturbances" in r:
-        return ["certify.reach(model, plant, ...) bounds the states under disturbances"]
-    if "centring" in r or "equilibrium" in r:
-        return ["make the controller's output at the equilibrium the equilibrium input "
-                "(e.g. subtract model(z*) from the last layer's bias)"]
-    return []
+    """What to try for a refusal before any program, by the words of its reason."""
+    return [hint for words, hint in _SETUP_HINTS if words in cert.reason][:1]
 
 
 def _fmt(z: np.ndarray) -> str:

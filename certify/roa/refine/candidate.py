@@ -38,6 +38,7 @@ from scipy.optimize import linprog
 from scipy.sparse import csr_matrix, hstack, vstack
 from scipy.sparse import eye as speye
 
+from certify.loops.trajectories import STEP, settle
 from certify.roa.refine.expressions import ExactPolynomial
 
 __all__ = ["fit_lyapunov", "simulate", "simulate_samples"]
@@ -64,10 +65,6 @@ def _feature_gradients(x: np.ndarray, mons: list[tuple[int, ...]]) -> np.ndarray
     return out
 
 
-CAP = 20_000  # steps a trajectory may run (discrete steps, or RK4 steps of 0.02 time units)
-SETTLED = 1e-2  # ‖z − z*‖∞ below which, over a whole batch of steps, a trajectory has converged
-
-
 def simulate_samples(model, plant, lo: np.ndarray, hi: np.ndarray, n: int, seed: int,
                      horizon: float | None = None
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -80,49 +77,22 @@ def simulate_samples(model, plant, lo: np.ndarray, hi: np.ndarray, n: int, seed:
     face[np.arange(n // 4), side] = np.where(rng.random(n // 4) < 0.5, lo[side], hi[side])
     z0 = np.vstack([rng.uniform(lo, hi, (n, len(lo))), face])
     tr, conv, undecided = simulate(model, plant, z0, lo, hi, horizon)
-    return z0, tr, conv, undecided
+    return z0, tr, conv, int(undecided.sum())
 
 
 def simulate(model, plant, z0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-             horizon: float | None = None, cap: int = CAP
-             ) -> tuple[np.ndarray, np.ndarray, int]:
-    """Trajectories from ``z0``, whether each converged, and how many are undecided.
-
-    Each trajectory runs, in batches of doubling length, until it has left the box (or is no
-    longer finite: not converged) or has *settled* — stayed within :data:`SETTLED` of the
-    equilibrium over the whole second half of a batch (converged) or come to rest elsewhere
-    (another equilibrium: not converged) — or has run ``cap``
-    steps (undecided, counted as not converged). The verdict is the trajectories' own, not
-    a horizon's: a discrete-time plant whose ``dt`` was left at its default 1 converges in as
-    many steps as with its true Δt. The returned trajectories are the first batch (over
-    ``horizon`` time units, default 30, when the plant's Δt says how many steps that is:
-    200 to 3000 steps), the part the fit samples."""
-    eq = np.array([plant.equilibrium[s] for s in plant.states])
+             horizon: float | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Trajectories from ``z0``, whether each converged and which are undecided
+    (:func:`certify.loops.trajectories.settle`: each runs until it converges, leaves the box
+    or comes to rest elsewhere, so an unset ``dt`` does not shorten it). The trajectories
+    returned are the first batch, over ``horizon`` time units (default 30) when the plant's
+    Δt says how many steps that is (200 to 3000 steps): the part the fit samples."""
     if plant.time == "discrete":
         first = int(min(3000, max(200, math.ceil((horizon or 30.0) / float(plant.dt)))))
-        run = lambda z, k: plant.simulate(model, torch.as_tensor(z), k).numpy()  # noqa: E731
     else:
-        first = int(math.ceil((horizon or 30.0) / 0.02))
-        run = lambda z, k: plant.simulate(model, torch.as_tensor(z), k, dt=0.02).numpy()  # noqa: E731
-    tr = run(z0, first)
-    conv = np.zeros(len(z0), dtype=bool)
-    active = np.arange(len(z0))
-    seg, done, k = tr, first, first
-    while True:
-        finite = np.isfinite(seg).all(axis=(1, 2))
-        inside = finite & np.all((seg >= lo) & (seg <= hi), axis=(1, 2))
-        tail = np.nan_to_num(seg[:, seg.shape[1] // 2:], nan=1e9)
-        settled = inside & (np.abs(tail - eq).max(axis=(1, 2)) < SETTLED)
-        still = np.abs(tail - tail[:, -1:]).max(axis=(1, 2)) < 1e-3 * SETTLED  # elsewhere
-        conv[active[settled]] = True
-        going = inside & ~settled & ~still
-        active, last = active[going], seg[going, -1]
-        if not len(active) or done >= cap:
-            break
-        k = min(2 * k, cap - done)
-        seg = run(last, k)
-        done += k
-    return tr, conv, int(len(active))
+        first = int(math.ceil((horizon or 30.0) / STEP))
+    return settle(model, plant, z0, lo, hi, first)
 
 
 def _decrease_rows(model, plant, tr: np.ndarray, conv: np.ndarray, mons, scale, eq,

@@ -18,6 +18,7 @@ from torch import nn
 from certify.errors import InvalidParameterError
 from certify.loops.polynomial_model import box_pairs
 from certify.loops.progress import note
+from certify.loops.trajectories import CAP
 from certify.poly.rounding import round_down, round_up
 from certify.roa.certificate import Certificate
 from certify.roa.refine.annulus import (
@@ -27,7 +28,7 @@ from certify.roa.refine.annulus import (
     leaf_labels,
     refine_levels,
 )
-from certify.roa.refine.candidate import CAP, fit_lyapunov, simulate, simulate_samples
+from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_samples
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial
 from certify.roa.refine.local import exact_equilibrium, local_certificate
