@@ -11,14 +11,18 @@ of the saturated LQR law; nothing of it ships with the library. For each control
 * the true region of attraction in that box, by an independent numpy Euler simulation of a
   grid of initial states;
 
-and prints areas, certified/true, plain/single and wall times.
+and prints areas, certified/true, plain/single and wall times, and the Rtanh/tanh ratio of
+the plain call's wall time with PASS / MISS against the target ≤ 2 (the rational activation
+should cost no more to bound than tanh).
 
     .venv/bin/python bench/user_pendulum.py [--steps 3000] [--activations tanh rtanh]
+    .venv/bin/python bench/user_pendulum.py --no-single    # the plain calls only
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -33,6 +37,7 @@ from torch_ratnn import Rtanh
 M, L, B, G, DT, U_MAX = 0.3, 0.8, 0.2, 9.81, 0.05, 3.0
 REGION = {"theta": (-4.0, 4.0), "omega": (-12.0, 12.0)}
 BOXES = [(0.3, 0.6), (0.5, 1.0), (0.7, 1.4), (0.9, 1.8), (1.2, 2.4)]
+TARGET = 2.0  # Rtanh/tanh wall time of the plain call
 
 
 def plant() -> certify.Plant:
@@ -106,17 +111,22 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--activations", nargs="+", default=["tanh", "rtanh"])
+    parser.add_argument("--no-single", action="store_true", help="skip the single-program sweep")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     p = plant()
-    print(f"torch {torch.__version__}, 1 thread; region {REGION}")
+    print(f"torch {torch.__version__}, 1 thread, load {os.getloadavg()[0]:.2f} (wall times "
+          f"on a shared machine are indicative; CPU times beside them); region {REGION}")
+    plain_times = {}
     for name in args.activations:
         net = train({"tanh": nn.Tanh, "rtanh": Rtanh}[name], args.steps)
         truth = true_area(net)
-        single, box, t_single = best_single(net, p)
-        t0 = time.perf_counter()
-        cert = certify.certify(net, p, task="roa")
+        single, box, t_single = (0.0, (0.0, 0.0), 0.0) if args.no_single else \
+            best_single(net, p)
+        t0, c0 = time.perf_counter(), time.process_time()
+        cert = certify.certify(net, p, task="roa", options=certify.CertifyOptions(verbose=False))
         t_plain = time.perf_counter() - t0
+        plain_times[name] = (t_plain, time.process_time() - c0)
         plain = cert.area if cert.certified else 0.0
         print(f"{name}: true {truth:.2f}; single {single:.3f} on ±{box[0]} × ±{box[1]} "
               f"({t_single:.0f} s for the sweep); plain call {plain:.2f} ({t_plain:.0f} s, "
@@ -126,6 +136,11 @@ def main(argv: list[str] | None = None) -> None:
             print(f"  check(10000): {cert.check(10_000)}")
         else:
             print(f"  not certified: {cert.reason}")
+    if {"tanh", "rtanh"} <= set(plain_times):
+        (wr, cr), (wt, ct) = plain_times["rtanh"], plain_times["tanh"]
+        ratio = wr / wt
+        print(f"{'PASS' if ratio <= TARGET else 'MISS'}  Rtanh/tanh plain-call time ≤ "
+              f"{TARGET:g}×: {ratio:.2f}× wall ({wr:.0f} s / {wt:.0f} s), {cr / ct:.2f}× CPU")
 
 
 if __name__ == "__main__":

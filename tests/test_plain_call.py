@@ -131,3 +131,58 @@ def test_refinement_reports_its_phases(monkeypatch):
                  for r in cert.details.values())
     assert fitted == any("fitting a degree-6 V" in p for p in phases)
     assert any("cells" in f and "failing" in f for _, f in seen)
+
+
+def _yin(dt: bool):
+    """Yin et al.'s loop written as a user writes it: the Euler step (Δt 0.02) inside the
+    dynamics, with or without ``dt=``."""
+    import sympy
+
+    import certify
+
+    th, om, u = sympy.symbols("theta omega u")
+    m, ln, mu, g, h = (sympy.Rational(v) for v in ("0.15", "0.5", "0.05", "10", "0.02"))
+    acc = (m * g * ln * sympy.sin(th) - mu * om + u) / (m * ln**2)
+    kw = {"dt": h} if dt else {}
+    return certify.Plant((th, om), (u,), [th + h * om, om + h * sympy.expand(acc)],
+                         time="discrete", region={"theta": (-4.0, 4.0), "omega": (-14.0, 14.0)},
+                         input_saturation=(-0.7, 0.7), **kw)
+
+
+def _numpy_converges(net, z, steps: int = 4000):
+    """Whether each trajectory of the exact Euler map from the rows of ``z`` (numpy; the
+    network only evaluated by torch) stays in the box and ends within 1e-2 of the origin
+    (80 s of trajectory time)."""
+    import numpy as np
+    import torch
+
+    z = np.array(z, dtype=np.float64)
+    inside = np.ones(len(z), dtype=bool)
+    for _ in range(steps):
+        with torch.no_grad():
+            u = np.clip(net(torch.from_numpy(z)).numpy()[:, 0], -0.7, 0.7)
+        acc = (0.15 * 10 * 0.5 * np.sin(z[:, 0]) - 0.05 * z[:, 1] + u) / (0.15 * 0.25)
+        z = np.stack([z[:, 0] + 0.02 * z[:, 1], z[:, 1] + 0.02 * acc], 1)
+        inside &= (np.abs(z[:, 0]) <= 4) & (np.abs(z[:, 1]) <= 14)
+        z[~inside] = 0.0
+    return inside & (np.abs(z).max(1) < 1e-2)
+
+
+@pytest.mark.slow  # ~25 s: 1000 trajectories of 4000 steps, and the library's 2 × 1250
+def test_the_simulated_truth_does_not_depend_on_an_unset_dt():
+    import numpy as np
+
+    from certify.benchmarks import load_controller
+    from certify.roa.refine.candidate import simulate_samples
+
+    net = load_controller("yin2021-pendulum")
+    lo, hi = np.array([-4.0, -14.0]), np.array([4.0, 14.0])
+    areas = {}
+    for dt in (False, True):
+        z0, _, conv, undecided = simulate_samples(net, _yin(dt), lo, hi, 1000, 0)
+        areas[dt] = 224 * conv[:1000].mean()
+        assert undecided == 0
+    assert areas[False] == areas[True]  # dt=1 (unset) and dt=0.02 see the same trajectories
+    truth = 224 * _numpy_converges(net, z0[:1000]).mean()  # the same states, numpy's map
+    assert abs(areas[False] - truth) <= 0.1 * truth, (areas, truth)
+    assert areas[False] > 50  # the truth is ≈ 70, not the 4 of a 200-step horizon
