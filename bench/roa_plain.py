@@ -7,6 +7,12 @@ simulated true area, their ratio, wall and CPU seconds, the rounds (which candid
 re-verifies the proof from scratch).
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/roa_plain.py [--only yin tanh rtanh vdp vdp2]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/roa_plain.py --only yin-nodt
+
+``yin-nodt`` is Yin et al.'s loop written as a user may write it, the Euler step inside the
+dynamics and no ``dt=`` (so the plant's Δt is the default 1): it also prints the library's
+simulated area beside an independent numpy simulation of the same quantity (the share of a
+100 × 100 grid of the box whose trajectories stay in the box and converge).
 """
 
 from __future__ import annotations
@@ -45,6 +51,33 @@ def _euler_converges(z: np.ndarray, net: nn.Module, m, ln, mu, g, u_max, dt, ste
     return bool(np.abs(z).max() < 1e-3)
 
 
+def _yin_without_dt() -> certify.Plant:
+    th, om, u = sympy.symbols("theta omega u")
+    m, ln, mu, g, h = (sympy.Rational(v) for v in ("0.15", "0.5", "0.05", "10", "0.02"))
+    acc = (m * g * ln * sympy.sin(th) - mu * om + u) / (m * ln**2)
+    return certify.Plant((th, om), (u,), [th + h * om, om + h * sympy.expand(acc)],
+                         time="discrete", region=YIN_BOX, input_saturation=(-0.7, 0.7))
+
+
+def _yin_box_truth(net: nn.Module, n: int = 100, steps: int = 6000) -> float:
+    """Area of the n × n cell centres of YIN_BOX whose numpy Euler trajectory (Δt 0.02)
+    stays in the box and ends within 1e-2 of the origin."""
+    (a0, a1), (b0, b1) = YIN_BOX.values()
+    th = a0 + (a1 - a0) * (np.arange(n) + 0.5) / n
+    om = b0 + (b1 - b0) * (np.arange(n) + 0.5) / n
+    tt, ww = np.meshgrid(th, om)
+    z = np.column_stack([tt.ravel(), ww.ravel()])
+    inside = np.ones(len(z), dtype=bool)
+    for _ in range(steps):
+        with torch.no_grad():
+            u = np.clip(net(torch.from_numpy(z)).numpy()[:, 0], -0.7, 0.7)
+        acc = (0.15 * 10 * 0.5 * np.sin(z[:, 0]) - 0.05 * z[:, 1] + u) / (0.15 * 0.25)
+        z = np.stack([z[:, 0] + 0.02 * z[:, 1], z[:, 1] + 0.02 * acc], 1)
+        inside &= (np.abs(z[:, 0]) <= a1) & (np.abs(z[:, 1]) <= b1)
+        z[~inside] = 0.0
+    return float((inside & (np.abs(z).max(1) < 1e-2)).mean() * (a1 - a0) * (b1 - b0))
+
+
 def _vdp_converges(z: np.ndarray) -> bool:
     def rhs(t, x):
         return [-x[1], x[0] + (x[0] ** 2 - 1) * x[1]]
@@ -65,6 +98,9 @@ def loops() -> dict:
     return {
         "yin": (yin, plants.yin_pendulum(), YIN_BOX, None, lambda: true_roa(yin)["area"],
                 lambda z: _euler_converges(z, yin, 0.15, 0.5, 0.05, 10.0, 0.7, 0.02, 5000)),
+        "yin-nodt": (yin, _yin_without_dt(), YIN_BOX, None, lambda: _yin_box_truth(yin),
+                     lambda z: _euler_converges(z, yin, 0.15, 0.5, 0.05, 10.0, 0.7, 0.02,
+                                                5000)),
         "tanh": (tanh, plants.pendulum(), PI_BOX, None, lambda: true_area(tanh),
                  lambda z: _euler_converges(z, tanh, *paper, 400)),
         "rtanh": (rtanh, plants.pendulum(), PI_BOX, None, lambda: true_area(rtanh),
@@ -100,6 +136,9 @@ def main(argv: list[str] | None = None) -> None:
         cert.save(path)
         back = certify.load(path, plant=plant, controller=net)
         reload = f"{back.certified} ({time.perf_counter() - t0:.0f} s)"
+        sim = cert.details.get("simulated_area")
+        print(f"{name}: the library's simulated area {sim:.2f}, independent {true:.2f} "
+              f"({sim / true - 1:+.1%})" if sim else f"{name}: no simulated area")
         print(f"{name}: certified {cert.area:.3f} of {true:.2f} ({cert.area / true:.3f}); "
               f"{wall:.0f} s wall / {cpu:.0f} s CPU; rounds {rounds}; check(10000) failures "
               f"{bad}; independent simulation converges: {indep}; saved, loaded and "
