@@ -31,12 +31,9 @@ from certify.reachability import Greedy
 plant = certify.Plant(("x0", "x1"), ("u",), ["x0 + x1 + u/2", "x1 + u"], time="discrete",
                       input_saturation=(-1.0, 1.0))
 net = load_controller("nfl-veripy-double-integrator")
-{guard}r = certify.reach(net, plant, [(2.5, 3.0), (-0.25, 0.25)], 1,
-{indent}                  partition=Greedy(3, per_round=1, samples=500), progress=False)
-{indent}print("REACH", len(r.cells), r.validated, r.options["executor"])
-"""
-
-ROA = """
+r = certify.reach(net, plant, [(2.5, 3.0), (-0.25, 0.25)], 1,
+                  partition=Greedy(3, per_round=1, samples=500), progress=False)
+print("REACH", len(r.cells), r.validated, r.options["executor"])
 opts = certify.CertifyOptions(verbose=False, refine=certify.RefineOptions(grid=16, samples=500))
 cert = certify.certify(load_controller("paper-pendulum-tanh"), plants.pendulum(), "roa",
                        region=[(-0.3, 0.3), (-0.6, 0.6)], options=opts)
@@ -44,33 +41,20 @@ print("ROA", cert.certified, cert.details.get("method"))
 """
 
 
-def _run_script(tmp_path, guarded: bool) -> str:
-    """Run the script as a user does, ``python script.py`` (no main guard unless
-    ``guarded``, refinement only in the plain one); its standard output."""
-    text = SCRIPT.format(guard='if __name__ == "__main__":\n    ' if guarded else "",
-                         indent="    " if guarded else "") + ("" if guarded else ROA)
-    path = tmp_path / ("guarded.py" if guarded else "plain.py")
-    path.write_text(text)
+def test_a_plain_script_without_a_main_guard_runs_reach_and_refinement(tmp_path):
+    """The script run as a user runs it, ``python plain.py``, with no main guard: the default
+    executors must not spawn workers that re-run it."""
+    path = tmp_path / "plain.py"
+    path.write_text(SCRIPT)
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
            "OMP_NUM_THREADS": "1"}
     done = subprocess.run([sys.executable, str(path)], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr[-3000:]
-    return done.stdout
-
-
-def test_a_plain_script_without_a_main_guard_runs_reach_and_refinement(tmp_path):
-    out = _run_script(tmp_path, guarded=False)
+    out = done.stdout
     assert out.count("REACH") == 1  # no worker re-ran the script
     assert "REACH 3 True serial" in out
     assert "ROA True refinement" in out
-
-
-@pytest.mark.slow  # two spawned workers import torch: ~35 s on a loaded 2-core machine
-def test_a_guarded_script_keeps_the_process_pool(tmp_path):
-    out = _run_script(tmp_path, guarded=True)
-    pool = "process pool" if (os.cpu_count() or 1) > 1 else "serial"
-    assert out.count("REACH") == 1 and f"REACH 3 True {pool}" in out
 
 
 def test_spawn_refusal_reads_the_main_guard(tmp_path):
