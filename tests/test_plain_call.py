@@ -170,3 +170,28 @@ def test_the_simulated_truth_does_not_depend_on_an_unset_dt():
     truth = 224 * _numpy_converges(net, z0[:1000]).mean()  # the same states, numpy's map
     assert abs(areas[False] - truth) <= 0.1 * truth, (areas, truth)
     assert areas[False] > 50  # the truth is ≈ 70, not the 4 of a 200-step horizon
+
+
+def test_a_refit_that_returns_the_same_v_gets_no_second_round_of_cells(monkeypatch):
+    import certify
+    from certify.benchmarks import load_controller
+    from certify.loops import plants
+    from certify.roa.refine import roa
+
+    first = []
+    fit = roa.fit_lyapunov
+
+    def same_again(*args, **kwargs):  # as when the counterexamples change nothing
+        if not first:
+            first.append(fit(*args, **kwargs))
+        return first[0][0], dict(first[0][1])
+
+    monkeypatch.setattr(roa, "fit_lyapunov", same_again)
+    opts = certify.CertifyOptions(verbose=False, refine=certify.RefineOptions(
+        candidate="fit", lyapunov_degree=2, grid=16, max_depth=4, max_cells=20_000,
+        samples=500, cegis_rounds=1, enough=1.0))  # shallow cells: round 0 leaves failures
+    cert = certify.certify(load_controller("paper-pendulum-tanh"), plants.pendulum(), "roa",
+                           region=[(-1.0, 1.0), (-2.0, 2.0)], options=opts)
+    assert cert.details["round 0"]["failed"] > 0  # so a refit was asked for
+    assert cert.details["round 1"].get("repeats") == 0 and "cells #1" not in cert.timings
+    assert len(first) == 1

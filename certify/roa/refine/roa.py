@@ -158,6 +158,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
             log.info("refine: %d of %d simulated trajectories neither converged nor left the "
                      "box in %d steps (counted as not converging)", sims[3], len(sims[2]), CAP)
     best: tuple[float, ExactPolynomial, Refinement] | None = None
+    tried: list[ExactPolynomial] = []  # the V of each round, in order
     extra = outside = None
     plan = ["local"] * (opt.candidate != "fit") + \
         ["fit"] * ((1 + opt.cegis_rounds) if opt.candidate != "local" else 0)
@@ -173,6 +174,13 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
                                   outside=outside, enough=opt.enough)
             rec["candidate"] = "fit"
         cert.timings[f"fit #{rnd}"] = time.perf_counter() - t0
+        if V in tried:  # the same V proves the same cells: a round would repeat one exactly
+            log.info("refine round %d: the refit V is round %d's; no cells for it", rnd,
+                     tried.index(V))
+            cert.details[f"round {rnd}"] = {"area": None, "skipped": True,
+                                            "repeats": tried.index(V), **rec}
+            break
+        tried.append(V)
         if best is not None and rec.get("sampled_area", np.inf) <= best[0]:
             log.info("refine round %d: the fitted V's sampled decrease region (%.4g) is not "
                      "larger than the proved %.4g; no cells for it", rnd,
