@@ -30,9 +30,10 @@ from certify.roa.refine.annulus import (
 )
 from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_samples
 from certify.roa.refine.cell_bounds import LoopBounds
-from certify.roa.refine.expressions import ExactPolynomial
-from certify.roa.refine.local import exact_equilibrium, local_certificate
+from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominator
+from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
 from certify.roa.refine.proof import RefinementProof
+from certify.roa.refine.user_candidate import user_candidate
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["refined_roa", "refinement_applies"]
@@ -76,7 +77,7 @@ def _region_box(region: Any, plant) -> dict[str, tuple[float, float]]:
 
 
 def refinement_applies(model: nn.Module, plant, region: Any) -> str | None:
-    """None when :func:`refined_roa` applies (a box region, an exact equilibrium at the
+    """None when :func:`refined_roa` applies (a box region, the plant's equilibrium at the
     origin, no disturbances), else why not."""
     try:
         _region_box(region, plant)
@@ -84,7 +85,7 @@ def refinement_applies(model: nn.Module, plant, region: Any) -> str | None:
         return str(e)
     if any(hi > lo for lo, hi in plant.disturbances.values()):
         return "the plant has disturbances"
-    return exact_equilibrium(model, plant)
+    return origin_refusal(plant)
 
 
 def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> RefinementProof:
@@ -104,6 +105,22 @@ def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> R
                            box, tree.edges, tree.encode(by_row.__getitem__), counts)
 
 
+def _equilibrium_box(loc) -> dict[str, float]:
+    """Per state, a bound on |z_e,i| ≤ √((P⁻¹)ᵢᵢ)·‖z_e‖_P (the local certificate's drift)."""
+    from certify.roa.refine.local import _inverse_diagonal
+
+    q = loc.V.as_dict()
+    states = loc.V.vars
+    n = len(states)
+    P = [[Fraction(0)] * n for _ in range(n)]
+    for a, c in q.items():
+        i, j = [k for k in range(n) for _ in range(a[k])]
+        P[i][j] = P[j][i] = c if i == j else c / 2
+    inv = _inverse_diagonal(P)
+    return {s: float(np.sqrt(float(d)) * loc.drift * (1 + 1e-9)) for s, d in
+            zip(states, inv, strict=True)}
+
+
 def _area(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray,
           n: int = 200_000) -> float:
     z = np.random.default_rng(0).uniform(lo, hi, (n, len(lo)))
@@ -114,8 +131,11 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
                 options: RefineOptions | None = None) -> Certificate:
     """A region of attraction {V ≤ γ} ∩ region of ``plant`` + ``model`` by refinement
     (module docstring). ``certified`` is False, with the reason, when the loop has
-    disturbances, its equilibrium is not exact, Lemma L holds on no box (an unstable or
-    marginal linearisation), or the fit fails."""
+    disturbances, the plant's equilibrium is not the origin, a plant denominator vanishes
+    on the region, Lemma L holds on no box (an unstable or marginal linearisation, or a
+    fixed point too far from the origin), or the fit fails. A fixed point that is not
+    exactly the origin (biases) makes the claim about the loop's unique equilibrium near it
+    (docs/certify.md, "Networks with biases")."""
     opt = options or RefineOptions()
     t_start = time.perf_counter()
     box = _region_box(region, plant)
@@ -131,22 +151,35 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         cert.reason = ("the plant has disturbances: asymptotic stability of an equilibrium "
                        "cannot hold under persistent disturbances (use reachability)")
         return cert
-    why = exact_equilibrium(model, plant)
+    why = origin_refusal(plant)
     if why is not None:
-        cert.reason = f"refinement needs an exact equilibrium: {why}"
+        cert.reason = f"refinement needs the equilibrium at the origin: {why}"
         return cert
+    sat = dict(zip(plant.inputs, plant.input_saturation or (), strict=False))
+    why = vanishing_denominator(plant.dynamics, states, box, {**plant.parameters, **sat})
+    if why is not None:
+        cert.reason = why
+        return cert
+    inexact = exact_equilibrium(model, plant)
     note("local certificate (Lemma L)")
     probe = LoopBounds(model, plant, ExactPolynomial.from_dict(states, {}), box, None, 0.0, {})
-    loc = local_certificate(probe, box)
+    loc = local_certificate(probe, box, exact=inexact is None)
     cert.timings["local"] = time.perf_counter() - t_start
     if loc is None:
         cert.reason = ("no local certificate: the linearisation's Lyapunov function does not "
                        "decrease on any box around the equilibrium (Lemma L) — the "
-                       "equilibrium is unstable or only marginally stable")
+                       "equilibrium is unstable or only marginally stable"
+                       + ("" if inexact is None else f", or the offset of the fixed point "
+                          f"({inexact}) is too large for the contraction argument"))
         return cert
     log.info("refine: local certificate γ_loc = %.4g on %s", loc.gamma, loc.box)
     sims = truth = None
-    if opt.candidate != "local":
+    mode = opt.candidate if isinstance(opt.candidate, str) else "user"
+    if mode == "user":
+        V_user = user_candidate(opt.candidate, states)
+        if plant.time == "continuous" and not isinstance(V_user, ExactPolynomial):
+            V_user.lie()  # raises: a module V is for discrete time
+    if mode not in ("local", "user"):
         t0 = time.perf_counter()
         note("simulating the true region of attraction", trajectories=opt.samples * 5 // 4)
         sims = simulate_samples(model, plant, lo, hi, opt.samples, opt.seed)
@@ -160,12 +193,14 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     best: tuple[float, ExactPolynomial, Refinement] | None = None
     tried: list[ExactPolynomial] = []  # the V of each round, in order
     extra = outside = None
-    plan = ["local"] * (opt.candidate != "fit") + \
-        ["fit"] * ((1 + opt.cegis_rounds) if opt.candidate != "local" else 0)
+    plan = ["user"] if mode == "user" else ["local"] * (mode != "fit") + \
+        ["fit"] * ((1 + opt.cegis_rounds) if mode != "local" else 0)
     for rnd, kind in enumerate(plan):
         t0 = time.perf_counter()
         if kind == "local":
             V, rec = loc.V, {"candidate": "local"}
+        elif kind == "user":
+            V, rec = V_user, {"candidate": "user"}
         else:
             note(f"fitting a degree-{opt.lyapunov_degree} V to the simulations", round=rnd,
                  proved=None if best is None else best[0])
@@ -200,7 +235,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
             best = (area, V, ref)
         if truth is not None and best[0] >= opt.enough * truth:
             break  # already `enough` of the simulated truth
-        if kind == "local" or rnd + 1 == len(plan):
+        if kind != "fit" or rnd + 1 == len(plan):
             continue
         if not len(ref.failed):
             break  # nothing left to prove with this V
@@ -233,5 +268,11 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     cert.reason = (f"region of attraction {{V ≤ {ref.gamma:.4g}}} ∩ region by refinement "
                    f"(Theorem A): {proof.counts.get('leaves_b', 0)} cells proved by bounds, "
                    f"γ₀ = {ref.gamma0:.4g} from the local certificate (Lemma L)")
+    if inexact is not None:
+        zb = _equilibrium_box(loc)
+        cert.details["equilibrium_box"] = zb
+        cert.reason += (f"; of the loop's unique equilibrium z_e in the local ellipsoid, "
+                        f"|z_e| ≤ {max(zb.values()):.2g} per state, not exactly the origin: "
+                        f"{inexact}")
     cert.timings["total"] = time.perf_counter() - t_start
     return cert
