@@ -128,10 +128,12 @@ def main(argv: list[str] | None = None) -> None:
         t_plain = time.perf_counter() - t0
         plain_times[name] = (t_plain, time.process_time() - c0)
         plain = cert.area if cert.certified else 0.0
-        print(f"{name}: true {truth:.2f}; single {single:.3f} on ±{box[0]} × ±{box[1]} "
-              f"({t_single:.0f} s for the sweep); plain call {plain:.2f} ({t_plain:.0f} s, "
-              f"{cert.details.get('method', 'single')}); certified/true {plain / truth:.3f}, "
-              f"plain/single {plain / max(single, 1e-12):.1f}×")
+        sweep = "" if args.no_single else (
+            f"single {single:.3f} on ±{box[0]} × ±{box[1]} ({t_single:.0f} s for the sweep); ")
+        ratio = "" if args.no_single else f", plain/single {plain / max(single, 1e-12):.1f}×"
+        print(f"{name}: true {truth:.2f}; {sweep}plain call {plain:.2f} ({t_plain:.0f} s, "
+              f"{cert.details.get('method', 'single')}); certified/true {plain / truth:.3f}"
+              f"{ratio}")
         if cert.certified:
             print(f"  check(10000): {cert.check(10_000)}")
         else:
