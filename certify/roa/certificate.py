@@ -263,6 +263,7 @@ class Certificate:
     # ------------------------------------------------------------ keeping a result
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready record of the module docstring."""
+        proof = None if self.proof is None else self.proof.to_json()  # first: may refuse
         d: dict[str, Any] = {
             "format": FORMAT, "version": VERSION, "task": self.task,
             "certified": self.certified, "reason": self.reason,
@@ -279,8 +280,8 @@ class Certificate:
             "validation": {k: _solution_record(v) for k, v in self.solutions.items()},
             "timings": dict(self.timings),
         }
-        if self.proof is not None:
-            d["proof"] = self.proof.to_json()
+        if proof is not None:
+            d["proof"] = proof
         return d
 
     def save(self, path: str | Path) -> Path:
@@ -293,6 +294,10 @@ class Certificate:
     def __repr__(self) -> str:
         size = f", area={self.area:.4g}" if self.area is not None else (
             f", volume={self.volume:.4g}" if self.volume is not None else "")
+        truth = self.details.get("simulated_area")
+        if size and self.certified and truth:
+            size += (f" of {truth:.4g} simulated "
+                     f"({(self.area or self.volume or 0.0) / truth:.0%})")
         g = f", gamma={self.gamma:.4g}" if self.gamma is not None else ""
         t = self.timings.get("total", sum(self.timings.values()))
         text = (f"Certificate({self.task}, certified={self.certified}{g}{size}, "

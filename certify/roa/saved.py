@@ -57,10 +57,10 @@ def load(path: str | Path, plant: Any = None, controller: nn.Module | None = Non
     return cert
 
 
-def _differs(saved: float | None, derived: float | None) -> bool:
+def _differs(saved: float | None, derived: float | None, tol: float) -> bool:
     if saved is None or derived is None:
         return saved is not derived
-    return not abs(float(saved) - derived) <= 1e-9 * max(1.0, abs(derived))
+    return not abs(float(saved) - derived) <= tol + 1e-9 * max(1.0, abs(derived))
 
 
 def rederive(cert: Certificate) -> str | None:
@@ -77,6 +77,7 @@ def rederive(cert: Certificate) -> str | None:
         lo = np.array([cert.box[s][0] for s in cert.box])
         hi = np.array([cert.box[s][1] for s in cert.box])
         size = sampled_size(p.V, p.gamma, lo, hi)
+        tol = 6 * float(np.prod(hi - lo)) / np.sqrt(200_000)  # two Monte Carlo estimates
     else:
         Vc = cert.details.get("V_centered")
         if Vc is None or cert.V is None:
@@ -86,12 +87,12 @@ def rederive(cert: Certificate) -> str | None:
                      if centre.get(s, 0.0) != 0.0})
         if V != cert.V:
             return '"V" is not "V_centered" shifted by "center" (the V that was proved)'
-        size = _single_size(cert, Vc)
+        size, tol = _single_size(cert, Vc), 0.0
     if cert.task != "roa" or cert.gamma is None:
         return None
     field = "area" if len(cert.box) == 2 else "volume"
     saved = getattr(cert, field)
-    if size is not None and _differs(saved, size):
+    if size is not None and _differs(saved, size, tol):
         return f'"{field}" = {saved} is not the recomputed {size:.6g}'
     return None
 

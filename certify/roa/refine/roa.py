@@ -16,20 +16,25 @@ import torch
 from torch import nn
 
 from certify.errors import InvalidParameterError
+from certify.loops.polynomial_model import box_pairs
+from certify.loops.progress import note
+from certify.loops.trajectories import CAP
 from certify.poly.rounding import round_down, round_up
 from certify.roa.certificate import Certificate
 from certify.roa.refine.annulus import (
     Refinement,
     RefineOptions,
+    depth_limit,
     leaf_boundary,
     leaf_labels,
     refine_levels,
 )
 from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_samples
 from certify.roa.refine.cell_bounds import LoopBounds
-from certify.roa.refine.expressions import ExactPolynomial
-from certify.roa.refine.local import exact_equilibrium, local_certificate
+from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominator
+from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
 from certify.roa.refine.proof import RefinementProof
+from certify.roa.refine.user_candidate import user_candidate
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["refined_roa", "refinement_applies", "sampled_size"]
@@ -44,7 +49,7 @@ def _region_box(region: Any, plant) -> dict[str, tuple[float, float]]:
             "refinement needs a bounded region: pass region={state: (lo, hi)} or give the "
             "plant a region")
     if not isinstance(region, SemialgebraicSet):
-        region = SemialgebraicSet.box({s: tuple(region[s]) for s in plant.states})
+        region = SemialgebraicSet.box(box_pairs(region, plant.states, "region"))
     missing = [s for s in plant.states if s not in region.boxes]
     if missing or region.equalities or any(
             p.degree > 1 or len([v for v in p.vars if p.degree_in(v)]) > 1
@@ -73,7 +78,7 @@ def _region_box(region: Any, plant) -> dict[str, tuple[float, float]]:
 
 
 def refinement_applies(model: nn.Module, plant, region: Any) -> str | None:
-    """None when :func:`refined_roa` applies (a box region, an exact equilibrium at the
+    """None when :func:`refined_roa` applies (a box region, the plant's equilibrium at the
     origin, no disturbances), else why not."""
     try:
         _region_box(region, plant)
@@ -81,7 +86,7 @@ def refinement_applies(model: nn.Module, plant, region: Any) -> str | None:
         return str(e)
     if any(hi > lo for lo, hi in plant.disturbances.values()):
         return "the plant has disturbances"
-    return exact_equilibrium(model, plant)
+    return origin_refusal(plant)
 
 
 def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> RefinementProof:
@@ -109,12 +114,117 @@ def sampled_size(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarra
     return float(np.prod(hi - lo) * np.mean(V.evaluate(z) <= gamma))
 
 
+def _equilibrium_box(loc) -> dict[str, float]:
+    """Per state, a bound on |z_e,i| ≤ √((P⁻¹)ᵢᵢ)·‖z_e‖_P (the local certificate's drift)."""
+    from certify.roa.refine.local import _inverse_diagonal
+
+    q = loc.V.as_dict()
+    states = loc.V.vars
+    n = len(states)
+    P = [[Fraction(0)] * n for _ in range(n)]
+    for a, c in q.items():
+        i, j = [k for k in range(n) for _ in range(a[k])]
+        P[i][j] = P[j][i] = c if i == j else c / 2
+    inv = _inverse_diagonal(P)
+    return {s: float(np.sqrt(float(d)) * loc.drift * (1 + 1e-9)) for s, d in
+            zip(states, inv, strict=True)}
+
+
+_SAMPLES = 200_000
+
+
+def _area(V: ExactPolynomial, ref: Refinement, n: int = _SAMPLES) -> float:
+    """The volume of {V ≤ γ} ∩ R by Monte Carlo within the leaves that can meet it (least V
+    ≤ γ; the others lie outside it), each sampled in proportion to its volume."""
+    t = ref.tree
+    leaves = t.leaves()
+    leaves = leaves[t.bounds.v_lo[leaves] <= ref.gamma]
+    if not len(leaves):
+        return 0.0
+    lo, hi = t.lo[leaves], t.hi[leaves]
+    vol = np.prod(hi - lo, axis=1)
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(leaves), size=n, p=vol / vol.sum())
+    z = rng.uniform(lo[pick], hi[pick])
+    return float(vol.sum() * np.mean(V.evaluate(z) <= ref.gamma))
+
+
+def _at(ref: Refinement, row: int) -> str:
+    t = ref.tree
+    c = 0.5 * (t.lo[row] + t.hi[row])
+    w = t.hi[row] - t.lo[row]
+    return "(" + ", ".join(f"{a:.3g}±{b / 2:.2g}" for a, b in zip(c, w, strict=True)) + ")"
+
+
+def shortfall(ref: Refinement, V: ExactPolynomial, loc, lo: np.ndarray, hi: np.ndarray,
+              opt: RefineOptions, rec: dict) -> str:
+    """Why the proved level is no larger: what capped γ and where, the local certificate's
+    box, V's sign on the box and the fit's sampled decrease region."""
+    parts = []
+    if ref.limit in ("sample", "face"):
+        z = ", ".join(f"{v:.3g}" for v in ref.limit_point)
+        v = float(V.evaluate(ref.limit_point[None])[0])
+        parts.append(f"V does not decrease at the sampled state ({z}), where V = {v:.3g}"
+                     if ref.limit == "sample" else
+                     f"V = {v:.3g} on the box's boundary at the sampled state ({z}) (in "
+                     "continuous time Theorem A needs V > γ there)")
+    elif ref.limit:
+        where = _at(ref, ref.limit_row)
+        v = float(ref.tree.bounds.v_lo[ref.limit_row])
+        lb = np.array([b for _, b in loc.box.values()])
+        c = 0.5 * (ref.tree.lo[ref.limit_row] + ref.tree.hi[ref.limit_row])
+        near = bool(np.all(np.abs(c) <= 4 * lb))
+        place = (" next to the equilibrium (within 4× the local certificate's box)" if near
+                 else "")
+        if ref.limit == "depth":
+            parts.append(f"{ref.counts.get('failed', 0)} cells of the smallest size "
+                         f"(max_depth={depth_limit(len(lo), opt)}) fail Theorem A, the first "
+                         f"at {where}{place}, V ≥ {v:.3g} there (raise max_depth only if the cells "
+                         "are still large against the distance to the equilibrium)")
+        elif ref.limit == "budget":
+            parts.append(f"the cell budget (max_cells={opt.max_cells:,}, "
+                         f"{ref.counts.get('cells', 0):,} bounded) ran out with cells open, "
+                         f"the lowest at {where}{place}, V ≥ {v:.3g} (raise max_cells)")
+        else:
+            parts.append(f"the time limit (time_limit={opt.time_limit} s) was reached with "
+                         f"cells open, the lowest at {where}{place}, V ≥ {v:.3g} (raise "
+                         "time_limit)")
+    parts.append(f"γ₀ = {ref.gamma0:.3g}, the local certificate (Lemma L) holds on "
+                 + "{" + ", ".join(f"{s}: ±{b:.2g}" for s, (_, b) in loc.box.items()) + "}")
+    z = np.random.default_rng(1).uniform(lo, hi, (20_000, len(lo)))
+    vmin = float(V.evaluate(z).min())
+    if vmin < 0:
+        parts.append(f"V is negative at sampled states of the box (min {vmin:.3g}): not a "
+                     "positive definite candidate")
+    if "sampled_area" in rec:
+        parts.append(f"the fitted V's sampled decrease region is {rec['sampled_area']:.3g} "
+                     f"of a sampled true region {rec.get('true_area', float('nan')):.3g}")
+    return "; ".join(parts)
+
+
+def fit_plan(n: int, opt: RefineOptions, mode: str) -> list[tuple[str, int]]:
+    """The candidates in order: the user's V alone, or the local quadratic V, then (in three
+    states or more) a degree-4 fit before one of ``lyapunov_degree``, then the
+    counterexample-guided refits."""
+    if mode == "user":
+        return [("user", 0)]
+    plan = [("local", 2)] if mode != "fit" else []
+    if mode != "local":
+        if n >= 3 and opt.lyapunov_degree > 4:
+            plan.append(("fit", 4))
+        plan += [("fit", opt.lyapunov_degree)] * (1 + opt.cegis_rounds)
+    return plan
+
+
 def refined_roa(model: nn.Module, plant, region: Any = None,
                 options: RefineOptions | None = None) -> Certificate:
     """A region of attraction {V ≤ γ} ∩ region of ``plant`` + ``model`` by refinement
     (module docstring). ``certified`` is False, with the reason, when the loop has
-    disturbances, its equilibrium is not exact, Lemma L holds on no box (an unstable or
-    marginal linearisation), or the fit fails."""
+    disturbances, the plant's equilibrium is not the origin, a plant denominator vanishes
+    on the region, Lemma L holds on no box (an unstable or marginal linearisation, or a
+    fixed point too far from the origin), or the fit fails. A fixed point that is not
+    exactly the origin (biases) makes the claim about the loop's unique equilibrium near it
+    (docs/certify.md, "Networks with biases")."""
     opt = options or RefineOptions()
     t_start = time.perf_counter()
     box = _region_box(region, plant)
@@ -130,60 +240,92 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         cert.reason = ("the plant has disturbances: asymptotic stability of an equilibrium "
                        "cannot hold under persistent disturbances (use reachability)")
         return cert
-    why = exact_equilibrium(model, plant)
+    why = origin_refusal(plant)
     if why is not None:
-        cert.reason = f"refinement needs an exact equilibrium: {why}"
+        cert.reason = f"refinement needs the equilibrium at the origin: {why}"
         return cert
+    sat = dict(zip(plant.inputs, plant.input_saturation or (), strict=False))
+    why = vanishing_denominator(plant.dynamics, states, box, {**plant.parameters, **sat})
+    if why is not None:
+        cert.reason = why
+        return cert
+    inexact = exact_equilibrium(model, plant)
+    note("local certificate (Lemma L)")
     probe = LoopBounds(model, plant, ExactPolynomial.from_dict(states, {}), box, None, 0.0, {})
-    loc = local_certificate(probe, box)
+    loc = local_certificate(probe, box, exact=inexact is None)
     cert.timings["local"] = time.perf_counter() - t_start
     if loc is None:
         cert.reason = ("no local certificate: the linearisation's Lyapunov function does not "
                        "decrease on any box around the equilibrium (Lemma L) — the "
-                       "equilibrium is unstable or only marginally stable")
+                       "equilibrium is unstable or only marginally stable"
+                       + ("" if inexact is None else f", or the offset of the fixed point "
+                          f"({inexact}) is too large for the contraction argument"))
         return cert
     log.info("refine: local certificate γ_loc = %.4g on %s", loc.gamma, loc.box)
     sims = truth = None
-    if opt.candidate != "local":
+    mode = opt.candidate if isinstance(opt.candidate, str) else "user"
+    if mode == "user":
+        V_user = user_candidate(opt.candidate, states)
+        if plant.time == "continuous" and not isinstance(V_user, ExactPolynomial):
+            V_user.lie()  # raises: a module V is for discrete time
+    if mode not in ("local", "user"):
         t0 = time.perf_counter()
+        note("simulating the true region of attraction", trajectories=opt.samples * 5 // 4)
         sims = simulate_samples(model, plant, lo, hi, opt.samples, opt.seed)
         truth = float(np.prod(hi - lo) * sims[2][:opt.samples].mean())
         cert.timings["simulate"] = time.perf_counter() - t0
         cert.details["simulated_area"] = truth
-    best: tuple[float, ExactPolynomial, Refinement] | None = None
+        cert.details["simulated_undecided"] = sims[3]
+        if sims[3]:
+            log.info("refine: %d of %d simulated trajectories neither converged nor left the "
+                     "box in %d steps (counted as not converging)", sims[3], len(sims[2]), CAP)
+    best: tuple[float, ExactPolynomial, Refinement, dict] | None = None
+    tried: list[ExactPolynomial] = []  # the V of each round, in order
     extra = outside = None
-    plan = ["local"] * (opt.candidate != "fit") + \
-        ["fit"] * ((1 + opt.cegis_rounds) if opt.candidate != "local" else 0)
-    for rnd, kind in enumerate(plan):
+    plan = fit_plan(len(states), opt, mode)
+    for rnd, (kind, degree) in enumerate(plan):
         t0 = time.perf_counter()
         if kind == "local":
             V, rec = loc.V, {"candidate": "local"}
+        elif kind == "user":
+            V, rec = V_user, {"candidate": "user"}
         else:
-            V, rec = fit_lyapunov(model, plant, lo, hi, opt.lyapunov_degree, n=opt.samples,
+            note(f"fitting a degree-{degree} V to the simulations", round=rnd,
+                 proved=None if best is None else best[0])
+            V, rec = fit_lyapunov(model, plant, lo, hi, degree, n=opt.samples,
                                   seed=opt.seed, extra=extra, sims=sims, quadratic=loc.V,
                                   outside=outside, enough=opt.enough)
-            rec["candidate"] = "fit"
+            rec.update(candidate="fit", degree=degree)
         cert.timings[f"fit #{rnd}"] = time.perf_counter() - t0
+        if V in tried:  # the same V proves the same cells: a round would repeat one exactly
+            log.info("refine round %d: the refit V is round %d's; no cells for it", rnd,
+                     tried.index(V))
+            cert.details[f"round {rnd}"] = {"area": None, "skipped": True,
+                                            "repeats": tried.index(V), **rec}
+            break
+        tried.append(V)
         if best is not None and rec.get("sampled_area", np.inf) <= best[0]:
             log.info("refine round %d: the fitted V's sampled decrease region (%.4g) is not "
                      "larger than the proved %.4g; no cells for it", rnd,
                      rec["sampled_area"], best[0])
             cert.details[f"round {rnd}"] = {"area": None, "skipped": True, **rec}
-            break
+            if degree == opt.lyapunov_degree:
+                break
+            continue
         t0 = time.perf_counter()
         bounds = LoopBounds(model, plant, V, box, loc.V, loc.gamma, loc.box)
         ref = refine_levels(bounds, lo, hi, opt)
         cert.timings[f"cells #{rnd}"] = time.perf_counter() - t0
-        area = sampled_size(V, ref.gamma, lo, hi)
+        area = _area(V, ref)
         log.info("refine round %d (%s V): γ₀ = %.4g, γ = %.4g, area ≈ %.4g, %s", rnd, kind,
                  ref.gamma0, ref.gamma, area, ref.counts)
         cert.details[f"round {rnd}"] = {"gamma0": ref.gamma0, "gamma": ref.gamma,
                                         "area": area, **ref.counts, **rec}
-        if best is None or area > best[0]:
-            best = (area, V, ref)
+        if best is None or area > best[0] or (area == best[0] and ref.gamma > best[2].gamma):
+            best = (area, V, ref, rec)
         if truth is not None and best[0] >= opt.enough * truth:
             break  # already `enough` of the simulated truth
-        if kind == "local" or rnd + 1 == len(plan):
+        if kind != "fit" or rnd + 1 == len(plan):
             continue
         if not len(ref.failed):
             break  # nothing left to prove with this V
@@ -191,14 +333,17 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         t = ref.tree
         pts = np.concatenate([0.5 * (t.lo[rows] + t.hi[rows])] + [
             np.random.default_rng(rnd).uniform(t.lo[rows], t.hi[rows]) for _ in range(2)])
-        _, conv = simulate(model, plant, pts, lo, hi)
+        note("simulating from the failed cells", states=len(pts))
+        _, conv, _ = simulate(model, plant, pts, lo, hi)
         extra = pts[conv] if extra is None else np.vstack([extra, pts[conv]])
         outside = pts[~conv] if outside is None else np.vstack([outside, pts[~conv]])
-    area, V, ref = best
-    if not ref.gamma > 0:  # {V ≤ γ} is at most the equilibrium: nothing was proved
-        cert.reason = (f"no level of V was proved (γ = {ref.gamma:.3g}, counts {ref.counts}): "
-                       "the cell budget was spent next to the equilibrium; raise "
-                       "RefineOptions(max_cells=...) or max_depth")
+    area, V, ref, rec = best
+    if not ref.gamma > 0 or area <= 0:
+        what = (f"no level of V was proved (γ = {ref.gamma:.3g})" if not ref.gamma > 0 else
+                f"the proved set {{V ≤ {ref.gamma:.3g}}} holds none of {_SAMPLES:,} samples "
+                "of the cells that can meet it, so no region of measurable size is claimed")
+        cert.reason = f"{what}: {shortfall(ref, V, loc, lo, hi, opt, rec)}"
+        cert.details["refused"] = {"gamma": ref.gamma, "gamma0": ref.gamma0, **ref.counts}
         cert.timings["total"] = time.perf_counter() - t_start
         return cert
     proof = _proof(ref, V, loc, box, plant.time == "continuous")
@@ -215,5 +360,15 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     cert.reason = (f"region of attraction {{V ≤ {ref.gamma:.4g}}} ∩ region by refinement "
                    f"(Theorem A): {proof.counts.get('leaves_b', 0)} cells proved by bounds, "
                    f"γ₀ = {ref.gamma0:.4g} from the local certificate (Lemma L)")
+    if ref.gamma <= ref.gamma0:
+        cert.reason += (f"; only the level γ₀ of the local certificate was proved (area "
+                        f"≈ {area:.3g} of the box's {np.prod(hi - lo):.3g}): "
+                        f"{shortfall(ref, V, loc, lo, hi, opt, rec)}")
+    if inexact is not None:
+        zb = _equilibrium_box(loc)
+        cert.details["equilibrium_box"] = zb
+        cert.reason += (f"; of the loop's unique equilibrium z_e in the local ellipsoid, "
+                        f"|z_e| ≤ {max(zb.values()):.2g} per state, not exactly the origin: "
+                        f"{inexact}")
     cert.timings["total"] = time.perf_counter() - t_start
     return cert
