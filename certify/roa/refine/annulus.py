@@ -336,7 +336,8 @@ def _phase(tree: CellTree, run: _Runner, ok: Callable[[CellBounds, float], np.nd
         tree.evaluate(new, run, chunk=run.chunk(len(new)))
         counts["split"] = counts.get("split", 0) + len(take)
         note(f"proving cells for {name} (Theorem A)", cells=run.count,
-             failing=counts.get("failed", 0), level_below=cap if np.isfinite(cap) else None)
+             failing=counts.get("failed", 0),
+             level_below=cap.level if np.isfinite(cap.level) else None)
         if run.bar is not None:
             run.bar.set_postfix(open=len(open_), failed=counts.get("failed", 0),
                                 level=f"{cap.level:.4g}", refresh=False)
