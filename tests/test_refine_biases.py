@@ -69,7 +69,7 @@ def test_subtracted_pi0_certifies_the_equilibrium_near_the_origin(twin_area):
     plant = pendulum(time="continuous")
     net = _biased(0.3)  # 0.3·0.1 − fl(0.3·0.1) ≠ 0: π(0) = 0 in floats only
     why = exact_equilibrium(net, plant)
-    assert why is not None and "π(0)" in why
+    assert why is not None and "π(z*)" in why
     c = certify.certify(net, plant, task="roa", region=BOX,
                         options=certify.CertifyOptions(refine=OPTS))
     assert c.certified and c.details["method"] == "refinement", c.reason

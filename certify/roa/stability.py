@@ -148,13 +148,16 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
         check_configuration(position, m)
     check_inputs(model, plant)
     reg, box = region_and_box(region, plant)  # a finite box with z* inside, on either path
-    refusal = _no_equilibrium(model, plant)
+    refines = _refines(task, opts, model, plant, region)
+    # refinement decides the equilibrium itself: exactly, or a unique one near z* by the
+    # contraction of its local certificate (docs/certify.md, "Networks with biases")
+    refusal = None if refines else _no_equilibrium(model, plant)
     if refusal is not None:
         cert = Certificate(False, refusal, task, None, None, (), reg, {}, {}, plant, model,
                            box=box)
         cert.details["options"] = opts
         return cert
-    if _refines(task, opts, model, plant, region):
+    if refines:
         ref = opts.refine if opts.lyapunov_degree is None else \
             replace(opts.refine, lyapunov_degree=opts.lyapunov_degree)
         cert = refined_roa(model, plant, region, ref)
