@@ -29,6 +29,7 @@ from certify.roa.margin import charged
 from certify.roa.options import CertifyOptions
 from certify.roa.refine.annulus import RefineOptions
 from certify.roa.refine.proof import RefinementProof
+from certify.roa.refine.s_procedure import LevelSetProof
 from certify.sos import SOSProgram
 
 __all__ = ["load", "revalidate"]
@@ -43,7 +44,8 @@ def load(path: str | Path, plant: Any = None, controller: nn.Module | None = Non
     cert = read(path, plant, controller)
     proof = cert.details["saved"].get("proof")
     if proof is not None:
-        cert.proof = RefinementProof.from_json(proof)
+        cert.proof = (LevelSetProof if proof.get("kind") == "level set" else
+                      RefinementProof).from_json(proof)
     if check and cert.certified and plant is not None and controller is not None:
         revalidate(cert)
     return cert

@@ -31,6 +31,7 @@ from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominator
 from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
 from certify.roa.refine.proof import RefinementProof
+from certify.roa.refine.s_procedure import LevelSetProof, ellipsoid_volume, level_form
 from certify.roa.refine.user_candidate import user_candidate
 from certify.sets.semialgebraic import SemialgebraicSet
 
@@ -191,6 +192,35 @@ def shortfall(ref: Refinement, V: ExactPolynomial, loc, lo: np.ndarray, hi: np.n
     return "; ".join(parts)
 
 
+def _by_level_set(cert: Certificate, model: nn.Module, plant, V: ExactPolynomial,
+                  box: dict[str, tuple[float, float]], mode: str) -> bool:
+    """The level-set form (:mod:`certify.roa.refine.s_procedure`) for the candidate ``V``,
+    tried before cells; fills ``cert`` and returns True when it proves a level γ > 0."""
+    t0 = time.perf_counter()
+    got = level_form(model, plant, V, box)
+    cert.timings["level_set"] = time.perf_counter() - t0
+    if isinstance(got, str):
+        log.info("refine: no level-set form for the %s V (%s); cells instead", mode, got)
+        cert.details["level_set"] = got
+        return False
+    gamma, sol = got
+    cert.solutions["level_set"] = sol
+    cert.proof = LevelSetProof(V, gamma, dict(box))
+    cert.V = cert.proof.polynomial()
+    cert.gamma = gamma
+    size = ellipsoid_volume(V, gamma)
+    if plant.n_states == 2:
+        cert.area = size
+    else:
+        cert.volume = size
+    cert.details.update(method="level set", candidate=mode)
+    cert.certified = True
+    cert.reason = (f"region of attraction {{V ≤ {gamma:.4g}}} ⊆ region by the level-set form "
+                   f"(V̇ ≠ 0 on {{V < ρ}} \\ {{0}}, ρ = {sol.validated_bound:.6g}, validated; "
+                   f"the {mode} quadratic V)")
+    return True
+
+
 def fit_plan(n: int, opt: RefineOptions, mode: str) -> list[tuple[str, int]]:
     """The candidates in order: the user's V alone, or the local quadratic V, then (in three
     states or more) a degree-4 fit before one of ``lyapunov_degree``, then the
@@ -262,6 +292,11 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         truth = float(np.prod(hi - lo) * sims[2][:opt.samples].mean())
         cert.timings["simulate"] = time.perf_counter() - t0
         cert.details["simulated_area"] = truth
+    if mode in ("local", "user"):
+        V0 = loc.V if mode == "local" else V_user
+        if isinstance(V0, ExactPolynomial) and _by_level_set(cert, model, plant, V0, box, mode):
+            cert.timings["total"] = time.perf_counter() - t_start
+            return cert
     best: tuple[float, ExactPolynomial, Refinement, dict] | None = None
     extra = outside = None
     plan = fit_plan(len(states), opt, mode)
