@@ -41,7 +41,7 @@ def _vdp(time: str = "continuous") -> Plant:
 def test_a_users_polynomial_v_is_proved_and_claimed():
     x1, x2 = variables("x1 x2")
     V = 1.5 * x1**2 - x1 * x2 + x2**2  # the reversed Van der Pol's Lyapunov equation's P
-    opts = RefineOptions(candidate=V, grid=16, max_depth=14, max_cells=60_000)
+    opts = RefineOptions(candidate=V, level_set=False, grid=16, max_depth=14, max_cells=60_000)
     c = refined_roa(_zero(), _vdp(), BOX, opts)
     assert c.certified, c.reason
     assert c.details["round 0"]["candidate"] == "user" and len(

@@ -18,12 +18,13 @@ def _rhs(t, x):
 
 
 def test_van_der_pol_quadratic_reaches_drakes_area():
+    """By cells alone (``level_set=False``; the level-set form: tests/test_refine_level_set.py)."""
     x1, x2, u = sp.symbols("x1 x2 u")
     plant = certify.Plant((x1, x2), (u,), [-x2, x1 + (x1**2 - 1) * x2 + 0 * u])
     net = nn.Linear(2, 1, bias=False, dtype=torch.float64)
     nn.init.zeros_(net.weight)
     opts = certify.CertifyOptions(method="refine", refine=certify.RefineOptions(
-        candidate="local", lyapunov_degree=2, grid=16, max_depth=24))
+        candidate="local", level_set=False, lyapunov_degree=2, grid=16, max_depth=24))
     c = certify.certify(net, plant, task="roa", region={"x1": (-3.0, 3.0), "x2": (-3.0, 3.0)},
                         options=opts)
     assert c.certified, c.reason

@@ -50,7 +50,9 @@ class RefineOptions:
     the first is already ``enough`` of the simulated region of attraction; the larger
     certified region is kept), "fit" (:mod:`certify.roa.refine.candidate`), "local", or a
     user's V, a Polynomial or a torch module (:mod:`certify.roa.refine.user_candidate`), which
-    is then the only candidate;
+    is then the only candidate; ``level_set``: for a quadratic candidate ("local" or a
+    user's) on a polynomial loop, the level-set form (:mod:`certify.roa.refine.s_procedure`)
+    is tried first and cells only if it proves nothing (False: cells only);
     ``grid``: root cells per side (None: :func:`root_grid`, at most 32 per side and
     4096 roots, so 32 in two states, 16 in three, 8 in four, 4 in six); ``max_depth``:
     halvings of a root cell (None: 10 per state, so 20 in two states)
@@ -73,6 +75,7 @@ class RefineOptions:
 
     lyapunov_degree: int = 6
     candidate: Any = "auto"
+    level_set: bool = True
     grid: int | None = None
     max_depth: int | None = None
     max_cells: int = 400_000
@@ -96,6 +99,8 @@ class RefineOptions:
         if isinstance(self.candidate, str) and self.candidate not in ("auto", "fit", "local"):
             raise InvalidParameterError(f"RefineOptions(candidate={self.candidate!r}): 'auto', "
                                         "'fit' or 'local'")
+        if not isinstance(self.level_set, bool):
+            raise InvalidParameterError(f"RefineOptions(level_set={self.level_set!r}): a bool")
         for name in ("grid", "max_depth", "max_cells", "batch", "samples"):
             v = getattr(self, name)
             if v is None and name in ("grid", "max_depth"):

@@ -292,7 +292,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         truth = float(np.prod(hi - lo) * sims[2][:opt.samples].mean())
         cert.timings["simulate"] = time.perf_counter() - t0
         cert.details["simulated_area"] = truth
-    if mode in ("local", "user"):
+    if opt.level_set and mode in ("local", "user"):
         V0 = loc.V if mode == "local" else V_user
         if isinstance(V0, ExactPolynomial) and _by_level_set(cert, model, plant, V0, box, mode):
             cert.timings["total"] = time.perf_counter() - t_start
