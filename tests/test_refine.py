@@ -45,8 +45,8 @@ def _vdp_rhs(t, x):
 
 @pytest.fixture(scope="module")
 def vdp_local():
-    opts = RefineOptions(candidate="local", lyapunov_degree=2, grid=16, max_depth=14,
-                         max_cells=60_000)
+    opts = RefineOptions(candidate="local", level_set=False, lyapunov_degree=2, grid=16,
+                         max_depth=14, max_cells=60_000)  # cells only
     return refined_roa(_zero_controller(), _vdp(), BOX, opts)
 
 
@@ -222,8 +222,8 @@ def test_cells_on_a_two_worker_dask_cluster_give_the_serial_proof(vdp_local):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
-        opts = RefineOptions(candidate="local", lyapunov_degree=2, grid=16, max_depth=14,
-                             max_cells=60_000, executor=client)
+        opts = RefineOptions(candidate="local", level_set=False, lyapunov_degree=2, grid=16,
+                             max_depth=14, max_cells=60_000, executor=client)
         c = refined_roa(_zero_controller(), _vdp(), BOX, opts)
     assert c.certified
     assert c.proof.gamma == vdp_local.proof.gamma and c.proof.gamma0 == vdp_local.proof.gamma0

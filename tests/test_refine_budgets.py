@@ -36,7 +36,7 @@ def _box(b: float) -> dict[str, tuple[float, float]]:
     return {"x1": (-b, b), "x2": (-b, b)}
 
 
-LOCAL = {"candidate": "local", "lyapunov_degree": 2}
+LOCAL = {"candidate": "local", "lyapunov_degree": 2, "level_set": False}  # cells only
 
 
 def test_the_default_root_grid_shrinks_with_the_dimension():
