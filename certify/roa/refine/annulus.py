@@ -30,6 +30,7 @@ import numpy as np
 from certify.bounds.batched import Enclosure
 from certify.errors import InvalidParameterError
 from certify.loops.executor import Cells
+from certify.loops.progress import note
 from certify.roa.refine.cell_bounds import CellBounds, LoopBounds, evaluate_cells
 from certify.roa.refine.cells import CellTree
 from certify.roa.refine.expressions import ExactPolynomial
@@ -339,6 +340,9 @@ def _phase(tree: CellTree, run: _Runner, ok: Callable[[CellBounds, float], np.nd
         new = tree.halve(take, axes)
         tree.evaluate(new, run, chunk=run.chunk(len(new)))
         counts["split"] = counts.get("split", 0) + len(take)
+        note(f"proving cells for {name} (Theorem A)", cells=run.count,
+             failing=counts.get("failed", 0),
+             level_below=cap.level if np.isfinite(cap.level) else None)
         if run.bar is not None:
             run.bar.set_postfix(open=len(open_), failed=counts.get("failed", 0),
                                 level=f"{cap.level:.4g}", refresh=False)

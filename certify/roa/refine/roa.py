@@ -16,6 +16,9 @@ import torch
 from torch import nn
 
 from certify.errors import InvalidParameterError
+from certify.loops.polynomial_model import box_pairs
+from certify.loops.progress import note
+from certify.loops.trajectories import CAP
 from certify.poly.rounding import round_down, round_up
 from certify.roa.certificate import Certificate
 from certify.roa.refine.annulus import (
@@ -35,7 +38,7 @@ from certify.roa.refine.s_procedure import LevelSetProof, ellipsoid_volume, leve
 from certify.roa.refine.user_candidate import user_candidate
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["refined_roa", "refinement_applies"]
+__all__ = ["refined_roa", "refinement_applies", "sampled_size"]
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +50,7 @@ def _region_box(region: Any, plant) -> dict[str, tuple[float, float]]:
             "refinement needs a bounded region: pass region={state: (lo, hi)} or give the "
             "plant a region")
     if not isinstance(region, SemialgebraicSet):
-        region = SemialgebraicSet.box({s: tuple(region[s]) for s in plant.states})
+        region = SemialgebraicSet.box(box_pairs(region, plant.states, "region"))
     missing = [s for s in plant.states if s not in region.boxes]
     if missing or region.equalities or any(
             p.degree > 1 or len([v for v in p.vars if p.degree_in(v)]) > 1
@@ -102,6 +105,14 @@ def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> R
         counts[f"leaves_{k}"] = int(np.sum(labels == k))
     return RefinementProof(V, ref.gamma0, ref.gamma, ref.epsilon, loc.V, loc.gamma, loc.box,
                            box, tree.edges, tree.encode(by_row.__getitem__), counts)
+
+
+def sampled_size(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray,
+                 n: int = 200_000) -> float:
+    """The area (volume) of {V ≤ γ} ∩ [lo, hi] by 200 000 uniform samples of seed 0: the
+    number a refined certificate reports, recomputed as it is on load."""
+    z = np.random.default_rng(0).uniform(lo, hi, (n, len(lo)))
+    return float(np.prod(hi - lo) * np.mean(V.evaluate(z) <= gamma))
 
 
 def _equilibrium_box(loc) -> dict[str, float]:
@@ -269,6 +280,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         cert.reason = why
         return cert
     inexact = exact_equilibrium(model, plant)
+    note("local certificate (Lemma L)")
     probe = LoopBounds(model, plant, ExactPolynomial.from_dict(states, {}), box, None, 0.0, {})
     loc = local_certificate(probe, box, exact=inexact is None)
     cert.timings["local"] = time.perf_counter() - t_start
@@ -288,16 +300,22 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
             V_user.lie()  # raises: a module V is for discrete time
     if mode not in ("local", "user"):
         t0 = time.perf_counter()
+        note("simulating the true region of attraction", trajectories=opt.samples * 5 // 4)
         sims = simulate_samples(model, plant, lo, hi, opt.samples, opt.seed)
         truth = float(np.prod(hi - lo) * sims[2][:opt.samples].mean())
         cert.timings["simulate"] = time.perf_counter() - t0
         cert.details["simulated_area"] = truth
+        cert.details["simulated_undecided"] = sims[3]
+        if sims[3]:
+            log.info("refine: %d of %d simulated trajectories neither converged nor left the "
+                     "box in %d steps (counted as not converging)", sims[3], len(sims[2]), CAP)
     if opt.level_set and mode in ("local", "user"):
         V0 = loc.V if mode == "local" else V_user
         if isinstance(V0, ExactPolynomial) and _by_level_set(cert, model, plant, V0, box, mode):
             cert.timings["total"] = time.perf_counter() - t_start
             return cert
     best: tuple[float, ExactPolynomial, Refinement, dict] | None = None
+    tried: list[ExactPolynomial] = []  # the V of each round, in order
     extra = outside = None
     plan = fit_plan(len(states), opt, mode)
     for rnd, (kind, degree) in enumerate(plan):
@@ -307,11 +325,20 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         elif kind == "user":
             V, rec = V_user, {"candidate": "user"}
         else:
+            note(f"fitting a degree-{degree} V to the simulations", round=rnd,
+                 proved=None if best is None else best[0])
             V, rec = fit_lyapunov(model, plant, lo, hi, degree, n=opt.samples,
                                   seed=opt.seed, extra=extra, sims=sims, quadratic=loc.V,
                                   outside=outside, enough=opt.enough)
             rec.update(candidate="fit", degree=degree)
         cert.timings[f"fit #{rnd}"] = time.perf_counter() - t0
+        if V in tried:  # the same V proves the same cells: a round would repeat one exactly
+            log.info("refine round %d: the refit V is round %d's; no cells for it", rnd,
+                     tried.index(V))
+            cert.details[f"round {rnd}"] = {"area": None, "skipped": True,
+                                            "repeats": tried.index(V), **rec}
+            break
+        tried.append(V)
         if best is not None and rec.get("sampled_area", np.inf) <= best[0]:
             log.info("refine round %d: the fitted V's sampled decrease region (%.4g) is not "
                      "larger than the proved %.4g; no cells for it", rnd,
@@ -341,7 +368,8 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         t = ref.tree
         pts = np.concatenate([0.5 * (t.lo[rows] + t.hi[rows])] + [
             np.random.default_rng(rnd).uniform(t.lo[rows], t.hi[rows]) for _ in range(2)])
-        _, conv = simulate(model, plant, pts, lo, hi)
+        note("simulating from the failed cells", states=len(pts))
+        _, conv, _ = simulate(model, plant, pts, lo, hi)
         extra = pts[conv] if extra is None else np.vstack([extra, pts[conv]])
         outside = pts[~conv] if outside is None else np.vstack([outside, pts[~conv]])
     area, V, ref, rec = best
