@@ -5,6 +5,8 @@ ordinary (unstable) Van der Pol and loops outside the form are refused or sent t
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 import sympy as sp
@@ -85,6 +87,8 @@ def test_loops_outside_the_form_are_named():
     assert "Tanh" in closed_loop(tanh, _vdp())
     pend = certify.Plant((x1, x2), (u,), [x2, -sp.sin(x1) - x2 + u])
     assert "not a polynomial" in closed_loop(_zero(), pend)
+    damped = certify.Plant((x1, x2), (u,), [x2, -x1 - 0.1 * x2 + u])
+    assert closed_loop(_zero(), damped)[1].as_dict()[(0, 1)] == -Fraction(0.1)  # the float
     V = ExactPolynomial.from_dict(("x1", "x2"), {(4, 0): 1.0, (0, 2): 1.0})
     assert "quadratic" in level_form(_zero(), _vdp(), V, BOX)
 
