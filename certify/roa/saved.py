@@ -32,6 +32,7 @@ from certify.roa.options import CertifyOptions
 from certify.roa.refine.annulus import RefineOptions
 from certify.roa.refine.proof import RefinementProof
 from certify.roa.refine.roa import sampled_size
+from certify.roa.refine.s_procedure import LevelSetProof
 from certify.sos import SOSProgram
 
 __all__ = ["load", "rederive", "revalidate"]
@@ -46,7 +47,8 @@ def load(path: str | Path, plant: Any = None, controller: nn.Module | None = Non
     cert = read(path, plant, controller)
     proof = cert.details["saved"].get("proof")
     if proof is not None:
-        cert.proof = RefinementProof.from_json(proof)
+        cert.proof = (LevelSetProof if proof.get("kind") == "level set" else
+                      RefinementProof).from_json(proof)
     if check and cert.certified:
         why = rederive(cert)
         if why is not None:
