@@ -24,6 +24,7 @@ README = Path(__file__).resolve().parent.parent / "README.md"
 SINGLE = certify.CertifyOptions(method="single")  # one SOS program (docs/certify.md)
 
 
+@pytest.mark.slow
 def test_readme_example_with_a_too_large_region_explains_itself() -> None:
     code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[1]
     scope: dict = {"certify": certify}

@@ -125,6 +125,7 @@ def test_the_single_program_with_sin_inside_the_denominator():
         assert np.abs(sol.y[:, -1]).max() < 1e-3
 
 
+@pytest.mark.slow
 def test_an_unstable_rational_loop_is_not_certified():
     """u = x₁ + 2x₂ makes ẋ₂ = x₂/(1 + x₁²/4): x₂ grows from any x₂ ≠ 0."""
     net, plant = _rational_loop((1.0, 2.0))
