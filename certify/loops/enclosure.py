@@ -88,7 +88,8 @@ def _ipow(a: tuple[float, float], k: int) -> tuple[float, float]:
 @dataclass(frozen=True)
 class Enclosure:
     """``r = φ(x) − T(x)`` on ``x ∈ box``: ``a ≤ r/(x − center) ≤ b`` and ``|r| ≤ bound``;
-    ``state`` names the argument x (a state, or an affine expression of states)."""
+    ``state`` names the argument x (a state, or an affine expression of states);
+    ``center`` is the nearest float of ``exact_center``, the Taylor point itself."""
 
     term: str
     state: str
@@ -99,6 +100,7 @@ class Enclosure:
     sector: tuple[float, float]
     bound: float
     argument: Any = None
+    exact_center: Any = None
 
 
 def enclose(fname: str, arg: Any, center: Any, box: tuple[float, float], degree: int,
@@ -111,25 +113,30 @@ def enclose(fname: str, arg: Any, center: Any, box: tuple[float, float], degree:
     s = sp.Dummy("s")
     fn = (lambda t: 1 / t) if fname == "reciprocal" else getattr(sp, fname)
     taylor = sp.series(fn(s), s, center, degree + 1).removeO()
-    c = float(center)
+    center = sp.sympify(center)
+    c = float(sp.N(center, 30))
+    # the exact centre lies in [c_lo, c_hi] (a centre such as 3/160 is not a float)
+    c_lo, c_hi = (c, c) if center.is_Rational and sp.Rational(c) == center else \
+        (round_down_float(c), round_up_float(c))
     lo, hi = box
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
         raise EmptySetError(
             f"the enclosure of {fname}({arg}) needs a bounded box, got [{lo}, {hi}]")
-    d = _widen(lo - c, hi - c, 1e-15)
+    d = _widen(lo - c_hi, hi - c_lo, 1e-15)
     fact = math.factorial(degree + 1)
     parts = []  # ξ lies between x* and x: bound each side of x* on its own; on the side
     # x ≤ x*, ξ ∈ [lo, x*], on the side x ≥ x*, ξ ∈ [x*, hi] (the hull with x*, also when
     # the box does not contain x*)
-    for xs, xi in (((lo, min(c, hi)), (lo, c)), ((max(c, lo), hi), (c, hi))):
+    for xs, xi in (((lo, min(c_hi, hi)), (lo, c_hi)), ((max(c_lo, lo), hi), (c_lo, hi))):
         if xs[0] <= xs[1]:
             deriv = _derivative_range(fname, degree + 1, *xi)
-            parts.append(_imul(deriv, _ipow(_widen(xs[0] - c, xs[1] - c, 1e-15), degree)))
+            parts.append(_imul(deriv, _ipow(_widen(xs[0] - c_hi, xs[1] - c_lo, 1e-15),
+                                            degree)))
     a, b = _widen(min(p[0] for p in parts) / fact, max(p[1] for p in parts) / fact, 1e-14)
     bound = round_up_float(max(abs(a), abs(b)) * max(abs(d[0]), abs(d[1])) * (1 + 1e-14))
     term = f"1/({arg})" if fname == "reciprocal" else f"{fname}({arg})"
     return Enclosure(term, str(arg), name, sp.expand(taylor.subs(s, arg)), c,
-                     box, (a, b), bound, arg)
+                     box, (a, b), bound, arg, center)
 
 
 def expression_range(e: Any, boxes: Mapping[str, tuple[float, float]]) -> tuple[float, float]:

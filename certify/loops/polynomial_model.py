@@ -12,6 +12,7 @@ import itertools
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -242,10 +243,8 @@ def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
     ineqs, labels = [], []
     cboxes: dict[str, tuple[float, float]] = {}
     for enc in enclosures:
-        r = Polynomial.variable(enc.remainder)
-        d = Polynomial.from_sympy(enc.argument, cons_vars) - enc.center
         a, b = enc.sector
-        ineqs.append((r - a * d) * (b * d - r))
+        ineqs.append(_sector(enc, cons_vars))
         labels.append(f"{enc.term}: remainder sector {a:.3g} ≤ r/(x − x*) ≤ {b:.3g}")
         cboxes[enc.remainder] = (-enc.bound, enc.bound)
         if enc.state in plant.states:
@@ -301,10 +300,81 @@ def _reciprocal(q: Any, q_model: Any, plant: Any, boxes: dict[str, tuple[float, 
     at = {sp.Symbol(k): sp.Rational(v) for k, v in about.items()}
     at.update({sp.Symbol(k): sp.Rational(0.5 * (a + b)) for k, (a, b) in
                {**plant.parameters, **plant.disturbances}.items()})
-    center = sp.Rational(float(sp.N(q.xreplace(at), 30)))
+    center = q.xreplace(at)  # exact where rational, so that r vanishes at z* exactly
+    if not center.is_Rational:
+        center = sp.Rational(float(sp.N(center, 30)))
     if float(center) * lo <= 0:  # q at z* across 0 from the range (z* off the box)
         center = sp.Rational(lo + (hi - lo) / 2)
     return enclose("reciprocal", q_model, center, (lo, hi), degree, name)
+
+
+_Ball = tuple[Fraction, Fraction]  # an exact midpoint and a radius
+
+
+def _sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
+    """The remainder sector (r − a d)(b d − r) ≥ 0, d = argument − centre, for the true
+    plant: expanded in exact rationals from the argument's exact coefficients (an
+    irrational one as a ball around a rational), each inexact term's rounding error
+    e·|X^α| moved onto even monomials by |X^α| ≤ (X^{2β} + X^{2γ})/2 (β + γ = α), whose
+    coefficients are rounded up; the float polynomial is ≥ the exact one everywhere, so it
+    holds wherever the exact sector does (docs/certify.md, "Exact plant coefficients")."""
+    sp = _sympy()
+    n = len(vars_)
+    d = sp.expand(enc.argument - enc.exact_center)
+    dball = {m: _ball(c) for m, c in (sp.Poly(d, *map(sp.Symbol, vars_)).terms()
+                                      if d != 0 else [])}
+    r = {tuple(int(v == enc.remainder) for v in vars_): (Fraction(1), Fraction(0))}
+    a, b = (Fraction(t) for t in enc.sector)
+    p1 = _ball_add(r, {m: (-a * c, abs(a) * e) for m, (c, e) in dball.items()})
+    p2 = _ball_add({m: (-c, e) for m, (c, e) in r.items()},
+                   {m: (b * c, abs(b) * e) for m, (c, e) in dball.items()})
+    prod: dict[tuple[int, ...], _Ball] = {}
+    for m1, (c1, e1) in p1.items():
+        for m2, (c2, e2) in p2.items():
+            m = tuple(x + y for x, y in zip(m1, m2, strict=True))
+            prod = _ball_add(prod, {m: (c1 * c2, abs(c1) * e2 + e1 * abs(c2) + e1 * e2)})
+    rows, coeffs = [], []
+    even: dict[tuple[int, ...], Fraction] = {}
+    for m, (c, e) in prod.items():
+        if all(k % 2 == 0 for k in m):
+            even[m] = even.get(m, Fraction(0)) + c + e
+            continue
+        f = float(c)
+        err = abs(c - Fraction(f)) + e
+        rows.append(m)
+        coeffs.append(f)
+        if err:
+            beta, left = [], sum(m) // 2
+            for k in m:
+                beta.append(min(k, left))
+                left -= beta[-1]
+            for half in (beta, [k - j for k, j in zip(m, beta, strict=True)]):
+                sq = tuple(2 * j for j in half)
+                even[sq] = even.get(sq, Fraction(0)) + err / 2
+    for m, c in even.items():
+        f = float(c)
+        rows.append(m)
+        coeffs.append(round_up_float(f) if Fraction(f) < c else f)
+    exps = np.array(rows, dtype=np.int64).reshape(-1, n)
+    return Polynomial.from_terms(vars_, exps, coeffs)
+
+
+def _ball(c: Any) -> _Ball:
+    sp = _sympy()
+    if c.is_Rational or c.is_Float:
+        q = sp.Rational(c)
+        return Fraction(int(q.p), int(q.q)), Fraction(0)
+    lo, hi = (Fraction(t) for t in _bracket(c))
+    return (lo + hi) / 2, (hi - lo) / 2
+
+
+def _ball_add(x: dict[tuple[int, ...], _Ball], y: dict[tuple[int, ...], _Ball]
+              ) -> dict[tuple[int, ...], _Ball]:
+    out = dict(x)
+    for m, (c, e) in y.items():
+        c0, e0 = out.get(m, (Fraction(0), Fraction(0)))
+        out[m] = (c0 + c, e0 + e)
+    return out
 
 
 def _bracket(c: Any) -> tuple[float, float]:
