@@ -17,14 +17,17 @@ from typing import Any
 
 from torch import nn
 
-from certify.errors import InvalidParameterError
+from certify.bounds.model import flatten
+from certify.bounds.rules.table import check_configuration
+from certify.errors import InvalidParameterError, UnsupportedModuleError
 from certify.loops.centring import Refused
 from certify.loops.loop import Loop, check_inputs, parameter_vertices, region_and_box
-from certify.loops.progress import reporting, solver_verbose
+from certify.loops.progress import note, reporting, solver_verbose
 from certify.poly.polynomial import Polynomial
 from certify.roa.certificate import Certificate
 from certify.roa.elimination import reduce_quadratic
 from certify.roa.enlarge import enlarge
+from certify.roa.equilibrium import EquilibriumUndecided, equilibrium_residual
 from certify.roa.level_set import ellipse_area, level_program
 from certify.roa.lyapunov import lyapunov_program, solve_interior, solve_program
 from certify.roa.margin import charged
@@ -64,13 +67,19 @@ def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any =
             f"Lyapunov degree as options=certify.CertifyOptions(lyapunov_degree={region!r})")
     opts = resolve_options(options, deprecated)
     t_start = time.perf_counter()
-    with reporting(opts.verbose):
+    with reporting(opts.verbose) as status:
         cert = _prove(model, plant, task, region,
                       replace(opts, verbose=solver_verbose(opts.verbose)))
         cert.details["options"] = replace(cert.details["options"], verbose=opts.verbose)
         if not cert.certified:
+            note("diagnosing the refusal")
             _diagnose(cert)
         _summary(cert, time.perf_counter() - t_start)
+        if status is not None:
+            size = cert.area if cert.area is not None else cert.volume
+            status.final = ("certified" + (f", {'area' if cert.area is not None else 'volume'}"
+                                           f" {size:.4g}" if size is not None else "")
+                            if cert.certified else "NOT certified (see cert.reason)")
     return cert
 
 
@@ -119,11 +128,32 @@ def _refines(task: str, opts: CertifyOptions, model: nn.Module, plant: Any, regi
     return why is None
 
 
+def _no_equilibrium(model: nn.Module, plant: Any) -> str | None:
+    """The residual that shows the plant's equilibrium is not one of the loop, decided
+    exactly (:func:`certify.roa.equilibrium.equilibrium_residual`); None when it is, or when
+    no exact value exists (then the single program's float check and refinement's own
+    exact check decide)."""
+    try:
+        why = equilibrium_residual(model, plant)
+    except (EquilibriumUndecided, UnsupportedModuleError):
+        return None
+    return None if why is None else f"no equilibrium at z*: {why}"
+
+
 def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOptions
            ) -> Certificate:
     """The programs of :func:`certify`, with resolved options."""
     t_start = time.perf_counter()
+    for position, m in flatten(model):  # training mode etc., before any forward pass
+        check_configuration(position, m)
     check_inputs(model, plant)
+    reg, box = region_and_box(region, plant)  # a finite box with z* inside, on either path
+    refusal = _no_equilibrium(model, plant)
+    if refusal is not None:
+        cert = Certificate(False, refusal, task, None, None, (), reg, {}, {}, plant, model,
+                           box=box)
+        cert.details["options"] = opts
+        return cert
     if _refines(task, opts, model, plant, region):
         ref = opts.refine if opts.lyapunov_degree is None else \
             replace(opts.refine, lyapunov_degree=opts.lyapunov_degree)
@@ -133,7 +163,6 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
         return cert
     opts = replace(opts, lyapunov_degree=opts.lyapunov_degree or SINGLE_LYAPUNOV_DEGREE,
                    method="single")
-    reg, box = region_and_box(region, plant)
     timings: dict[str, float] = {}
     cert = Certificate(False, "", task, None, None, (), reg, {}, timings, plant, model,
                        box=box)
@@ -144,6 +173,7 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
         return cert
     try:
         t0 = time.perf_counter()
+        note("building the Lyapunov program")
         loop = Loop(model, plant, reg, box, opts.taylor_degree, opts.bounds, opts.linear)
         check_claim(loop)
         loop.network_degree = opts.network_degree
@@ -165,6 +195,7 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
     log.info("certify: %d variables, Psatz degree %d, Gram blocks %s", len(loop.vars), D,
              sorted(prog.block_sizes)[-5:])
     t0 = time.perf_counter()
+    note("solving the Lyapunov program", variables=len(loop.vars), degree=D)
     sol = solve_interior(prog, opts.solver, opts.verbose) if task == "roa" else \
         solve_program(prog, opts.solver, opts.verbose)
     timings["lyapunov"] = time.perf_counter() - t0
@@ -181,6 +212,7 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
         return cert
     if task == "roa" and opts.expand:
         t0 = time.perf_counter()
+        note("enlarging {V ≤ 1}", rounds=opts.expand)
         Vc, why = enlarge(loop, Vc, why, opts, vertices, cert)
         timings["expand"] = time.perf_counter() - t0
     cert.details["V_centered"] = Vc
@@ -204,6 +236,7 @@ def _level_set(cert: Certificate, loop: Loop, Vc: Polynomial, opts: CertifyOptio
     Lyapunov program's containment), and the size of {V ≤ γ}."""
     gamma = 1.0 if not loop.region_ineqs else None
     t0 = time.perf_counter()
+    note("solving the level-set program")
     lprog, _ = level_program(loop, Vc, opts.lyapunov_degree)
     lsol = solve_program(lprog, opts.solver, opts.verbose)
     cert.timings["level_set"] = time.perf_counter() - t0

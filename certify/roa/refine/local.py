@@ -25,12 +25,12 @@ from __future__ import annotations
 from fractions import Fraction
 
 import numpy as np
-import sympy as sp
 from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
 from torch import nn
 
 from certify.bounds.batched import Enclosure, imul
 from certify.poly.rounding import round_down
+from certify.roa.equilibrium import EquilibriumUndecided, equilibrium_residual
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial
 
@@ -46,59 +46,17 @@ def origin_refusal(plant) -> str | None:
     return None
 
 
-def _exact_output(model: nn.Module) -> list[Fraction] | str:
-    """π(0) in exact rationals of the float64 parameters, or why it is not rational."""
-    from certify.bounds.interval import flatten
-    from torch_ratnn import Rtanh
-
-    h: list[Fraction] | None = None
-    for pos, m in flatten(model):
-        if isinstance(m, nn.Linear):
-            W = m.weight.detach().tolist()
-            b = [0.0] * len(W) if m.bias is None else m.bias.detach().tolist()
-            x = h if h is not None else [Fraction(0)] * len(W[0])
-            h = [sum((Fraction(w) * v for w, v in zip(row, x, strict=True)), Fraction(bi))
-                 for row, bi in zip(W, b, strict=True)]
-        elif h is None or isinstance(m, (nn.Identity, nn.Dropout)):
-            continue
-        elif isinstance(m, nn.ReLU):
-            h = [max(v, Fraction(0)) for v in h]
-        elif isinstance(m, nn.LeakyReLU):
-            a = Fraction(float(m.negative_slope))
-            h = [v if v >= 0 else a * v for v in h]
-        elif isinstance(m, nn.Hardtanh):
-            lo, hi = Fraction(float(m.min_val)), Fraction(float(m.max_val))
-            h = [min(max(v, lo), hi) for v in h]
-        elif isinstance(m, Rtanh):
-            h = [4 * v / (v * v + 4) for v in h]
-        elif isinstance(m, nn.Tanh) and not any(h):
-            continue
-        else:
-            return f"{pos} ({type(m).__name__}) has no exact rational value there"
-    return h if h is not None else "the controller has no layers"
-
-
 def exact_equilibrium(model: nn.Module, plant) -> str | None:
-    """None when π(z*) = u* and f(z*, u*) = 0 (F(z*, u*) = z*) hold exactly in rationals
-    (the saturation applied), else why not."""
+    """None when the equilibrium is the origin and π(z*) = u*, f(z*, u*) = 0
+    (F(z*, u*) = z*) hold exactly (:func:`certify.roa.equilibrium.equilibrium_residual`,
+    by the operator table's exact rules), else why not."""
     why = origin_refusal(plant)
     if why is not None:
         return why
-    u = _exact_output(model)
-    if isinstance(u, str):
-        return u
-    if plant.input_saturation is not None:
-        u = [min(max(v, Fraction(lo)), Fraction(hi)) for v, (lo, hi) in
-             zip(u, plant.input_saturation, strict=True)]
-    if any(u):
-        j = next(i for i, v in enumerate(u) if v)
-        return (f"π(0) = {float(u[j]):.3g} ≠ 0 exactly in {plant.inputs[j]} (the network's "
-                "biases, evaluated in exact arithmetic)")
-    subs = {sp.Symbol(s): 0 for s in plant.states} | {sp.Symbol(v): 0 for v in plant.inputs}
-    for k, e in enumerate(plant.dynamics):
-        if sp.simplify(e.subs(subs)) != 0:
-            return f"the dynamics of {plant.states[k]} do not vanish exactly at the origin"
-    return None
+    try:
+        return equilibrium_residual(model, plant)
+    except EquilibriumUndecided as err:
+        return str(err)
 
 
 def _offset(bounds: LoopBounds) -> np.ndarray:
@@ -199,11 +157,13 @@ def local_certificate(bounds: LoopBounds, region_box: dict[str, tuple[float, flo
     zero = np.zeros(n)
     jlo, jhi = _jacobian(bounds, zero, zero)
     A = 0.5 * (jlo + jhi)
-    if bounds.time == "continuous":
-        P = solve_continuous_lyapunov(A.T, -np.eye(n))
-    else:
-        Ad = A + np.eye(n)
-        P = solve_discrete_lyapunov(Ad.T, np.eye(n))
+    try:  # a marginal linearisation (an eigenvalue on the stability boundary) is singular
+        if bounds.time == "continuous":
+            P = solve_continuous_lyapunov(A.T, -np.eye(n))
+        else:
+            P = solve_discrete_lyapunov(A.T + np.eye(n), np.eye(n))
+    except (np.linalg.LinAlgError, ValueError):
+        return None
     if not np.all(np.isfinite(P)) or np.linalg.eigvalsh(0.5 * (P + P.T)).min() <= 0:
         return None
     P = 0.5 * (P + P.T)
