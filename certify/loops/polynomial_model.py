@@ -347,7 +347,8 @@ def _sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
     irrational one as a ball around a rational), each inexact term's rounding error
     e·|X^α| moved onto even monomials by |X^α| ≤ (X^{2β} + X^{2γ})/2 (β + γ = α), whose
     coefficients are rounded up; the float polynomial is ≥ the exact one everywhere, so it
-    holds wherever the exact sector does (docs/certify.md, "Exact plant coefficients")."""
+    holds wherever the exact sector does (docs/soundness.md, "Exact plant coefficients in the
+    enclosures")."""
     sp = _sympy()
     n = len(vars_)
     d = sp.expand(enc.argument - enc.exact_center)
