@@ -372,8 +372,9 @@ def _sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
             continue
         f = float(c)
         err = abs(c - Fraction(f)) + e
-        rows.append(m)
-        coeffs.append(f)
+        if f:
+            rows.append(m)
+            coeffs.append(f)
         if err:
             beta, left = [], sum(m) // 2
             for k in m:
@@ -384,8 +385,9 @@ def _sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
                 even[sq] = even.get(sq, Fraction(0)) + err / 2
     for m, c in even.items():
         f = float(c)
-        rows.append(m)
-        coeffs.append(round_up_float(f) if Fraction(f) < c else f)
+        if c:
+            rows.append(m)
+            coeffs.append(round_up_float(f) if Fraction(f) < c else f)
     exps = np.array(rows, dtype=np.int64).reshape(-1, n)
     return Polynomial.from_terms(vars_, exps, coeffs)
 
