@@ -39,6 +39,11 @@ __all__ = ["certify"]
 
 log = logging.getLogger(__name__)
 _TASKS = ("stability", "roa")
+NEAR = 1e-6
+"""How far (per state, relative to the region's widest side) the unique equilibrium that
+refinement proves may lie from z* for its region of attraction to stand for z*'s: a
+float-rounding offset (a bias that cancels π(0) only in floats). Farther, z* is no
+equilibrium of the loop and the call is refused (docs/certify.md, "Networks with biases")."""
 
 
 def certify(model: nn.Module, plant: Any, task: str = "stability", region: Any = None,
@@ -128,6 +133,14 @@ def _refines(task: str, opts: CertifyOptions, model: nn.Module, plant: Any, regi
     return why is None
 
 
+def _widest(box: Any) -> float:
+    """The widest side of the region's box (1 where the box is not known)."""
+    try:
+        return max(float(hi) - float(lo) for lo, hi in dict(box).values())
+    except (TypeError, ValueError, AttributeError):
+        return 1.0
+
+
 def _no_equilibrium(model: nn.Module, plant: Any) -> str | None:
     """The residual that shows the plant's equilibrium is not one of the loop, decided
     exactly (:func:`certify.roa.equilibrium.equilibrium_residual`); None when it is, or when
@@ -163,6 +176,16 @@ def _prove(model: nn.Module, plant: Any, task: str, region: Any, opts: CertifyOp
         cert = refined_roa(model, plant, region, ref)
         cert.details["options"] = replace(opts, lyapunov_degree=ref.lyapunov_degree,
                                           method="refine", refine=ref)
+        near = cert.details.get("equilibrium_box")
+        if cert.certified and near and max(near.values()) > NEAR * _widest(box):
+            why = (f"{_no_equilibrium(model, plant) or 'z* is not an equilibrium'}; "
+                   f"refinement proved a unique equilibrium only within "
+                   f"{max(near.values()):.3g} of z* (more than {NEAR:g} of the region's "
+                   "widest side), so no region of attraction of z* is claimed")
+            refused = Certificate(False, why, task, None, None, (), reg, {}, cert.timings,
+                                  plant, model, box=box)
+            refused.details.update(options=cert.details["options"], equilibrium_box=near)
+            return refused
         return cert
     opts = replace(opts, lyapunov_degree=opts.lyapunov_degree or SINGLE_LYAPUNOV_DEGREE,
                    method="single")
