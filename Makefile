@@ -1,11 +1,12 @@
-# The two commands of the README: `make demo` and `make test`; `make fuzz` before a release.
+# The two commands of the README: `make demo` and `make test`; `make fuzz` and
+# `make soundness` before a release.
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 PIP    := $(VENV)/bin/pip
 STAMP  := $(VENV)/.installed
 TSTAMP := $(VENV)/.installed-test
 
-.PHONY: demo test fuzz lint bench clean
+.PHONY: demo test fuzz soundness lint bench clean
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -26,7 +27,12 @@ demo: $(STAMP)
 
 test: $(TSTAMP)
 	$(VENV)/bin/ruff check .
-	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist worksteal --durations=15
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist worksteal --durations=15 -m "not exhaustive"
+
+# The generated loops of tests/soundness beyond make test's fixed subset (pytest's
+# `exhaustive` marker: 520 loops, about 30 CPU-minutes), each claim judged by simulation.
+soundness: $(TSTAMP)
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist worksteal -m exhaustive
 
 # The property tests (pytest's `hypothesis` marker) with fresh random draws from SEED and
 # FUZZ_FACTOR times their examples (tests/conftest.py); `make test` draws fixed ones.

@@ -7,7 +7,8 @@ is judged by iterating the exact map in float64 (discrete) or by
 ``scipy.integrate.solve_ivp`` (continuous) from states it claims, never by ``.check()``;
 a false claim is a claimed state whose trajectory does not converge to the origin. A
 refusal (``certified=False`` or an error naming the module) is never false. Fixed seeds:
-the same loops on every run; ``slow`` runs 520, the fast subset 30."""
+the same loops on every run; ``make soundness`` runs 520 more (marker ``exhaustive``),
+``make test`` the fixed subset of 30."""
 
 from __future__ import annotations
 
@@ -194,6 +195,7 @@ CHUNK = 40  # loops per test, so that pytest-xdist spreads the 520 over its work
 
 
 @pytest.mark.slow
+@pytest.mark.exhaustive  # `make soundness`; `make test` runs the fixed subset above
 @pytest.mark.parametrize("first", range(30, 550, CHUNK))
 def test_generated_loops_give_no_false_claim(first):
     counts = _run(range(first, first + CHUNK))
