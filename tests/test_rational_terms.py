@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import sympy as sp
 import torch
+from published_maps import cartpole_step
 from scipy.integrate import solve_ivp
 from torch import nn
 
@@ -155,17 +156,6 @@ def test_a_vanishing_denominator_is_refused_with_where():
     assert 0 < inv.box[0] <= 1 and 17 <= inv.box[1] < 17.1
 
 
-def _cartpole_step(z: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """The earlier method's cart-pole (Yang et al. 2024, ``baselines/nlc_discrete``)."""
-    g, mc, mp, ln, dt = 9.8, 1.0, 0.1, 1.0, 0.05
-    x, xd, th, thd = z.T
-    den = mc + mp * np.sin(th) ** 2
-    xdd = (F + mp * np.sin(th) * (ln * thd**2 - g * np.cos(th))) / den
-    thdd = (-F * np.cos(th) - mp * ln * thd**2 * np.cos(th) * np.sin(th)
-            + (mc + mp) * g * np.sin(th)) / (ln * den)
-    return np.stack([x + dt * xd, xd + dt * xdd, th + dt * thd, thd + dt * thdd], 1)
-
-
 def test_a_cartpole_reach_step_holds_every_true_successor():
     """Its 1/(m_c + m_p sin²θ) in reach; the facets of degree-7 objectives that no Psatz
     of the step can match fall back to their interval bounds, recorded."""
@@ -178,6 +168,6 @@ def test_a_cartpole_reach_step_holds_every_true_successor():
     z = np.random.default_rng(4).uniform(lo, hi, (5000, 4))
     with torch.no_grad():
         F = np.clip(pub.model(torch.from_numpy(z)).numpy()[:, 0], -30, 30)
-    assert r.polytopes[1].contains(_cartpole_step(z, F)).all()
+    assert r.polytopes[1].contains(cartpole_step(z, F)).all()
     box = r.polytopes[1].box()
     assert box["x_dot"][1] - box["x_dot"][0] < 0.5

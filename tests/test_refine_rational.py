@@ -7,6 +7,7 @@ a 2-state pendulum with a rational inertia, by numpy written out here (their for
 import numpy as np
 import sympy as sp
 import torch
+from published_maps import cartpole_step
 from torch import nn
 
 from certify.benchmarks import load_published
@@ -16,16 +17,6 @@ from certify.roa.refine import RefineOptions, refined_roa
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial
 from certify.roa.refine.local import local_certificate
-
-
-def _cartpole_step(z: np.ndarray, F: np.ndarray) -> np.ndarray:
-    g, mc, mp, ln, dt = 9.8, 1.0, 0.1, 1.0, 0.05
-    x, xd, th, thd = z.T
-    den = mc + mp * np.sin(th) ** 2
-    xdd = (F + mp * np.sin(th) * (ln * thd**2 - g * np.cos(th))) / den
-    thdd = (-F * np.cos(th) - mp * ln * thd**2 * np.cos(th) * np.sin(th)
-            + (mc + mp) * g * np.sin(th)) / (ln * den)
-    return np.stack([x + dt * xd, xd + dt * xdd, th + dt * thd, thd + dt * thdd], 1)
 
 
 def test_reciprocal_encloses_values_and_slopes_and_is_unbounded_across_zero():
@@ -52,7 +43,7 @@ def test_cartpole_cells_enclose_the_map_and_lemma_l_holds():
     z = lo + rng.uniform(0, 1, lo.shape) * (hi - lo)
     with torch.no_grad():
         F = np.clip(net(torch.from_numpy(z)).numpy()[:, 0], -30, 30)
-    step = _cartpole_step(z, F) - z
+    step = cartpole_step(z, F) - z
     for i in range(4):
         assert np.all((h[i].lo <= step[:, i] + 1e-12) & (step[:, i] - 1e-12 <= h[i].hi))
     assert local_certificate(b, box) is not None
