@@ -91,7 +91,8 @@ def _accepts(path: str, net: nn.Module) -> bool:
 def test_every_type_in_the_table_has_an_instance_here():
     """The library's own rules (a user's ``register_encoding``, e.g. by a docs example run in
     the same process, adds types of its own)."""
-    own = {t for t in table._RULES if t.__module__.split(".")[0] in ("torch", "certify")}
+    ours = ("torch", "torch_ratnn", "certify")
+    own = {t for t in table._RULES if t.__module__.split(".")[0] in ours}
     assert set(FACTORIES) == own
 
 
