@@ -114,3 +114,41 @@ def test_the_paper_pendulum_is_still_certified():
     for z in c.sample(10, seed=3):
         sol = solve_ivp(paper_pendulum.ode(net), (0, 20), z, rtol=1e-8, atol=1e-10)
         assert np.abs(sol.y[:, -1]).max() < 1e-3
+
+
+def test_a_plant_equality_keeps_a_coefficient_that_is_not_a_float():
+    """y = x/3 as the plant equality y − x/3 = 0: 1/3 enters as a bracketed κ, never as the
+    float 0.333…, so the true states satisfy the model's equality for a κ in its box."""
+    plant = Plant((X, Y), (U,), [X / 2 + U, X / 6 + U / 3], time="discrete",
+                  equalities=[Y - X / 3])
+    pm = plant.polynomial_model(BOX)
+    (h,) = pm.constraints.equalities
+    (k,) = [v for v in h.vars if v.startswith("kappa") and
+            int(h.exponents[:, h.vars.index(v)].max()) > 0]
+    lo, hi = pm.coefficients[k]
+    assert Fraction(lo) <= Fraction(-1, 3) <= Fraction(hi) and lo < hi  # h = y + κx
+    for x in (Fraction(-3, 4), Fraction(1, 7), Fraction(1, 2)):
+        assert _value(h, {"x": x, "y": x / 3, k: Fraction(-1, 3)}) == 0
+
+
+def test_an_irrational_argument_coefficient_is_bracketed_and_the_sector_holds():
+    """sin(x − πy/8)/4: the argument's range and the model's coefficient −π/32 are bracketed
+    by floats (no TypeError from an exact rational of π), and at the true remainder,
+    computed to 60 digits, the sector constraint holds at every sample."""
+    plant = Plant((X, Y), (U,), [X / 2 + sp.sin(X - sp.pi * Y / 8) / 4 + U, Y / 2],
+                  time="discrete")
+    pm = plant.polynomial_model(BOX)
+    (enc,) = pm.enclosures
+    ((k, (lo, hi)),) = pm.coefficients.items()
+    g = next(p for p, lab in zip(pm.constraints.inequalities,
+                                 pm.constraints.inequality_labels, strict=True)
+             if lab.startswith(enc.term))
+    with mpmath.workdps(60):
+        assert Fraction(lo) <= Fraction(str(mpmath.nstr(-mpmath.pi / 32, 55))) <= Fraction(hi)
+        for pt in _points():
+            a_mp = mpmath.mpf(pt["x"].numerator) / pt["x"].denominator - (
+                mpmath.pi * pt["y"].numerator / pt["y"].denominator / 8)
+            r_true = (Fraction(str(mpmath.nstr(mpmath.sin(a_mp), 55)))
+                      - Fraction(str(mpmath.nstr(a_mp, 55))))  # the Taylor part is x − πy/8
+            assert _value(g, {**pt, enc.remainder: r_true}) >= 0, pt
+    assert enc.taylor == X - sp.pi * Y / 8

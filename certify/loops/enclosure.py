@@ -208,16 +208,25 @@ def affine_box(arg: Any, boxes: dict[str, tuple[float, float]],
     poly = sp.Poly(arg, *sorted(arg.free_symbols, key=lambda t: t.name))
     lin: dict[str, Fraction] = {}
     c0 = Fraction(0)
+    lo = hi = Fraction(0)  # the range of the terms with an irrational coefficient (π·x)
+    irrational = False
     for monom, c in poly.terms():
-        q = sp.Rational(c)
-        if sum(monom) == 0:
-            c0 += Fraction(int(q.p), int(q.q))
+        z = ((Fraction(1),) if sum(monom) == 0 else
+             tuple(Fraction(t) for t in boxes[poly.gens[monom.index(1)].name]))
+        if not c.is_Rational:
+            irrational = True
+            f = float(sp.N(c, 40))
+            ends = [a * t for a in (Fraction(round_down_float(round_down_float(f))),
+                                    Fraction(round_up_float(round_up_float(f)))) for t in z]
+            lo, hi = lo + min(ends), hi + max(ends)
+        elif sum(monom) == 0:
+            c0 += Fraction(int(c.p), int(c.q))
         else:
-            lin[poly.gens[monom.index(1)].name] = Fraction(int(q.p), int(q.q))
-    lo = c0 - box_max({v: -c for v, c in lin.items()}, boxes)
-    hi = c0 + box_max(lin, boxes)
+            lin[poly.gens[monom.index(1)].name] = Fraction(int(c.p), int(c.q))
+    lo += c0 - box_max({v: -c for v, c in lin.items()}, boxes)
+    hi += c0 + box_max(lin, boxes)
     rows = [g for g in polytope if g.n_terms and g.degree <= 1]
-    if rows:
+    if rows and not irrational:  # the polytope's LP for rational coefficients only
         hi = min(hi, c0 + lp_bound(lin, boxes, rows))
         lo = max(lo, c0 - lp_bound({v: -c for v, c in lin.items()}, boxes, rows))
     return round_down_float(float(lo)), round_up_float(float(hi))

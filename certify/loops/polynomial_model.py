@@ -252,11 +252,12 @@ def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
     gens = [sp.Symbol(v) for v in tuple(model_states) + plant.inputs + aux_base]
     coefficients: dict[str, tuple[float, float]] = {}
     kappa: dict[Any, str] = {}
-    polys_terms = []
-    for e in dyn:
-        terms = sp.Poly(e, *gens).terms() if e != 0 else []
+
+    def rows(e: Any, gens: list[Any]) -> list[tuple[tuple[int, ...], float, str | None]]:
+        """The terms of ``e``; a coefficient that is not a float becomes a parameter κ
+        bracketed by two floats (never rounded into the model)."""
         row = []
-        for monom, c in terms:
+        for monom, c in (sp.Poly(e, *gens).terms() if e != 0 else []):
             if _is_float(c):
                 row.append((monom, float(c), None))
             else:
@@ -264,12 +265,22 @@ def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
                     kappa[c] = f"kappa{len(kappa)}"
                     coefficients[kappa[c]] = _bracket(c)
                 row.append((monom, 1.0, kappa[c]))
-        polys_terms.append(row)
+        return row
+
+    polys_terms = [rows(e, gens) for e in dyn]
+    eq_gens = [sp.Symbol(v) for v in tuple(model_states) + aux_base]
+    for h in equalities:
+        extra = sorted(s.name for s in h.free_symbols if s not in set(eq_gens))
+        if extra:
+            raise NotPolynomialError(
+                f"the plant equality {h} = 0 involves {extra}: an equality may relate "
+                "states, parameters and disturbances only")
+    eq_terms = [rows(h, eq_gens) for h in equalities]
     aux = aux_base + tuple(kappa.values())
     all_vars = tuple(model_states) + plant.inputs + aux
     f = [_poly_from_terms(row, all_vars, len(gens)) for row in polys_terms]
     cons_vars = tuple(model_states) + aux
-    eq_polys = [Polynomial.from_sympy(h, cons_vars) for h in equalities]
+    eq_polys = [_poly_from_terms(row, cons_vars, len(eq_gens)) for row in eq_terms]
     ineqs, labels = [], []
     cboxes: dict[str, tuple[float, float]] = {}
     for enc in enclosures:

@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from torch import nn
 
 from certify.errors import InvalidParameterError
@@ -31,7 +30,6 @@ from certify.roa.margin import charged
 from certify.roa.options import CertifyOptions
 from certify.roa.refine.annulus import RefineOptions
 from certify.roa.refine.proof import RefinementProof
-from certify.roa.refine.roa import sampled_size
 from certify.roa.refine.s_procedure import LevelSetProof
 from certify.sos import SOSProgram
 
@@ -76,10 +74,10 @@ def rederive(cert: Certificate) -> str | None:
                                      ("box", cert.box, p.region_box)):
             if saved != derived:
                 return f'"{name}" is not the proof\'s'
-        lo = np.array([cert.box[s][0] for s in cert.box])
-        hi = np.array([cert.box[s][1] for s in cert.box])
-        size = sampled_size(p.V, p.gamma, lo, hi)
-        tol = 6 * float(np.prod(hi - lo)) / np.sqrt(200_000)  # two Monte Carlo estimates
+        try:
+            size, tol = p.size(), 0.0  # the same samples of the same cells: the same number
+        except ValueError as err:
+            return f'"proof" cells do not decode: {err}'
     else:
         Vc = cert.details.get("V_centered")
         if Vc is None or cert.V is None:

@@ -216,6 +216,20 @@ def test_edited_area_is_recomputed_or_refused(refined_file, tmp_path):
     assert not edited.certified and "area" in edited.reason
 
 
+def test_a_small_edit_of_the_area_is_refused_and_the_saved_area_reloads_exactly(
+        refined_file, tmp_path):
+    """The reported area is a function of the proof's cells (the same samples of the same
+    cells on load): the file's own number reloads as it is, one made 0.1 % larger does not."""
+    plant, net, c, path = refined_file
+    again = certify.load(path, plant=plant, controller=net)
+    assert again.certified and again.area == c.area
+
+    def nudge(d):
+        d["area"] = 1.001 * d["area"]
+    edited = certify.load(_edit(path, tmp_path, nudge), plant=plant, controller=net)
+    assert not edited.certified and '"area"' in edited.reason
+
+
 def test_single_certificate_with_only_V_edited_is_refused(tmp_path):
     """A ``method="single"`` certificate whose "V" is divided by 4 ("V_centered" kept): the
     claimed set would be {V/4 ≤ γ}, twice as wide as the proved one."""

@@ -31,7 +31,26 @@ from certify.roa.refine.local import (
     offset_holds,
 )
 
-__all__ = ["RefinementProof"]
+__all__ = ["RefinementProof", "cell_sampled_size"]
+
+SAMPLES = 200_000
+
+
+def cell_sampled_size(V: Any, gamma: float, lo: np.ndarray, hi: np.ndarray,
+                      n: int = SAMPLES) -> float:
+    """The volume of {V ≤ γ} within the cells [lo, hi] (rows; those that can meet it) by
+    ``n`` samples of seed 0, each cell drawn in proportion to its volume. The cells are
+    taken in lexicographic order, so the number depends on the set of cells, not on the
+    order a refinement produced them: a saved proof's size is recomputed exactly."""
+    if not len(lo):
+        return 0.0
+    order = np.lexsort(np.hstack([lo, hi]).T[::-1])
+    lo, hi = lo[order], hi[order]
+    vol = np.prod(hi - lo, axis=1)
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(lo), size=n, p=vol / vol.sum())
+    z = rng.uniform(lo[pick], hi[pick])
+    return float(vol.sum() * np.mean(V.evaluate(z) <= gamma))
 
 _COLOURS = {"b": ("tab:green", "decrease by bounds"), "i": ("tab:blue", "local certificate"),
             "o": ("0.85", "outside {V ≤ γ}")}
@@ -85,6 +104,13 @@ class RefinementProof:
                    {k: (h(a), h(b)) for k, (a, b) in d["region_box"].items()},
                    [tuple(h(v) for v in e) for e in d["edges"]], list(d["codes"]),
                    dict(d.get("counts", {})))
+
+    def size(self) -> float:
+        """The area (volume) the certificate reports: :func:`cell_sampled_size` over the
+        proof's cells that can meet {V ≤ γ} (every leaf not labelled "o")."""
+        tree, labels = CellTree.decode(self.edges, self.codes)
+        rows = np.array(sorted(i for i, t in labels.items() if t != "o"), dtype=np.int64)
+        return cell_sampled_size(self.V, self.gamma, tree.lo[rows], tree.hi[rows])
 
     # ------------------------------------------------------------ re-checking
     def bounds(self, model, plant) -> LoopBounds:

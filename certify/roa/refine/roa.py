@@ -33,12 +33,13 @@ from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_sample
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominator
 from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
-from certify.roa.refine.proof import RefinementProof
-from certify.roa.refine.s_procedure import LevelSetProof, ellipsoid_volume, level_form
+from certify.roa.refine.proof import SAMPLES as _SAMPLES
+from certify.roa.refine.proof import RefinementProof, cell_sampled_size
+from certify.roa.refine.s_procedure import LevelSetProof, level_form
 from certify.roa.refine.user_candidate import user_candidate
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["refined_roa", "refinement_applies", "sampled_size"]
+__all__ = ["refined_roa", "refinement_applies"]
 
 log = logging.getLogger(__name__)
 
@@ -107,14 +108,6 @@ def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> R
                            box, tree.edges, tree.encode(by_row.__getitem__), counts)
 
 
-def sampled_size(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray,
-                 n: int = 200_000) -> float:
-    """The area (volume) of {V ≤ γ} ∩ [lo, hi] by 200 000 uniform samples of seed 0: the
-    number a refined certificate reports, recomputed as it is on load."""
-    z = np.random.default_rng(0).uniform(lo, hi, (n, len(lo)))
-    return float(np.prod(hi - lo) * np.mean(V.evaluate(z) <= gamma))
-
-
 def _equilibrium_box(loc) -> dict[str, float]:
     """Per state, a bound on |z_e,i| ≤ √((P⁻¹)ᵢᵢ)·‖z_e‖_P (the local certificate's drift)."""
     from certify.roa.refine.local import _inverse_diagonal
@@ -131,23 +124,14 @@ def _equilibrium_box(loc) -> dict[str, float]:
             zip(states, inv, strict=True)}
 
 
-_SAMPLES = 200_000
-
-
-def _area(V: ExactPolynomial, ref: Refinement, n: int = _SAMPLES) -> float:
+def _area(V: ExactPolynomial, ref: Refinement) -> float:
     """The volume of {V ≤ γ} ∩ R by Monte Carlo within the leaves that can meet it (least V
-    ≤ γ; the others lie outside it), each sampled in proportion to its volume."""
+    ≤ γ; the others lie outside it): :func:`cell_sampled_size`, the number a saved proof's
+    :meth:`RefinementProof.size` recomputes."""
     t = ref.tree
     leaves = t.leaves()
     leaves = leaves[t.bounds.v_lo[leaves] <= ref.gamma]
-    if not len(leaves):
-        return 0.0
-    lo, hi = t.lo[leaves], t.hi[leaves]
-    vol = np.prod(hi - lo, axis=1)
-    rng = np.random.default_rng(0)
-    pick = rng.choice(len(leaves), size=n, p=vol / vol.sum())
-    z = rng.uniform(lo[pick], hi[pick])
-    return float(vol.sum() * np.mean(V.evaluate(z) <= ref.gamma))
+    return cell_sampled_size(V, ref.gamma, t.lo[leaves], t.hi[leaves])
 
 
 def _at(ref: Refinement, row: int) -> str:
@@ -219,7 +203,7 @@ def _by_level_set(cert: Certificate, model: nn.Module, plant, V: ExactPolynomial
     cert.proof = LevelSetProof(V, gamma, dict(box))
     cert.V = cert.proof.polynomial()
     cert.gamma = gamma
-    size = ellipsoid_volume(V, gamma)
+    size = cert.proof.size()
     if plant.n_states == 2:
         cert.area = size
     else:
@@ -383,6 +367,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         return cert
     proof = _proof(ref, V, loc, box, plant.time == "continuous")
     cert.proof = proof
+    area = proof.size()  # the saved proof's own number (:meth:`RefinementProof.size`)
     cert.V = proof.polynomial()
     cert.gamma = ref.gamma
     cert.details.update(gamma0=ref.gamma0, local=repr(loc), method="refinement",

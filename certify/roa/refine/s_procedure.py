@@ -192,6 +192,11 @@ class LevelSetProof:
             raise ValueError("the proof's V has coefficients that are not float64 numbers")
         return p
 
+    def size(self) -> float:
+        """The area (volume) the certificate reports: that of the ellipsoid {V ≤ γ}, which
+        the proof places inside the region's box."""
+        return ellipsoid_volume(self.V, self.gamma)
+
     def verify(self, model: nn.Module, plant: Any) -> tuple[bool, str]:
         got = level_form(model, plant, self.V, self.region_box)
         if isinstance(got, str):
