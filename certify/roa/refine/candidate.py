@@ -14,7 +14,11 @@ in the scaled state x̃ = x/s (s a power of two per side) solves
     V(x) ≥ μ₀‖x̃‖²                          at every sample and on a grid of the box,
 
 re-weighted twice (w_k small where the previous V exceeds 1.5: the decrease matters only on
-the level set). Decrease rows sit at 10 states of each converging trajectory's first quarter.
+the level set). Decrease rows sit at 10 states of each converging trajectory's transient
+(‖x̃‖² > 10⁻³: next to the equilibrium, where a trajectory spends most of its steps, the
+quadratic part tied to the local V decides). A loop that is odd about the equilibrium on a
+symmetric box (a bias-free network, a symmetric saturation, an odd plant) has a symmetric
+region of attraction, and V gets the even monomials only (degrees 2, 4, 6).
 In continuous time the samples on the box's faces are asked for V ≥ 1 + m whether or not
 they converge: Theorem A needs V > γ on the boundary of the box.
 The weight λ of the decrease slacks trades coverage against decrease and its best value
@@ -44,9 +48,13 @@ from certify.roa.refine.expressions import ExactPolynomial
 __all__ = ["fit_lyapunov", "simulate", "simulate_samples"]
 
 
-def _monomials(n: int, degree: int) -> list[tuple[int, ...]]:
-    return [a for d in range(2, degree + 1) for a in itertools.product(range(d + 1), repeat=n)
-            if sum(a) == d]
+TRANSIENT = 1e-3
+"""‖x̃‖² above which a trajectory's state counts as its transient (the decrease rows)."""
+
+
+def _monomials(n: int, degree: int, even: bool = False) -> list[tuple[int, ...]]:
+    return [a for d in range(2, degree + 1, 2 if even else 1)
+            for a in itertools.product(range(d + 1), repeat=n) if sum(a) == d]
 
 
 def _features(x: np.ndarray, mons: list[tuple[int, ...]]) -> np.ndarray:
@@ -97,10 +105,13 @@ def simulate(model, plant, z0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
 
 def _decrease_rows(model, plant, tr: np.ndarray, conv: np.ndarray, mons, scale, eq,
                    per_traj: int, rng) -> tuple[np.ndarray, np.ndarray]:
-    """Rows D (k, monomials) with D·c the decrease at sampled states, and ‖x̃‖²."""
+    """Rows D (k, monomials) with D·c the decrease at sampled states, and ‖x̃‖²: states of
+    each converging trajectory's transient (‖x̃‖² > :data:`TRANSIENT`; a trajectory spends
+    most of its steps next to the equilibrium, where the local certificate decides)."""
     idx = np.flatnonzero(conv)
-    T = tr.shape[1]
-    picks = [(i, int(k)) for i in idx for k in rng.integers(0, max(1, T // 4), per_traj)]
+    far = np.sum(((tr[idx] - eq) / scale) ** 2, axis=2) > TRANSIENT
+    picks = [(i, int(k)) for i, f in zip(idx, far, strict=True)
+             for k in rng.integers(0, max(1, int(f.sum())), per_traj)]
     if not picks:
         return np.zeros((0, len(mons))), np.zeros(0), np.zeros((0, len(mons)))
     z = np.array([tr[i, k] for i, k in picks])
@@ -119,6 +130,21 @@ def _decrease_at(model, plant, z: np.ndarray, mons, scale, eq):
     else:
         rows = np.einsum("kmi,ki->km", _feature_gradients(x, mons), f / scale)
     return rows, np.sum(x * x, axis=1), _features(x, mons)
+
+
+def _odd_loop(model, plant, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray, rng,
+              n: int = 2000) -> bool:
+    """Whether the closed loop is odd about the equilibrium on sampled states (the step
+    F(z* + x) − F(z*), or the field, changes sign with x, as for a bias-free network with a
+    symmetric saturation and an odd plant) and the box is symmetric about z*: then V is fitted
+    with the even monomials only, so V(z* + x) = V(z* − x) like the true region."""
+    if not np.array_equal(hi - eq, eq - lo):
+        return False
+    x = rng.uniform(lo - eq, hi - eq, (n, len(lo)))
+    f = _Score._next(model, plant, np.vstack([eq + x, eq - x, eq[None]]))
+    g = f[:2 * n] - f[-1]
+    tol = 1e-9 * max(1.0, float(np.abs(g).max()))
+    return bool(np.all(np.isfinite(g)) and np.abs(g[:n] + g[n:]).max() <= tol)
 
 
 def _tie(mons, scale, quadratic: ExactPolynomial | None) -> np.ndarray:
@@ -155,7 +181,8 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     scale = 2.0 ** np.ceil(np.log2(half))
     z0, tr, conv, _ = sims if sims is not None else simulate_samples(model, plant, lo, hi, n,
                                                                       seed)
-    mons = _monomials(len(lo), degree)
+    even = _odd_loop(model, plant, lo, hi, eq, np.random.default_rng(seed))
+    mons = _monomials(len(lo), degree, even)
     if outside is not None and len(outside):
         z0 = np.vstack([z0, outside])
         conv = np.concatenate([conv, np.zeros(len(outside), dtype=bool)])
@@ -207,7 +234,7 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     vals = V.evaluate(z0 - eq)
     cover = float(np.mean(vals[conv] <= 1.0)) if conv.any() else 0.0
     return V, {"samples": len(z0), "converged": int(conv.sum()), "coverage": cover,
-               "sampled_area": best, "true_area": true_area}
+               "sampled_area": best, "true_area": true_area, "even": even}
 
 
 def _step_length(model, plant, eq: np.ndarray) -> float:

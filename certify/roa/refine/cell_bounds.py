@@ -16,6 +16,8 @@ mean-value form around the cell's centre.
 
 from __future__ import annotations
 
+import functools
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,6 +81,10 @@ class LoopBounds:
         else:
             incr = list(plant.dynamics)
             self.W = V.lie()
+        exact = isinstance(V, ExactPolynomial)  # a user's module V has its own increment
+        self.grad_V = [V.derivative(i) for i in range(len(self.states))] if exact and \
+            plant.time == "continuous" else None
+        self.composed = exact
         self.tapes = [compile_expression(e, names, plant.parameters) for e in incr]
         self.V = V
         self.V_loc = V_loc
@@ -88,9 +94,14 @@ class LoopBounds:
         self.local_lo = np.array([local_box[s][0] for s in self.states]) if local_box else None
         self.local_hi = np.array([local_box[s][1] for s in self.states]) if local_box else None
 
-    def _pipeline(self, z: Enclosure) -> tuple[Enclosure, Enclosure, Enclosure | None,
-                                                list[Enclosure]]:
-        """V, the decrease, V_loc and the increment h (F − z, or f) on ``z``."""
+    def _pipeline(self, z: Enclosure, at: tuple[list[Enclosure], list[Enclosure]] | None = None,
+                  r: np.ndarray | None = None
+                  ) -> tuple[Enclosure, Enclosure, Enclosure | None, list[Enclosure],
+                             list[Enclosure]]:
+        """V, the decrease, V_loc, the increment h (F − z, or f) and the inputs on ``z``;
+        with the centres' inputs and increments ``at`` and the half widths ``r``, the values
+        of the inputs and of h are narrowed by their mean-value forms (:func:`_narrow`)
+        before V's decrease is enclosed."""
         n = len(self.states)
         x = [z[i] - z[i].constant_like(self.z_star[i], self.z_star[i]) for i in range(n)]
         v = self.V.enclose(x)
@@ -98,19 +109,32 @@ class LoopBounds:
         us = [u[j] for j in range(u.lo.shape[-1])]
         if self.saturation is not None:
             us = [e.clip(a, b) for e, (a, b) in zip(us, self.saturation, strict=True)]
+        if at is not None:
+            us = [_narrow(e, c, r) for e, c in zip(us, at[0], strict=True)]
         zs = [z[i] for i in range(n)]
         h = [run_tape(t, zs + us) for t in self.tapes]
+        if at is not None:
+            h = [_narrow(e, c, r) for e, c in zip(h, at[1], strict=True)]
         dv = self.W.enclose(x + h)
+        if z.glo is not None and self.composed:  # cells, not centres: gradients matter
+            dv = _meet(dv, self._decrease(x, h, v))
         vloc = self.V_loc.enclose(x) if self.V_loc is not None else None
-        return v, dv, vloc, h
+        return v, dv, vloc, h, us
+
+    def _decrease(self, x: list[Enclosure], h: list[Enclosure], v: Enclosure) -> Enclosure:
+        """The decrease composed rather than expanded: V(x + h) − V(x), or Σᵢ ∂ᵢV(x)·hᵢ."""
+        if self.time == "discrete":
+            return self.V.enclose([a + b for a, b in zip(x, h, strict=True)]) - v
+        parts = [d.enclose(x) * e for d, e in zip(self.grad_V, h, strict=True)]
+        return functools.reduce(operator.add, parts)
 
     def __call__(self, cells: tuple[np.ndarray, np.ndarray]) -> CellBounds:
         lo, hi = cells
         c = 0.5 * (lo + hi)
         r = np.nextafter(np.maximum(hi - c, c - lo), np.inf)
+        vc, dvc, vlocc, hc, uc = self._pipeline(Enclosure.boxes(c, c, gradient=False))
         z = Enclosure.boxes(lo, hi)
-        v, dv, vloc, h = self._pipeline(z)
-        vc, dvc, vlocc, _ = self._pipeline(Enclosure.boxes(c, c, gradient=False))
+        v, dv, vloc, h, _ = self._pipeline(z, (uc, hc), r)
         plus = [z[i] + h[i] for i in range(len(h))]
         g = np.maximum(np.abs(dv.glo), np.abs(dv.ghi)) * r
         if self.time == "discrete":
@@ -126,6 +150,26 @@ class LoopBounds:
             loc_ok = inside & (vloc.upper(vlocc, r) <= self.gamma_loc)
         return CellBounds(v.lower(vc, r), v.upper(vc, r), dv.upper(dvc, r), plus_ok, loc_ok,
                           np.argmax(g, axis=1))
+
+
+def _narrow(e: Enclosure, centre: Enclosure, r: np.ndarray) -> Enclosure:
+    """``e`` (values and gradients on the cells) with its values intersected with the
+    mean-value form around the centres (``centre``: the point enclosure there, ``r`` ≥ the
+    half widths): every value on a cell lies in both, so the narrower values are as sound,
+    and the products of V's decrease that multiply them by gradients are much tighter than
+    with the interval values alone. The gradients are unchanged."""
+    return Enclosure(e.lower(centre, r), e.upper(centre, r), e.glo, e.ghi)
+
+
+def _meet(a: Enclosure, b: Enclosure) -> Enclosure:
+    """Two enclosures of one function on the same cells, intersected (values and gradients):
+    each holds every value and derivative, so both together do. For the decrease, ``a`` is
+    W(x, h), whose values are tight but whose gradients add the widths of W's many terms, and
+    ``b`` is V(x + h) − V(x) (discrete time), whose gradients ∇V(x + h)·(I + ∂h) − ∇V(x)
+    are far narrower on small cells, or Σᵢ ∂ᵢV(x)·hᵢ with each ∂ᵢV enclosed whole
+    (continuous time)."""
+    return Enclosure(np.maximum(a.lo, b.lo), np.minimum(a.hi, b.hi), np.maximum(a.glo, b.glo),
+                     np.minimum(a.ghi, b.ghi))
 
 
 def evaluate_cells(bounds: LoopBounds, cells: tuple[np.ndarray, np.ndarray]) -> CellBounds:

@@ -62,7 +62,7 @@ def exact_equilibrium(model: nn.Module, plant) -> str | None:
 def _offset(bounds: LoopBounds) -> np.ndarray:
     """Upper bounds of |dᵢ|, d = F(0) − 0 (continuous: f(0)), rigorous."""
     zero = np.zeros((1, len(bounds.states)))
-    _, _, _, h = bounds._pipeline(Enclosure.boxes(zero, zero, gradient=False))
+    _, _, _, h, _ = bounds._pipeline(Enclosure.boxes(zero, zero, gradient=False))
     return np.array([max(abs(float(e.lo[0])), abs(float(e.hi[0]))) for e in h])
 
 
@@ -99,7 +99,7 @@ class LocalCertificate:
 def _jacobian(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
     """Interval hull of the closed loop's Jacobian (of f, or of F − z) on the box."""
     e = Enclosure.boxes(lo[None], hi[None])
-    _, _, _, h = bounds._pipeline(e)
+    _, _, _, h, _ = bounds._pipeline(e)
     n = len(lo)
     return (np.stack([h[i].glo[0] for i in range(n)]), np.stack([h[i].ghi[0] for i in range(n)]))
 
