@@ -39,7 +39,7 @@ def test_cartpole_cells_enclose_the_map_and_lemma_l_holds():
     rng = np.random.default_rng(1)
     lo = rng.uniform(-1, 0.8, (1000, 4))
     hi = lo + rng.uniform(0.001, 0.2, lo.shape)
-    _, _, _, h = b._pipeline(Enclosure.boxes(lo, hi))
+    _, _, _, h, _ = b._pipeline(Enclosure.boxes(lo, hi))
     z = lo + rng.uniform(0, 1, lo.shape) * (hi - lo)
     with torch.no_grad():
         F = np.clip(net(torch.from_numpy(z)).numpy()[:, 0], -30, 30)
