@@ -14,9 +14,9 @@ in the scaled state x̃ = x/s (s a power of two per side) solves
     V(x) ≥ μ₀‖x̃‖²                          at every sample and on a grid of the box,
 
 re-weighted twice (w_k small where the previous V exceeds 1.5: the decrease matters only on
-the level set). Decrease rows sit at 10 states of each converging trajectory's transient
-(‖x̃‖² > 10⁻³: next to the equilibrium, where a trajectory spends most of its steps, the
-quadratic part tied to the local V decides). A loop that is odd about the equilibrium on a
+the level set). Decrease rows sit at 10 states of each converging trajectory before it
+enters the local certificate's box (inside it, where a trajectory spends most of its
+steps, Lemma L decides). A loop that is odd about the equilibrium on a
 symmetric box (a bias-free network, a symmetric saturation, an odd plant) has a symmetric
 region of attraction, and V gets the even monomials only (degrees 2, 4, 6).
 In continuous time the samples on the box's faces are asked for V ≥ 1 + m whether or not
@@ -46,10 +46,6 @@ from certify.loops.trajectories import STEP, settle
 from certify.roa.refine.expressions import ExactPolynomial
 
 __all__ = ["fit_lyapunov", "simulate", "simulate_samples"]
-
-
-TRANSIENT = 1e-3
-"""‖x̃‖² above which a trajectory's state counts as its transient (the decrease rows)."""
 
 
 def _monomials(n: int, degree: int, even: bool = False) -> list[tuple[int, ...]]:
@@ -104,12 +100,18 @@ def simulate(model, plant, z0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
 
 
 def _decrease_rows(model, plant, tr: np.ndarray, conv: np.ndarray, mons, scale, eq,
-                   per_traj: int, rng) -> tuple[np.ndarray, np.ndarray]:
+                   per_traj: int, rng, near: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Rows D (k, monomials) with D·c the decrease at sampled states, and ‖x̃‖²: states of
-    each converging trajectory's transient (‖x̃‖² > :data:`TRANSIENT`; a trajectory spends
-    most of its steps next to the equilibrium, where the local certificate decides)."""
+    each converging trajectory before it enters the box ``near`` (half widths about the
+    equilibrium: the local certificate's, where Lemma L decides; None: the first quarter
+    of the steps)."""
     idx = np.flatnonzero(conv)
-    far = np.sum(((tr[idx] - eq) / scale) ** 2, axis=2) > TRANSIENT
+    if near is None:
+        far = np.zeros((len(idx), tr.shape[1]), dtype=bool)
+        far[:, : max(1, tr.shape[1] // 4)] = True
+    else:
+        far = np.any(np.abs(tr[idx] - eq) > near, axis=2)
     picks = [(i, int(k)) for i, f in zip(idx, far, strict=True)
              for k in rng.integers(0, max(1, int(f.sum())), per_traj)]
     if not picks:
@@ -169,10 +171,12 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
                  quadratic: ExactPolynomial | None = None, outside: np.ndarray | None = None,
                  rate: float = 0.1, per_traj: int = 10,
                  weights: tuple[float, ...] = (20.0, 200.0, 2000.0, 20000.0),
-                 enough: float = 1.0) -> tuple[ExactPolynomial, dict]:
+                 enough: float = 1.0, near: np.ndarray | None = None
+                 ) -> tuple[ExactPolynomial, dict]:
     """V of ``degree`` fitted on the box [lo, hi] (module docstring), coefficients rounded to
     24-bit dyadic rationals, over x = z − z*; ``quadratic``: the local certificate's V, to
-    which V's quadratic part is tied; ``enough``: the weights after the first whose sampled
+    which V's quadratic part is tied; ``near``: the local certificate's box (half widths),
+    inside which no decrease rows are drawn; ``enough``: the weights after the first whose sampled
     decrease region reaches this fraction of the sampled true region are not tried; returns
     V and a record (samples, sampled coverage)."""
     rng = np.random.default_rng(seed)
@@ -187,7 +191,7 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
         z0 = np.vstack([z0, outside])
         conv = np.concatenate([conv, np.zeros(len(outside), dtype=bool)])
     X = _features((z0 - eq) / scale, mons)
-    D, nrm, F = _decrease_rows(model, plant, tr, conv, mons, scale, eq, per_traj, rng)
+    D, nrm, F = _decrease_rows(model, plant, tr, conv, mons, scale, eq, per_traj, rng, near)
     below = conv.copy()  # the states asked to lie in {V ≤ 1}
     if plant.time == "continuous":  # Theorem A needs V > γ on the box's faces
         below[n:len(tr)] = False

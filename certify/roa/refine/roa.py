@@ -313,7 +313,8 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
                  proved=None if best is None else best[0])
             V, rec = fit_lyapunov(model, plant, lo, hi, degree, n=opt.samples,
                                   seed=opt.seed, extra=extra, sims=sims, quadratic=loc.V,
-                                  outside=outside, enough=opt.enough)
+                                  outside=outside, enough=opt.enough,
+                                  near=np.array([loc.box[s][1] for s in states]))
             rec.update(candidate="fit", degree=degree)
         cert.timings[f"fit #{rnd}"] = time.perf_counter() - t0
         if V in tried:  # the same V proves the same cells: a round would repeat one exactly
