@@ -15,10 +15,11 @@ in the scaled state x̃ = x/s (s a power of two per side) solves
 
 re-weighted twice (w_k small where the previous V exceeds 1.5: the decrease matters only on
 the level set). Decrease rows sit at 10 states of each converging trajectory before it
-enters the local certificate's box (inside it, where a trajectory spends most of its
-steps, Lemma L decides). A loop that is odd about the equilibrium on a
-symmetric box (a bias-free network, a symmetric saturation, an odd plant) has a symmetric
-region of attraction, and V gets the even monomials only (degrees 2, 4, 6).
+enters the local certificate's box (``near``: inside it, where a trajectory spends most of
+its steps, Lemma L decides), or in its first quarter (``near`` None). A loop that is odd
+about the equilibrium on a symmetric box (a bias-free network, a symmetric saturation, an
+odd plant) has a symmetric region of attraction, and V gets the even monomials only
+(degrees 2, 4, 6).
 In continuous time the samples on the box's faces are asked for V ≥ 1 + m whether or not
 they converge: Theorem A needs V > γ on the boundary of the box.
 The weight λ of the decrease slacks trades coverage against decrease and its best value

@@ -302,6 +302,9 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     tried: list[ExactPolynomial] = []  # the V of each round, in order
     extra = outside = None
     plan = fit_plan(len(states), opt, mode)
+    # decrease rows outside the local box in discrete time; in continuous time over the
+    # first quarter of the steps (Van der Pol: 13.12 against 12.96, docs/certify.md)
+    near = np.array([loc.box[s][1] for s in states]) if plant.time == "discrete" else None
     for rnd, (kind, degree) in enumerate(plan):
         t0 = time.perf_counter()
         if kind == "local":
@@ -314,7 +317,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
             V, rec = fit_lyapunov(model, plant, lo, hi, degree, n=opt.samples,
                                   seed=opt.seed, extra=extra, sims=sims, quadratic=loc.V,
                                   outside=outside, enough=opt.enough,
-                                  near=np.array([loc.box[s][1] for s in states]))
+                                  near=near)
             rec.update(candidate="fit", degree=degree)
         cert.timings[f"fit #{rnd}"] = time.perf_counter() - t0
         if V in tried:  # the same V proves the same cells: a round would repeat one exactly
