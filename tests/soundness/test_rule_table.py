@@ -179,3 +179,35 @@ def test_enclosure_interval_and_exact_rules_hold_the_forward_pass(kind, p, q, c,
             continue
         ref = float(m(torch.tensor([[float(z)]], dtype=torch.float64))[0, 0])
         assert abs(float(exact) - ref) <= 1e-12 * (1 + abs(ref))
+
+
+RATIONAL = {
+    "Pade": lambda: PadeActivation(dtype=torch.float64),
+    "Pade per channel": lambda: PadeActivation(num_channels=2, dtype=torch.float64),
+    "RationalActivation": lambda: RationalActivation(num_channels=2, dtype=torch.float64),
+    "RationalLayer sos": lambda: RationalLayer(2, 2, 3, 2, dtype=torch.float64),
+    "RationalLayer free": lambda: RationalLayer(2, 2, 2, 2, denominator="free",
+                                                dtype=torch.float64),
+    "refined sos": lambda: RefinedRationalController(2, 1, [3, 2], 2, 2, dtype=torch.float64),
+    "refined free": lambda: RefinedRationalController(2, 2, 3, 1, 2, denominator="free",
+                                                      dtype=torch.float64),
+}
+
+
+@pytest.mark.parametrize("name", sorted(RATIONAL))
+def test_the_exact_rules_of_the_rational_modules_hold_their_forward_pass(name):
+    """The exact value at rational points (the coefficients' float64 values as exact
+    numbers) agrees with torch's float64 forward pass to rounding, and lies in the interval
+    rule's bounds of a small box around the point."""
+    torch.manual_seed(7)
+    m = RATIONAL[name]()
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(0.2 * torch.randn_like(p))
+    rng = np.random.default_rng(3)
+    for z in rng.uniform(-1.5, 1.5, (20, 2)):
+        exact = [float(c) for c in pi_at(m, [Fraction(float(c)) for c in z])]
+        ref = m(torch.tensor(z[None], dtype=torch.float64))[0].detach().numpy()
+        assert np.allclose(exact, ref, rtol=1e-12, atol=1e-12), (z, exact, ref)
+        post = interval_bounds(m, [(c - 1e-3, c + 1e-3) for c in z])[-1].post
+        assert np.all(post[0] <= exact) and np.all(exact <= post[1])

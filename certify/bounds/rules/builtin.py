@@ -14,7 +14,15 @@ from certify.bounds.linear import SHAPES
 from certify.bounds.rules import exact
 from certify.bounds.rules.table import register_rule
 from certify.errors import InvalidParameterError, UnsupportedModuleError
-from torch_ratnn import IReLU, Rsig, Rtanh
+from torch_ratnn import (
+    IReLU,
+    PadeActivation,
+    RationalActivation,
+    RationalLayer,
+    RefinedRationalController,
+    Rsig,
+    Rtanh,
+)
 
 __all__ = ["CHECKS"]
 
@@ -72,7 +80,8 @@ _EXACT = {
     nn.Dropout: exact.identity, nn.Flatten: exact.identity, nn.ReLU: exact.relu,
     nn.LeakyReLU: exact.leaky_relu, nn.Hardtanh: exact.hardtanh, nn.ReLU6: exact.hardtanh,
     nn.Tanh: exact.tanh, nn.Sigmoid: exact.sigmoid, Rtanh: exact.rtanh, Rsig: exact.rsig,
-    IReLU: exact.irelu,
+    IReLU: exact.irelu, PadeActivation: exact.pade, RationalActivation: exact.rational_activation,
+    RationalLayer: exact.rational_layer, RefinedRationalController: exact.refined_controller,
 }
 
 

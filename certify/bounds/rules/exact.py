@@ -112,3 +112,81 @@ def _sqrt(q: Fraction) -> Fraction:
 def irelu(m: nn.Module, v: Values) -> Values:
     """√(v² + 1) + v − 1, exact where v² + 1 is a rational square (v = 0 among them)."""
     return [_sqrt(x * x + 1) + x - 1 for x in v]
+
+
+def _array(t) -> np.ndarray:
+    return t.detach().double().cpu().numpy()
+
+
+def _poly(c: np.ndarray, exps: Sequence[Sequence[int]], v: Values) -> Fraction:
+    """Σ_α c_α v^α exactly (a row of float64 coefficients over ``exps``)."""
+    out = Fraction(0)
+    for a, e in zip(c.tolist(), exps, strict=True):
+        if a:
+            term = Fraction(a)
+            for x, k in zip(v, e, strict=True):
+                if k:
+                    term *= x**k
+            out += term
+    return out
+
+
+def _rows(c: np.ndarray, n: int) -> np.ndarray:
+    return np.broadcast_to(c, (n, c.shape[-1])) if c.ndim == 1 else c
+
+
+def _denominator(q: Fraction, lower: float | None, what: str) -> Fraction:
+    """q raised to its known lower bound ε (what the kernels evaluate), or q ≠ 0 checked."""
+    if lower is not None:
+        return max(q, Fraction(float(lower)))
+    if q == 0:
+        raise InvalidParameterError(f"the denominator {what} vanishes at the point")
+    return q
+
+
+def pade(m: nn.Module, v: Values) -> Values:
+    """P(x)/(1 + |Q(x)|) per feature, from the coefficients the other rules bound."""
+    p = _rows(_array(m.numerator_coefficients()), len(v))
+    q = _rows(_array(m.denominator_coefficients()), len(v))
+    return [_poly(p[i], [(k,) for k in range(p.shape[1])], [x])
+            / (1 + abs(_poly(q[i], [(k,) for k in range(q.shape[1])], [x])))
+            for i, x in enumerate(v)]
+
+
+def rational_activation(m: nn.Module, v: Values) -> Values:
+    """P(x)/max(Q(x), ε) per feature (the kernel's clamp)."""
+    p = _rows(_array(m.numerator_coefficients()), len(v))
+    q = _rows(_array(m.denominator_coefficients()), len(v))
+    eps = m.denominator_lower_bound
+    return [_poly(p[i], [(k,) for k in range(p.shape[1])], [x])
+            / _denominator(_poly(q[i], [(k,) for k in range(q.shape[1])], [x]), eps, "Q")
+            for i, x in enumerate(v)]
+
+
+def rational_layer(m: nn.Module, v: Values) -> Values:
+    """p_i(x)/q_i(x) of eq. (newrationalnn), q_i raised to ε where the layer has one."""
+    from torch_ratnn.monomials import monomial_exponents
+
+    p, q = _array(m.numerator_coefficients()), _array(m.denominator_coefficients())
+    pe = monomial_exponents(len(v), m.num_degree)
+    qe = monomial_exponents(len(v), m.den_degree)
+    return [_poly(p[i], pe, v) / _denominator(_poly(q[i], qe, v), m.denominator_lower_bound,
+                                               f"q_{i}") for i in range(p.shape[0])]
+
+
+def refined_controller(m: nn.Module, z: Values) -> Values:
+    """Eq. (modifitedrationalNNcont) layer by layer: x^{k+1}_i = Σ_j p_ij(y^k) y_j / q_i(z),
+    y^{k+1} = x^{k+1} + 1, u = x^{ℓ+1} · Σ z_m²."""
+    from torch_ratnn.monomials import monomial_exponents
+
+    blocks = m.coefficients()
+    qe = monomial_exponents(len(z), m.den_degree)
+    y = list(z)
+    for k, block in enumerate(blocks):
+        w, q = _array(block["numerator"]), _array(block["denominator"])
+        pe = monomial_exponents(len(y), m.num_degree)
+        x = [sum((_poly(w[i, j], pe, y) * y[j] for j in range(len(y))), Fraction(0))
+             / _denominator(_poly(q[i], qe, z), m.denominator_lower_bound, f"q_{i} of layer {k}")
+             for i in range(w.shape[0])]
+        y = [c + 1 for c in x]
+    return [c * sum((s * s for s in z), Fraction(0)) for c in x]
