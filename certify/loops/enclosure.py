@@ -19,6 +19,7 @@ import numpy as np
 
 from certify.errors import EmptySetError
 from certify.poly.polynomial import Polynomial
+from certify.poly.rounding import round_down, round_up
 
 __all__ = ["Enclosure", "affine_box", "box_max", "enclose", "expression_range", "lp_bound",
            "split_range",
@@ -229,7 +230,7 @@ def affine_box(arg: Any, boxes: dict[str, tuple[float, float]],
     if rows and not irrational:  # the polytope's LP for rational coefficients only
         hi = min(hi, c0 + lp_bound(lin, boxes, rows))
         lo = max(lo, c0 - lp_bound({v: -c for v, c in lin.items()}, boxes, rows))
-    return round_down_float(float(lo)), round_up_float(float(hi))
+    return round_down(lo), round_up(hi)  # outward, ±inf past the float range
 
 
 def box_max(lin: Mapping[str, Fraction], boxes: dict[str, tuple[float, float]]) -> Fraction:
