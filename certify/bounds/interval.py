@@ -116,8 +116,10 @@ def interval_step(index: int, position: str, module: nn.Module, lo: np.ndarray,
     except (InvalidParameterError, UnsupportedModuleError) as err:
         raise type(err)(f"{describe(position, module)}: {err}") from None
     post, internal = result if isinstance(result[1], dict) else (result, {})
-    post = (np.nan_to_num(np.asarray(post[0], np.float64), nan=-np.inf),
-            np.nan_to_num(np.asarray(post[1], np.float64), nan=np.inf))
+    post = (np.nan_to_num(np.asarray(post[0], np.float64), nan=-np.inf, posinf=np.inf,
+                          neginf=-np.inf),
+            np.nan_to_num(np.asarray(post[1], np.float64), nan=np.inf, posinf=np.inf,
+                          neginf=-np.inf))
     return LayerBounds(index, position, describe(position, module), (lo, hi), post, internal)
 
 
@@ -294,8 +296,14 @@ def _hardtanh(m: nn.Hardtanh, lo: np.ndarray, hi: np.ndarray) -> tuple[Box, dict
     return post, {"aux0": aux0, "aux1": aux1}
 
 
+def _within(box: Box, a: float, b: float) -> Box:
+    """``box`` intersected with ``[a, b]``, the whole range of the unit (which also holds
+    where the widening of a value past the float range left ±inf)."""
+    return np.maximum(box[0], a), np.minimum(box[1], b)
+
+
 def _tanh(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
-    return _elementwise(np.tanh, lo, hi)
+    return _within(_elementwise(np.tanh, lo, hi), -1.0, 1.0)
 
 
 def _logistic(v: np.ndarray) -> np.ndarray:
@@ -305,7 +313,7 @@ def _logistic(v: np.ndarray) -> np.ndarray:
 
 
 def _sigmoid(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:
-    return _elementwise(_logistic, lo, hi)
+    return _within(_elementwise(_logistic, lo, hi), 0.0, 1.0)
 
 
 def _rational_unit(p: Sequence[float], q: Sequence[float], critical: Sequence[float],

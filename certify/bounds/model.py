@@ -74,7 +74,10 @@ def widen(lo: np.ndarray, hi: np.ndarray, scale: Any = None, rtol: float = _RTOL
     s = np.maximum(np.abs(lo), np.abs(hi)) if scale is None else np.asarray(scale, np.float64)
     margin = rtol * s + _TINY
     # Overflow to inf and inf·0 leave NaN: nothing is known then, and the whole line is sound.
-    return np.nan_to_num(lo - margin, nan=-np.inf), np.nan_to_num(hi + margin, nan=np.inf)
+    # ±inf stay infinite (numpy's default would make them ±max float, cutting off values
+    # past the float range).
+    return (np.nan_to_num(lo - margin, nan=-np.inf, posinf=np.inf, neginf=-np.inf),
+            np.nan_to_num(hi + margin, nan=np.inf, posinf=np.inf, neginf=-np.inf))
 
 
 def flatten(model: nn.Module, root: str = "model") -> list[tuple[str, nn.Module]]:

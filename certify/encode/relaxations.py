@@ -55,8 +55,10 @@ def tanh_relaxation(lo: np.ndarray, hi: np.ndarray) -> SShapeRelaxation:
     with np.errstate(divide="ignore"):
         touch = np.arccosh(1.0 / np.sqrt(np.maximum(slope, 1e-300)))
     points = np.stack([lo, hi, np.clip(touch, lo, hi), np.clip(-touch, lo, hi)])
-    g = np.tanh(points) - slope * points
-    scale = 1.0 + slope * np.abs(points).max(axis=0)
+    # an unbounded end (past the float range) has slope 0: the band is then −1 ≤ φ ≤ 1
+    lin = np.where(slope > 0, slope * np.where(np.isfinite(points), points, 0.0), 0.0)
+    g = np.tanh(points) - lin
+    scale = 1.0 + np.abs(lin).max(axis=0)
     lower, upper = widen(g.min(axis=0), g.max(axis=0), scale)
     far = np.maximum(np.abs(lo), np.abs(hi))
     near = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
