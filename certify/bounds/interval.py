@@ -324,7 +324,7 @@ def _rational_unit(p: Sequence[float], q: Sequence[float], critical: Sequence[fl
     out = [rational_range(p, q, a, b, critical) if np.isfinite(a) and np.isfinite(b) else whole
            for a, b in zip(lo.tolist(), hi.tolist(), strict=True)]
     arr = np.array(out, dtype=np.float64).reshape(-1, 2)
-    return _float_slack(arr[:, 0], arr[:, 1])
+    return _float_slack(*_within((arr[:, 0], arr[:, 1]), *whole))
 
 
 def _float_slack(lo: np.ndarray, hi: np.ndarray) -> Box:
@@ -332,7 +332,8 @@ def _float_slack(lo: np.ndarray, hi: np.ndarray) -> Box:
     torch's own float64 evaluation of a well-conditioned unit (a few ulps off the exact
     value) lies in it as well. Soundness never rests on this slack."""
     lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-    return widen(lo, hi, 1 + np.maximum(np.abs(lo), np.abs(hi)))
+    big = np.maximum(np.abs(lo), np.abs(hi))  # an infinite end leaves the other's slack alone
+    return widen(lo, hi, 1 + np.where(np.isfinite(big), big, np.minimum(np.abs(lo), np.abs(hi))))
 
 
 def _rtanh(m: nn.Module, lo: np.ndarray, hi: np.ndarray) -> Box:

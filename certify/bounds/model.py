@@ -20,6 +20,7 @@ from certify.errors import (
     EmptySetError,
     InvalidParameterError,
 )
+from certify.poly.rounding import bracket
 from torch_ratnn import RationalLayer, RefinedRationalController
 
 if TYPE_CHECKING:
@@ -167,8 +168,8 @@ def input_box(spec: SemialgebraicSet | Mapping[str, Sequence[float]] | Any) -> t
             raise DimensionError(
                 f"input variable {name!r} has the bound {p!r}; a box gives each input one "
                 "(lo, hi) pair")
-    lo = np.array([float(p[0]) for p in pairs], dtype=np.float64)
-    hi = np.array([float(p[1]) for p in pairs], dtype=np.float64)
+    lo = np.array([bracket(p[0])[0] for p in pairs], dtype=np.float64)  # outward
+    hi = np.array([bracket(p[1])[1] for p in pairs], dtype=np.float64)
     for name, a, b in zip(names, lo, hi, strict=True):
         if not (np.isfinite(a) and np.isfinite(b)):
             raise EmptySetError(

@@ -10,11 +10,14 @@ roots, and fast sums and products of dyadic rationals.
 from __future__ import annotations
 
 import math
+import numbers
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
 
-__all__ = ["exact", "is_float", "round_down", "round_up", "sqrt_enclosure", "add_q", "mul_q"]
+__all__ = ["exact", "is_float", "round_down", "round_up", "bracket", "sqrt_enclosure", "add_q",
+           "mul_q"]
 
 _INF = math.inf
 
@@ -57,6 +60,27 @@ def round_up(q: Fraction | float) -> float:
     if isinstance(q, float):
         return q
     return -round_down(-q)
+
+
+def bracket(x: Any) -> tuple[float, float]:
+    """Floats ``lo ≤ x ≤ hi`` around a real number: ``(x, x)`` for a float64 (or a numpy
+    float that is exactly one), the outward roundings of an exact rational (``int``,
+    ``Fraction``, any ``numbers.Rational`` such as sympy's ``Rational``), ±inf past the
+    float range; another real (a string, a sympy ``Float``) its nearest float widened by an
+    ulp either way."""
+    if isinstance(x, float):
+        return x, x
+    if isinstance(x, np.floating) and hasattr(x, "as_integer_ratio"):
+        if not np.isfinite(x):
+            return float(x), float(x)
+        x = Fraction(*x.as_integer_ratio())
+    if isinstance(x, numbers.Rational):
+        q = Fraction(int(x.numerator), int(x.denominator))
+        return round_down(q), round_up(q)
+    f = float(x)
+    if not math.isfinite(f):
+        return f, f
+    return math.nextafter(f, -_INF), math.nextafter(f, _INF)
 
 
 _SMALL, _LARGE = Fraction(2) ** -900, Fraction(2) ** 900

@@ -21,6 +21,7 @@ import numpy as np
 
 from certify.errors import DimensionError, EmptySetError, UndeclaredVariableError
 from certify.poly.polynomial import Polynomial, Variables, _names, _var_name
+from certify.poly.rounding import bracket
 
 __all__ = ["SemialgebraicSet", "box_inequalities"]
 
@@ -43,7 +44,7 @@ def _interval(name: str, box: Sequence[float]) -> Interval:
             f"variable {name!r} has the box {box!r}; a box is one (lo, hi) pair per variable"
             + (" (a flat list of bounds? pair them: [(-1, 1), (-1, 1)])"
                if isinstance(box, (int, float)) else ""))
-    lo, hi = (float(b) for b in box)
+    lo, hi = bracket(box[0])[0], bracket(box[1])[1]  # an exact rational rounded outward
     if math.isnan(lo) or math.isnan(hi):
         raise EmptySetError(f"variable {name!r} has a NaN bound in its box [{lo}, {hi}]")
     if lo > hi or lo == math.inf or hi == -math.inf:
