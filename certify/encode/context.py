@@ -127,7 +127,12 @@ class EncodingContext:
             if g.is_float():
                 g = g.polynomial()
             else:
-                up = g.upper_polynomial(self._builder.bounds)
+                try:
+                    up = g.upper_polynomial(self._builder.bounds)
+                except OverflowError as err:
+                    raise InvalidParameterError(
+                        f"{self.name}.{label}: {err}, so the exact constraint has no float64 "
+                        "encoding; rescale the network or shrink the input set") from None
                 if up is None:
                     raise self._unbounded(label)
                 g = up

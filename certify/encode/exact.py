@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from fractions import Fraction
-from numbers import Number
+from numbers import Number, Rational
 from typing import Any
 
 import numpy as np
@@ -28,6 +28,30 @@ __all__ = ["ExactPoly"]
 
 Monomial = tuple[tuple[str, int], ...]
 """``((name, exponent), …)`` sorted by name, exponents > 0; ``()`` is the constant."""
+
+
+def _past_range(c: Fraction, k: Monomial) -> OverflowError:
+    """The error for a coefficient ``c`` of ``x^k`` that has no float64 near it."""
+    term = "·".join(v if e == 1 else f"{v}^{e}" for v, e in k) or "the constant term"
+    size = math.log10(abs(c.numerator)) - math.log10(c.denominator)
+    return OverflowError(f"the coefficient ≈ {'-' if c < 0 else ''}10^{size:.0f} of {term} is "
+                         "past the float64 range")
+
+
+def _nearest(c: Fraction, k: Monomial) -> float:
+    """``c`` (of ``x^k``) rounded to nearest, or :func:`_past_range`."""
+    try:
+        return float(c)
+    except OverflowError:
+        raise _past_range(c, k) from None
+
+
+def _up(c: Fraction, k: Monomial) -> Fraction:
+    """``c`` (of ``x^k``) rounded up to a float64, or :func:`_past_range` where that is inf."""
+    f = round_up(c)
+    if f == math.inf:
+        raise _past_range(c, k)
+    return Fraction(f)
 
 
 def _times(a: Monomial, b: Monomial) -> Monomial:
@@ -48,6 +72,8 @@ def _number(x: Any) -> Fraction | None:
         return None
     if isinstance(x, (int, np.integer)):
         return Fraction(int(x))
+    if isinstance(x, Rational):  # e.g. sympy's Rational: exactly, not via a float
+        return Fraction(int(x.numerator), int(x.denominator))
     if isinstance(x, (float, np.floating)) or (isinstance(x, Number)):
         f = float(x)
         if not np.isfinite(f):
@@ -182,14 +208,15 @@ class ExactPoly:
                        keep_constant: bool = False) -> float | None:
         """A float ``≥ Σ_β |c_β − fl(c_β)| · max |x^β|`` over the box ``bounds``, which
         bounds ``|p − p.polynomial()|`` there (``None`` if a variable involved has no
-        finite bound); with ``keep_constant`` the constant term is left out. Each
+        finite bound, an :class:`OverflowError` if a coefficient or the bound is past the
+        float64 range); with ``keep_constant`` the constant term is left out. Each
         ``|c − fl(c)|`` is at most half an ulp of ``fl(c)``; the float sum of these
         non-negative terms is raised by ``4k`` units of rounding (k operations)."""
         total, ops = 0.0, 0
         for k, c in self.terms.items():
             if (keep_constant and not k) or is_float(c):
                 continue
-            term = math.ulp(abs(float(c))) / 2
+            term = math.ulp(abs(_nearest(c, k))) / 2
             for v, e in k:
                 lo, hi = bounds.get(v, (-math.inf, math.inf))
                 m = max(abs(lo), abs(hi))
@@ -200,7 +227,8 @@ class ExactPoly:
             total += term
             ops += 1
         if not math.isfinite(total):
-            return None
+            raise OverflowError("the bound of its rounding error on the box is past the "
+                                "float64 range")
         if not total:
             return 0.0
         return math.nextafter(total * (1 + 4 * (ops + 1) * 2.0**-53), math.inf) + 2.0**-1074
@@ -233,7 +261,7 @@ class ExactPoly:
                 if not math.isfinite(m):
                     return None
                 rest *= Fraction(m)
-            share = abs(c - Fraction(float(c))) * rest / 2
+            share = abs(c - Fraction(_nearest(c, k))) * rest / 2
             for v in units[:2]:
                 charge[((v, 2),)] = charge.get(((v, 2),), Fraction(0)) + share
         err = ExactPoly(linear).rounding_error(bounds)
@@ -242,12 +270,12 @@ class ExactPoly:
         out: dict[Monomial, Fraction] = {}
         for k, c in self.terms.items():
             if k and _even_power(k):
-                out[k] = Fraction(round_up(c + charge.pop(k, Fraction(0))))
+                out[k] = _up(c + charge.pop(k, Fraction(0)), k)
             elif k:
-                out[k] = Fraction(float(c))
+                out[k] = Fraction(_nearest(c, k))
         for k, q in charge.items():
-            out[k] = Fraction(round_up(q))
-        out[()] = Fraction(round_up(self.terms.get((), Fraction(0)) + Fraction(err)))
+            out[k] = _up(q, k)
+        out[()] = _up(self.terms.get((), Fraction(0)) + Fraction(err), ())
         up = ExactPoly(out)
         return up._polynomial(float(c) for c in up.terms.values()) if up.terms else \
             Polynomial.constant(0.0)

@@ -59,7 +59,9 @@ def box_inequalities(boxes: Mapping[str, tuple[float, float]]) -> list[Polynomia
     The product ``−x² + (lo + hi) x − lo·hi`` is expanded exactly; where ``lo + hi`` or
     ``lo·hi`` is not a float64 number, the linear coefficient is rounded to nearest and the
     constant rounded up past the rounding error, so the encoded ``g̃ ≥ g`` on the box: the
-    set ``g̃ ≥ 0`` contains the box (an assumption of a Psatz may only grow)."""
+    set ``g̃ ≥ 0`` contains the box (an assumption of a Psatz may only grow). Where
+    ``lo + hi`` or ``lo·hi`` is past the float range the product is divided by a power of
+    two (exactly) that brings both into it."""
     from fractions import Fraction
 
     from certify.poly.rounding import round_up
@@ -69,11 +71,14 @@ def box_inequalities(boxes: Mapping[str, tuple[float, float]]) -> list[Polynomia
         x = Polynomial.variable(v)
         lo, hi = float(lo), float(hi)
         if math.isfinite(lo) and math.isfinite(hi):
-            total = Fraction(lo) + Fraction(hi)
-            near = float(total)
-            err = abs(total - Fraction(near)) * Fraction(max(abs(lo), abs(hi)))
-            const = round_up(-Fraction(lo) * Fraction(hi) + err)
-            out.append(Polynomial.from_terms([v], [[2], [1], [0]], [-1.0, near, const]))
+            total, prod = Fraction(lo) + Fraction(hi), Fraction(lo) * Fraction(hi)
+            big = max(abs(total), abs(prod))  # < 2^(e+1)
+            e = big.numerator.bit_length() - big.denominator.bit_length()
+            s = Fraction(1, 2 ** max(0, e - 1020))  # scaled below 2^1021, exactly
+            near = float(total * s)
+            err = abs(total * s - Fraction(near)) * Fraction(max(abs(lo), abs(hi)))
+            const = round_up(-prod * s + err)
+            out.append(Polynomial.from_terms([v], [[2], [1], [0]], [-float(s), near, const]))
         elif math.isfinite(lo):
             out.append(x - lo)
         elif math.isfinite(hi):
