@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from certify.errors import EmptySetError
+from certify.errors import EmptySetError, InvalidParameterError
 from certify.poly.polynomial import Polynomial
 from certify.poly.rounding import round_down, round_up
 
-__all__ = ["Enclosure", "affine_box", "box_max", "enclose", "expression_range", "lp_bound",
-           "split_range",
+__all__ = ["Enclosure", "affine_box", "box_max", "enclose", "exact_bracket", "expression_range",
+           "lp_bound", "split_range",
            "round_down_float", "round_up_float"]
 
 
@@ -40,9 +40,46 @@ def round_up_float(x: float) -> float:
     return math.nextafter(x, math.inf)
 
 
+_MAX = float(np.finfo(np.float64).max)
+
+
 def _widen(lo: float, hi: float, rel: float = 1e-13) -> tuple[float, float]:
+    """``[lo, hi]`` widened outward; a NaN end (inf − inf, inf·0) is ±inf, a lower end that
+    overflowed to +inf (or an upper one to −inf) the float range's end."""
+    lo = -math.inf if math.isnan(lo) else min(lo, _MAX)
+    hi = math.inf if math.isnan(hi) else max(hi, -_MAX)
     s = max(abs(lo), abs(hi), 1e-300)
     return round_down_float(lo - rel * s), round_up_float(hi + rel * s)
+
+
+def _pow(x: float, k: int) -> float:
+    """``x**k`` (k ≥ 0) in floats, ±inf where it overflows (Python raises)."""
+    try:
+        return x**k
+    except OverflowError:
+        return -math.inf if x < 0 and k % 2 else math.inf
+
+
+def _exp(x: float) -> float:
+    """``e^x`` in floats, inf where it overflows (Python raises)."""
+    try:
+        return math.exp(x)
+    except OverflowError:
+        return math.inf
+
+
+def exact_bracket(c: Any) -> tuple[Fraction, Fraction]:
+    """Rationals ``lo ≤ c ≤ hi`` around a real sympy number of any size: ``c`` itself if
+    rational, else its 40-digit value widened by 10⁻³⁰ relative and 2⁻¹⁰⁷⁴ absolute."""
+    sp = _sympy()
+    c = sp.sympify(c)
+    if c.is_Rational:
+        q = Fraction(int(c.p), int(c.q))
+        return q, q
+    v = sp.Rational(sp.N(c, 40))
+    q = Fraction(int(v.p), int(v.q))
+    m = abs(q) / 10**30 + Fraction(1, 2**1074)
+    return q - m, q + m
 
 
 def _sin_range(lo: float, hi: float) -> tuple[float, float]:
@@ -63,10 +100,10 @@ def _derivative_range(fname: str, order: int, lo: float, hi: float) -> tuple[flo
     """An enclosure of the ``order``-th derivative of sin/cos/exp, or of the reciprocal
     1/y (``(−1)^order order!/y^(order+1)``, [lo, hi] off 0), on [lo, hi]."""
     if fname == "reciprocal":
-        ends = [(-1) ** order * math.factorial(order) / y ** (order + 1) for y in (lo, hi)]
+        ends = [(-1) ** order * math.factorial(order) / _pow(y, order + 1) for y in (lo, hi)]
         return _widen(min(ends), max(ends), 1e-14)
     if fname == "exp":
-        return _widen(math.exp(lo), math.exp(hi), 1e-14)
+        return _widen(_exp(lo), _exp(hi), 1e-14)
     shift = (order + (1 if fname == "cos" else 0)) * math.pi / 2
     return _sin_range(lo + shift, hi + shift)
 
@@ -80,7 +117,7 @@ def _ipow(a: tuple[float, float], k: int) -> tuple[float, float]:
     lo, hi = a
     if k == 0:
         return 1.0, 1.0
-    cands = [lo**k, hi**k]
+    cands = [_pow(lo, k), _pow(hi, k)]
     if k % 2 == 0 and lo <= 0 <= hi:
         cands.append(0.0)
     return _widen(min(cands), max(cands), 1e-15)
@@ -136,6 +173,11 @@ def enclose(fname: str, arg: Any, center: Any, box: tuple[float, float], degree:
     a, b = _widen(min(p[0] for p in parts) / fact, max(p[1] for p in parts) / fact, 1e-14)
     bound = round_up_float(max(abs(a), abs(b)) * max(abs(d[0]), abs(d[1])) * (1 + 1e-14))
     term = f"1/({arg})" if fname == "reciprocal" else f"{fname}({arg})"
+    if not all(math.isfinite(t) for t in (a, b, bound)):
+        raise InvalidParameterError(
+            f"the Taylor remainder of {term} (degree {degree}) on [{lo:.6g}, {hi:.6g}] has "
+            f"the sector [{a:.3g}, {b:.3g}] and bound {bound:.3g}, past the float64 range; "
+            "shrink the box or rescale the plant")
     return Enclosure(term, str(arg), name, sp.expand(taylor.subs(s, arg)), c,
                      box, (a, b), bound, arg, center)
 
@@ -146,15 +188,15 @@ def expression_range(e: Any, boxes: Mapping[str, tuple[float, float]]) -> tuple[
     outward; a negative power of an interval containing 0 gives (−inf, inf)."""
     sp = _sympy()
     if e.is_Number or e.is_NumberSymbol:
-        return _widen(float(e), float(e), 1e-15)
+        lo, hi = exact_bracket(e)
+        return round_down(lo), round_up(hi)  # outward, ±inf past the float range
     if isinstance(e, sp.Symbol):
         if e.name not in boxes:
             raise EmptySetError(f"the range of a plant term needs a bounded box of {e.name}")
         return tuple(float(t) for t in boxes[e.name])  # type: ignore[return-value]
     parts = [expression_range(a, boxes) for a in e.args]
     if isinstance(e, sp.Add):
-        lo, hi = math.fsum(p[0] for p in parts), math.fsum(p[1] for p in parts)
-        return _widen(lo, hi, 1e-15)
+        return _sum([p[0] for p in parts], False), _sum([p[1] for p in parts], True)
     if isinstance(e, sp.Mul):
         out = parts[0]
         for p in parts[1:]:
@@ -173,8 +215,18 @@ def expression_range(e: Any, boxes: Mapping[str, tuple[float, float]]) -> tuple[
         shift = 0.0 if isinstance(e, sp.sin) else math.pi / 2
         return _sin_range(parts[0][0] + shift, parts[0][1] + shift)
     if isinstance(e, sp.exp):
-        return _widen(math.exp(parts[0][0]), math.exp(parts[0][1]), 1e-14)
+        return _widen(_exp(parts[0][0]), _exp(parts[0][1]), 1e-14)
     raise EmptySetError(f"no interval range for the plant term {e}")
+
+
+def _sum(ends: list[float], up: bool) -> float:
+    """The exact sum of float ends rounded outward (up for upper ends); ±inf where an end
+    is infinite (the unknown direction where both signs occur)."""
+    if all(math.isfinite(x) for x in ends):
+        return (round_up if up else round_down)(sum((Fraction(x) for x in ends), Fraction(0)))
+    signs = {x > 0 for x in ends if math.isinf(x)}
+    return (math.inf if up else -math.inf) if len(signs) > 1 else math.copysign(
+        math.inf, 1.0 if signs == {True} else -1.0)
 
 
 def split_range(e: Any, boxes: Mapping[str, tuple[float, float]],
@@ -216,9 +268,7 @@ def affine_box(arg: Any, boxes: dict[str, tuple[float, float]],
              tuple(Fraction(t) for t in boxes[poly.gens[monom.index(1)].name]))
         if not c.is_Rational:
             irrational = True
-            f = float(sp.N(c, 40))
-            ends = [a * t for a in (Fraction(round_down_float(round_down_float(f))),
-                                    Fraction(round_up_float(round_up_float(f)))) for t in z]
+            ends = [a * t for a in exact_bracket(c) for t in z]
             lo, hi = lo + min(ends), hi + max(ends)
         elif sum(monom) == 0:
             c0 += Fraction(int(c.p), int(c.q))

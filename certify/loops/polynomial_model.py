@@ -18,16 +18,16 @@ from typing import Any
 
 import numpy as np
 
-from certify.errors import DimensionError, EmptySetError, NotPolynomialError
+from certify.errors import DimensionError, EmptySetError, InvalidParameterError, NotPolynomialError
 from certify.loops.enclosure import (
     Enclosure,
     affine_box,
     enclose,
-    round_down_float,
-    round_up_float,
+    exact_bracket,
     split_range,
 )
 from certify.poly.polynomial import Polynomial, _var_name
+from certify.poly.rounding import round_down, round_up
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["PolynomialModel", "box_pairs", "polynomial_model"]
@@ -381,7 +381,7 @@ def _sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
         if all(k % 2 == 0 for k in m):
             even[m] = even.get(m, Fraction(0)) + c + e
             continue
-        f = float(c)
+        f = _sector_coefficient(c, enc, m, float)
         err = abs(c - Fraction(f)) + e
         if f:
             rows.append(m)
@@ -395,12 +395,27 @@ def _sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
                 sq = tuple(2 * j for j in half)
                 even[sq] = even.get(sq, Fraction(0)) + err / 2
     for m, c in even.items():
-        f = float(c)
         if c:
             rows.append(m)
-            coeffs.append(round_up_float(f) if Fraction(f) < c else f)
+            coeffs.append(_sector_coefficient(c, enc, m, round_up))
     exps = np.array(rows, dtype=np.int64).reshape(-1, n)
     return Polynomial.from_terms(vars_, exps, coeffs)
+
+
+def _sector_coefficient(c: Fraction, enc: Enclosure, m: tuple[int, ...],
+                        rounding: Any) -> float:
+    """``rounding(c)`` (to nearest or up), or an :class:`InvalidParameterError` naming the
+    term whose sector has a coefficient past the float64 range."""
+    try:
+        f = rounding(c)
+    except OverflowError:
+        f = math.inf
+    if math.isinf(f):
+        size = math.log10(abs(c.numerator)) - math.log10(c.denominator)
+        raise InvalidParameterError(
+            f"the remainder sector of {enc.term} has a coefficient of magnitude ≈ "
+            f"10^{size:.0f} at the monomial {m}, past the float64 range; rescale the plant")
+    return f
 
 
 def _ball(c: Any) -> _Ball:
@@ -422,18 +437,10 @@ def _ball_add(x: dict[tuple[int, ...], _Ball], y: dict[tuple[int, ...], _Ball]
 
 
 def _bracket(c: Any) -> tuple[float, float]:
-    """Two floats around the real number ``c`` (a sympy number), rounded outward."""
-    sp = _sympy()
-    if c.is_Rational:
-        f = float(c)
-        lo, hi = (f, f) if sp.Rational(f) == c else (round_down_float(f), round_up_float(f))
-        if sp.Rational(lo) > c:
-            lo = round_down_float(lo)
-        if sp.Rational(hi) < c:
-            hi = round_up_float(hi)
-        return lo, hi
-    f = float(sp.N(c, 40))
-    return round_down_float(round_down_float(f)), round_up_float(round_up_float(f))
+    """Two floats around the real number ``c`` (a sympy number), rounded outward (±inf past
+    the float range)."""
+    lo, hi = exact_bracket(c)
+    return round_down(lo), round_up(hi)
 
 
 def _is_float(c: Any) -> bool:
