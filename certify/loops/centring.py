@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from certify.errors import InvalidParameterError
 from certify.poly.polynomial import Polynomial
 
 __all__ = ["Refused", "affine_range", "constant_term", "exact_product", "exact_rounded",
@@ -66,12 +67,21 @@ def shift_with_error(p: Polynomial, center: dict[str, float]) -> tuple[Polynomia
 def exact_rounded(vars_: tuple[str, ...], acc: dict[tuple[int, ...], Fraction]
              ) -> tuple[Polynomial, Polynomial]:
     """Exact terms (exponent row → rational) as the nearest float64 polynomial and a
-    polynomial of upper bounds on each coefficient's rounding error."""
+    polynomial of upper bounds on each coefficient's rounding error; a coefficient past the
+    float64 range raises :class:`InvalidParameterError` naming its monomial."""
     rows, coeffs, errs = [], [], []
     for key, val in acc.items():
         if val == 0:
             continue
-        f = float(val)
+        try:
+            f = float(val)
+        except OverflowError:
+            mono = "·".join(f"{v}^{e}" for v, e in zip(vars_, key, strict=True) if e)
+            size = math.log10(abs(val.numerator)) - math.log10(val.denominator)
+            raise InvalidParameterError(
+                f"the exact coefficient ≈ {'-' if val < 0 else ''}10^{size:.0f} of "
+                f"{mono or 'the constant term'} is past the float64 range, so the polynomial "
+                "has no float64 rounding; rescale the plant or its equilibrium") from None
         rows.append(key)
         coeffs.append(f)
         errs.append(math.nextafter(float(abs(val - Fraction(f))), math.inf)

@@ -42,6 +42,7 @@ import torch
 from certify.errors import DimensionError, EmptySetError
 from certify.loops.polynomial_model import PolynomialModel, box_pairs, polynomial_model
 from certify.poly.polynomial import Polynomial
+from certify.poly.rounding import bracket
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["Plant", "PolynomialModel"]
@@ -386,11 +387,22 @@ def _control(controller: Any, z: torch.Tensor, n_inputs: int) -> torch.Tensor:
     return u
 
 
-def _interval(name: Any, v: Any) -> tuple[float, float]:
-    lo, hi = (float(v[0]), float(v[1]))
+def _interval(name: Any, v: Any, outward: bool = True) -> tuple[float, float]:
+    """``v`` as a float interval: a parameter's or disturbance's range rounded outward
+    (±inf past the float range); a saturation, which is the model itself, to nearest."""
+    lo, hi = (bracket(v[0])[0], bracket(v[1])[1]) if outward else (_nearest(v[0]),
+                                                                     _nearest(v[1]))
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
         raise EmptySetError(f"{name!s}: the interval [{lo}, {hi}] is empty or unbounded")
     return lo, hi
+
+
+def _nearest(x: Any) -> float:
+    """``x`` rounded to nearest, ±inf past the float range."""
+    try:
+        return float(x)
+    except OverflowError:
+        return math.inf if x > 0 else -math.inf
 
 
 def _region(region: Any, states: tuple[str, ...]) -> SemialgebraicSet | None:
@@ -412,7 +424,7 @@ def _saturation(sat: Any, n_inputs: int) -> tuple[tuple[float, float], ...] | No
         pairs = pairs * n_inputs
     if len(pairs) != n_inputs:
         raise DimensionError(f"{len(pairs)} saturation intervals for {n_inputs} inputs")
-    out = tuple(_interval(f"saturation of input {i}", p) for i, p in enumerate(pairs))
+    out = tuple(_interval(f"saturation of input {i}", p, False) for i, p in enumerate(pairs))
     for i, (lo, hi) in enumerate(out):
         if not lo < hi:
             raise EmptySetError(f"saturation of input {i}: [{lo}, {hi}] has no interior")

@@ -2,31 +2,18 @@
 
 Every float64 number is a rational; ``Fraction(float)`` is exact. A row ``C · [1, y]`` of the
 program evaluated this way is the exact value of the float64 data at the float64 decision
-values; :func:`down` and :func:`up` round such a value to a float64 on the safe side."""
+values; :func:`down` and :func:`up` (:mod:`certify.poly.rounding`) round such a value to a
+float64 on the safe side."""
 
 from __future__ import annotations
 
-import math
 from fractions import Fraction
 
 import numpy as np
 import scipy.sparse as sp
 
-
-def down(q: Fraction) -> float:
-    """The largest float64 ``<= q`` (``-inf`` below the float range)."""
-    try:
-        f = float(q)
-    except OverflowError:
-        return math.inf if q > 0 else -math.inf
-    if math.isfinite(f) and Fraction(f) > q:
-        f = math.nextafter(f, -math.inf)
-    return f
-
-
-def up(q: Fraction) -> float:
-    """The smallest float64 ``>= q`` (``inf`` above the float range)."""
-    return -down(-q)
+from certify.poly.rounding import round_down as down
+from certify.poly.rounding import round_up as up
 
 
 def row_values(m: sp.spmatrix, y, rows=None) -> list[Fraction]:
