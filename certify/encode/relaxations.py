@@ -49,7 +49,8 @@ def _ratio(m: np.ndarray) -> np.ndarray:
 def tanh_relaxation(lo: np.ndarray, hi: np.ndarray) -> SShapeRelaxation:
     """The band and sector constants of tanh on ``[lo, hi]`` (see the module docstring)."""
     lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-    width = hi - lo
+    with np.errstate(over="ignore"):  # a width past the float range is inf: slope 0
+        width = hi - lo
     chord = (np.tanh(hi) - np.tanh(lo)) / np.where(width > 0, width, 1.0)
     slope = np.clip(np.where(width > 0, chord, 1.0 - np.tanh(lo) ** 2), 0.0, 1.0)
     with np.errstate(divide="ignore"):

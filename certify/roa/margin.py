@@ -9,6 +9,7 @@ charged the same way, through their multipliers."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -91,7 +92,10 @@ def _rounding_margin(loop: Loop, V: Polynomial, sol, label: str, entries: list
                 return False, (f"the decrease certificate's basis lacks {missing[:3]}, so "
                                "rounding cannot be charged to its margin")
             width = max(max(abs(a) for a in centred_box(loop, v)) for v in used)
-            bound += float(c) * width ** (deg - 2)
+            try:
+                bound += float(c) * width ** (deg - 2)
+            except OverflowError:  # past the float range: no margin absorbs it
+                bound = math.inf
     bound = 2.0 * bound + 1e-300
     margin = checks[0].min_margin
     if not margin > bound:
