@@ -8,7 +8,9 @@ expressions, the module is encoded again with its inputs bound to ``.pre`` varia
 (exact: the coefficients are then the module's own); an equality that is still not
 representable becomes the two inequalities ``−e ≤ h̃ ≤ e`` (``h̃`` rounded to nearest,
 ``e`` a rigorous bound of the rounding error on the variables' boxes), an inequality
-``g ≥ 0`` becomes ``g̃ ≥ 0`` with ``g̃ ≥ g`` on the boxes (constant rounded up).
+``g ≥ 0`` becomes ``g̃ ≥ 0`` with ``g̃ ≥ g`` on the boxes (constant rounded up). Where a
+coefficient or that bound is past the float64 range the module is encoded with bound
+inputs, and failing that :class:`InvalidParameterError` names the constraint and the term.
 """
 
 from __future__ import annotations
@@ -130,6 +132,8 @@ class EncodingContext:
                 try:
                     up = g.upper_polynomial(self._builder.bounds)
                 except OverflowError as err:
+                    if self._substituted():  # the module's own coefficients may fit
+                        raise NeedsBinding(label) from None
                     raise InvalidParameterError(
                         f"{self.name}.{label}: {err}, so the exact constraint has no float64 "
                         "encoding; rescale the network or shrink the input set") from None
@@ -139,8 +143,13 @@ class EncodingContext:
         self._builder.inequalities.append(g)
         self._builder.inequality_labels.append(f"{self.name}.{label}")
 
+    def _substituted(self) -> bool:
+        """Whether some input is a substituted affine expression (not a bare variable)."""
+        return self._linear == "substitute" and any(variable_name(s) is None
+                                                    for s in self.inputs)
+
     def _not_representable(self, h: ExactPoly, label: str) -> None:
-        if self._linear == "substitute" and any(variable_name(s) is None for s in self.inputs):
+        if self._substituted():
             raise NeedsBinding(label)
         self.inequality(h, f"{label} (≥ 0, float64 rounding of an equality)")
         self.inequality(-h, f"{label} (≤ 0, float64 rounding of an equality)")

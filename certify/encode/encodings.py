@@ -25,6 +25,7 @@ from certify.encode.context import EncodingContext
 from certify.encode.exact import ExactPoly
 from certify.encode.registry import register_encoding
 from certify.encode.relaxations import SShapeRelaxation, sigmoid_relaxation, tanh_relaxation
+from certify.errors import InvalidParameterError
 from certify.poly.polynomial import Polynomial
 from torch_ratnn import (
     IReLU,
@@ -74,9 +75,15 @@ def encode_batchnorm(m: nn.BatchNorm1d, ctx: EncodingContext) -> Polys:
         g = Fraction(float(gamma[i]))
         scales = (g / root[0], g / root[1])
         s = Fraction(float(s_float[i]))
+        miss = max(abs(scales[0] - s), abs(scales[1] - s))
+        if miss and not (np.isfinite(lo[i]) and np.isfinite(hi[i])):
+            raise InvalidParameterError(
+                f"{ctx.name}.neuron{i}: batchnorm: the pre-activation interval [{lo[i]:.3g}, "
+                f"{hi[i]:.3g}] is unbounded (past the float64 range), so the rounding of the "
+                "scale 1/√(σ² + ε) cannot be bounded; rescale the network")
         dev = max(abs(Fraction(float(lo[i])) - Fraction(float(mean[i]))),
-                  abs(Fraction(float(hi[i])) - Fraction(float(mean[i]))))
-        delta = max(abs(scales[0] - s), abs(scales[1] - s)) * dev
+                  abs(Fraction(float(hi[i])) - Fraction(float(mean[i])))) if miss else 0
+        delta = miss * dev
         affine = s * (x - float(mean[i])) + float(beta[i])
         ctx.inequality(y - affine + delta, f"neuron{i}: batchnorm, lower")
         ctx.inequality(affine + delta - y, f"neuron{i}: batchnorm, upper")

@@ -64,7 +64,8 @@ def tanh_relaxation(lo: np.ndarray, hi: np.ndarray) -> SShapeRelaxation:
     far = np.maximum(np.abs(lo), np.abs(hi))
     near = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
     a, b = widen(_ratio(far), _ratio(near), 1.0)
-    return SShapeRelaxation(slope, lower, upper, 0.0, a, b)
+    # r > 0 on ℝ, so a ≥ 0 holds too (exactly 0 for an unbounded v, where r(∞) = 0)
+    return SShapeRelaxation(slope, lower, upper, 0.0, np.maximum(a, 0.0), b)
 
 
 def sigmoid_relaxation(lo: np.ndarray, hi: np.ndarray) -> SShapeRelaxation:
@@ -73,4 +74,4 @@ def sigmoid_relaxation(lo: np.ndarray, hi: np.ndarray) -> SShapeRelaxation:
     t = tanh_relaxation(np.asarray(lo) / 2, np.asarray(hi) / 2)
     lower, upper = widen(0.5 + 0.5 * t.lower, 0.5 + 0.5 * t.upper, 1.0)
     a, b = widen(t.sector_lo / 4, t.sector_hi / 4, 1.0)
-    return SShapeRelaxation(t.slope / 4, lower, upper, 0.5, a, b)
+    return SShapeRelaxation(t.slope / 4, lower, upper, 0.5, np.maximum(a, 0.0), b)

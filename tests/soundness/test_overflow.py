@@ -106,6 +106,7 @@ def test_tanh_band_is_sound_on_an_unbounded_pre_activation():
     the export of the overflowing chain has finite coefficients."""
     r = tanh_relaxation(np.array([-np.inf, -1e308]), np.array([np.inf, 1e308]))
     assert np.all(np.isfinite(r.lower)) and np.all(np.isfinite(r.upper))
+    assert np.all(r.sector_lo == 0.0) and np.all(r.sector_hi >= 1.0)
     v = np.array([-1e300, -30.0, -1.0, 0.0, 2.0, 1e300])
     for i in range(2):
         phi = np.tanh(v)
@@ -113,6 +114,21 @@ def test_tanh_band_is_sound_on_an_unbounded_pre_activation():
         assert np.all(r.slope[i] * v + r.upper[i] - phi >= 0)
     s = export(_chain(*HUGE, act=nn.Tanh()), [(0.0, 1.0)])
     assert all(np.isfinite(p.coeffs).all() for p in s.inequalities + s.equalities)
+
+
+@pytest.mark.parametrize("linear", ["substitute", "equality"])
+def test_units_after_an_overflow_export_or_refuse_clearly(linear):
+    """Past an unbounded pre-activation: sigmoid's sector is exact (a = 0, its substituted
+    form rebound to a variable instead of an infinite rounding bound) and its coefficients
+    finite; a BatchNorm whose scale is not a float refuses, naming the neuron (was
+    OverflowError)."""
+    s = export(_chain(*HUGE, act=nn.Sigmoid()), [(0.0, 1.0)], linear=linear)
+    assert all(np.isfinite(p.coeffs).all() for p in s.inequalities + s.equalities)
+    bn = nn.BatchNorm1d(1).double().eval()
+    with torch.no_grad():
+        bn.running_var.fill_(3.0)
+    with pytest.raises(InvalidParameterError, match=r"layer4\.neuron0: batchnorm"):
+        export(nn.Sequential(_chain(*HUGE, act=nn.ReLU()), bn), [(0.0, 1.0)], linear=linear)
 
 
 # ------------------------------------------------------------ exact numbers rounded outward
