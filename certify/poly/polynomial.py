@@ -369,7 +369,11 @@ class Polynomial(_Base):
         names = _names(vars)
         e = np.asarray(exponents, dtype=np.int64).reshape(-1, len(names)) if len(names) else \
             np.zeros((np.asarray(coeffs).size, 0), dtype=np.int64)
-        c = np.asarray(coeffs, dtype=np.float64).reshape(-1)
+        try:
+            c = np.asarray(coeffs, dtype=np.float64).reshape(-1)
+        except OverflowError:  # an exact number (Fraction, int) past the float64 range
+            raise InvalidParameterError("polynomial coefficients must be finite (one is past "
+                                        "the float64 range)") from None
         if e.shape[0] != c.shape[0]:
             raise DimensionError(f"{e.shape[0]} exponent rows but {c.shape[0]} coefficients")
         if (e < 0).any():
@@ -381,7 +385,10 @@ class Polynomial(_Base):
     @classmethod
     def constant(cls, c: float, vars: Variables = ()) -> Polynomial:
         names = _names(vars)
-        c = float(c)
+        try:
+            c = float(c)
+        except OverflowError:  # an exact number past the float64 range
+            c = np.inf
         if not np.isfinite(c):
             raise InvalidParameterError("polynomial coefficients must be finite")
         k = 1 if c != 0 else 0  # from_terms' canonical form: a zero has no terms

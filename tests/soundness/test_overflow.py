@@ -293,3 +293,12 @@ def test_a_margin_past_the_float_range_is_not_absorbed(monkeypatch):
         program=SimpleNamespace(sos=[SimpleNamespace(label="d", blocks=[0])], blocks=[block]))
     ok, why = margin._rounding_margin(None, x, sol, "d", [])
     assert not ok and "exceeds" in why
+
+
+@pytest.mark.parametrize("make", [lambda: Polynomial.constant(Fraction(10) ** 400),
+                                  lambda: Polynomial.from_terms(["x"], [[1]], [10**400]),
+                                  lambda: Polynomial.from_terms(["x"], [[1]],
+                                                                [-Fraction(10) ** 400])])
+def test_a_float_polynomial_refuses_a_coefficient_past_the_range(make):
+    with pytest.raises(InvalidParameterError, match="finite"):
+        make()
