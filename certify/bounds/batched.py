@@ -13,7 +13,8 @@ plain interval arithmetic shrinks only linearly (:meth:`Enclosure.upper`).
 
 Soundness: every value and derivative of the exact-arithmetic function (float64 weights and
 inputs read as exact numbers) on the box lies in the intervals. Each float operation is
-rounded outward by one ulp (``np.nextafter``); matrix products use the centre-radius form
+rounded outward by one ulp (``np.nextafter``; a NaN of inf − inf or inf·0 past the float
+range becomes ∓inf); matrix products use the centre-radius form
 with an a priori bound of their rounding; tanh, sigmoid and the rational activations'
 libm/float evaluations are widened by ``_SLACK`` (far above their few-ulp error). At a kink
 (ReLU, saturation) the derivative's interval is the hull of the one-sided derivatives, which
@@ -41,11 +42,13 @@ _SLACK = 1e-13
 
 
 def dn(x: np.ndarray) -> np.ndarray:
-    return np.nextafter(x, -np.inf)
+    """One ulp down; a NaN (inf − inf, inf·0 past the float range) is −inf."""
+    return np.fmax(np.nextafter(x, -np.inf), -np.inf)
 
 
 def up(x: np.ndarray) -> np.ndarray:
-    return np.nextafter(x, np.inf)
+    """One ulp up; a NaN is +inf."""
+    return np.fmin(np.nextafter(x, np.inf), np.inf)
 
 
 def imul(alo: np.ndarray, ahi: np.ndarray, blo: np.ndarray, bhi: np.ndarray
@@ -203,12 +206,12 @@ class Enclosure:
         centres c, ``radius`` (N, n) ≥ the half widths)."""
         g = np.maximum(np.abs(self.glo), np.abs(self.ghi))
         mv = up(centre.hi + up(np.sum(up(g * radius), axis=-1) * (1 + 4 * _EPS)))
-        return np.minimum(self.hi, mv)
+        return np.fmin(np.minimum(self.hi, mv), np.inf)  # NaN (nothing known): +inf
 
     def lower(self, centre: Enclosure, radius: np.ndarray) -> np.ndarray:
         g = np.maximum(np.abs(self.glo), np.abs(self.ghi))
         mv = dn(centre.lo - up(np.sum(up(g * radius), axis=-1) * (1 + 4 * _EPS)))
-        return np.maximum(self.lo, mv)
+        return np.fmax(np.maximum(self.lo, mv), -np.inf)
 
 
 def _ipow(lo: np.ndarray, hi: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -320,7 +323,7 @@ def _relu(e: Enclosure, slope: float = 0.0) -> Enclosure:
     """v (v ≥ 0), slope·v (v < 0) for any slope: the range is the hull of the values at the
     ends and, across 0, at 0 (not monotone for a negative slope); the derivative's the hull
     of 1 and the slope across the kink."""
-    f = lambda x: np.where(x >= 0, x, slope * x)  # noqa: E731
+    f = lambda x: np.where(x >= 0, x, slope * x if slope else 0.0)  # noqa: E731 (0·−inf)
     a, b = f(e.lo), f(e.hi)
     across = (e.lo < 0) & (e.hi > 0)
     lo = np.where(across, np.minimum(np.minimum(a, b), 0.0), np.minimum(a, b))

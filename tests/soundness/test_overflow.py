@@ -302,3 +302,23 @@ def test_a_margin_past_the_float_range_is_not_absorbed(monkeypatch):
 def test_a_float_polynomial_refuses_a_coefficient_past_the_range(make):
     with pytest.raises(InvalidParameterError, match="finite"):
         make()
+
+
+@pytest.mark.parametrize("act", [nn.Tanh(), nn.Sigmoid(), nn.ReLU(), nn.LeakyReLU(0.1),
+                                 nn.Hardtanh()])
+def test_batched_enclosures_past_the_float_range_have_no_nan(act):
+    """The refinement's batched enclosures of the overflowing chain: ±inf, never NaN (a NaN
+    lower bound compared False against every level, so its cell counted as outside
+    {V ≤ γ}); a bounded unit keeps its range."""
+    from certify.bounds.batched import Enclosure, network_enclosure
+
+    model = nn.Sequential(_chain(*HUGE, act=act), _chain(1.0))
+    lo, hi = np.array([[0.0], [0.5]]), np.array([[1.0], [0.5]])
+    e = network_enclosure(model, Enclosure.boxes(lo, hi))
+    c = network_enclosure(model, Enclosure.boxes((lo + hi) / 2, (lo + hi) / 2, gradient=False))
+    bounds = [e.lo, e.hi, e.glo, e.ghi, e[0].upper(c[0], (hi - lo) / 2),
+              e[0].lower(c[0], (hi - lo) / 2)]
+    assert not any(np.isnan(b).any() for b in bounds)
+    assert np.all(e.lo <= e.hi)
+    if isinstance(act, (nn.Tanh, nn.Sigmoid, nn.Hardtanh)):
+        assert np.all(e.lo >= -1 - 1e-9) and np.all(e.hi <= 1 + 1e-9)
