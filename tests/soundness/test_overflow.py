@@ -322,3 +322,18 @@ def test_batched_enclosures_past_the_float_range_have_no_nan(act):
     assert np.all(e.lo <= e.hi)
     if isinstance(act, (nn.Tanh, nn.Sigmoid, nn.Hardtanh)):
         assert np.all(e.lo >= -1 - 1e-9) and np.all(e.hi <= 1 + 1e-9)
+
+
+def test_a_saved_local_certificate_past_the_float_range_is_not_certified():
+    """Lemma L's check of a V_loc whose coefficient is 10⁴⁰⁰ (a saved or edited proof):
+    "not floats", not an OverflowError."""
+    from types import SimpleNamespace
+
+    from certify.roa.refine.expressions import ExactPolynomial
+    from certify.roa.refine.proof import RefinementProof
+
+    V = ExactPolynomial.from_dict(("x", "y"), {(2, 0): Fraction(10) ** 400, (0, 2): Fraction(1)})
+    proof = SimpleNamespace(V_loc=V, gamma_loc=1e-3, local_box={"x": (-1.0, 1.0),
+                                                                "y": (-1.0, 1.0)})
+    ok, why = RefinementProof._local(proof, SimpleNamespace(states=("x", "y")), True)
+    assert not ok and "not floats" in why

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from certify.poly.polynomial import Polynomial
-from certify.poly.rounding import round_down
+from certify.poly.rounding import is_float, round_down
 from certify.roa.refine.annulus import leaf_boundary, leaf_holds
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.cells import CellTree
@@ -173,9 +173,9 @@ class RefinementProof:
                zip(b, inv, strict=True)) or any(self.local_box[s][0] != -self.local_box[s][1]
                                                 for s in states):
             return False, "the local ellipsoid is not inside the local box"
-        Pf = np.array([[float(v) for v in row] for row in P])
-        if any(Fraction(Pf[i, j]) != P[i][j] for i in range(n) for j in range(n)):
+        if not all(is_float(v) for row in P for v in row):  # (past the float range too)
             return False, "the local V's coefficients are not floats"
+        Pf = np.array([[float(v) for v in row] for row in P])
         jlo, jhi = _jacobian(bounds, -b, b)
         margin = _decrease_margin(Pf, jlo, jhi, bounds.time)
         if not margin < 0:
