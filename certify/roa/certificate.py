@@ -31,6 +31,7 @@ from torch import nn
 
 from certify.errors import InvalidParameterError
 from certify.poly.polynomial import Polynomial
+from certify.poly.rounding import is_float
 from certify.roa.diagnosis import Diagnosis, diagnose
 from certify.sets.semialgebraic import SemialgebraicSet
 
@@ -381,7 +382,7 @@ def _poly_from(d: dict[str, Any] | None) -> Polynomial | None:
     if d is None:
         return None
     coeffs = [Fraction(c) for c in d["coefficients"]]
-    if any(Fraction(float(c)) != c for c in coeffs):
+    if not all(is_float(c) for c in coeffs):  # (past the float range too)
         raise InvalidParameterError("a saved coefficient of V is not a float64 number; the "
                                     "file was not written by Certificate.save")
     exps = np.array(d["exponents"], dtype=np.int64).reshape(len(coeffs), len(d["vars"]))

@@ -337,3 +337,19 @@ def test_a_saved_local_certificate_past_the_float_range_is_not_certified():
                                                                 "y": (-1.0, 1.0)})
     ok, why = RefinementProof._local(proof, SimpleNamespace(states=("x", "y")), True)
     assert not ok and "not floats" in why
+
+
+def test_float_checks_of_exact_coefficients_past_the_range_answer_no():
+    """"Is this exact coefficient a float64?" past the float range: no (the round trip
+    through float() raised OverflowError) — a saved V with the coefficient 10⁴⁰⁰ is refused
+    as not written by Certificate.save, an exact V with it has no float form."""
+    from certify.roa.certificate import _poly_from
+    from certify.roa.refine.expressions import ExactPolynomial
+    from certify.roa.refine.s_procedure import _as_float
+
+    saved = {"vars": ["x"], "exponents": [[2]], "coefficients": [str(10**400)]}
+    with pytest.raises(InvalidParameterError, match="not a float64"):
+        _poly_from(saved)
+    assert _poly_from({**saved, "coefficients": ["3/4"]}).coeffs.tolist() == [0.75]
+    assert _as_float(ExactPolynomial.from_dict(("x",), {(2,): Fraction(10) ** 400})) is None
+    assert _as_float(ExactPolynomial.from_dict(("x",), {(2,): Fraction(3, 4)})) is not None

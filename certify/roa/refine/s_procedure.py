@@ -27,7 +27,7 @@ import sympy as sp
 from torch import nn
 
 from certify.poly.polynomial import Polynomial
-from certify.poly.rounding import round_down
+from certify.poly.rounding import is_float, round_down
 from certify.roa.refine.expressions import ExactPolynomial
 from certify.roa.refine.local import _inverse_diagonal
 from certify.sos import SOSProgram
@@ -98,7 +98,7 @@ def _value(p: ExactPolynomial, z: list[Fraction]) -> Fraction:
 
 def _as_float(p: ExactPolynomial) -> Polynomial | None:
     """``p`` as a float :class:`Polynomial`, None unless every coefficient is a float64."""
-    if any(Fraction(float(c)) != c for _, c in p.terms):
+    if not all(is_float(c) for _, c in p.terms):  # (past the float range too)
         return None
     if not p.terms:
         return Polynomial.zero(p.vars)
