@@ -337,6 +337,8 @@ def test_a_saved_local_certificate_past_the_float_range_is_not_certified():
                                                                 "y": (-1.0, 1.0)})
     ok, why = RefinementProof._local(proof, SimpleNamespace(states=("x", "y")), True)
     assert not ok and "not floats" in why
+    with pytest.raises(ValueError, match="not float64"):
+        RefinementProof.polynomial(SimpleNamespace(V=V))
 
 
 def test_float_checks_of_exact_coefficients_past_the_range_answer_no():

@@ -79,11 +79,11 @@ class RefinementProof:
             return self.V
         if not self.V.terms:
             return Polynomial.zero(self.V.vars)
-        coeffs = [float(c) for _, c in self.V.terms]
-        if any(Fraction(f) != c for f, (_, c) in zip(coeffs, self.V.terms, strict=True)):
+        if not all(is_float(c) for _, c in self.V.terms):  # (past the float range too)
             raise ValueError("the proof's V has coefficients that are not float64 numbers: "
                              "{V ≤ γ} evaluated in floats would not be the proved set")
-        return Polynomial.from_terms(self.V.vars, [a for a, _ in self.V.terms], coeffs)
+        return Polynomial.from_terms(self.V.vars, [a for a, _ in self.V.terms],
+                                     [float(c) for _, c in self.V.terms])
 
     # ------------------------------------------------------------ JSON
     def to_json(self) -> dict[str, Any]:
