@@ -13,8 +13,8 @@ plain interval arithmetic shrinks only linearly (:meth:`Enclosure.upper`).
 
 Soundness: every value and derivative of the exact-arithmetic function (float64 weights and
 inputs read as exact numbers) on the box lies in the intervals. Each float operation is
-rounded outward by one ulp (``np.nextafter``; a NaN of inf − inf or inf·0 past the float
-range becomes ∓inf); matrix products use the centre-radius form
+rounded outward by one ulp (``np.nextafter``; a lower bound that overflowed, NaN or +inf,
+becomes −inf, an upper one +inf); matrix products use the centre-radius form
 with an a priori bound of their rounding; tanh, sigmoid and the rational activations'
 libm/float evaluations are widened by ``_SLACK`` (far above their few-ulp error). At a kink
 (ReLU, saturation) the derivative's interval is the hull of the one-sided derivatives, which
@@ -42,13 +42,18 @@ _SLACK = 1e-13
 
 
 def dn(x: np.ndarray) -> np.ndarray:
-    """One ulp down; a NaN (inf − inf, inf·0 past the float range) is −inf."""
-    return np.fmax(np.nextafter(x, -np.inf), -np.inf)
+    """One ulp down. A lower bound that is NaN (inf − inf, inf·0) or +inf overflowed past
+    the float range, where round-to-nearest lost it (``m·w − r`` with ``m·w`` = inf): −inf."""
+    y = np.nextafter(x, -np.inf)
+    y[~(x < np.inf)] = -np.inf
+    return y
 
 
 def up(x: np.ndarray) -> np.ndarray:
-    """One ulp up; a NaN is +inf."""
-    return np.fmin(np.nextafter(x, np.inf), np.inf)
+    """One ulp up; an upper bound that is NaN or −inf: +inf."""
+    y = np.nextafter(x, np.inf)
+    y[~(x > -np.inf)] = np.inf
+    return y
 
 
 def imul(alo: np.ndarray, ahi: np.ndarray, blo: np.ndarray, bhi: np.ndarray

@@ -116,10 +116,10 @@ def interval_step(index: int, position: str, module: nn.Module, lo: np.ndarray,
     except (InvalidParameterError, UnsupportedModuleError) as err:
         raise type(err)(f"{describe(position, module)}: {err}") from None
     post, internal = result if isinstance(result[1], dict) else (result, {})
-    post = (np.nan_to_num(np.asarray(post[0], np.float64), nan=-np.inf, posinf=np.inf,
-                          neginf=-np.inf),
+    post = (np.nan_to_num(np.asarray(post[0], np.float64), nan=-np.inf, posinf=-np.inf,
+                          neginf=-np.inf),  # an overflowed end: nothing known (widen)
             np.nan_to_num(np.asarray(post[1], np.float64), nan=np.inf, posinf=np.inf,
-                          neginf=-np.inf))
+                          neginf=np.inf))
     return LayerBounds(index, position, describe(position, module), (lo, hi), post, internal)
 
 

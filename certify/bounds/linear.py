@@ -332,8 +332,7 @@ def linear_bounds(model: nn.Module, input_box_spec: Any) -> list[LayerBounds]:
             if chain:
                 with np.errstate(over="ignore", invalid="ignore"):
                     b_lo, b_hi = _back_substitute(*affine, chain, x_lo, x_hi)
-                post = _intersect(post, (np.nan_to_num(b_lo, nan=-np.inf, neginf=-np.inf),
-                                         np.nan_to_num(b_hi, nan=np.inf, posinf=np.inf)))
+                post = _intersect(post, widen(b_lo, b_hi, 0.0))  # (overflow: ±inf)
             chain.append(("affine", *affine))
         else:
             with np.errstate(over="ignore", invalid="ignore"):

@@ -74,11 +74,12 @@ def widen(lo: np.ndarray, hi: np.ndarray, scale: Any = None, rtol: float = _RTOL
     hi = np.asarray(hi, dtype=np.float64)
     s = np.maximum(np.abs(lo), np.abs(hi)) if scale is None else np.asarray(scale, np.float64)
     margin = rtol * s + _TINY
-    # Overflow to inf and inf·0 leave NaN: nothing is known then, and the whole line is sound.
-    # ±inf stay infinite (numpy's default would make them ±max float, cutting off values
-    # past the float range).
-    return (np.nan_to_num(lo - margin, nan=-np.inf, posinf=np.inf, neginf=-np.inf),
-            np.nan_to_num(hi + margin, nan=np.inf, posinf=np.inf, neginf=-np.inf))
+    # Overflow to inf and inf·0 leave NaN, and a lower end of +inf (upper −inf) is a value
+    # that overflowed in round-to-nearest arithmetic (inf − r for a finite r): nothing is
+    # known then, and the whole line is sound. (numpy's default would make ±inf into ±max
+    # float, cutting off values past the float range.)
+    return (np.nan_to_num(lo - margin, nan=-np.inf, posinf=-np.inf, neginf=-np.inf),
+            np.nan_to_num(hi + margin, nan=np.inf, posinf=np.inf, neginf=np.inf))
 
 
 def flatten(model: nn.Module, root: str = "model") -> list[tuple[str, nn.Module]]:

@@ -355,3 +355,25 @@ def test_float_checks_of_exact_coefficients_past_the_range_answer_no():
     assert _poly_from({**saved, "coefficients": ["3/4"]}).coeffs.tolist() == [0.75]
     assert _as_float(ExactPolynomial.from_dict(("x",), {(2,): Fraction(10) ** 400})) is None
     assert _as_float(ExactPolynomial.from_dict(("x",), {(2,): Fraction(3, 4)})) is not None
+
+
+def test_a_lower_bound_that_overflowed_is_not_the_float_range_end():
+    """x0 ∈ [0.25e308, 1.75e308], x1 = 1e308, y = x0 + x1 ≥ 1.25e308: the centre 2e308
+    overflows to inf, so a lower bound computed from it (inf − r, inf − inf) is −inf in the
+    interval, linear and batched bounds (the batched one was NaN), never a float above the
+    true minimum 1.25e308 such as nextafter(inf) = 1.8e308."""
+    from certify.bounds.batched import Enclosure, network_enclosure
+
+    lin = nn.Linear(2, 1).double()
+    with torch.no_grad():
+        lin.weight.fill_(1.0)
+        lin.bias.fill_(0.0)
+    box = [(0.25e308, 1.75e308), (1e308, 1e308)]
+    least = Fraction(0.25e308) + Fraction(1e308)
+    for bounds in (interval_bounds, linear_bounds):
+        lo, hi = bounds(nn.Sequential(lin), box)[-1].post
+        assert lo[0] == -math.inf or Fraction(lo[0]) <= least
+        assert hi[0] == math.inf
+    e = network_enclosure(nn.Sequential(lin), Enclosure.boxes(np.array([[0.25e308, 1e308]]),
+                                                              np.array([[1.75e308, 1e308]])))
+    assert e.lo[0, 0] == -math.inf or Fraction(e.lo[0, 0]) <= least
