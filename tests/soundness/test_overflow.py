@@ -314,10 +314,12 @@ def test_batched_enclosures_past_the_float_range_have_no_nan(act):
 
     model = nn.Sequential(_chain(*HUGE, act=act), _chain(1.0))
     lo, hi = np.array([[0.0], [0.5]]), np.array([[1.0], [0.5]])
-    e = network_enclosure(model, Enclosure.boxes(lo, hi))
-    c = network_enclosure(model, Enclosure.boxes((lo + hi) / 2, (lo + hi) / 2, gradient=False))
-    bounds = [e.lo, e.hi, e.glo, e.ghi, e[0].upper(c[0], (hi - lo) / 2),
-              e[0].lower(c[0], (hi - lo) / 2)]
+    with np.errstate(over="ignore", invalid="ignore"):  # the overflow is the point
+        e = network_enclosure(model, Enclosure.boxes(lo, hi))
+        c = network_enclosure(model, Enclosure.boxes((lo + hi) / 2, (lo + hi) / 2,
+                                                     gradient=False))
+        bounds = [e.lo, e.hi, e.glo, e.ghi, e[0].upper(c[0], (hi - lo) / 2),
+                  e[0].lower(c[0], (hi - lo) / 2)]
     assert not any(np.isnan(b).any() for b in bounds)
     assert np.all(e.lo <= e.hi)
     if isinstance(act, (nn.Tanh, nn.Sigmoid, nn.Hardtanh)):
@@ -374,6 +376,7 @@ def test_a_lower_bound_that_overflowed_is_not_the_float_range_end():
         lo, hi = bounds(nn.Sequential(lin), box)[-1].post
         assert lo[0] == -math.inf or Fraction(lo[0]) <= least
         assert hi[0] == math.inf
-    e = network_enclosure(nn.Sequential(lin), Enclosure.boxes(np.array([[0.25e308, 1e308]]),
-                                                              np.array([[1.75e308, 1e308]])))
+    with np.errstate(over="ignore", invalid="ignore"):
+        e = network_enclosure(nn.Sequential(lin), Enclosure.boxes(
+            np.array([[0.25e308, 1e308]]), np.array([[1.75e308, 1e308]])))
     assert e.lo[0, 0] == -math.inf or Fraction(e.lo[0, 0]) <= least
