@@ -36,8 +36,8 @@ def test_signature_states_what_and_options_say_how():
     named = [p for p in params.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
     assert len(named) <= 8
     assert [p.name for p in named[:4]] == ["model", "plant", "task", "region"]
-    assert certify.loops.certify is certify.certify
-    assert certify.loops.CertifyOptions is CertifyOptions
+    assert certify.roa.certify is certify.certify
+    assert certify.roa.CertifyOptions is CertifyOptions
 
 
 def test_old_keywords_warn_with_the_new_spelling_and_mean_the_same():

@@ -23,6 +23,8 @@ MODULES = {
     "RationalLayer-free": lambda: tr.RationalLayer(3, 2, 2, 2, denominator="free"),
     "RefinedRationalController": lambda: tr.RefinedRationalController(3, 1, 2, 2, 2),
 }
+PARAMETRISED = [n for n in MODULES if n not in ("Rtanh", "Rsig", "IReLU")]
+"""The modules with trainable coefficients (Rtanh, Rsig and IReLU have none)."""
 EPS = 1e-6
 
 
@@ -55,12 +57,11 @@ def test_forward_ad_dual_numbers_match_finite_differences(name: str) -> None:
     torch.testing.assert_close(tangent, expected, rtol=1e-6, atol=1e-8)
 
 
-@pytest.mark.parametrize("name", MODULES)
+@pytest.mark.parametrize("name", PARAMETRISED)
 def test_jvp_in_the_parameters_matches_finite_differences(name: str) -> None:
     m, x = make(name), point()
     params = {k: p.detach() for k, p in m.named_parameters()}
-    if not params:
-        pytest.skip("no parameters")
+    assert params
     gen = torch.Generator().manual_seed(2)
     tangents = {k: torch.randn(p.shape, dtype=p.dtype, generator=gen) for k, p in params.items()}
     _, tangent = jvp(lambda p: functional_call(m, p, (x,)), (params,), (tangents,))

@@ -422,7 +422,7 @@ def _search(n: int, check=run, strategy=None, part: int | None = None) -> dict:
 
     @(_profile(n) if part is None else settings(_profile(n), derandomize=False))
     @(seed(part) if part is not None else (lambda f: f))
-    @given(strategy or loops())
+    @given(strategy if strategy is not None else loops())
     def explore(loop: Loop) -> None:
         torch.set_num_threads(1)
         verdict, why = check(loop)
