@@ -20,6 +20,7 @@ from certify.errors import (
     EmptySetError,
     InvalidParameterError,
 )
+from certify.poly.rounding import bracket
 from torch_ratnn import RationalLayer, RefinedRationalController
 
 if TYPE_CHECKING:
@@ -73,8 +74,12 @@ def widen(lo: np.ndarray, hi: np.ndarray, scale: Any = None, rtol: float = _RTOL
     hi = np.asarray(hi, dtype=np.float64)
     s = np.maximum(np.abs(lo), np.abs(hi)) if scale is None else np.asarray(scale, np.float64)
     margin = rtol * s + _TINY
-    # Overflow to inf and inf·0 leave NaN: nothing is known then, and the whole line is sound.
-    return np.nan_to_num(lo - margin, nan=-np.inf), np.nan_to_num(hi + margin, nan=np.inf)
+    # Overflow to inf and inf·0 leave NaN, and a lower end of +inf (upper −inf) is a value
+    # that overflowed in round-to-nearest arithmetic (inf − r for a finite r): nothing is
+    # known then, and the whole line is sound. (numpy's default would make ±inf into ±max
+    # float, cutting off values past the float range.)
+    return (np.nan_to_num(lo - margin, nan=-np.inf, posinf=-np.inf, neginf=-np.inf),
+            np.nan_to_num(hi + margin, nan=np.inf, posinf=np.inf, neginf=np.inf))
 
 
 def flatten(model: nn.Module, root: str = "model") -> list[tuple[str, nn.Module]]:
@@ -164,8 +169,8 @@ def input_box(spec: SemialgebraicSet | Mapping[str, Sequence[float]] | Any) -> t
             raise DimensionError(
                 f"input variable {name!r} has the bound {p!r}; a box gives each input one "
                 "(lo, hi) pair")
-    lo = np.array([float(p[0]) for p in pairs], dtype=np.float64)
-    hi = np.array([float(p[1]) for p in pairs], dtype=np.float64)
+    lo = np.array([bracket(p[0])[0] for p in pairs], dtype=np.float64)  # outward
+    hi = np.array([bracket(p[1])[1] for p in pairs], dtype=np.float64)
     for name, a, b in zip(names, lo, hi, strict=True):
         if not (np.isfinite(a) and np.isfinite(b)):
             raise EmptySetError(

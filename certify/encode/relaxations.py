@@ -49,19 +49,23 @@ def _ratio(m: np.ndarray) -> np.ndarray:
 def tanh_relaxation(lo: np.ndarray, hi: np.ndarray) -> SShapeRelaxation:
     """The band and sector constants of tanh on ``[lo, hi]`` (see the module docstring)."""
     lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-    width = hi - lo
+    with np.errstate(over="ignore"):  # a width past the float range is inf: slope 0
+        width = hi - lo
     chord = (np.tanh(hi) - np.tanh(lo)) / np.where(width > 0, width, 1.0)
     slope = np.clip(np.where(width > 0, chord, 1.0 - np.tanh(lo) ** 2), 0.0, 1.0)
     with np.errstate(divide="ignore"):
         touch = np.arccosh(1.0 / np.sqrt(np.maximum(slope, 1e-300)))
     points = np.stack([lo, hi, np.clip(touch, lo, hi), np.clip(-touch, lo, hi)])
-    g = np.tanh(points) - slope * points
-    scale = 1.0 + slope * np.abs(points).max(axis=0)
+    # an unbounded end (past the float range) has slope 0: the band is then −1 ≤ φ ≤ 1
+    lin = np.where(slope > 0, slope * np.where(np.isfinite(points), points, 0.0), 0.0)
+    g = np.tanh(points) - lin
+    scale = 1.0 + np.abs(lin).max(axis=0)
     lower, upper = widen(g.min(axis=0), g.max(axis=0), scale)
     far = np.maximum(np.abs(lo), np.abs(hi))
     near = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
     a, b = widen(_ratio(far), _ratio(near), 1.0)
-    return SShapeRelaxation(slope, lower, upper, 0.0, a, b)
+    # r > 0 on ℝ, so a ≥ 0 holds too (exactly 0 for an unbounded v, where r(∞) = 0)
+    return SShapeRelaxation(slope, lower, upper, 0.0, np.maximum(a, 0.0), b)
 
 
 def sigmoid_relaxation(lo: np.ndarray, hi: np.ndarray) -> SShapeRelaxation:
@@ -70,4 +74,4 @@ def sigmoid_relaxation(lo: np.ndarray, hi: np.ndarray) -> SShapeRelaxation:
     t = tanh_relaxation(np.asarray(lo) / 2, np.asarray(hi) / 2)
     lower, upper = widen(0.5 + 0.5 * t.lower, 0.5 + 0.5 * t.upper, 1.0)
     a, b = widen(t.sector_lo / 4, t.sector_hi / 4, 1.0)
-    return SShapeRelaxation(t.slope / 4, lower, upper, 0.5, a, b)
+    return SShapeRelaxation(t.slope / 4, lower, upper, 0.5, np.maximum(a, 0.0), b)
