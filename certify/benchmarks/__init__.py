@@ -14,13 +14,13 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["CONTROLLERS", "PUBLISHED", "NeuralLyapunov", "Published", "load_controller",
-           "load_published"]
+__all__ = ["CONTROLLERS", "PUBLISHED", "NeuralLyapunov", "Published", "Quadratic",
+           "load_controller", "load_published"]
 
 CONTROLLERS = ("yin2021-pendulum", "nfl-veripy-double-integrator", "paper-pendulum-tanh",
                "paper-pendulum-rtanh", "paper-pendulum-rtanh-swap", "yang2024-pendulum",
-               "nlc-cartpole")
-PUBLISHED = ("yang2024-pendulum", "nlc-cartpole")
+               "nlc-cartpole", "yang2024-pvtol")
+PUBLISHED = ("yang2024-pendulum", "nlc-cartpole", "yang2024-pvtol")
 _DATA = Path(__file__).parent.parent / "data"
 
 
@@ -49,6 +49,10 @@ def load_controller(name: str) -> nn.Sequential:
       ``nn.Linear(1, 1)`` of weight 1 (so the forward is their float64 forward bit for
       bit; π(0) is 0 up to that rounding). The plant clamps u to ±6
       (:func:`load_published`).
+    - ``"yang2024-pvtol"``: u = net(x) − net(0), net a ReLU 6-8-2 network with biases
+      (Yang et al. 2024, the planar quadrotor), subtracted as for the pendulum; u is the
+      thrusts' deviation from the hover m g/2 = 19.6, which the plant adds and clamps to
+      ±19.6 (their clamp(net(x) − net(0) + 19.6, 0, 39.2); :func:`certify.loops.plants.pvtol`).
     - ``"nlc-cartpole"``: F = K z, no bias (the earlier method's cart-pole baseline in Yang
       et al.'s repository); the plant clamps F to ±30.
     - ``"paper-pendulum-tanh"`` / ``"paper-pendulum-rtanh"``: the 5-layer × 5-neuron tanh
@@ -74,6 +78,8 @@ def load_controller(name: str) -> nn.Sequential:
         return _paper_pendulum(name.removeprefix("paper-pendulum-"))
     if name == "yang2024-pendulum":
         return _centred(_relu_net(name, "ctrl", 4, nn.ReLU))
+    if name == "yang2024-pvtol":
+        return _centred(_relu_net(name, "ctrl", 2, nn.ReLU))
     if name == "nlc-cartpole":
         return nn.Sequential(_linear(_csv(name, "K.csv"), None)).eval()
     raise KeyError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
@@ -147,6 +153,30 @@ class NeuralLyapunov(nn.Module):
         return v
 
 
+class Quadratic(nn.Module):
+    """V(x) = xᵀ M x with M = εI + RᵀR (Yang et al. 2024, their
+    ``NeuralNetworkQuadraticLyapunov``), M formed once in float64; :meth:`polynomial` is
+    the same V with the float64 entries of M read exactly."""
+
+    def __init__(self, R: torch.Tensor, eps: float):
+        super().__init__()
+        n = R.shape[1]
+        self.register_buffer("M", eps * torch.eye(n, dtype=torch.float64)
+                             + R.transpose(0, 1) @ R)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.sum(x * (x @ self.M), dim=-1, keepdim=True)
+
+    def polynomial(self, states: tuple[str, ...]):
+        """V as a :class:`certify.poly.polynomial.Polynomial` over ``states``."""
+        from certify.poly.polynomial import variables
+
+        M = self.M.numpy()
+        z = variables(states)
+        return sum((z[i] * z[j] * float(M[i, j]) for i in range(len(z)) for j in range(len(z))),
+                   z[0] * 0.0)
+
+
 @dataclass
 class Published:
     """A published closed loop: the controller, the plant, the authors' Lyapunov function and
@@ -169,6 +199,9 @@ def load_published(name: str) -> Published:
     - ``"nlc-cartpole"``: ``plants.cartpole()`` with F = K z, their V a ReLU 4-32-32-1
       ``nn.Sequential`` without biases, level 4.915 on [−1, 1]⁴ (their verification leaves
       out the hole |zᵢ| < 0.1).
+    - ``"yang2024-pvtol"``: their controller (:func:`load_controller`), ``plants.pvtol()``,
+      their V = xᵀ(0.01 I + RᵀR)x (R 6×6) as a :class:`Quadratic` module, level 0.64410400390625
+      (their verification's value) on [−1, 1]⁶.
     """
     from certify.loops import plants
 
@@ -184,4 +217,8 @@ def load_published(name: str) -> Published:
         box = {s: (-1.0, 1.0) for s in ("x", "x_dot", "theta", "theta_dot")}
         return Published(load_controller(name), plants.cartpole(), nn.Sequential(*mods).eval(),
                          4.915, box)
+    if name == "yang2024-pvtol":
+        V = Quadratic(_csv(name, "lyap_R.csv"), 0.01).eval()
+        box = {s: (-1.0, 1.0) for s in ("x", "y", "theta", "x_dot", "y_dot", "theta_dot")}
+        return Published(load_controller(name), plants.pvtol(), V, 0.64410400390625, box)
     raise KeyError(f"unknown published loop {name!r}; available: {', '.join(PUBLISHED)}")

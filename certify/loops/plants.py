@@ -13,7 +13,7 @@ from certify.loops.plant import Plant
 from certify.sets.semialgebraic import SemialgebraicSet
 
 __all__ = ["pendulum", "pendulum_synthesis", "yin_pendulum", "yang_pendulum", "cartpole",
-           "one_dimensional", "three_dimensional"]
+           "pvtol", "one_dimensional", "three_dimensional"]
 
 
 def _q(x: Any):
@@ -106,6 +106,33 @@ def cartpole(g: float = 9.8, m_cart: float = 1.0, m_pole: float = 0.1, l: float 
                   name="cart-pole (NLC baseline)")
     disc = plant.euler(_q(dt))
     disc.name = "cart-pole (NLC baseline)"
+    return disc
+
+
+def pvtol(m: float = 4.0, inertia: float = 0.0475, arm: float = 0.25, g: float = 9.8,
+          dt: float = 0.05, box: float = 1.0) -> Plant:
+    """The planar quadrotor (PVTOL) of Yang et al. (ICML 2024) that goes with
+    ``certify.benchmarks.load_published("yang2024-pvtol")``: states (x, y, θ, ẋ, ẏ, θ̇),
+    explicit Euler with Δt = 0.05 of ẋ_w = ẋ cos θ − ẏ sin θ, ẏ_w = ẋ sin θ + ẏ cos θ,
+    θ̇, ẍ = ẏ θ̇ − g sin θ, ÿ = −ẋ θ̇ − g cos θ + (T₁ + T₂)/m, θ̈ = (T₁ − T₂)·arm/I (their
+    ``PvtolDynamics``). The inputs are the rotor thrusts' deviations uᵢ = Tᵢ − m g/2 from
+    the hover (so the equilibrium is the origin), clamped to ±m g/2 (their clamp of Tᵢ to
+    [0, m g]); region [−1, 1]⁶."""
+    import sympy
+
+    s = sympy.symbols("x y theta x_dot y_dot theta_dot")
+    x, y, th, xd, yd, thd = s
+    u1, u2 = sympy.symbols("u1 u2")
+    m, inertia, arm, g = (_q(v) for v in (m, inertia, arm, g))
+    hover = m * g / 2
+    c, sn = sympy.cos(th), sympy.sin(th)
+    dyn = [xd * c - yd * sn, xd * sn + yd * c, thd, yd * thd - g * sn,
+           -xd * thd - g * c + (u1 + u2 + 2 * hover) / m, (u1 - u2) * arm / inertia]
+    region = {str(v): (-box, box) for v in s}
+    plant = Plant(s, (u1, u2), dyn, time="continuous", region=region,
+                  input_saturation=(-float(hover), float(hover)), name="PVTOL (Yang et al.)")
+    disc = plant.euler(_q(dt))
+    disc.name = "PVTOL (Yang et al.)"
     return disc
 
 
