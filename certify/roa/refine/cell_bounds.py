@@ -1,10 +1,17 @@
 """Rigorous bounds of the annulus argument's quantities on a batch of cells (boxes of user
 states), all at once in numpy (docs/certify.md, "Refinement"):
 
-- the range of V (x = z − z*) on the cell;
+- the range of V (x = z − z*) on the cell; for a positive definite quadratic V also
+  V ≥ max(0, V(c) + ∇V(c)·(x − c)) (convexity), which the interval forms miss for a
+  strongly correlated V (large cells would otherwise get V's lower bound negative);
 - an upper bound of the decrease: ΔV = V(F(z, π(z))) − V(z) in discrete time, evaluated
   as W(x, h) = V(x + h) − V(x) with the increment h = F(z, u) − z simplified symbolically
-  (so V's large values never cancel in floats), or ∇V·f(z, π(z)) in continuous time;
+  (so V's large values never cancel in floats), or ∇V·f(z, π(z)) in continuous time; for
+  a positive definite quadratic V = xᵀPx in discrete time also split at the linearisation
+  A (F(x) = Ax + ρ(x)) as ΔV = xᵀ(AᵀPA − P)x + W(Ax, ρ), the quadratic bounded by
+  concavity when AᵀPA − P ≺ 0 and W with ρ's mean-value enclosure — the large, nearly
+  cancelling terms of W(x, h) are then exact, and only the nonlinear remainder ρ is
+  enclosed;
 - discrete time: whether the successor z⁺ = z + h stays in the region's box;
 - whether the cell lies in the local certificate's set {V_loc ≤ γ_loc} ∩ box_loc.
 
@@ -17,22 +24,63 @@ mean-value form around the cell's centre.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 import sympy as sp
 from torch import nn
 
-from certify.bounds.batched import Enclosure, network_enclosure
+from certify.bounds.batched import _EPS, Enclosure, dn, network_enclosure, up
 from certify.roa.refine.expressions import ExactPolynomial, compile_expression, run_tape
 
-__all__ = ["CellBounds", "LoopBounds"]
+__all__ = ["CellBounds", "LoopBounds", "positive_quadratic"]
+
+
+def _matrix(V: ExactPolynomial) -> list[list[Fraction]] | None:
+    """P with V = xᵀPx (exact), or None unless V is a quadratic form."""
+    n = len(V.vars)
+    if any(sum(a) != 2 for a, _ in V.terms):
+        return None
+    P = [[Fraction(0)] * n for _ in range(n)]
+    for a, c in V.terms:
+        i, j = [k for k in range(n) for _ in range(a[k])]
+        P[i][j] = P[j][i] = c if i == j else c / 2
+    return P
+
+
+def _form(M: list[list[Fraction]], vars: tuple[str, ...]) -> ExactPolynomial:
+    n = len(M)
+    terms = {}
+    for i in range(n):
+        for j in range(i, n):
+            terms[tuple(int(k == i) + int(k == j) for k in range(n))] = \
+                M[i][j] * (1 if i == j else 2)
+    return ExactPolynomial.from_dict(vars, terms)
+
+
+def positive_quadratic(V: ExactPolynomial) -> bool:
+    """V = xᵀPx with P positive definite, exactly (every pivot of P's elimination in
+    rationals positive)."""
+    P = _matrix(V)
+    if P is None:
+        return False
+    n = len(P)
+    for k in range(n):
+        if P[k][k] <= 0:
+            return False
+        for i in range(k + 1, n):
+            f = P[i][k] / P[k][k]
+            P[i] = [a - f * b for a, b in zip(P[i], P[k], strict=True)]
+    return True
 
 
 @dataclass
 class CellBounds:
     """Per cell (arrays of length N): ``v_lo``/``v_hi`` the range of V; ``dv_hi`` an upper
     bound of the decrease; ``plus_ok`` the successor stays in the region (always True in
-    continuous time); ``loc_ok`` the cell lies in the local certificate's set; ``axis`` the
+    continuous time); ``loc_ok`` the cell's part in {V ≤ γ_loc} lies in the local
+    certificate's set L (the whole cell does, or V is V_loc, whose {V_loc ≤ γ_loc} is L's
+    ellipsoid: then every cell, and Theorem A's γ₀ ≤ γ_loc); ``axis`` the
     side whose width contributes most to the decrease bound (where to split)."""
 
     v_lo: np.ndarray
@@ -81,7 +129,12 @@ class LoopBounds:
             self.W = V.lie()
         self.tapes = [compile_expression(e, names, plant.parameters) for e in incr]
         self.V = V
+        self.convex = positive_quadratic(V)
         self.V_loc = V_loc
+        self.same = V_loc is not None and V == V_loc  # V is the local certificate's V
+        self.split = None  # (A, xᵀ(AᵀPA − P)x) of the split decrease (module docstring)
+        if self.convex and plant.time == "discrete":
+            self.split = self._linear_split()
         self.gamma_loc = float(gamma_loc)
         self.region_lo = np.array([region_box[s][0] for s in self.states])
         self.region_hi = np.array([region_box[s][1] for s in self.states])
@@ -104,13 +157,63 @@ class LoopBounds:
         vloc = self.V_loc.enclose(x) if self.V_loc is not None else None
         return v, dv, vloc, h
 
+    def _linear_split(self) -> tuple[np.ndarray, ExactPolynomial] | None:
+        """A = I + (the midpoint of ∂h at the equilibrium) in floats and the quadratic
+        q = xᵀ(AᵀPA − P)x in exact rationals, when q is negative definite; else None."""
+        n = len(self.states)
+        zero = self.z_star[None]
+        _, _, _, h = self._pipeline(Enclosure.boxes(zero, zero))
+        A = np.eye(n) + np.stack([0.5 * (h[i].glo[0] + h[i].ghi[0]) for i in range(n)])
+        if not np.all(np.isfinite(A)):
+            return None
+        P = _matrix(self.V)
+        Aq = [[Fraction(float(v)) for v in row] for row in A]
+        PA = [[sum(P[i][k] * Aq[k][j] for k in range(n)) for j in range(n)] for i in range(n)]
+        M = [[sum(Aq[k][i] * PA[k][j] for k in range(n)) - P[i][j] for j in range(n)]
+             for i in range(n)]
+        q = _form(M, self.V.vars)
+        if not positive_quadratic(_form([[-v for v in row] for row in M], self.V.vars)):
+            return None
+        return A, q
+
+    def _split_decrease(self, z: Enclosure, zc: Enclosure, h: list[Enclosure],
+                        hc: list[Enclosure], r: np.ndarray) -> np.ndarray:
+        """The upper bound of ΔV = q(x) + W(Ax, ρ), ρ = x + h − Ax, on the cells (module
+        docstring): q ≤ q(c) + ∇q(c)·(x − c) (q concave), W by its mean-value form with ρ
+        enclosed by its own (∂ρ = I + ∂h − A carries no cancelling terms)."""
+        A, q = self.split
+        n = len(self.states)
+
+        def parts(e: Enclosure, hh: list[Enclosure]) -> tuple[list, list]:
+            x = [e[i] - e[i].constant_like(self.z_star[i], self.z_star[i]) for i in range(n)]
+            y = []
+            for i in range(n):
+                t = x[0].constant_like(0.0, 0.0)
+                for j in range(n):
+                    if A[i, j] != 0.0:
+                        t = t + x[j].constant_like(A[i, j], A[i, j]) * x[j]
+                y.append(t)
+            return y, [x[i] + hh[i] - y[i] for i in range(n)]
+
+        y, rho = parts(z, h)
+        yc, rhoc = parts(zc, hc)
+        rho = [Enclosure(np.maximum(e.lo, e.lower(ec, r)), np.minimum(e.hi, e.upper(ec, r)),
+                         e.glo, e.ghi) for e, ec in zip(rho, rhoc, strict=True)]
+        w = self.W.enclose(y + rho).upper(self.W.enclose(yc + rhoc), r)
+        xc = Enclosure.boxes(zc.lo - self.z_star, zc.hi - self.z_star)
+        e = q.enclose([xc[i] for i in range(n)])
+        g = np.maximum(np.abs(e.glo), np.abs(e.ghi))
+        q_hi = up(e.hi + up(np.sum(up(g * r), axis=-1) * (1 + 4 * _EPS)))
+        return up(q_hi + w)
+
     def __call__(self, cells: tuple[np.ndarray, np.ndarray]) -> CellBounds:
         lo, hi = cells
         c = 0.5 * (lo + hi)
         r = np.nextafter(np.maximum(hi - c, c - lo), np.inf)
         z = Enclosure.boxes(lo, hi)
         v, dv, vloc, h = self._pipeline(z)
-        vc, dvc, vlocc, _ = self._pipeline(Enclosure.boxes(c, c, gradient=False))
+        zc = Enclosure.boxes(c, c, gradient=False)
+        vc, dvc, vlocc, hc = self._pipeline(zc)
         plus = [z[i] + h[i] for i in range(len(h))]
         g = np.maximum(np.abs(dv.glo), np.abs(dv.ghi)) * r
         if self.time == "discrete":
@@ -121,11 +224,22 @@ class LoopBounds:
             plus_ok = np.ones(len(lo), dtype=bool)
         if vloc is None:
             loc_ok = np.zeros(len(lo), dtype=bool)
+        elif self.same:
+            loc_ok = np.ones(len(lo), dtype=bool)
         else:
             inside = np.all((lo >= self.local_lo) & (hi <= self.local_hi), axis=1)
             loc_ok = inside & (vloc.upper(vlocc, r) <= self.gamma_loc)
-        return CellBounds(v.lower(vc, r), v.upper(vc, r), dv.upper(dvc, r), plus_ok, loc_ok,
-                          np.argmax(g, axis=1))
+        v_lo = v.lower(vc, r)
+        if self.convex:  # V ≥ V(c) + ∇V(c)·(x − c) ≥ V(c) − Σ|∂ᵢV(c)| rᵢ, and V ≥ 0
+            xc = Enclosure.boxes(c - self.z_star, c - self.z_star)
+            e = self.V.enclose([xc[i] for i in range(len(self.states))])
+            gc = np.maximum(np.abs(e.glo), np.abs(e.ghi))
+            tangent = dn(e.lo - up(np.sum(up(gc * r), axis=-1) * (1 + 4 * _EPS)))
+            v_lo = np.maximum(v_lo, np.maximum(tangent, 0.0))
+        dv_hi = dv.upper(dvc, r)
+        if self.split is not None:
+            dv_hi = np.minimum(dv_hi, self._split_decrease(z, zc, h, hc, r))
+        return CellBounds(v_lo, v.upper(vc, r), dv_hi, plus_ok, loc_ok, np.argmax(g, axis=1))
 
 
 def evaluate_cells(bounds: LoopBounds, cells: tuple[np.ndarray, np.ndarray]) -> CellBounds:
