@@ -276,7 +276,7 @@ def sampled_levels(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray, eps: floa
     side = rng.integers(0, d, n // 4)
     face[np.arange(n // 4), side] = np.where(rng.random(n // 4) < 0.5, lo[side], hi[side])
     b = bounds((z, z))
-    settled = b.loc_ok & (b.v_hi <= bounds.gamma_loc) if bounds.same else b.loc_ok
+    settled = b.loc_ok & (b.v_hi <= bounds.inner) if bounds.inner is not None else b.loc_ok
     fails = ((b.dv_hi > -eps) | ~b.plus_ok) & ~settled  # L needs no decrease
     cap = _Cap()
     if fails.any():
@@ -288,7 +288,7 @@ def sampled_levels(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray, eps: floa
         if bf.v_lo[k] < cap.level:
             cap = _Cap(float(bf.v_lo[k]), "face", -1, face[k])
     cap0 = _Cap(cap.level, cap.limit, -1, cap.point)
-    if bounds.local_lo is not None and not bounds.same:
+    if bounds.local_lo is not None and bounds.inner is None:
         near = rng.uniform(np.maximum(2 * bounds.local_lo, lo), np.minimum(2 * bounds.local_hi,
                                                                              hi), (n, d))
         bn = bounds((near, near))
@@ -392,8 +392,8 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
     log.info("refine: sampled caps γ₀ ≤ %.6g, γ ≤ %.6g", start0.level, start.level)
     try:
         tree.evaluate(np.arange(tree.size), run, chunk=run.chunk(tree.size))
-        if bounds.same:  # {V ≤ γ_loc} is L's ellipsoid: (a) holds with γ₀ = γ_loc, no cells
-            gamma0 = bounds.gamma_loc
+        if bounds.inner is not None:  # {V ≤ inner} ⊂ L: (a) holds with γ₀ = inner, no cells
+            gamma0 = bounds.inner
         else:
             cap0 = _phase(tree, run, lambda b, c: b.loc_ok | (b.v_lo > c), options, counts,
                           "γ₀", [], lambda b: np.ones(len(b.v_lo), dtype=bool), start0)

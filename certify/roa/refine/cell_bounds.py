@@ -31,6 +31,7 @@ import sympy as sp
 from torch import nn
 
 from certify.bounds.batched import _EPS, Enclosure, dn, network_enclosure, up
+from certify.poly.rounding import round_down
 from certify.roa.refine.expressions import ExactPolynomial, compile_expression, run_tape
 
 __all__ = ["CellBounds", "LoopBounds", "positive_quadratic"]
@@ -78,9 +79,9 @@ def positive_quadratic(V: ExactPolynomial) -> bool:
 class CellBounds:
     """Per cell (arrays of length N): ``v_lo``/``v_hi`` the range of V; ``dv_hi`` an upper
     bound of the decrease; ``plus_ok`` the successor stays in the region (always True in
-    continuous time); ``loc_ok`` the cell's part in {V ≤ γ_loc} lies in the local
-    certificate's set L (the whole cell does, or V is V_loc, whose {V_loc ≤ γ_loc} is L's
-    ellipsoid: then every cell, and Theorem A's γ₀ ≤ γ_loc); ``axis`` the
+    continuous time); ``loc_ok`` the cell's part in {V ≤ γ₀} lies in the local
+    certificate's set L (the whole cell does; or {V ≤ inner} ⊂ L for a level ``inner`` of
+    :func:`inner_level`: then every cell, with Theorem A's γ₀ ≤ inner); ``axis`` the
     side whose width contributes most to the decrease bound (where to split)."""
 
     v_lo: np.ndarray
@@ -104,6 +105,30 @@ class CellBounds:
     def take(self, idx: np.ndarray) -> CellBounds:
         return CellBounds(*(getattr(self, f)[idx] for f in
                             ("v_lo", "v_hi", "dv_hi", "plus_ok", "loc_ok", "axis")))
+
+
+def inner_level(V: ExactPolynomial, V_loc: ExactPolynomial | None, gamma_loc: float
+                ) -> float | None:
+    """A level g with {V ≤ g} ⊂ {V_loc ≤ γ_loc} (L's ellipsoid), exactly: γ_loc when V is
+    V_loc; γ_loc/λ̄ when both are positive definite quadratic forms and λ̄V − V_loc is
+    positive semidefinite (checked in rationals: V_loc ≤ λ̄V); else None."""
+    if V_loc is None or not gamma_loc > 0:
+        return None
+    if V == V_loc:
+        return gamma_loc
+    if not (positive_quadratic(V) and positive_quadratic(V_loc)):
+        return None
+    P, Q = (np.array([[float(v) for v in row] for row in _matrix(U)]) for U in (V, V_loc))
+    lam = float(np.max(np.linalg.eigvals(np.linalg.solve(P, Q)).real)) * (1 + 1e-6)
+    if not (np.isfinite(lam) and lam > 0):
+        return None
+    lam_q = Fraction(lam)
+    gap = {a: lam_q * c for a, c in V.terms}
+    for a, c in V_loc.terms:
+        gap[a] = gap.get(a, Fraction(0)) - c
+    if not positive_quadratic(ExactPolynomial.from_dict(V.vars, gap)):
+        return None
+    return float(round_down(Fraction(gamma_loc) / lam_q))
 
 
 class LoopBounds:
@@ -131,7 +156,7 @@ class LoopBounds:
         self.V = V
         self.convex = positive_quadratic(V)
         self.V_loc = V_loc
-        self.same = V_loc is not None and V == V_loc  # V is the local certificate's V
+        self.inner = inner_level(V, V_loc, float(gamma_loc))  # {V ≤ inner} ⊂ L's ellipsoid
         self.split = None  # (A, xᵀ(AᵀPA − P)x) of the split decrease (module docstring)
         if self.convex and plant.time == "discrete":
             self.split = self._linear_split()
@@ -224,7 +249,7 @@ class LoopBounds:
             plus_ok = np.ones(len(lo), dtype=bool)
         if vloc is None:
             loc_ok = np.zeros(len(lo), dtype=bool)
-        elif self.same:
+        elif self.inner is not None:
             loc_ok = np.ones(len(lo), dtype=bool)
         else:
             inside = np.all((lo >= self.local_lo) & (hi <= self.local_hi), axis=1)

@@ -128,9 +128,9 @@ class RefinementProof:
         if not (self.epsilon > 0 and self.gamma >= 0):
             return False, f"ε = {self.epsilon} must be positive and γ = {self.gamma} ≥ 0"
         bounds = self.bounds(model, plant)
-        if bounds.same and not self.gamma0 <= self.gamma_loc:
-            return False, (f"γ₀ = {self.gamma0} exceeds γ_loc = {self.gamma_loc} of the local "
-                           "certificate whose V it shares")
+        if bounds.inner is not None and not self.gamma0 <= bounds.inner:
+            return False, (f"γ₀ = {self.gamma0} exceeds the level {bounds.inner} whose set of V "
+                           "lies in the local certificate's ellipsoid")
         ok, why = self._local(bounds, exact_equilibrium(model, plant) is None)
         if not ok:
             return False, why

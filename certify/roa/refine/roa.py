@@ -35,6 +35,7 @@ from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominato
 from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
 from certify.roa.refine.proof import SAMPLES as _SAMPLES
 from certify.roa.refine.proof import RefinementProof, cell_sampled_size
+from certify.roa.refine.quadratic import shifted_quadratic
 from certify.roa.refine.s_procedure import LevelSetProof, level_form
 from certify.roa.refine.user_candidate import user_candidate
 from certify.sets.semialgebraic import SemialgebraicSet
@@ -218,11 +219,14 @@ def _by_level_set(cert: Certificate, model: nn.Module, plant, V: ExactPolynomial
 
 def fit_plan(n: int, opt: RefineOptions, mode: str) -> list[tuple[str, int]]:
     """The candidates in order: the user's V alone, or the local quadratic V, then (in three
-    states or more) a degree-4 fit before one of ``lyapunov_degree``, then the
-    counterexample-guided refits."""
+    states or more) the shifted quadratic (:mod:`certify.roa.refine.quadratic`) and a
+    degree-4 fit before one of ``lyapunov_degree``, then the counterexample-guided
+    refits."""
     if mode == "user":
         return [("user", 0)]
     plan = [("local", 2)] if mode != "fit" else []
+    if mode == "auto" and n >= 3:
+        plan.append(("quadratic", 2))
     if mode != "local":
         if n >= 3 and opt.lyapunov_degree > 4:
             plan.append(("fit", 4))
@@ -308,6 +312,13 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
             V, rec = loc.V, {"candidate": "local"}
         elif kind == "user":
             V, rec = V_user, {"candidate": "user"}
+        elif kind == "quadratic":
+            note("choosing a shifted quadratic V", round=rnd)
+            V, rec = shifted_quadratic(model, plant, box, loc.V, seed=opt.seed), \
+                {"candidate": "quadratic"}
+            if V is None:
+                cert.details[f"round {rnd}"] = {"area": None, "skipped": True, **rec}
+                continue
         else:
             note(f"fitting a degree-{degree} V to the simulations", round=rnd,
                  proved=None if best is None else best[0])
