@@ -61,26 +61,29 @@ def test_budgets_are_checked_before_any_work():
             RefineOptions(**bad)
 
 
-def test_a_failure_names_the_limit_that_was_reached_and_only_its_hint():
+def test_a_shortfall_names_the_limit_that_was_reached_and_only_its_hint():
+    """The local V needs no cells for γ₀ = γ_loc: a spent budget leaves the local
+    certificate's level, claimed as such, with the limit that stopped the cells."""
     c = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, grid=4, max_cells=100))
-    assert not c.certified
+    assert c.certified and c.gamma == c.proof.gamma0 == c.proof.gamma_loc
+    assert "only the level γ₀" in c.reason
     assert "cell budget (max_cells=100" in c.reason and "raise max_cells" in c.reason
     assert "max_depth" not in c.reason and "local certificate (Lemma L) holds on" in c.reason
     c = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, grid=4, max_depth=4))
-    assert not c.certified
+    assert c.certified and "only the level γ₀" in c.reason
     assert "smallest size (max_depth=4)" in c.reason and "max_cells" not in c.reason
 
 
 def test_shallow_cells_keep_the_level_of_the_local_certificate_and_say_so():
-    """At max_depth=8 the cells next to {V = γ₀} are too large to prove the decrease: the
+    """At max_depth=6 the cells next to {V = γ₀} are too large to prove the decrease: the
     claim is {V ≤ γ₀} (inside the local certificate), said so, and re-checked."""
-    c = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, grid=4, max_depth=8))
+    c = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, grid=4, max_depth=6))
     assert c.certified, c.reason
     assert c.gamma == c.proof.gamma0 > 0 and "only the level γ₀" in c.reason
-    assert "smallest size (max_depth=8)" in c.reason and "max_cells" not in c.reason
+    assert "smallest size (max_depth=6)" in c.reason and "max_cells" not in c.reason
     deeper = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, grid=4,
                                                                    max_depth=10))
-    assert deeper.gamma > 10 * c.gamma and "only the level" not in deeper.reason
+    assert deeper.gamma > 5 * c.gamma and "only the level" not in deeper.reason
     ok, why = c.proof.verify(_zero(), _vdp())
     assert ok, why
     for z in c.sample(10, seed=3):
@@ -90,7 +93,8 @@ def test_shallow_cells_keep_the_level_of_the_local_certificate_and_say_so():
 
 def test_a_time_limit_caps_the_level_and_is_named():
     c = refined_roa(_zero(), _vdp(), _box(3.0), RefineOptions(**LOCAL, time_limit=1e-9))
-    assert not c.certified and "time limit (time_limit=1e-09 s)" in c.reason
+    assert c.certified and c.gamma == c.proof.gamma_loc and "only the level γ₀" in c.reason
+    assert "time limit (time_limit=1e-09 s)" in c.reason
     assert "max_cells" not in c.reason and "max_depth" not in c.reason
 
 

@@ -39,9 +39,9 @@ __all__ = ["CellBounds", "LoopBounds", "positive_quadratic"]
 
 def _matrix(V: ExactPolynomial) -> list[list[Fraction]] | None:
     """P with V = xᵀPx (exact), or None unless V is a quadratic form."""
-    n = len(V.vars)
-    if any(sum(a) != 2 for a, _ in V.terms):
+    if not isinstance(V, ExactPolynomial) or any(sum(a) != 2 for a, _ in V.terms):
         return None
+    n = len(V.vars)
     P = [[Fraction(0)] * n for _ in range(n)]
     for a, c in V.terms:
         i, j = [k for k in range(n) for _ in range(a[k])]
