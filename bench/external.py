@@ -1,4 +1,5 @@
-"""Published controllers through the plain call: the Yang et al. (ICML 2024) pendulum
+"""Published controllers through the plain call (``--loops``: ``pendulum``, ``cartpole``,
+``pvtol``; default all three). The Yang et al. (ICML 2024) pendulum
 (``certify.benchmarks.load_published("yang2024-pendulum")``, their weights), certified by
 ``certify.certify(model, plant, task="roa", region=box)`` with no options, beside their own
 verified set {V_nn ≤ 672} ∩ box (Monte Carlo area of their V) and the simulated true region
@@ -8,7 +9,16 @@ in it; then their own V re-verified on their loop by ``RefineOptions(candidate=V
 (``max_depth=32``, ``max_cells=1_500_000``) and the proof re-checked (``verify``). Table:
 docs/certify.md, "Published controllers".
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/external.py [--samples 200000] [--check 2000]
+The 4-state cart-pole of the earlier method's baseline (``load_published("nlc-cartpole")``,
+[−1, 1]⁴, their set {V_nn ≤ 4.915}) and the 6-state planar quadrotor of Yang et al.
+(``load_published("yang2024-pvtol")``, [−1, 1]⁶, their ellipsoid {V ≤ 0.644104}) go the
+same way: the plain call, their volume and the simulated true one by Monte Carlo, each
+loop's Euler map written out here in numpy (their classes' arithmetic, not the library's
+plant), 3000 steps, converged when every state is within 1e-6 of the origin and the box was
+never left; 2000 samples of our set through the same map.
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/external.py [--loops pendulum,cartpole,pvtol]
+        [--samples 200000] [--check 2000]
 """
 
 from __future__ import annotations
@@ -47,13 +57,99 @@ def _converged(z: np.ndarray, net: torch.nn.Module, steps: int = 2000) -> np.nda
     return np.nan_to_num(np.abs(end).max(axis=1), nan=np.inf) < 1e-6
 
 
+def _cartpole_step(z: np.ndarray, net: torch.nn.Module) -> np.ndarray:
+    """baselines/nlc_discrete/cartpole.py: F = clamp(K z, ±30), explicit Euler Δt 0.05."""
+    g, mc, mp, ln, dt = 9.8, 1.0, 0.1, 1.0, 0.05
+    with torch.no_grad():
+        F = np.clip(net(torch.from_numpy(z)).numpy()[:, 0], -30.0, 30.0)
+    x, xd, th, thd = z.T
+    s, c = np.sin(th), np.cos(th)
+    den = mc + mp * s**2
+    xdd = (F + mp * s * (ln * thd**2 - g * c)) / den
+    thdd = (-F * c - mp * ln * thd**2 * c * s + (mc + mp) * g * s) / (ln * den)
+    return np.stack([x + dt * xd, xd + dt * xdd, th + dt * thd, thd + dt * thdd], 1)
+
+
+def _pvtol_step(z: np.ndarray, net: torch.nn.Module) -> np.ndarray:
+    """Their PvtolDynamics (m 4, I 0.0475, arm 0.25, g 9.8, Δt 0.05) under the thrusts
+    T = clamp(net(x) − net(0) + m g/2, 0, 39.2) (``net`` is net(x) − net(0))."""
+    m, inertia, g, arm, dt = 4.0, 0.0475, 9.8, 0.25, 0.05
+    with torch.no_grad():
+        T = np.clip(net(torch.from_numpy(z)).numpy() + m * g / 2, 0.0, 39.2)
+    x, y, th, xd, yd, thd = z.T
+    c, s = np.cos(th), np.sin(th)
+    return np.stack([x + dt * (xd * c - yd * s), y + dt * (xd * s + yd * c), th + dt * thd,
+                     xd + dt * (yd * thd - g * s),
+                     yd + dt * (-xd * thd - g * c + (T[:, 0] + T[:, 1]) / m),
+                     thd + dt * (T[:, 0] - T[:, 1]) * arm / inertia], 1)
+
+
+def _settles(step, z: np.ndarray, net: torch.nn.Module, steps: int = 3000) -> np.ndarray:
+    """Which states of ``z`` converge (within 1e-6) under ``step`` without leaving [−1, 1]ⁿ."""
+    z = z.copy()
+    for _ in range(steps):
+        z = step(z, net)
+        z[np.abs(z).max(axis=1) > 1.0] = np.nan
+    return np.nan_to_num(np.abs(z).max(axis=1), nan=np.inf) < 1e-6
+
+
+def _box_row(name: str, label: str, step, theirs_label: str, args) -> bool:
+    """One row: the plain call on ``name``, their volume, the simulated truth, our claims
+    checked by the numpy map ``step``; True when ours ≥ theirs and every sample converges."""
+    pub = load_published(name)
+    n = pub.plant.n_states
+    full = 2.0 ** n
+    z = np.random.default_rng(0).uniform(-1, 1, (args.samples, n))
+    with torch.no_grad():
+        theirs = full * float(np.mean(pub.lyapunov(torch.from_numpy(z)).numpy()[:, 0]
+                                      <= pub.level))
+    t0 = time.perf_counter()
+    truth = full * float(np.mean(_settles(step, z[:50_000], pub.model)))
+    t_truth = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF).ru_utime
+    cert = certify.certify(pub.model, pub.plant, task="roa", region=pub.box)
+    wall = time.perf_counter() - t0
+    cpu = resource.getrusage(resource.RUSAGE_SELF).ru_utime - c0
+    print(f"\n{label}: certified {cert.certified}: {cert.reason}")
+    ours = cert.volume if cert.certified else 0.0
+    ok = int(_settles(step, cert.sample(args.check, seed=3), pub.model).sum()) \
+        if cert.certified else None
+    print(f"| loop | ours (plain call) | theirs {theirs_label} | simulated true | ours / true "
+          "| wall s | CPU s | certified samples converging |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print(f"| {label} | {ours:.4g} | {theirs:.4g} | {truth:.4g} | {ours / truth:.1%} | "
+          f"{wall:.0f} | {cpu:.0f} | {'—' if ok is None else f'{ok}/{args.check}'} |")
+    print(f"(true: 50 000 samples, 3000 steps, {t_truth:.0f} s; theirs: {args.samples} "
+          "samples; rounds:", {k: (v.get("candidate"), v.get("gamma"), v.get("area"))
+                               for k, v in cert.details.items() if k.startswith("round")},
+          "timings:", {k: round(v, 1) for k, v in cert.timings.items()}, ")")
+    return bool(cert.certified and ours >= theirs and ok == args.check)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--loops", default="pendulum,cartpole,pvtol")
     ap.add_argument("--samples", type=int, default=200_000)
     ap.add_argument("--check", type=int, default=2000)
     args = ap.parse_args()
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, OMP_NUM_THREADS="
           f"{os.environ.get('OMP_NUM_THREADS')}, {platform.processor() or platform.machine()}")
+    loops = args.loops.split(",")
+    verdicts = {}
+    if "cartpole" in loops:
+        verdicts["cart-pole"] = _box_row("nlc-cartpole", "NLC cart-pole, [−1, 1]⁴",
+                                         _cartpole_step, "{V_nn ≤ 4.915}", args)
+    if "pvtol" in loops:
+        verdicts["PVTOL"] = _box_row("yang2024-pvtol", "Yang et al. PVTOL, [−1, 1]⁶",
+                                     _pvtol_step, "{V ≤ 0.644104}", args)
+    for k, v in verdicts.items():
+        print(f"{'PASS' if v else 'MISS'}: {k} (ours ≥ theirs, every certified sample "
+              "converging)")
+    if "pendulum" in loops:
+        _pendulum(args)
+
+
+def _pendulum(args) -> None:
     pub = load_published("yang2024-pendulum")
     lo = np.array([b[0] for b in pub.box.values()])
     hi = np.array([b[1] for b in pub.box.values()])

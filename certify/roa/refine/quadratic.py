@@ -30,15 +30,16 @@ SHIFTS = (0.2, 0.4, 0.6, 0.8)  # the fractions a of the stability margin tried
 
 
 def _form(P: np.ndarray, states: tuple[str, ...]) -> ExactPolynomial | None:
-    """xᵀPx with P's entries rounded to 2⁻²⁰-denominator rationals (exact floats),
-    or None unless positive definite."""
+    """xᵀPx with P's entries rounded to the floats of nearby 2²⁰-denominator rationals (so
+    the claim {V ≤ γ} in floats is the proved set), or None unless positive definite."""
     n = len(P)
     P = 0.5 * (P + P.T) / np.max(np.abs(np.diag(P)))
     terms = {}
     for i in range(n):
         for j in range(i, n):
             a = tuple(int(k == i) + int(k == j) for k in range(n))
-            terms[a] = Fraction(P[i, j]).limit_denominator(2 ** 20) * (1 if i == j else 2)
+            c = Fraction(float(Fraction(P[i, j]).limit_denominator(2 ** 20)))  # a float
+            terms[a] = c * (1 if i == j else 2)
     V = ExactPolynomial.from_dict(states, terms)
     return V if positive_quadratic(V) else None
 
