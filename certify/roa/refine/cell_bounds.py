@@ -182,6 +182,12 @@ class LoopBounds:
         vloc = self.V_loc.enclose(x) if self.V_loc is not None else None
         return v, dv, vloc, h
 
+    def _centred(self, zc: Enclosure) -> list[Enclosure]:
+        """x = c − z* at the centres, with gradients (outward rounded)."""
+        e = Enclosure.boxes(zc.lo, zc.hi)
+        return [e[i] - e[i].constant_like(self.z_star[i], self.z_star[i])
+                for i in range(len(self.states))]
+
     def _linear_split(self) -> tuple[np.ndarray, ExactPolynomial] | None:
         """A = I + (the midpoint of ∂h at the equilibrium) in floats and the quadratic
         q = xᵀ(AᵀPA − P)x in exact rationals, when q is negative definite; else None."""
@@ -225,8 +231,7 @@ class LoopBounds:
         rho = [Enclosure(np.maximum(e.lo, e.lower(ec, r)), np.minimum(e.hi, e.upper(ec, r)),
                          e.glo, e.ghi) for e, ec in zip(rho, rhoc, strict=True)]
         w = self.W.enclose(y + rho).upper(self.W.enclose(yc + rhoc), r)
-        xc = Enclosure.boxes(zc.lo - self.z_star, zc.hi - self.z_star)
-        e = q.enclose([xc[i] for i in range(n)])
+        e = q.enclose(self._centred(zc))
         g = np.maximum(np.abs(e.glo), np.abs(e.ghi))
         q_hi = up(e.hi + up(np.sum(up(g * r), axis=-1) * (1 + 4 * _EPS)))
         return up(q_hi + w)
@@ -256,8 +261,7 @@ class LoopBounds:
             loc_ok = inside & (vloc.upper(vlocc, r) <= self.gamma_loc)
         v_lo = v.lower(vc, r)
         if self.convex:  # V ≥ V(c) + ∇V(c)·(x − c) ≥ V(c) − Σ|∂ᵢV(c)| rᵢ, and V ≥ 0
-            xc = Enclosure.boxes(c - self.z_star, c - self.z_star)
-            e = self.V.enclose([xc[i] for i in range(len(self.states))])
+            e = self.V.enclose(self._centred(zc))
             gc = np.maximum(np.abs(e.glo), np.abs(e.ghi))
             tangent = dn(e.lo - up(np.sum(up(gc * r), axis=-1) * (1 + 4 * _EPS)))
             v_lo = np.maximum(v_lo, np.maximum(tangent, 0.0))
