@@ -16,8 +16,9 @@ same way: the plain call, their volume and the simulated true one by Monte Carlo
 loop's Euler map written out here in numpy (their classes' arithmetic, not the library's
 plant), 3000 steps, converged when every state is within 1e-6 of the origin and the box was
 never left; 2000 samples of our set through the same map. The cart-pole's plain call took
-805 s wall at load ≈ 9 (25 Dec 2026); the PVTOL's is not certified and takes longer than
-20 minutes in six states (docs/certify.md, "Published controllers").
+805 s wall at load ≈ 9 (25 Dec 2026); the PVTOL's was not run to its end: at the measured ≈ 1.6 ms
+per cell in six states each candidate's 400 000 cells alone take about 11 minutes
+(docs/certify.md, "Published controllers").
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/external.py [--loops pendulum,cartpole,pvtol]
         [--samples 200000] [--check 2000]
