@@ -32,7 +32,7 @@ def test_the_cartpole_baseline_is_certified_beyond_their_set() -> None:
     assert cert.certified, cert.reason
     assert cert.volume >= 0.042
     z = cert.sample(500, seed=5)
-    assert np.all(np.einsum("ni->n", np.abs(z) <= 1.0) == 4)
+    assert bool((np.abs(z) <= 1.0).all())
     assert bool(_converges(z, pub.model).all())
     ok, why = cert.proof.verify(pub.model, pub.plant)
     assert ok, why
