@@ -31,6 +31,7 @@ from certify.roa.refine.annulus import (
 )
 from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_samples
 from certify.roa.refine.cell_bounds import LoopBounds
+from certify.roa.refine.envelope import fit_envelope
 from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominator
 from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
 from certify.roa.refine.proof import SAMPLES as _SAMPLES
@@ -216,14 +217,19 @@ def _by_level_set(cert: Certificate, model: nn.Module, plant, V: ExactPolynomial
     return True
 
 
-def fit_plan(n: int, opt: RefineOptions, mode: str) -> list[tuple[str, int]]:
-    """The candidates in order: the user's V alone, or the local quadratic V, then (in three
-    states or more) a degree-4 fit before one of ``lyapunov_degree``, then the
-    counterexample-guided refits."""
+def fit_plan(n: int, opt: RefineOptions, mode: str, continuous: bool = False
+             ) -> list[tuple[str, int]]:
+    """The candidates in order: the user's V alone, or the local quadratic V, then the
+    fits of ``lyapunov_degree`` and their counterexample-guided refits: in continuous time
+    and three states or more the envelope fit (:mod:`certify.roa.refine.envelope`), else
+    the linear program (:mod:`certify.roa.refine.candidate`; in three states or more a
+    degree-4 fit first)."""
     if mode == "user":
         return [("user", 0)]
     plan = [("local", 2)] if mode != "fit" else []
     if mode != "local":
+        if continuous and n >= 3:
+            return plan + [("envelope", opt.lyapunov_degree)] * (1 + opt.cegis_rounds)
         if n >= 3 and opt.lyapunov_degree > 4:
             plan.append(("fit", 4))
         plan += [("fit", opt.lyapunov_degree)] * (1 + opt.cegis_rounds)
@@ -301,13 +307,19 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     best: tuple[float, ExactPolynomial, Refinement, dict] | None = None
     tried: list[ExactPolynomial] = []  # the V of each round, in order
     extra = outside = None
-    plan = fit_plan(len(states), opt, mode)
+    plan = fit_plan(len(states), opt, mode, plant.time == "continuous")
     for rnd, (kind, degree) in enumerate(plan):
         t0 = time.perf_counter()
         if kind == "local":
             V, rec = loc.V, {"candidate": "local"}
         elif kind == "user":
             V, rec = V_user, {"candidate": "user"}
+        elif kind == "envelope":
+            note(f"fitting a degree-{degree} V to the trajectories' box envelope", round=rnd,
+                 proved=None if best is None else best[0])
+            V, rec = fit_envelope(model, plant, lo, hi, degree, sims, opt.samples,
+                                  seed=opt.seed + rnd, extra=extra, outside=outside)
+            rec.update(candidate="envelope", degree=degree)
         else:
             note(f"fitting a degree-{degree} V to the simulations", round=rnd,
                  proved=None if best is None else best[0])
@@ -344,7 +356,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
             best = (area, V, ref, rec)
         if truth is not None and best[0] >= opt.enough * truth:
             break  # already `enough` of the simulated truth
-        if kind != "fit" or rnd + 1 == len(plan):
+        if kind not in ("fit", "envelope") or rnd + 1 == len(plan):
             continue
         if not len(ref.failed):
             break  # nothing left to prove with this V
