@@ -1,0 +1,111 @@
+"""The envelope fit (docs/certify.md, "The envelope fit"): the decaying box envelope and the
+squared-hinge solver against their definitions, the candidate plan, and on a 3-state
+pendulum with an actuator lag a V whose certified set is larger than the local V's, every
+claimed state converging under solve_ivp."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+import sympy as sp
+import torch
+from scipy.integrate import solve_ivp
+from scipy.optimize import minimize
+from torch import nn
+
+from certify.loops.plant import Plant
+from certify.roa.refine import RefineOptions, refined_roa
+from certify.roa.refine.candidate import simulate_samples
+from certify.roa.refine.envelope import RATE, _envelope, _newton, fit_envelope
+from certify.roa.refine.roa import fit_plan
+
+M, L, MU, G, TAU = 0.15, 0.5, 0.5, 10.0, 0.1
+BOX = {"theta": (-1.0, 1.0), "omega": (-2.0, 2.0), "a": (-2.0, 2.0)}
+
+
+def test_the_envelope_is_the_sup_of_the_decaying_box_norm():
+    rng = np.random.default_rng(0)
+    tr = rng.normal(size=(3, 40, 2))
+    lo, hi = np.array([-1.0, -2.0]), np.array([3.0, 0.5])
+    got = _envelope(tr, lo, hi, 0.1)
+    r = np.maximum(tr / hi, tr / lo).max(axis=2)
+    for i in range(3):
+        for k in range(40):
+            want = max(np.exp(RATE * 0.1 * (j - k)) * r[i, j] for j in range(k, 40))
+            assert got[i, k] == pytest.approx(want ** 2, rel=1e-12)
+
+
+def test_the_newton_solver_finds_the_squared_hinge_minimum():
+    rng = np.random.default_rng(1)
+    E, e = rng.normal(size=(30, 5)), rng.normal(size=30)
+    G, g = rng.normal(size=(40, 5)), rng.normal(size=40) - 0.5
+
+    def f(c):
+        return np.sum((E @ c - e) ** 2) + np.sum(np.maximum(G @ c - g, 0) ** 2)
+
+    c = _newton(E, e, G, g, np.zeros(5))
+    ref = minimize(f, np.zeros(5), method="BFGS", options={"gtol": 1e-10})
+    assert (G @ c > g).any()  # the hinge is active: not a plain least-squares problem
+    assert f(c) <= ref.fun + 1e-8
+
+
+def test_the_plan_fits_the_envelope_in_continuous_time_from_three_states():
+    opt = RefineOptions()
+    assert fit_plan(3, opt, "auto", True) == [("local", 2), ("envelope", 6), ("envelope", 6)]
+    assert fit_plan(3, opt, "auto", False) == [("local", 2), ("fit", 4), ("fit", 6), ("fit", 6)]
+    assert fit_plan(2, opt, "auto", True) == [("local", 2), ("fit", 6), ("fit", 6)]
+    assert fit_plan(4, opt, "local", True) == [("local", 2)]
+
+
+def _lag_loop():
+    th, om, a, u = sp.symbols("theta omega a u")
+    acc = (sp.Rational(3, 4) * sp.sin(th) - sp.Rational(1, 2) * om + a) / sp.Rational(3, 80)
+    plant = Plant((th, om, a), (u,), [om, sp.expand(acc), (u - a) * 10], time="continuous",
+                  input_saturation=(-2.0, 2.0))
+    c = 1 / (M * L**2)
+    A = np.array([[0, 1, 0], [G / L, -MU * c, c], [0, 0, -1 / TAU]])
+    B = np.array([[0], [0], [1 / TAU]])
+    k = B.T @ scipy.linalg.solve_continuous_are(A, B, np.eye(3), np.eye(1))
+    net = nn.Linear(3, 1, bias=False, dtype=torch.float64)
+    with torch.no_grad():
+        net.weight.copy_(torch.tensor(-k))
+
+    def rhs(t, z):
+        v = float(np.clip(-(k @ z)[0], -2.0, 2.0))
+        return [z[1], (M * G * L * np.sin(z[0]) - MU * z[1] + z[2]) / (M * L**2),
+                (v - z[2]) / TAU]
+
+    return net, plant, rhs
+
+
+def test_the_envelope_v_decreases_where_the_trajectories_go():
+    """On states of converging trajectories not used by the fit, V > 0 and ∇V·f < 0 at
+    nearly all; its sampled decrease region is over half the sampled true region."""
+    net, plant, _ = _lag_loop()
+    lo, hi = np.array([-1.0, -2.0, -2.0]), np.array([1.0, 2.0, 2.0])
+    sims = simulate_samples(net, plant, lo, hi, 600, 0)
+    V, rec = fit_envelope(net, plant, lo, hi, 4, sims, 600)
+    assert V.degree == 4 and rec["true_area"] > 10.0
+    z0, tr, conv, _ = simulate_samples(net, plant, lo, hi, 200, 5)
+    z = tr[conv][:, ::50].reshape(-1, 3)
+    z = z[np.abs(z).max(axis=1) > 1e-2]
+    assert (V.evaluate(z) > 0).all()
+    grads = np.stack([V.derivative(i).evaluate(z) for i in range(3)], axis=1)
+    with torch.no_grad():
+        u = plant.saturate(net(torch.as_tensor(z)).reshape(-1, 1))
+        f = plant.step(torch.as_tensor(z), u, [], []).numpy()
+    assert np.mean(np.sum(grads * f, axis=1) < 0) > 0.98
+    assert rec["sampled_area"] > 0.5 * rec["true_area"]
+
+
+@pytest.mark.slow
+def test_the_plain_call_certifies_more_than_the_local_v_and_it_converges():
+    net, plant, rhs = _lag_loop()
+    local = refined_roa(net, plant, BOX, RefineOptions(candidate="local", level_set=False))
+    c = refined_roa(net, plant, BOX, RefineOptions(samples=1000, time_limit=60))
+    assert c.certified, c.reason
+    assert c.volume > 2 * local.volume
+    for z in c.sample(20, seed=3):
+        sol = solve_ivp(rhs, (0, 30), z, rtol=1e-8, atol=1e-10)
+        assert np.abs(sol.y[:, -1]).max() < 1e-3
