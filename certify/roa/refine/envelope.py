@@ -28,9 +28,10 @@ a heuristic: nothing it returns is trusted; the cells prove what holds.
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from certify.loops.trajectories import STEP
-from certify.roa.refine.candidate import _decrease_at, _features, _monomials, _Score
+from certify.roa.refine.candidate import _monomials, _Score
 from certify.roa.refine.expressions import ExactPolynomial
 
 __all__ = ["fit_envelope"]
@@ -49,6 +50,41 @@ def _envelope(tr: np.ndarray, lo: np.ndarray, hi: np.ndarray, step: float) -> np
     for k in range(m.shape[1] - 2, -1, -1):
         m[:, k] = np.maximum(r[:, k], g * m[:, k + 1])
     return m ** 2
+
+
+def _features(x: np.ndarray, mons: list[tuple[int, ...]], gradients: bool = False):
+    """The monomials at the rows of ``x`` (N, m) and, with ``gradients``, their partial
+    derivatives (n arrays (N, m)), from one table of powers."""
+    a = np.asarray(mons)
+    pw = np.ones((int(a.max()) + 1,) + x.shape)
+    for k in range(1, len(pw)):
+        pw[k] = pw[k - 1] * x
+    per = [pw[a[:, i], :, i].T for i in range(x.shape[1])]  # xᵢ^αᵢ, (N, m)
+    value = np.prod(per, axis=0)
+    if not gradients:
+        return value
+    grads = []
+    for i in range(x.shape[1]):
+        g = a[:, i] * pw[np.maximum(a[:, i] - 1, 0), :, i].T
+        for j in range(x.shape[1]):
+            if j != i:
+                g = g * per[j]
+        grads.append(g)
+    return value, grads
+
+
+def _decrease(model, plant, z: np.ndarray, mons, scale: np.ndarray):
+    """Rows D (N, m) with D·c = ∇V·f at ``z`` for V = Σ c_α (z/s)^α, ‖z/s‖² and the
+    monomials F (N, m)."""
+    zt = torch.as_tensor(z)
+    with torch.no_grad():
+        u = plant.saturate(torch.as_tensor(model(zt), dtype=torch.float64).reshape(len(z), -1))
+        f = plant.step(zt, u, [torch.full((len(z),), 0.5 * (a + b)) for a, b in
+                               plant.parameters.values()], []).numpy()
+    x = z / scale
+    F, grads = _features(x, mons, gradients=True)
+    D = sum(g * (f[:, i] / scale[i])[:, None] for i, g in enumerate(grads))
+    return D, np.sum(x * x, axis=1), F
 
 
 def _faces(rng, lo: np.ndarray, hi: np.ndarray, k: int) -> np.ndarray:
@@ -114,7 +150,7 @@ def fit_envelope(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, sims
     near = rng.uniform(lo, hi, (6000, d)) * 2.0 ** -rng.integers(3, 12, (6000, 1))
     starts = z0[:n][conv[:n]]
     parts = [Z, near, starts] + ([extra] if extra is not None and len(extra) else [])
-    D, nrm, F = _decrease_at(model, plant, np.vstack(parts), mons, scale, np.zeros(d))
+    D, nrm, F = _decrease(model, plant, np.vstack(parts), mons, scale)
     delta = np.full(len(nrm), DELTA)
     delta[len(Z):len(Z) + len(near)] = NEAR
     weight = np.ones(len(nrm))
@@ -140,7 +176,7 @@ def fit_envelope(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, sims
     c = _newton(E, e, G, g, np.linalg.lstsq(E, e, rcond=None)[0])
     for _ in range(ROUNDS):
         zq = rng.uniform(lo, hi, (40_000, d)) * 2.0 ** -rng.integers(0, 8, (40_000, 1))
-        Dq, nq, Fq = _decrease_at(model, plant, zq, mons, scale, np.zeros(d))
+        Dq, nq, Fq = _decrease(model, plant, zq, mons, scale)
         fail = (Dq @ c > -DELTA * nq) & (Fq @ c <= 1.2) & (nq > 1e-10)
         Ff = _features(_faces(rng, lo, hi, 10_000) / scale, mons)
         dip = Ff @ c < 1.05
