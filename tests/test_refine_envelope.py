@@ -16,8 +16,8 @@ from torch import nn
 
 from certify.loops.plant import Plant
 from certify.roa.refine import RefineOptions, refined_roa
-from certify.roa.refine.candidate import simulate_samples
-from certify.roa.refine.envelope import RATE, _envelope, _newton, fit_envelope
+from certify.roa.refine.candidate import _decrease_at, _monomials, simulate_samples
+from certify.roa.refine.envelope import RATE, _decrease, _envelope, _newton, fit_envelope
 from certify.roa.refine.roa import fit_plan
 
 M, L, MU, G, TAU = 0.15, 0.5, 0.5, 10.0, 0.1
@@ -77,6 +77,17 @@ def _lag_loop():
                 (v - z[2]) / TAU]
 
     return net, plant, rhs
+
+
+def test_its_rows_are_those_of_the_linear_program():
+    """∇V·f rows, ‖x̃‖² and the monomials from the table of powers equal those the linear
+    program builds monomial by monomial."""
+    net, plant, _ = _lag_loop()
+    z = np.random.default_rng(2).uniform(-1.0, 1.0, (500, 3))
+    mons, scale = _monomials(3, 6), np.array([1.0, 2.0, 2.0])
+    for a, b in zip(_decrease(net, plant, z, mons, scale),
+                    _decrease_at(net, plant, z, mons, scale, np.zeros(3)), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
 
 
 def test_the_envelope_v_decreases_where_the_trajectories_go():
