@@ -49,9 +49,10 @@ class RefineOptions:
     ``lyapunov_degree``: degree of the fitted candidate V (2, 4, 6, ...); ``candidate``:
     "auto" (the local certificate's quadratic V first, then V fitted to simulations unless
     the first is already ``enough`` of the simulated region of attraction; the larger
-    certified region is kept), "fit" (:mod:`certify.roa.refine.candidate`), "local", or a
-    user's V, a Polynomial or a torch module (:mod:`certify.roa.refine.user_candidate`), which
-    is then the only candidate; ``level_set``: for a quadratic candidate ("local" or a
+    certified region is kept), "fit" (:mod:`certify.roa.refine.candidate`; in continuous
+    time from three states :mod:`certify.roa.refine.envelope`), "local", or a user's V, a
+    Polynomial or a torch module (:mod:`certify.roa.refine.user_candidate`), which is then
+    the only candidate; ``level_set``: for a quadratic candidate ("local" or a
     user's) on a polynomial loop, the level-set form (:mod:`certify.roa.refine.s_procedure`)
     is tried first and cells only if it proves nothing (False: cells only);
     ``grid``: root cells per side (None: :func:`root_grid`, at most 32 per side and
