@@ -52,8 +52,11 @@ def test_the_newton_solver_finds_the_squared_hinge_minimum():
 
 def test_the_plan_fits_the_envelope_in_continuous_time_from_three_states():
     opt = RefineOptions()
-    assert fit_plan(3, opt, "auto", True) == [("local", 2), ("envelope", 6), ("envelope", 6)]
-    assert fit_plan(3, opt, "auto", False) == [("local", 2), ("fit", 4), ("fit", 6), ("fit", 6)]
+    assert fit_plan(3, opt, "auto", True) == [("local", 2), ("quadratic", 2), ("envelope", 6),
+                                              ("envelope", 6)]
+    assert fit_plan(3, opt, "fit", True) == [("envelope", 6), ("envelope", 6)]
+    assert fit_plan(3, opt, "auto", False) == [("local", 2), ("quadratic", 2), ("fit", 4),
+                                               ("fit", 6), ("fit", 6)]
     assert fit_plan(2, opt, "auto", True) == [("local", 2), ("fit", 6), ("fit", 6)]
     assert fit_plan(4, opt, "local", True) == [("local", 2)]
 
@@ -120,7 +123,7 @@ def test_the_plain_call_tries_the_envelope_v_keeps_the_best_and_it_converges():
     local = refined_roa(net, plant, BOX, RefineOptions(candidate="local", level_set=False))
     c = refined_roa(net, plant, BOX, RefineOptions(samples=1000, time_limit=60))
     assert c.certified, c.reason
-    assert c.details["round 1"]["candidate"] == "envelope"
+    assert c.details["round 2"]["candidate"] == "envelope"
     assert c.volume >= local.volume > 0.5
     for z in c.sample(20, seed=3):
         sol = solve_ivp(rhs, (0, 30), z, rtol=1e-8, atol=1e-10)

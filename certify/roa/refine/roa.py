@@ -36,6 +36,7 @@ from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominato
 from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
 from certify.roa.refine.proof import SAMPLES as _SAMPLES
 from certify.roa.refine.proof import RefinementProof, cell_sampled_size
+from certify.roa.refine.quadratic import shifted_quadratic
 from certify.roa.refine.s_procedure import LevelSetProof, level_form
 from certify.roa.refine.user_candidate import user_candidate
 from certify.sets.semialgebraic import SemialgebraicSet
@@ -219,7 +220,8 @@ def _by_level_set(cert: Certificate, model: nn.Module, plant, V: ExactPolynomial
 
 def fit_plan(n: int, opt: RefineOptions, mode: str, continuous: bool = False
              ) -> list[tuple[str, int]]:
-    """The candidates in order: the user's V alone, or the local quadratic V, then the
+    """The candidates in order: the user's V alone, or the local quadratic V, then (in three
+    states or more) the shifted quadratic (:mod:`certify.roa.refine.quadratic`), then the
     fits of ``lyapunov_degree`` and their counterexample-guided refits: in continuous time
     and three states or more the envelope fit (:mod:`certify.roa.refine.envelope`), else
     the linear program (:mod:`certify.roa.refine.candidate`; in three states or more a
@@ -227,6 +229,8 @@ def fit_plan(n: int, opt: RefineOptions, mode: str, continuous: bool = False
     if mode == "user":
         return [("user", 0)]
     plan = [("local", 2)] if mode != "fit" else []
+    if mode == "auto" and n >= 3:
+        plan.append(("quadratic", 2))
     if mode != "local":
         if continuous and n >= 3:
             return plan + [("envelope", opt.lyapunov_degree)] * (1 + opt.cegis_rounds)
@@ -320,6 +324,13 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
             V, rec = fit_envelope(model, plant, lo, hi, degree, sims, opt.samples,
                                   seed=opt.seed + rnd, extra=extra, outside=outside)
             rec.update(candidate="envelope", degree=degree)
+        elif kind == "quadratic":
+            note("choosing a shifted quadratic V", round=rnd)
+            V, rec = shifted_quadratic(model, plant, box, loc.V, seed=opt.seed), \
+                {"candidate": "quadratic"}
+            if V is None:
+                cert.details[f"round {rnd}"] = {"area": None, "skipped": True, **rec}
+                continue
         else:
             note(f"fitting a degree-{degree} V to the simulations", round=rnd,
                  proved=None if best is None else best[0])
