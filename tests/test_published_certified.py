@@ -24,6 +24,7 @@ def _converges(z: np.ndarray, net: torch.nn.Module, steps: int = 3000) -> np.nda
 
 
 @pytest.mark.slow
+@pytest.mark.exhaustive  # `make soundness` (about 4 CPU-minutes); bench/external.py measures it
 def test_the_cartpole_baseline_is_certified_beyond_their_set() -> None:
     """Their {V_nn ≤ 4.915} has volume 0.042 in [−1, 1]⁴; the plain call proves more, and
     every sampled state of the claim converges in the true map."""

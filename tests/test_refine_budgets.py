@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import sympy as sp
 import torch
+from lag_pendulum import lag_loop
 from scipy.integrate import solve_ivp
 from torch import nn
 
@@ -115,30 +116,11 @@ def test_three_states_with_the_local_v_certify_and_converge():
     """A continuous pendulum with an actuator lag (θ, ω, a; ȧ = (sat(u) − a)/τ, |u| ≤ 2)
     under a linear LQR controller, box θ ±1, ω ±2, a ±2: the default partition (16³ roots,
     depth 30) proves the local V's level; solve_ivp from the certified set converges."""
-    import scipy.linalg
-
-    th, om, a, u = sp.symbols("theta omega a u")
-    m, ln, mu, g, tau = 0.15, 0.5, 0.5, 10.0, 0.1
-    acc = (sp.Rational(3, 4) * sp.sin(th) - sp.Rational(1, 2) * om + a) / sp.Rational(3, 80)
+    net, plant, rhs = lag_loop()
     box = {"theta": (-1.0, 1.0), "omega": (-2.0, 2.0), "a": (-2.0, 2.0)}
-    plant = Plant((th, om, a), (u,), [om, sp.expand(acc), (u - a) * 10], time="continuous",
-                  input_saturation=(-2.0, 2.0))
-    c_ = 1 / (m * ln**2)
-    A = np.array([[0, 1, 0], [g / ln, -mu * c_, c_], [0, 0, -1 / tau]])
-    B = np.array([[0], [0], [1 / tau]])
-    k = B.T @ scipy.linalg.solve_continuous_are(A, B, np.eye(3), np.eye(1))
-    net = nn.Linear(3, 1, bias=False, dtype=torch.float64)
-    with torch.no_grad():
-        net.weight.copy_(torch.tensor(-k))
     c = refined_roa(net, plant, box, RefineOptions(candidate="local"))
     assert c.certified, c.reason
     assert c.details["cells"]["roots"] == 16**3 and 0.05 < c.volume < 16.0
-
-    def rhs(t, z):
-        v = float(np.clip(-(k @ z)[0], -2.0, 2.0))
-        return [z[1], (m * g * ln * np.sin(z[0]) - mu * z[1] + z[2]) / (m * ln**2),
-                (v - z[2]) / tau]
-
     for z in c.sample(10, seed=2):
         sol = solve_ivp(rhs, (0, 30), z, rtol=1e-8, atol=1e-10)
         assert np.abs(sol.y[:, -1]).max() < 1e-3

@@ -7,20 +7,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.linalg
-import sympy as sp
 import torch
+from lag_pendulum import lag_loop
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
-from torch import nn
 
-from certify.loops.plant import Plant
 from certify.roa.refine import RefineOptions, refined_roa
 from certify.roa.refine.candidate import _decrease_at, _monomials, simulate_samples
 from certify.roa.refine.envelope import RATE, _decrease, _envelope, _newton, fit_envelope
 from certify.roa.refine.roa import fit_plan
 
-M, L, MU, G, TAU = 0.15, 0.5, 0.5, 10.0, 0.1
 BOX = {"theta": (-1.0, 1.0), "omega": (-2.0, 2.0), "a": (-2.0, 2.0)}
 
 
@@ -61,31 +57,10 @@ def test_the_plan_fits_the_envelope_in_continuous_time_from_three_states():
     assert fit_plan(4, opt, "local", True) == [("local", 2)]
 
 
-def _lag_loop():
-    th, om, a, u = sp.symbols("theta omega a u")
-    acc = (sp.Rational(3, 4) * sp.sin(th) - sp.Rational(1, 2) * om + a) / sp.Rational(3, 80)
-    plant = Plant((th, om, a), (u,), [om, sp.expand(acc), (u - a) * 10], time="continuous",
-                  input_saturation=(-2.0, 2.0))
-    c = 1 / (M * L**2)
-    A = np.array([[0, 1, 0], [G / L, -MU * c, c], [0, 0, -1 / TAU]])
-    B = np.array([[0], [0], [1 / TAU]])
-    k = B.T @ scipy.linalg.solve_continuous_are(A, B, np.eye(3), np.eye(1))
-    net = nn.Linear(3, 1, bias=False, dtype=torch.float64)
-    with torch.no_grad():
-        net.weight.copy_(torch.tensor(-k))
-
-    def rhs(t, z):
-        v = float(np.clip(-(k @ z)[0], -2.0, 2.0))
-        return [z[1], (M * G * L * np.sin(z[0]) - MU * z[1] + z[2]) / (M * L**2),
-                (v - z[2]) / TAU]
-
-    return net, plant, rhs
-
-
 def test_its_rows_are_those_of_the_linear_program():
     """∇V·f rows, ‖x̃‖² and the monomials from the table of powers equal those the linear
     program builds monomial by monomial."""
-    net, plant, _ = _lag_loop()
+    net, plant, _ = lag_loop()
     z = np.random.default_rng(2).uniform(-1.0, 1.0, (500, 3))
     mons, scale = _monomials(3, 6), np.array([1.0, 2.0, 2.0])
     for a, b in zip(_decrease(net, plant, z, mons, scale),
@@ -96,7 +71,7 @@ def test_its_rows_are_those_of_the_linear_program():
 def test_the_envelope_v_decreases_where_the_trajectories_go():
     """On states of converging trajectories not used by the fit, V > 0 and ∇V·f < 0 at
     nearly all; its sampled decrease region is over half the sampled true region."""
-    net, plant, _ = _lag_loop()
+    net, plant, _ = lag_loop()
     lo, hi = np.array([-1.0, -2.0, -2.0]), np.array([1.0, 2.0, 2.0])
     sims = simulate_samples(net, plant, lo, hi, 600, 0)
     V, rec = fit_envelope(net, plant, lo, hi, 4, sims, 600)
@@ -119,7 +94,7 @@ def test_the_plain_call_tries_the_envelope_v_keeps_the_best_and_it_converges():
     larger proved set; every sampled state of it converges under solve_ivp. (On this
     loop the envelope V is weak — its sampled decrease region is about 3 of a simulated
     30 — so the local V's set wins.)"""
-    net, plant, rhs = _lag_loop()
+    net, plant, rhs = lag_loop()
     local = refined_roa(net, plant, BOX, RefineOptions(candidate="local", level_set=False))
     c = refined_roa(net, plant, BOX, RefineOptions(samples=1000, time_limit=60))
     assert c.certified, c.reason
