@@ -96,6 +96,15 @@ def _settles(step, z: np.ndarray, net: torch.nn.Module, steps: int = 3000) -> np
     return np.nan_to_num(np.abs(z).max(axis=1), nan=np.inf) < 1e-6
 
 
+def _plain_call(pub):
+    """The plain call ``certify.certify(model, plant, task="roa", region=box)`` on a
+    published loop: the certificate, its wall and CPU seconds."""
+    t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF).ru_utime
+    cert = certify.certify(pub.model, pub.plant, task="roa", region=pub.box)
+    return (cert, time.perf_counter() - t0,
+            resource.getrusage(resource.RUSAGE_SELF).ru_utime - c0)
+
+
 def _box_row(name: str, label: str, step, theirs_label: str, args) -> bool:
     """One row: the plain call on ``name``, their volume, the simulated truth, our claims
     checked by the numpy map ``step``; True when ours ≥ theirs and every sample converges."""
@@ -109,10 +118,7 @@ def _box_row(name: str, label: str, step, theirs_label: str, args) -> bool:
     t0 = time.perf_counter()
     truth = full * float(np.mean(_settles(step, z[:50_000], pub.model)))
     t_truth = time.perf_counter() - t0
-    t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF).ru_utime
-    cert = certify.certify(pub.model, pub.plant, task="roa", region=pub.box)
-    wall = time.perf_counter() - t0
-    cpu = resource.getrusage(resource.RUSAGE_SELF).ru_utime - c0
+    cert, wall, cpu = _plain_call(pub)
     print(f"\n{label}: certified {cert.certified}: {cert.reason}")
     ours = cert.volume if cert.certified else 0.0
     ok = int(_settles(step, cert.sample(args.check, seed=3), pub.model).sum()) \
@@ -165,10 +171,7 @@ def _pendulum(args) -> None:
     truth = full * float(np.mean(_converged(z[:50_000], pub.model)))
     t_truth = time.perf_counter() - t0
 
-    t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF).ru_utime
-    cert = certify.certify(pub.model, pub.plant, task="roa", region=pub.box)
-    wall = time.perf_counter() - t0
-    cpu = resource.getrusage(resource.RUSAGE_SELF).ru_utime - c0
+    cert, wall, cpu = _plain_call(pub)
     print(f"certified: {cert.certified} ({cert.details.get('method')}): {cert.reason}")
     ok = None
     if cert.certified:

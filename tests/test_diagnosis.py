@@ -18,6 +18,7 @@ import certify
 from certify.benchmarks import load_controller
 from certify.loops import plants
 from certify.loops.progress import reporting
+from certify.roa.diagnosis import UNSTABLE_HINT
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 
@@ -74,7 +75,9 @@ def test_an_unstable_loop_is_explained_by_its_linearisation() -> None:
     d = cert.explain()
     assert not cert.certified and d.constraint == "decrease"
     assert d.counterexample is not None and len(d.suggestions) >= 1
-    assert "do not reach the equilibrium" in d.explanation or "unstable" in d.explanation
+    assert "unstable (eigenvalues [1.3" in d.explanation and d.region is None
+    # no smaller region, degree or bound can help an unstable equilibrium
+    assert d.suggestions == [UNSTABLE_HINT]
 
 
 def test_disturbances_are_a_setup_refusal_with_a_pointer_to_reach() -> None:

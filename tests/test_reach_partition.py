@@ -151,13 +151,14 @@ def test_bad_partition_and_terms_are_specific_errors(loop):
 
 @pytest.mark.slow
 def test_double_integrator_five_steps_hug_the_true_sets(loop):
-    """Greedy cells from 2×2 to 8, each unrolled over the five steps: every step's set is
-    within 1.5 × the area of the bounding box of 10⁵ exact true states, all of them inside
-    (docs/reach.md, "Partitioned initial sets")."""
+    """Greedy cells from 2×2 to 5, one a round, each unrolled over the five steps: every
+    step's set is within 1.5 × the area of the bounding box of 10⁵ exact true states, all
+    of them inside (docs/reach.md, "Partitioned initial sets"; measured 1.06 at most, 1.6
+    with one cell)."""
     net, plant = loop
-    r = reach(net, plant, X0, 5, unroll=5, partition=Greedy(8, start=2), executor=2,
-              progress=False)
+    r = reach(net, plant, X0, 5, unroll=5, partition=Greedy(5, start=2, per_round=1),
+              executor=2, progress=False)
     traj = true_states(net, 5)
-    assert len(r.cells) == 8 and r.validated
+    assert len(r.cells) == 5 and r.validated
     assert inside(r, traj)
     assert max(ratios(r, traj)) <= 1.5

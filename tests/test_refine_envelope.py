@@ -95,8 +95,10 @@ def test_the_plain_call_tries_the_envelope_v_keeps_the_best_and_it_converges():
     loop the envelope V is weak — its sampled decrease region is about 3 of a simulated
     30 — so the local V's set wins.)"""
     net, plant, rhs = lag_loop()
-    local = refined_roa(net, plant, BOX, RefineOptions(candidate="local", level_set=False))
-    c = refined_roa(net, plant, BOX, RefineOptions(samples=1000, time_limit=60))
+    # a cell budget, not a time limit, so that the verdict does not depend on the load
+    local = refined_roa(net, plant, BOX, RefineOptions(candidate="local", level_set=False,
+                                                       max_cells=20_000))
+    c = refined_roa(net, plant, BOX, RefineOptions(samples=1000, max_cells=20_000))
     assert c.certified, c.reason
     assert c.details["round 2"]["candidate"] == "envelope"
     assert c.volume >= local.volume > 0.5

@@ -300,20 +300,26 @@ class Plant:
 
     def saturate(self, u: torch.Tensor) -> torch.Tensor:
         """``u`` clipped to :attr:`input_saturation` (unchanged without saturation)."""
+        bounds = self._saturation_tensors(u.dtype)
+        return u if bounds is None else torch.maximum(torch.minimum(u, bounds[1]), bounds[0])
+
+    def _saturation_tensors(self, dtype: torch.dtype
+                            ) -> tuple[torch.Tensor, torch.Tensor] | None:
         if self.input_saturation is None:
-            return u
-        lo = torch.tensor([s[0] for s in self.input_saturation], dtype=u.dtype)
-        hi = torch.tensor([s[1] for s in self.input_saturation], dtype=u.dtype)
-        return torch.maximum(torch.minimum(u, hi), lo)
+            return None
+        return (torch.tensor([s[0] for s in self.input_saturation], dtype=dtype),
+                torch.tensor([s[1] for s in self.input_saturation], dtype=dtype))
 
     def step(self, z: torch.Tensor, u: torch.Tensor, params: list[torch.Tensor],
              dist: list[torch.Tensor], fn: Callable | None = None) -> torch.Tensor:
         """f(z, u) (continuous) or F(z, u) (discrete) for a batch ``z`` (B, n), ``u`` (B, m)."""
         fn = fn or self._torch_dynamics()
-        cols = [z[:, i] for i in range(z.shape[1])] + [u[:, j] for j in range(u.shape[1])]
-        vals = fn(*cols, *params, *dist)
-        return torch.stack([torch.broadcast_to(torch.as_tensor(v, dtype=torch.float64),
-                                               (z.shape[0],)) for v in vals], dim=1)
+        vals = fn(*z.unbind(1), *u.unbind(1), *params, *dist)
+        shape = (z.shape[0],)
+        return torch.stack([v if isinstance(v, torch.Tensor) and v.shape == shape
+                            and v.dtype == torch.float64 else
+                            torch.broadcast_to(torch.as_tensor(v, dtype=torch.float64), shape)
+                            for v in vals], dim=1)
 
     def simulate(self, controller: Any, z0: Any, steps: int, dt: float | None = None,
                  parameters: Any = None, disturbance: Any = None) -> torch.Tensor:
@@ -335,12 +341,20 @@ class Plant:
         out = [z]
         mid = lambda lo, hi: 0.5 * (lo + hi)  # noqa: E731
         zero = lambda lo, hi: 0.0 if lo <= 0 <= hi else 0.5 * (lo + hi)  # noqa: E731
+        sat = self._saturation_tensors(torch.float64)
+        varying = callable(parameters) or callable(disturbance)
+        p = w = None
         with torch.no_grad():
             for k in range(int(steps)):
-                p = self._values(parameters, self.parameters, k, batch, mid, "parameters")
-                w = self._values(disturbance, self.disturbances, k, batch, zero, "disturbance")
+                if varying or p is None:
+                    p = self._values(parameters, self.parameters, k, batch, mid, "parameters")
+                    w = self._values(disturbance, self.disturbances, k, batch, zero,
+                                     "disturbance")
+
                 def rhs(s: torch.Tensor) -> torch.Tensor:
-                    u = self.saturate(_control(controller, s, self.n_inputs))
+                    u = _control(controller, s, self.n_inputs)
+                    if sat is not None:
+                        u = torch.maximum(torch.minimum(u, sat[1]), sat[0])
                     return self.step(s, u, p, w, fn)  # noqa: B023
 
                 if self.time == "discrete":

@@ -10,12 +10,14 @@ the *level set* program (eq. (sosroa)) and the *rounding* charge come after it.
 
 Where it fails is found by the true closed loop (float64 simulation, not a proof):
 
-1. trajectories from a sample of the box ∩ region that do not reach the equilibrium (no
+1. a linearisation at the equilibrium that is unstable (beyond its finite-difference
+   error): no region around it converges, so nothing is simulated;
+2. trajectories from a sample of the box ∩ region that do not reach the equilibrium (no
    V can decrease along a trajectory that stays in the box without converging, nor at a
    second equilibrium);
-2. otherwise the quadratic V of the linearisation (AᵀPA − P = −I, or AᵀP + PA = −I in
+3. otherwise the quadratic V of the linearisation (AᵀPA − P = −I, or AᵀP + PA = −I in
    continuous time) at the sampled states: a state where even it does not decrease, or
-   an unstable linearisation.
+   a marginally stable linearisation.
 
 Trajectories run until they decide (converge, come to rest elsewhere, diverge), so slow
 convergence is not failure. The suggested smaller region is the box shrunk about the
@@ -38,6 +40,9 @@ __all__ = ["Diagnosis", "diagnose"]
 SAMPLES = 2000
 SHRINK = 0.9  # the suggested region: this fraction of the largest failure-free scaling
 FIRST = 256  # the first batch of steps of the simulations (they run on until they decide)
+UNSTABLE_HINT = ("a controller that stabilises the linearisation at the equilibrium: no "
+                 "region around an unstable equilibrium is a region of attraction, so no "
+                 "smaller region, degree or bound can help")
 
 
 @dataclass
@@ -82,6 +87,10 @@ def diagnose(cert: Any, n: int = SAMPLES, seed: int = 0) -> Diagnosis:
     z0 = _sample(cert, n, seed)
     zs = np.array([plant.equilibrium[s] for s in plant.states])
     lo, hi = (np.array([box[s][i] for s in plant.states]) for i in (0, 1))
+    lin = _by_linearisation(cert, z0, zs, strict=True)
+    if "unstable" in lin:
+        return Diagnosis("decrease", lin["explanation"], lin["state"], lin["evidence"],
+                         suggestions=[UNSTABLE_HINT])
     diag = _by_simulation(cert, z0, zs, lo, hi)
     if diag is None:
         diag = _by_linearisation(cert, z0, zs)
@@ -178,8 +187,11 @@ def _closed_loop(cert: Any) -> tuple[Any, str]:
                        .numpy()[:, 1] - z) / h), "continuous"
 
 
-def _by_linearisation(cert: Any, z0: np.ndarray, zs: np.ndarray) -> dict[str, Any]:
-    """The quadratic V of the linearisation at the sampled states (module docstring)."""
+def _by_linearisation(cert: Any, z0: np.ndarray, zs: np.ndarray, strict: bool = False
+                      ) -> dict[str, Any]:
+    """The quadratic V of the linearisation at the sampled states (module docstring).
+    ``strict``: only whether the linearisation is unstable beyond its finite-difference
+    error (then the dict has the key ``unstable``; otherwise it is empty)."""
     from scipy import linalg
 
     F, time = _closed_loop(cert)
@@ -187,7 +199,11 @@ def _by_linearisation(cert: Any, z0: np.ndarray, zs: np.ndarray) -> dict[str, An
     A = np.column_stack([(F(zs + eps * e) - F(zs - eps * e))[0] / (2 * eps)
                          for e in np.eye(k)[:, None, :]])
     eig = np.linalg.eigvals(A)
-    unstable = np.abs(eig).max() >= 1 if time == "discrete" else eig.real.max() >= 0
+    margin = 1e-7 if strict else 0.0
+    unstable = (np.abs(eig).max() >= 1 + margin if time == "discrete"
+                else eig.real.max() >= margin)
+    if strict and not unstable:
+        return {}
     if unstable:
         vec = np.real(np.linalg.eig(A)[1][:, int(np.argmax(
             np.abs(eig) if time == "discrete" else eig.real))])
@@ -195,7 +211,7 @@ def _by_linearisation(cert: Any, z0: np.ndarray, zs: np.ndarray) -> dict[str, An
                 "explanation": "the closed loop's linearisation at the equilibrium is "
                                f"unstable (eigenvalues {np.round(eig, 4).tolist()}): no "
                                "Lyapunov function exists",
-                "evidence": "along its unstable eigenvector"}
+                "evidence": "along its unstable eigenvector", "unstable": True}
     P = linalg.solve_discrete_lyapunov(A.T, np.eye(k)) if time == "discrete" else \
         linalg.solve_continuous_lyapunov(A.T, -np.eye(k))
     d = z0 - zs

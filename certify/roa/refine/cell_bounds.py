@@ -35,6 +35,7 @@ from torch import nn
 from certify.bounds.batched import _EPS, Enclosure, dn, network_enclosure, up
 from certify.poly.rounding import round_down
 from certify.roa.refine.expressions import ExactPolynomial, compile_expression, run_tape
+from certify.sos.check.exact import is_positive_definite
 
 __all__ = ["CellBounds", "LoopBounds", "positive_quadratic"]
 
@@ -62,19 +63,9 @@ def _form(M: list[list[Fraction]], vars: tuple[str, ...]) -> ExactPolynomial:
 
 
 def positive_quadratic(V: ExactPolynomial) -> bool:
-    """V = xᵀPx with P positive definite, exactly (every pivot of P's elimination in
-    rationals positive)."""
+    """V = xᵀPx with P positive definite, exactly."""
     P = _matrix(V)
-    if P is None:
-        return False
-    n = len(P)
-    for k in range(n):
-        if P[k][k] <= 0:
-            return False
-        for i in range(k + 1, n):
-            f = P[i][k] / P[k][k]
-            P[i] = [a - f * b for a, b in zip(P[i], P[k], strict=True)]
-    return True
+    return P is not None and is_positive_definite(P)
 
 
 @dataclass

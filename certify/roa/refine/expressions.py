@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from certify.bounds.batched import Enclosure
+from certify.bounds.batched import Enclosure, dn, imul, up
 from certify.errors import NotPolynomialError
 from certify.poly.rounding import round_down, round_up
 
@@ -105,19 +106,45 @@ class ExactPolynomial:
             out += float(c) * np.prod(x ** np.asarray(a), axis=1)
         return out
 
+    @functools.cached_property
+    def _plan(self) -> _Plan:
+        return _Plan.of(self)
+
     def enclose(self, xs: Sequence[Enclosure]) -> Enclosure:
-        """The enclosure of the polynomial with the variables' enclosures ``xs``."""
-        powers: dict[tuple[int, int], Enclosure] = {}
-        total = None
-        for a, c in self.terms:
-            term = xs[0].constant_like(round_down(c), round_up(c))
-            for i, k in enumerate(a):
-                if k:
-                    if (i, k) not in powers:
-                        powers[(i, k)] = xs[i].power(k)
-                    term = term * powers[(i, k)]
-            total = term if total is None else total + term
-        return total if total is not None else xs[0].constant_like(0.0, 0.0)
+        """The enclosure of the polynomial with the variables' enclosures ``xs``: each
+        monomial's interval a product of the variables' power intervals (even powers
+        tight), Σ_α [c_α]·[x^α] rounded outward; its gradient by the chain rule
+        Σᵢ [∂ᵢP](xs)·∇xᵢ. On coordinates (∇xᵢ = eᵢ) this is the term-by-term product rule's
+        enclosure; on composed enclosures each ∇xᵢ is factored out of the sum over terms
+        (tighter where many terms share it, looser where the product rule would factor a
+        common monomial out), vectorised over terms where the product rule went term by
+        term (docs/certify.md, "Refinement")."""
+        plan = self._plan
+        shape = xs[0].lo.shape
+        lo = np.stack([np.broadcast_to(x.lo, shape) for x in xs]).reshape(len(xs), -1)
+        hi = np.stack([np.broadcast_to(x.hi, shape) for x in xs]).reshape(len(xs), -1)
+        grad = xs[0].glo is not None
+        sums = plan.sums if grad else plan.sums[:1]
+        out = [(np.empty(lo.shape[1]), np.empty(lo.shape[1])) for _ in sums]
+        step = max(1, _CHUNK // max(1, len(plan.last)))
+        for s in range(0, lo.shape[1], step):
+            mlo, mhi = plan.monomials(lo[:, s:s + step], hi[:, s:s + step])
+            for (rows, clo, chi), (olo, ohi) in zip(sums, out, strict=True):
+                olo[s:s + step], ohi[s:s + step] = _sum_scaled(rows, clo, chi, mlo, mhi)
+        val = Enclosure(out[0][0].reshape(shape), out[0][1].reshape(shape))
+        if not grad:
+            return val
+        glo = ghi = None
+        for (dlo, dhi), (rows, _, _), x in zip(out[1:], sums[1:], xs, strict=True):
+            if not len(rows):
+                continue
+            a, b = imul(dlo.reshape(shape)[..., None], dhi.reshape(shape)[..., None],
+                        x.glo, x.ghi)
+            glo, ghi = (a, b) if glo is None else (dn(glo + a), up(ghi + b))
+        if glo is None:
+            glo, ghi = np.zeros_like(xs[0].glo), np.zeros_like(xs[0].ghi)
+        val.glo, val.ghi = glo, ghi
+        return val
 
     def to_json(self) -> dict[str, Any]:
         return {"vars": list(self.vars),
@@ -126,6 +153,95 @@ class ExactPolynomial:
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> ExactPolynomial:
         return cls.from_dict(d["vars"], {tuple(a): Fraction(c) for a, c in d["terms"]})
+
+
+_CHUNK = 1 << 20  # monomials × cells per block of :meth:`ExactPolynomial.enclose`
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """How :meth:`ExactPolynomial.enclose` evaluates a polynomial and its partial
+    derivatives: the union of their monomials, each the product of a parent monomial (in
+    fewer variables; −1: none) and the power ``power`` of its last variable ``last``, in
+    parent-first order and grouped by ``levels`` (the number of variables); ``sums``: per
+    polynomial (P, then ∂₁P, …) the rows of its monomials and its coefficients' bounds."""
+
+    last: np.ndarray
+    power: np.ndarray
+    parent: np.ndarray
+    levels: tuple[tuple[int, int], ...]
+    top: int
+    sums: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
+
+    @classmethod
+    def of(cls, p: ExactPolynomial) -> _Plan:
+        polys = [p] + [p.derivative(i) for i in range(len(p.vars))]
+        seen: set[Monomial] = set()
+        for q in polys:
+            for a, _ in q.terms:
+                while a not in seen:  # a and its parents (the last variable dropped)
+                    seen.add(a)
+                    nz = [i for i, k in enumerate(a) if k]
+                    if not nz:
+                        break
+                    a = a[:nz[-1]] + (0,) * (len(a) - nz[-1])
+        order = sorted(seen, key=lambda a: (sum(1 for k in a if k), a))
+        row = {a: r for r, a in enumerate(order)}
+        last, power, parent = [], [], []
+        for a in order:
+            nz = [i for i, k in enumerate(a) if k]
+            i = nz[-1] if nz else 0
+            last.append(i)
+            power.append(a[i] if nz else 0)
+            parent.append(row[a[:i] + (0,) * (len(a) - i)] if len(nz) > 1 else -1)
+        width = [sum(1 for k in a if k) for a in order]
+        levels = tuple((width.index(w), len(width) - width[::-1].index(w))
+                       for w in sorted(set(width)))
+        sums = tuple((np.array([row[a] for a, _ in q.terms], dtype=np.int64),
+                      np.array([round_down(c) for _, c in q.terms]),
+                      np.array([round_up(c) for _, c in q.terms])) for q in polys)
+        return cls(np.array(last, dtype=np.int64), np.array(power, dtype=np.int64),
+                   np.array(parent, dtype=np.int64), levels,
+                   max(power, default=0), sums)
+
+    def monomials(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The monomials' intervals (rows) on the variables' intervals ``lo``, ``hi``
+        (n, B)."""
+        plo, phi = _power_table(lo, hi, self.top)
+        mlo = plo[self.last, self.power]
+        mhi = phi[self.last, self.power]
+        for a, b in self.levels:
+            if self.parent[a] < 0:
+                continue
+            par = self.parent[a:b]
+            mlo[a:b], mhi[a:b] = imul(mlo[par], mhi[par], mlo[a:b], mhi[a:b])
+        return mlo, mhi
+
+
+def _power_table(lo: np.ndarray, hi: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """[x^j] for j = 0, …, k on the intervals [lo, hi] (n, B): arrays (n, k + 1, B), x⁰ = 1
+    exactly."""
+    out_lo, out_hi = [np.ones_like(lo)], [np.ones_like(hi)]
+    for j in range(1, k + 1):
+        e = Enclosure(lo, hi).power(j)
+        out_lo.append(e.lo)
+        out_hi.append(e.hi)
+    return np.stack(out_lo, axis=1), np.stack(out_hi, axis=1)
+
+
+def _sum_scaled(rows: np.ndarray, clo: np.ndarray, chi: np.ndarray, mlo: np.ndarray,
+                mhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Σ_t [c_t]·[m_{rows[t]}] (over the rows of the monomials' intervals), pairwise, each
+    operation rounded outward."""
+    if not len(rows):
+        return np.zeros(mlo.shape[1]), np.zeros(mlo.shape[1])
+    lo, hi = imul(clo[:, None], chi[:, None], mlo[rows], mhi[rows])
+    while len(lo) > 1:
+        if len(lo) % 2:
+            lo = np.concatenate([lo, np.zeros_like(lo[:1])])
+            hi = np.concatenate([hi, np.zeros_like(hi[:1])])
+        lo, hi = dn(lo[0::2] + lo[1::2]), up(hi[0::2] + hi[1::2])
+    return lo[0], hi[0]
 
 
 # ---------------------------------------------------------------- plant expressions

@@ -138,8 +138,8 @@ def float_rref(m: np.ndarray, pivot_tol: float = 1e-9) -> np.ndarray:
     return m[:r]
 
 
-def _is_pd(g: list[list[Fraction]]) -> bool:
-    """Exact LDLᵀ: every pivot positive."""
+def is_positive_definite(g: list[list[Fraction]]) -> bool:
+    """A symmetric rational matrix is positive definite: exact LDLᵀ, every pivot positive."""
     a = [r[:] for r in g]
     n = len(a)
     for k in range(n):
@@ -235,7 +235,7 @@ def exact_check(con, blocks, y: np.ndarray, chk: SOSCheck,
         gm = [[Fraction(0)] * r for _ in range(r)]
         for k, (a_, b_) in enumerate(zip(gi.tolist(), gj.tolist(), strict=False)):
             gm[a_][b_] = gm[b_][a_] = g[start + k]
-        if not _is_pd(gm):
+        if not is_positive_definite(gm):
             return fail("rounded Gram matrix is not positive definite on the face")
     how = "on the given face" if faces and any(k in faces for k in con.blocks) else \
         "(facial reduction)"
@@ -381,7 +381,7 @@ def exact_program(prog, y: np.ndarray, faces: dict | None = None
         gm = [[Fraction(0)] * r for _ in range(r)]
         for t, (a_, c_) in enumerate(zip(ga.tolist(), gb.tolist(), strict=True)):
             gm[a_][c_] = gm[c_][a_] = sol[start + t]
-        if r and not _is_pd(gm):
+        if r and not is_positive_definite(gm):
             return None, "a rounded Gram matrix is not positive definite on its face"
     for con in prog.sos:  # the proof: p(y*) = Σ_k coeff(m_kᵀ Q_k m_k) exactly
         bl = [prog.blocks[k] for k in con.blocks]
