@@ -199,7 +199,9 @@ def _by_linearisation(cert: Any, z0: np.ndarray, zs: np.ndarray, strict: bool = 
     A = np.column_stack([(F(zs + eps * e) - F(zs - eps * e))[0] / (2 * eps)
                          for e in np.eye(k)[:, None, :]])
     eig = np.linalg.eigvals(A)
-    margin = 1e-7 if strict else 0.0
+    # the finite differences of a 1e-5 RK4 step (continuous) err by about 1e-6·|A|
+    margin = (1e-6 if time == "discrete" else 1e-4) * max(1.0, np.abs(A).max()) \
+        if strict else 0.0
     unstable = (np.abs(eig).max() >= 1 + margin if time == "discrete"
                 else eig.real.max() >= margin)
     if strict and not unstable:
