@@ -300,8 +300,7 @@ class Plant:
 
     def saturate(self, u: torch.Tensor) -> torch.Tensor:
         """``u`` clipped to :attr:`input_saturation` (unchanged without saturation)."""
-        bounds = self._saturation_tensors(u.dtype)
-        return u if bounds is None else torch.maximum(torch.minimum(u, bounds[1]), bounds[0])
+        return _clip(u, self._saturation_tensors(u.dtype))
 
     def _saturation_tensors(self, dtype: torch.dtype
                             ) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -352,9 +351,7 @@ class Plant:
                                      "disturbance")
 
                 def rhs(s: torch.Tensor) -> torch.Tensor:
-                    u = _control(controller, s, self.n_inputs)
-                    if sat is not None:
-                        u = torch.maximum(torch.minimum(u, sat[1]), sat[0])
+                    u = _clip(_control(controller, s, self.n_inputs), sat)
                     return self.step(s, u, p, w, fn)  # noqa: B023
 
                 if self.time == "discrete":
@@ -389,6 +386,11 @@ class Plant:
         a = m.jacobian([sp.Symbol(s) for s in self.states]).subs(subs)
         b = m.jacobian([sp.Symbol(u) for u in self.inputs]).subs(subs)
         return np.array(a.evalf(), dtype=np.float64), np.array(b.evalf(), dtype=np.float64)
+
+
+def _clip(u: torch.Tensor, bounds: tuple[torch.Tensor, torch.Tensor] | None) -> torch.Tensor:
+    """``u`` clipped to ``bounds`` (lo, hi); unchanged for None."""
+    return u if bounds is None else torch.maximum(torch.minimum(u, bounds[1]), bounds[0])
 
 
 def _control(controller: Any, z: torch.Tensor, n_inputs: int) -> torch.Tensor:
