@@ -103,3 +103,29 @@ def test_point_enclosures_and_the_zero_polynomial() -> None:
     z = Enclosure.boxes(np.zeros((3, 2)), np.ones((3, 2)))
     e = zero.enclose([z[0], z[1]])
     assert (e.lo == 0).all() and (e.hi == 0).all() and (e.glo == 0).all() and (e.ghi == 0).all()
+
+
+def test_centred_range_holds_the_exact_values_and_beats_intervals_far_out() -> None:
+    """The Taylor form about the centres (the cells' range of V): every exact value at
+    sampled points (and at the corners, where it can be tight) lies in it; on boxes away
+    from the origin it is narrower than the interval form, whose terms no longer cancel."""
+    rng = np.random.default_rng(5)
+    narrower = 0
+    for _ in range(25):
+        n = int(rng.integers(1, 5))
+        p = random_polynomial(rng, n)
+        c = rng.uniform(-2, 2, (6, n))
+        r = rng.uniform(0, 0.3, (6, n)) * (rng.uniform(size=(6, n)) > 0.1)
+        lo, hi = c - r, c + r
+        tlo, thi = p.centred_range(lo, hi)
+        for k in range(len(c)):
+            corners = [np.where(np.array([(m >> i) & 1 for i in range(n)]) == 1, hi[k], lo[k])
+                       for m in range(2 ** n)]
+            for x in corners + list(rng.uniform(lo[k], hi[k], (20, n))):
+                assert holds(tlo[k], thi[k], exact(p, [F(float(v)) for v in x]))
+        z = Enclosure.boxes(lo, hi)
+        e = p.enclose([z[i] for i in range(n)])
+        narrower += int(np.sum(thi - tlo < e.hi - e.lo))
+    assert narrower > 75  # of 150 boxes
+    zero = ExactPolynomial.from_dict(("x0",), {})
+    assert zero.centred_range(np.zeros((2, 1)), np.ones((2, 1)))[0].tolist() == [0.0, 0.0]

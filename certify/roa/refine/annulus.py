@@ -289,14 +289,18 @@ def sampled_levels(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray, eps: floa
         if bf.v_lo[k] < cap.level:
             cap = _Cap(float(bf.v_lo[k]), "face", -1, face[k])
     cap0 = _Cap(cap.level, cap.limit, -1, cap.point)
-    if bounds.local_lo is not None and bounds.inner is None:
-        near = rng.uniform(np.maximum(2 * bounds.local_lo, lo), np.minimum(2 * bounds.local_hi,
-                                                                             hi), (n, d))
+    cube = bounds.inner_lo is not None
+    if bounds.local_lo is not None and (bounds.inner is None or cube):
+        c_lo, c_hi = (bounds.inner_lo, bounds.inner_hi) if cube else \
+            (bounds.local_lo, bounds.local_hi)
+        near = rng.uniform(np.maximum(2 * c_lo, lo), np.minimum(2 * c_hi, hi), (n, d))
         bn = bounds((near, near))
         out = np.concatenate([~bn.loc_ok, ~b.loc_ok])
         v = np.concatenate([bn.v_lo, b.v_lo])
         if out.any() and 0.9 * float(v[out].min()) < cap0.level:
             cap0 = _Cap(0.9 * float(v[out].min()))
+    if cube and cap0.level > bounds.inner:  # γ₀ ≤ inner: below(cap) is at most inner
+        cap0 = _Cap(float(np.nextafter(bounds.inner, np.inf)))
     return cap0, cap
 
 
@@ -393,8 +397,8 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
     log.info("refine: sampled caps γ₀ ≤ %.6g, γ ≤ %.6g", start0.level, start.level)
     try:
         tree.evaluate(np.arange(tree.size), run, chunk=run.chunk(tree.size))
-        if bounds.inner is not None:  # {V ≤ inner} ⊂ L: (a) holds with γ₀ = inner, no cells
-            gamma0 = bounds.inner
+        if bounds.inner is not None and bounds.inner_lo is None:
+            gamma0 = bounds.inner  # {V ≤ inner} ⊂ L: (a) holds with γ₀ = inner, no cells
         else:
             cap0 = _phase(tree, run, lambda b, c: b.loc_ok | (b.v_lo > c), options, counts,
                           "γ₀", [], lambda b: np.ones(len(b.v_lo), dtype=bool), start0)

@@ -24,6 +24,7 @@ mean-value form around the cell's centre.
 from __future__ import annotations
 
 import functools
+import math
 import operator
 from dataclasses import dataclass
 from fractions import Fraction
@@ -33,11 +34,11 @@ import sympy as sp
 from torch import nn
 
 from certify.bounds.batched import _EPS, Enclosure, dn, network_enclosure, up
-from certify.poly.rounding import round_down
+from certify.poly.rounding import round_down, round_up
 from certify.roa.refine.expressions import ExactPolynomial, compile_expression, run_tape
 from certify.sos.check.exact import is_positive_definite
 
-__all__ = ["CellBounds", "LoopBounds", "positive_quadratic"]
+__all__ = ["CellBounds", "LoopBounds", "inner_cube", "inner_level", "positive_quadratic"]
 
 
 def _matrix(V: ExactPolynomial) -> list[list[Fraction]] | None:
@@ -74,7 +75,8 @@ class CellBounds:
     bound of the decrease; ``plus_ok`` the successor stays in the region (always True in
     continuous time); ``loc_ok`` the cell's part in {V ≤ γ₀} lies in the local
     certificate's set L (the whole cell does; or {V ≤ inner} ⊂ L for a level ``inner`` of
-    :func:`inner_level`: then every cell, with Theorem A's γ₀ ≤ inner); ``axis`` the
+    :func:`inner_level`: then every cell, with Theorem A's γ₀ ≤ inner; or {V ≤ inner} ∩ C
+    ⊂ L for the cube C of :func:`inner_cube`: every cell in C, with γ₀ ≤ inner); ``axis`` the
     side whose width contributes most to the decrease bound (where to split)."""
 
     v_lo: np.ndarray
@@ -124,6 +126,69 @@ def inner_level(V: ExactPolynomial, V_loc: ExactPolynomial | None, gamma_loc: fl
     return float(round_down(Fraction(gamma_loc) / lam_q))
 
 
+def _dyadic_up(x: float, bits: int = 12) -> Fraction:
+    """A dyadic rational ≥ x > 0 with ``bits`` significant bits: the same on every machine
+    for a nearby x, so a re-check recomputes the same level."""
+    m, e = math.frexp(x)
+    return Fraction(math.ceil(m * 2 ** bits)) * Fraction(2) ** (e - bits)
+
+
+def _dyadic_down(x: float, bits: int = 12) -> Fraction:
+    m, e = math.frexp(x)
+    return Fraction(math.floor(m * 2 ** bits)) * Fraction(2) ** (e - bits)
+
+
+def inner_cube(V: ExactPolynomial, V_loc: ExactPolynomial | None, gamma_loc: float
+               ) -> tuple[float, list[Fraction]] | None:
+    """For V = V₂ + H (V₂ its quadratic part, positive definite; H of degrees ≥ 3) a level g
+    and half sides ρ of a cube C = {|xᵢ| ≤ ρᵢ} with {x ∈ C : V(x) ≤ g} ⊂ {V_loc ≤ γ_loc},
+    exactly; else None. On C, with yᵢ = xᵢ/ρᵢ ∈ [−1, 1]: |H(x)| ≤ Σ|h_α|ρ^α ‖y‖_∞^|α| ≤
+    K‖y‖² and V₂(x) ≥ μ‖y‖² (μ ≤ λ_min(DP₂D), D = diag ρ), so V ≥ (1 − K/μ)V₂; with
+    V_loc ≤ λ̄V₂ (λ̄V₂ − V_loc positive semidefinite), V ≤ g = (1 − K/μ)γ_loc/λ̄ gives
+    V_loc ≤ γ_loc. The cube is twice (or 1.5, 1.25 times) the extent of {V₂ ≤ γ_loc/λ̄},
+    so that {V ≤ g} lies well inside it; the cells show V > g off C."""
+    if V_loc is None or not gamma_loc > 0 or not isinstance(V, ExactPolynomial) or \
+            not positive_quadratic(V_loc) or any(sum(a) < 2 for a, _ in V.terms):
+        return None
+    V2 = ExactPolynomial.from_dict(V.vars, {a: c for a, c in V.terms if sum(a) == 2})
+    if not positive_quadratic(V2):
+        return None
+    P = np.array([[float(v) for v in row] for row in _matrix(V2)])
+    Q = np.array([[float(v) for v in row] for row in _matrix(V_loc)])
+    lam = float(np.max(np.linalg.eigvals(np.linalg.solve(P, Q)).real)) * (1 + 1e-6)
+    if not (np.isfinite(lam) and lam > 0):
+        return None
+    lam_q = _dyadic_up(lam)
+    gap = {a: lam_q * c for a, c in V2.terms}
+    for a, c in V_loc.terms:
+        gap[a] = gap.get(a, Fraction(0)) - c
+    if not positive_quadratic(ExactPolynomial.from_dict(V.vars, gap)):
+        return None
+    g2 = Fraction(gamma_loc) / lam_q  # {V₂ ≤ g2} ⊂ {V_loc ≤ γ_loc}
+    extent = np.sqrt(float(g2) * np.diag(np.linalg.inv(P)))
+    P2 = _matrix(V2)
+    n = len(V.vars)
+    for factor in (2.0, 1.5, 1.25):
+        rho = [_dyadic_up(factor * e) for e in extent]
+        M = [[P2[i][j] * rho[i] * rho[j] for j in range(n)] for i in range(n)]
+        mu = float(np.min(np.linalg.eigvalsh(np.array([[float(v) for v in r] for r in M]))))
+        if not mu > 0:
+            continue
+        mu_q = _dyadic_down(mu * (1 - 1e-6))
+        if not is_positive_definite([[M[i][j] - (mu_q if i == j else 0) for j in range(n)]
+                                     for i in range(n)]):
+            continue
+        K = Fraction(0)
+        for a, c in V.terms:
+            if sum(a) >= 3:
+                K += abs(c) * functools.reduce(operator.mul, (r ** k for r, k in
+                                                              zip(rho, a, strict=True)))
+        delta = K / mu_q
+        if delta < Fraction(1, 2):
+            return round_down((1 - delta) * g2), rho
+    return None
+
+
 class LoopBounds:
     """The closed loop ``plant`` + ``model`` with a fixed V (over x = z − z*, exact
     coefficients) and the local certificate ({V_loc ≤ γ_loc} ∩ ``local_box``, V_loc over
@@ -154,6 +219,13 @@ class LoopBounds:
         self.convex = positive_quadratic(V)
         self.V_loc = V_loc
         self.inner = inner_level(V, V_loc, float(gamma_loc))  # {V ≤ inner} ⊂ L's ellipsoid
+        self.inner_lo = self.inner_hi = None  # or {V ≤ inner} ∩ C ⊂ L, C = [inner_lo, inner_hi]
+        nested = inner_cube(V, V_loc, float(gamma_loc)) if self.inner is None else None
+        if nested is not None:
+            self.inner, rho = nested
+            zq = [Fraction(float(v)) for v in self.z_star]
+            self.inner_lo = np.array([round_up(z - r) for z, r in zip(zq, rho, strict=True)])
+            self.inner_hi = np.array([round_down(z + r) for z, r in zip(zq, rho, strict=True)])
         self.split = None  # (A, xᵀ(AᵀPA − P)x) of the split decrease (module docstring)
         if self.convex and plant.time == "discrete":
             self.split = self._linear_split()
@@ -269,12 +341,20 @@ class LoopBounds:
             plus_ok = np.ones(len(lo), dtype=bool)
         if vloc is None:
             loc_ok = np.zeros(len(lo), dtype=bool)
-        elif self.inner is not None:
+        elif self.inner is not None and self.inner_lo is None:
             loc_ok = np.ones(len(lo), dtype=bool)
         else:
             inside = np.all((lo >= self.local_lo) & (hi <= self.local_hi), axis=1)
             loc_ok = inside & (vloc.upper(vlocc, r) <= self.gamma_loc)
-        v_lo = v.lower(vc, r)
+            if self.inner_lo is not None:  # a cell in C: its part in {V ≤ inner} lies in L
+                loc_ok |= np.all((lo >= self.inner_lo) & (hi <= self.inner_hi), axis=1)
+        v_lo, v_hi = v.lower(vc, r), v.upper(vc, r)
+        if self.composed and self.V.degree > 2:  # the Taylor form about the centres
+            x = [z[i] - z[i].constant_like(self.z_star[i], self.z_star[i])
+                 for i in range(len(self.states))]
+            t_lo, t_hi = self.V.centred_range(np.stack([e.lo for e in x], axis=1),
+                                              np.stack([e.hi for e in x], axis=1))
+            v_lo, v_hi = np.maximum(v_lo, t_lo), np.minimum(v_hi, t_hi)
         if self.convex:  # V ≥ V(c) + ∇V(c)·(x − c) ≥ V(c) − Σ|∂ᵢV(c)| rᵢ, and V ≥ 0
             e = self.V.enclose(self._centred(zc))
             gc = np.maximum(np.abs(e.glo), np.abs(e.ghi))
@@ -283,7 +363,7 @@ class LoopBounds:
         dv_hi = dv.upper(dvc, r)
         if self.split is not None:
             dv_hi = np.minimum(dv_hi, self._split_decrease(z, zc, h, hc, r))
-        return CellBounds(v_lo, v.upper(vc, r), dv_hi, plus_ok, loc_ok, np.argmax(g, axis=1))
+        return CellBounds(v_lo, v_hi, dv_hi, plus_ok, loc_ok, np.argmax(g, axis=1))
 
 
 def _narrow(e: Enclosure, centre: Enclosure, r: np.ndarray) -> Enclosure:

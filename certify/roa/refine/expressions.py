@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -146,6 +147,68 @@ class ExactPolynomial:
         val.glo, val.ghi = glo, ghi
         return val
 
+    @functools.cached_property
+    def _taylor(self) -> tuple[_Plan, tuple[tuple[Monomial, np.ndarray, np.ndarray, np.ndarray],
+                                             ...]]:
+        """The plan of :meth:`centred_range`: the monomials x^γ of every ∂^βP/β! (a plan
+        over them all) and, per β, the rows and coefficients Σ_{α ≥ β} c_α·C(α, β) of its
+        monomials x^{α−β}."""
+        shifted: dict[Monomial, dict[Monomial, Fraction]] = {}
+        for a, c in self.terms:
+            for b in itertools.product(*(range(k + 1) for k in a)):
+                g = tuple(k - j for k, j in zip(a, b, strict=True))
+                w = c * math.prod(math.comb(k, j) for k, j in zip(a, b, strict=True))
+                row = shifted.setdefault(b, {})
+                row[g] = row.get(g, Fraction(0)) + w
+        closure = ExactPolynomial.from_dict(self.vars, {g: Fraction(1) for d in
+                                                        shifted.values() for g in d})
+        plan = closure._plan
+        rows = tuple((b, np.array([plan.index[g] for g in d], dtype=np.int64),
+                      np.array([round_down(w) for w in d.values()]),
+                      np.array([round_up(w) for w in d.values()]))
+                     for b, d in sorted(shifted.items()))
+        return plan, rows
+
+    def centred_range(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of P on the boxes [lo, hi] (N, n), from its Taylor expansion about their
+        centres c: P(c + h) = Σ_β a_β h^β with a_β = ∂^βP(c)/β! enclosed at c and h^β in
+        [0, r^β] (every βᵢ even) or [−r^β, r^β], r the half widths; all rounded outward.
+        Far from the origin the a_β keep the cancellations between P's terms that the
+        interval form of :meth:`enclose` loses (a degree-6 V of four states: −231 there
+        where V ≥ 4 on a root cell)."""
+        plan, rows = self._taylor
+        if not rows:
+            return np.zeros(len(lo)), np.zeros(len(lo))
+        c = 0.5 * (lo + hi)
+        r = up(np.maximum(hi - c, c - lo))
+        mlo, mhi = plan.monomials(c.T.copy(), c.T.copy())
+        top = max(max(b) for b, *_ in rows)
+        rp = [np.ones_like(r)]  # rp[k] ≥ r^k
+        for _ in range(top):
+            rp.append(up(rp[-1] * r))
+        parts_lo, parts_hi = [], []
+        for b, idx, clo, chi in rows:
+            alo, ahi = _sum_scaled(idx, clo, chi, mlo, mhi)
+            if not any(b):
+                parts_lo.append(alo)
+                parts_hi.append(ahi)
+                continue
+            R = np.ones(len(r))
+            for i, k in enumerate(b):
+                if k:
+                    R = up(R * rp[k][:, i])
+            tlo = np.zeros_like(R) if all(k % 2 == 0 for k in b) else -R
+            plo, phi = imul(alo, ahi, tlo, R)
+            parts_lo.append(plo)
+            parts_hi.append(phi)
+        out_lo, out_hi = np.stack(parts_lo), np.stack(parts_hi)
+        while len(out_lo) > 1:
+            if len(out_lo) % 2:
+                out_lo = np.concatenate([out_lo, np.zeros_like(out_lo[:1])])
+                out_hi = np.concatenate([out_hi, np.zeros_like(out_hi[:1])])
+            out_lo, out_hi = dn(out_lo[0::2] + out_lo[1::2]), up(out_hi[0::2] + out_hi[1::2])
+        return out_lo[0], out_hi[0]
+
     def to_json(self) -> dict[str, Any]:
         return {"vars": list(self.vars),
                 "terms": [[list(a), f"{c.numerator}/{c.denominator}"] for a, c in self.terms]}
@@ -164,7 +227,8 @@ class _Plan:
     derivatives: the union of their monomials, each the product of a parent monomial (in
     fewer variables; −1: none) and the power ``power`` of its last variable ``last``, in
     parent-first order and grouped by ``levels`` (the number of variables); ``sums``: per
-    polynomial (P, then ∂₁P, …) the rows of its monomials and its coefficients' bounds."""
+    polynomial (P, then ∂₁P, …) the rows of its monomials and its coefficients' bounds;
+    ``index``: the row of each monomial."""
 
     last: np.ndarray
     power: np.ndarray
@@ -172,6 +236,7 @@ class _Plan:
     levels: tuple[tuple[int, int], ...]
     top: int
     sums: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
+    index: Mapping[Monomial, int]
 
     @classmethod
     def of(cls, p: ExactPolynomial) -> _Plan:
@@ -202,7 +267,7 @@ class _Plan:
                       np.array([round_up(c) for _, c in q.terms])) for q in polys)
         return cls(np.array(last, dtype=np.int64), np.array(power, dtype=np.int64),
                    np.array(parent, dtype=np.int64), levels,
-                   max(power, default=0), sums)
+                   max(power, default=0), sums, row)
 
     def monomials(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The monomials' intervals (rows) on the variables' intervals ``lo``, ``hi``
