@@ -100,16 +100,17 @@ def test_a_time_limit_caps_the_level_and_is_named():
 
 
 def test_a_small_set_in_a_large_box_is_measured_where_the_cells_are():
-    """On x ±1000 the proved ellipse has an area of about 0.16 in a box of 4·10⁶ (no uniform
-    sample of the box would land in it): the area is sampled in the cells that can meet
-    {V ≤ γ} and matches the ellipse's exact area πγ/√det."""
+    """On x ±1000 the proved ellipse has an area of a few units in a box of 4·10⁶ (no
+    uniform sample of the box would land in it): the area is sampled in the cells that can
+    meet {V ≤ γ} and matches the ellipse's exact area πγ/√det, below the 6.475 of the best
+    quadratic V (Drake's level set)."""
     c = refined_roa(_zero(), _vdp(), _box(1000.0), RefineOptions(**LOCAL, grid=4,
                                                                  max_depth=24))
     assert c.certified, c.reason
     q = {k: float(v) for k, v in c.proof.V.as_dict().items()}
     a, b, d = q[(2, 0)], q.get((1, 1), 0.0), q[(0, 2)]
     exact = np.pi * c.gamma / np.sqrt(a * d - b * b / 4)
-    assert 0.01 < exact < 1.0 and abs(c.area - exact) < 0.02 * exact
+    assert 0.01 < exact < 6.475 and abs(c.area - exact) < 0.02 * exact
 
 
 def test_three_states_with_the_local_v_certify_and_converge():

@@ -33,7 +33,7 @@ import numpy as np
 import sympy as sp
 from torch import nn
 
-from certify.bounds.batched import _EPS, Enclosure, dn, network_enclosure, up
+from certify.bounds.batched import _EPS, Enclosure, dn, imul, network_enclosure, up
 from certify.poly.rounding import round_down, round_up
 from certify.roa.refine.expressions import ExactPolynomial, compile_expression, run_tape
 from certify.sos.check.exact import is_positive_definite
@@ -229,6 +229,9 @@ class LoopBounds:
         self.split = None  # (A, xᵀ(AᵀPA − P)x) of the split decrease (module docstring)
         if self.convex and plant.time == "discrete":
             self.split = self._linear_split()
+        self.lie_split = None  # (A, ∇V·Ax) of the split Lie derivative (module docstring)
+        if exact and plant.time == "continuous":
+            self.lie_split = self._lie_linear()
         self.gamma_loc = float(gamma_loc)
         self.region_lo = np.array([region_box[s][0] for s in self.states])
         self.region_hi = np.array([region_box[s][1] for s in self.states])
@@ -293,6 +296,53 @@ class LoopBounds:
         if not positive_quadratic(_form([[-v for v in row] for row in M], self.V.vars)):
             return None
         return A, q
+
+    def _lie_linear(self) -> tuple[np.ndarray, ExactPolynomial] | None:
+        """A = the midpoint of ∂f at the equilibrium (floats) and q = ∇V·Ax in exact
+        rationals; None where A is not finite."""
+        n = len(self.states)
+        zero = self.z_star[None]
+        _, _, _, h, _ = self._pipeline(Enclosure.boxes(zero, zero))
+        A = np.stack([0.5 * (h[i].glo[0] + h[i].ghi[0]) for i in range(n)])
+        if not np.all(np.isfinite(A)):
+            return None
+        q: dict[tuple[int, ...], Fraction] = {}
+        for i, d in enumerate(self.grad_V):
+            for j in range(n):
+                if A[i, j] != 0.0:
+                    a_ij = Fraction(float(A[i, j]))
+                    for a, c in d.terms:
+                        b = a[:j] + (a[j] + 1,) + a[j + 1:]
+                        q[b] = q.get(b, Fraction(0)) + c * a_ij
+        return A, ExactPolynomial.from_dict(self.V.vars, q)
+
+    def _split_lie(self, x: list[Enclosure], xc: list[Enclosure], h: list[Enclosure],
+                   hc: list[Enclosure], r: np.ndarray) -> np.ndarray:
+        """The upper bound of ∇V·f = q(x) + ∇V(x)·ρ(x), ρ = f − Ax, on the cells (module
+        docstring): q by its Taylor form about the centres (its quadratic part, which
+        dominates near the equilibrium, without the widths of the network's gradients),
+        ρ by its mean-value form (∂ρ = ∂f − A is small there), ∇V by its Taylor form."""
+        A, q = self.lie_split
+        n = len(self.states)
+
+        def rho(xx: list[Enclosure], hh: list[Enclosure]) -> list[Enclosure]:
+            out = []
+            for i in range(n):
+                t = hh[i]
+                for j in range(n):
+                    if A[i, j] != 0.0:
+                        t = t - xx[j].constant_like(A[i, j], A[i, j]) * xx[j]
+                out.append(t)
+            return out
+
+        lo = np.stack([e.lo for e in x], axis=1)
+        hi = np.stack([e.hi for e in x], axis=1)
+        total = q.centred_range(lo, hi)[1]
+        for e, ec, d in zip(rho(x, h), rho(xc, hc), self.grad_V, strict=True):
+            plo, phi = e.lower(ec, r), e.upper(ec, r)
+            dlo, dhi = d.centred_range(lo, hi)
+            total = up(total + imul(dlo, dhi, plo, phi)[1])
+        return total
 
     def _split_decrease(self, z: Enclosure, zc: Enclosure, h: list[Enclosure],
                         hc: list[Enclosure], r: np.ndarray) -> np.ndarray:
@@ -363,6 +413,10 @@ class LoopBounds:
         dv_hi = dv.upper(dvc, r)
         if self.split is not None:
             dv_hi = np.minimum(dv_hi, self._split_decrease(z, zc, h, hc, r))
+        if self.lie_split is not None:
+            xc = [zc[i] - zc[i].constant_like(self.z_star[i], self.z_star[i])
+                  for i in range(len(self.states))]
+            dv_hi = np.minimum(dv_hi, self._split_lie(self._centred(z), xc, h, hc, r))
         return CellBounds(v_lo, v_hi, dv_hi, plus_ok, loc_ok, np.argmax(g, axis=1))
 
 

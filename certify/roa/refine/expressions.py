@@ -173,12 +173,16 @@ class ExactPolynomial:
         """Bounds of P on the boxes [lo, hi] (N, n), from its Taylor expansion about their
         centres c: P(c + h) = Σ_β a_β h^β with a_β = ∂^βP(c)/β! enclosed at c and h^β in
         [0, r^β] (every βᵢ even) or [−r^β, r^β], r the half widths; all rounded outward.
-        Far from the origin the a_β keep the cancellations between P's terms that the
-        interval form of :meth:`enclose` loses (a degree-6 V of four states: −231 there
-        where V ≥ 4 on a root cell)."""
+        The terms of degree 2 in h form hᵀMh: where every M in its enclosure is verified
+        positive (negative) semidefinite (:func:`_semidefinite`) that part is ≥ 0 (≤ 0) —
+        the convexity near a minimum that the terms one by one miss (their cross terms
+        add Σ|M_ij|rᵢrⱼ). Far from the origin the a_β keep the cancellations between P's
+        terms that the interval form of :meth:`enclose` loses (a degree-6 V of four
+        states: −231 there where V ≥ 4 on a root cell)."""
         plan, rows = self._taylor
         if not rows:
             return np.zeros(len(lo)), np.zeros(len(lo))
+        n = lo.shape[1]
         c = 0.5 * (lo + hi)
         r = up(np.maximum(hi - c, c - lo))
         mlo, mhi = plan.monomials(c.T.copy(), c.T.copy())
@@ -186,28 +190,33 @@ class ExactPolynomial:
         rp = [np.ones_like(r)]  # rp[k] ≥ r^k
         for _ in range(top):
             rp.append(up(rp[-1] * r))
-        parts_lo, parts_hi = [], []
+        parts: list[list[tuple[np.ndarray, np.ndarray]]] = [[], []]  # other terms, h-quadratic
+        M = np.zeros((2, len(lo), n, n))  # the enclosure of M (lo, hi)
         for b, idx, clo, chi in rows:
             alo, ahi = _sum_scaled(idx, clo, chi, mlo, mhi)
             if not any(b):
-                parts_lo.append(alo)
-                parts_hi.append(ahi)
+                parts[0].append((alo, ahi))
                 continue
             R = np.ones(len(r))
             for i, k in enumerate(b):
                 if k:
                     R = up(R * rp[k][:, i])
             tlo = np.zeros_like(R) if all(k % 2 == 0 for k in b) else -R
-            plo, phi = imul(alo, ahi, tlo, R)
-            parts_lo.append(plo)
-            parts_hi.append(phi)
-        out_lo, out_hi = np.stack(parts_lo), np.stack(parts_hi)
-        while len(out_lo) > 1:
-            if len(out_lo) % 2:
-                out_lo = np.concatenate([out_lo, np.zeros_like(out_lo[:1])])
-                out_hi = np.concatenate([out_hi, np.zeros_like(out_hi[:1])])
-            out_lo, out_hi = dn(out_lo[0::2] + out_lo[1::2]), up(out_hi[0::2] + out_hi[1::2])
-        return out_lo[0], out_hi[0]
+            quadratic = sum(b) == 2
+            parts[quadratic].append(imul(alo, ahi, tlo, R))
+            if quadratic:
+                i, j = [k for k in range(n) for _ in range(b[k])]
+                half = 1.0 if i == j else 0.5  # exact: M_ij = a_β/2 off the diagonal
+                M[0, :, i, j] = M[0, :, j, i] = alo * half
+                M[1, :, i, j] = M[1, :, j, i] = ahi * half
+        olo, ohi = _pairwise(parts[0])
+        if parts[1]:
+            qlo, qhi = _pairwise(parts[1])
+            psd, nsd = _semidefinite(M[0], M[1])
+            qlo, qhi = np.where(psd, np.maximum(qlo, 0.0), qlo), \
+                np.where(nsd, np.minimum(qhi, 0.0), qhi)
+            olo, ohi = dn(olo + qlo), up(ohi + qhi)
+        return olo, ohi
 
     def to_json(self) -> dict[str, Any]:
         return {"vars": list(self.vars),
@@ -292,6 +301,49 @@ def _power_table(lo: np.ndarray, hi: np.ndarray, k: int) -> tuple[np.ndarray, np
         out_lo.append(e.lo)
         out_hi.append(e.hi)
     return np.stack(out_lo, axis=1), np.stack(out_hi, axis=1)
+
+
+def _pairwise(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Σ of intervals (lo, hi) of equal shapes, pairwise, rounded outward."""
+    lo = np.stack([a for a, _ in parts])
+    hi = np.stack([b for _, b in parts])
+    while len(lo) > 1:
+        if len(lo) % 2:
+            lo = np.concatenate([lo, np.zeros_like(lo[:1])])
+            hi = np.concatenate([hi, np.zeros_like(hi[:1])])
+        lo, hi = dn(lo[0::2] + lo[1::2]), up(hi[0::2] + hi[1::2])
+    return lo[0], hi[0]
+
+
+def _positive_definite(B: np.ndarray) -> np.ndarray:
+    """Per matrix of the batch B (N, n, n), symmetric: whether B − αI with α = 10⁻¹⁰·Σ|Bᵢᵢ|
+    + 10⁻³⁰⁰ has a floating-point Cholesky factor with positive pivots; then B is positive
+    definite (the factorisation's backward error ΔB has ‖ΔB‖₂ ≤ γ_{n+1}·tr ≪ α: Higham,
+    *Accuracy and Stability of Numerical Algorithms*, Thm. 10.3; Rump, BIT 2006)."""
+    n = B.shape[-1]
+    A = B - (1e-10 * np.sum(np.abs(np.diagonal(B, axis1=1, axis2=2)), axis=1)
+             + 1e-300)[:, None, None] * np.eye(n)
+    ok = np.ones(len(B), dtype=bool)
+    L = np.zeros_like(A)
+    with np.errstate(invalid="ignore"):
+        for k in range(n):
+            d = A[:, k, k] - np.sum(L[:, k, :k] ** 2, axis=1)
+            ok &= d > 0
+            L[:, k, k] = np.sqrt(np.where(d > 0, d, 1.0))
+            for i in range(k + 1, n):
+                L[:, i, k] = (A[:, i, k] - np.sum(L[:, i, :k] * L[:, k, :k], axis=1)) / \
+                    L[:, k, k]
+    return ok & np.all(np.isfinite(L), axis=(1, 2))
+
+
+def _semidefinite(mlo: np.ndarray, mhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell, whether every symmetric M with mlo ≤ M ≤ mhi (N, n, n) is positive, and
+    whether every one is negative, semidefinite: M = M_c + E with ‖E‖₂ ≤ ‖E‖_F ≤ s, so
+    M_c − sI (−M_c − sI) positive definite suffices."""
+    mid = 0.5 * (mlo + mhi)
+    s = up(np.sqrt(up(np.sum(up(np.maximum(mhi - mid, mid - mlo)) ** 2, axis=(1, 2)))))
+    s = up(s * (1 + 8 * 2.0 ** -52))[:, None, None] * np.eye(mlo.shape[-1])
+    return _positive_definite(mid - s), _positive_definite(-mid - s)
 
 
 def _sum_scaled(rows: np.ndarray, clo: np.ndarray, chi: np.ndarray, mlo: np.ndarray,
