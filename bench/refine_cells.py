@@ -2,14 +2,15 @@
 serially, on a local process pool and on a Dask ``LocalCluster`` (``--workers`` each) in
 one run, and how the cost grows with the certified area as the cell budget grows.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/refine_cells.py [--loop vdp|tanh|lag3]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/refine_cells.py [--loop vdp|tanh|lag3|lag4]
         [--workers 2] [--budgets 10000 40000 160000]
 
 The loop: reversed Van der Pol (ẋ₁ = −x₂, ẋ₂ = x₁ + (x₁² − 1)x₂, zero controller, box
 ±3², true ROA area 13.72) or the paper's pendulum with its 5 × 5 tanh controller (box ±π ×
 ±8), or the 3-state pendulum with an actuator lag of ``bench/dimensions.py`` (its local
-quadratic V: no fit). One candidate V is fitted once (so every run proves the same V) and
-the cells are bounded with each executor; the certified areas must agree.
+quadratic V: no fit), or its 4-state loop (``lag4``: the degree-6 envelope V, whose cells
+cost about a millisecond each). One candidate V is fitted once (so every run proves the
+same V) and the cells are bounded with each executor; the certified areas must agree.
 """
 
 from __future__ import annotations
@@ -32,8 +33,9 @@ import certify  # noqa: E402
 from certify.benchmarks import load_controller  # noqa: E402
 from certify.loops import plants  # noqa: E402
 from certify.roa.refine.annulus import RefineOptions, refine_levels  # noqa: E402
-from certify.roa.refine.candidate import fit_lyapunov  # noqa: E402
+from certify.roa.refine.candidate import fit_lyapunov, simulate_samples  # noqa: E402
 from certify.roa.refine.cell_bounds import LoopBounds  # noqa: E402
+from certify.roa.refine.envelope import fit_envelope  # noqa: E402
 from certify.roa.refine.expressions import ExactPolynomial  # noqa: E402
 from certify.roa.refine.local import local_certificate  # noqa: E402
 
@@ -46,11 +48,12 @@ def loop(name: str):
         net = nn.Linear(2, 1, bias=False, dtype=torch.float64)
         nn.init.zeros_(net.weight)
         return net, plant, {"x1": (-3.0, 3.0), "x2": (-3.0, 3.0)}
-    if name == "lag3":
+    if name in ("lag3", "lag4"):
         sys.path.insert(0, str(ROOT / "bench"))
         import dimensions
 
-        return dimensions.train(3), dimensions.plant(3), dimensions.BOXES[3]
+        n = int(name[-1])
+        return dimensions.train(n), dimensions.plant(n), dimensions.BOXES[n]
     box = {"theta": (-float(np.pi), float(np.pi)), "omega": (-8.0, 8.0)}
     return load_controller("paper-pendulum-tanh"), plants.pendulum(), box
 
@@ -62,7 +65,7 @@ def area(V: ExactPolynomial, gamma: float, lo: np.ndarray, hi: np.ndarray) -> fl
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--loop", choices=("vdp", "tanh", "lag3"), default="vdp")
+    p.add_argument("--loop", choices=("vdp", "tanh", "lag3", "lag4"), default="vdp")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--budgets", type=int, nargs="*", default=[10_000, 40_000, 160_000])
     args = p.parse_args()
@@ -77,6 +80,10 @@ def main() -> None:
     t0 = time.perf_counter()
     if args.loop == "lag3":
         V = loc.V
+    elif args.loop == "lag4":
+        sims = simulate_samples(net, plant, lo, hi, 3000, 0)
+        V, _ = fit_envelope(net, plant, lo, hi, 6, sims, 3000)
+        print(f"envelope fit: {time.perf_counter() - t0:.1f} s (degree 6, once)\n")
     else:
         V, _ = fit_lyapunov(net, plant, lo, hi, 6, quadratic=loc.V)
         print(f"fit: {time.perf_counter() - t0:.1f} s (degree 6, once)\n")

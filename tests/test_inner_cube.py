@@ -55,3 +55,36 @@ def test_inner_cube_refuses_what_it_cannot_bound() -> None:
     indefinite = ExactPolynomial.from_dict(NAMES, {**V.as_dict(), (2, 0, 0): Fraction(-1)})
     assert inner_cube(indefinite, V_loc, 0.7) is None
     assert inner_cube(V, None, 0.7) is None and inner_cube(V, V_loc, 0.0) is None
+
+
+def test_a_polynomial_v_proves_its_level_from_the_cube_and_verify_checks_it() -> None:
+    """On the lag pendulum a user's quartic V (the closed loop's Lyapunov quadratic plus
+    θ⁴/4): γ₀ comes from the cube (every cell in it settled), the proof re-checks, and a
+    γ₀ above the cube's level is refused by ``verify``."""
+    import dataclasses
+
+    import scipy.linalg
+    import sympy as sp
+    from lag_pendulum import lag_loop
+
+    from certify.poly.polynomial import Polynomial
+    from certify.roa.refine import RefineOptions, refined_roa
+
+    net, plant, _ = lag_loop()
+    box = {"theta": (-1.0, 1.0), "omega": (-2.0, 2.0), "a": (-2.0, 2.0)}
+    A = np.array([[0, 1, 0], [20.0, -40 / 3, 80 / 3], [0, 0, -10.0]])
+    A[2] += 10.0 * net.weight.detach().numpy()[0]  # ȧ = 10(u − a), u = Wx (W = −K)
+    P = scipy.linalg.solve_continuous_lyapunov(A.T, -np.eye(3))
+    th, om, a = sp.symbols("theta omega a")
+    x = sp.Matrix([th, om, a])
+    V = Polynomial.from_sympy(sp.expand((x.T * sp.Matrix(P) * x)[0] + th**4 / 4),
+                              ("theta", "omega", "a"))
+    c = refined_roa(net, plant, box, RefineOptions(candidate=V, max_cells=30_000))
+    assert c.certified, c.reason
+    b = c.proof.bounds(net, plant)
+    assert b.inner_lo is not None and c.proof.gamma0 <= b.inner
+    ok, why = c.proof.verify(net, plant)
+    assert ok, why
+    bad = dataclasses.replace(c.proof, gamma0=2 * b.inner)
+    ok, why = bad.verify(net, plant)
+    assert not ok and "exceeds the level" in why

@@ -39,7 +39,7 @@ from typing import Any
 from certify.errors import InvalidParameterError
 from certify.sos.parallel import spawn_refusal
 
-__all__ = ["Cells", "describe_executor", "run_cells"]
+__all__ = ["Cells", "describe_executor", "keep_heap", "run_cells"]
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +121,7 @@ class Cells:
             return list(self._owned.map(_installed, cells, chunksize=chunk))
         if self._pool is not None:
             return list(self._pool.map(fn, cells))
+        keep_heap()
         return [fn(c) for c in cells]
 
     def _choose(self, fn: Callable[[Any], Any], cell: Any) -> None:
@@ -145,7 +146,32 @@ class Cells:
         self.close()
 
 
+_KEPT: list[bool] = []
+
+
+def keep_heap() -> None:
+    """Ask glibc's allocator to keep freed memory in this process (no trimming of the heap,
+    no mmap for large arrays), once per process; nothing where glibc is absent. A batch of
+    cells allocates and frees the same large numpy arrays over and over, and handing them
+    back to the kernel costs a page fault per page on reuse: on this project's 2-core VM
+    75 % of a pool worker's time went to the kernel, and one process bounded 1024 cells of
+    four states in 0.74 s instead of 1.2 s with it (bench/refine_cells.py). The process's
+    memory then stays at its peak."""
+    if _KEPT:
+        return
+    _KEPT.append(True)
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    libc.mallopt(-1, 1 << 30)  # M_TRIM_THRESHOLD
+    libc.mallopt(-3, 1 << 30)  # M_MMAP_THRESHOLD
+
+
 def _apply(cell: Any, fn: Callable[[Any], Any]) -> Any:
+    keep_heap()
     return fn(cell)
 
 
@@ -153,7 +179,9 @@ _INSTALLED: list[Callable[[Any], Any]] = []
 
 
 def _install(fn: Callable[[Any], Any]) -> None:
-    """A pool worker's initializer: keep the function for :func:`_installed`."""
+    """A pool worker's initializer: keep the function for :func:`_installed`, and the heap
+    (:func:`keep_heap`)."""
+    keep_heap()
     _INSTALLED[:] = [fn]
 
 

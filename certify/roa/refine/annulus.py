@@ -220,6 +220,14 @@ class _Runner:
             self.bar.update(n)
         return out
 
+    def points(self, cells: tuple[np.ndarray, np.ndarray]) -> CellBounds:
+        """Bounds of cells that are not the tree's (sampled points), on the executor and not
+        counted against the budget."""
+        lo, hi = cells
+        k = self.chunk(len(lo))
+        return CellBounds.concat(self.cells.map(self.fn, [(lo[i:i + k], hi[i:i + k])
+                                                          for i in range(0, len(lo), k)]))
+
     def chunk(self, cells: int) -> int:
         """Cells per task: one task per worker (at least 256 cells, at most 4096), so that a
         round's cells run on every worker; the results do not depend on it."""
@@ -263,12 +271,17 @@ def _v_axis(V: ExactPolynomial, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 def sampled_levels(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray, eps: float,
-                   n: int = 20_000, seed: int = 0) -> tuple[_Cap, _Cap]:
+                   n: int = 20_000, seed: int = 0,
+                   evaluate: Callable[[tuple[np.ndarray, np.ndarray]], CellBounds] | None = None
+                   ) -> tuple[_Cap, _Cap]:
     """Caps that no proof can pass, from the bounds at sampled states (points as cells): for
     γ₀, 0.9× the least V at a sampled state outside the local certificate (near it and in
     the box); for γ, the least V at a sampled state where V does not decrease by ε (or the
     step leaves the box; in continuous time, on the box's faces). The cells then refine
-    only below these levels; every level they prove is proved by cells."""
+    only below these levels; every level they prove is proved by cells. ``evaluate``: how
+    the points are bounded (default ``bounds`` itself; :func:`refine_levels` spreads them over
+    its executor, with the same results)."""
+    bounds_at = bounds if evaluate is None else evaluate
     rng = np.random.default_rng(seed)
     d = len(lo)
     scale = 2.0 ** -np.repeat(np.arange(6), -(-n // 6))[:n, None]  # boxes 1 … 1/32 of R
@@ -276,7 +289,7 @@ def sampled_levels(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray, eps: floa
     face = rng.uniform(lo, hi, (n // 4, d))
     side = rng.integers(0, d, n // 4)
     face[np.arange(n // 4), side] = np.where(rng.random(n // 4) < 0.5, lo[side], hi[side])
-    b = bounds((z, z))
+    b = bounds_at((z, z))
     settled = b.loc_ok & (b.v_hi <= bounds.inner) if bounds.inner is not None else b.loc_ok
     fails = ((b.dv_hi > -eps) | ~b.plus_ok) & ~settled  # L needs no decrease
     cap = _Cap()
@@ -284,7 +297,7 @@ def sampled_levels(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray, eps: floa
         k = int(np.argmin(np.where(fails, b.v_lo, np.inf)))
         cap = _Cap(float(b.v_lo[k]), "sample", -1, z[k])
     if bounds.time == "continuous":
-        bf = bounds((face, face))
+        bf = bounds_at((face, face))
         k = int(np.argmin(bf.v_lo))
         if bf.v_lo[k] < cap.level:
             cap = _Cap(float(bf.v_lo[k]), "face", -1, face[k])
@@ -294,7 +307,7 @@ def sampled_levels(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray, eps: floa
         c_lo, c_hi = (bounds.inner_lo, bounds.inner_hi) if cube else \
             (bounds.local_lo, bounds.local_hi)
         near = rng.uniform(np.maximum(2 * c_lo, lo), np.minimum(2 * c_hi, hi), (n, d))
-        bn = bounds((near, near))
+        bn = bounds_at((near, near))
         out = np.concatenate([~bn.loc_ok, ~b.loc_ok])
         v = np.concatenate([bn.v_lo, b.v_lo])
         if out.any() and 0.9 * float(v[out].min()) < cap0.level:
@@ -393,9 +406,10 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
         return np.any((lo <= region_lo) | (hi >= region_hi), axis=1)
 
     failed: list = []
-    start0, start = sampled_levels(bounds, region_lo, region_hi, eps, seed=options.seed)
-    log.info("refine: sampled caps γ₀ ≤ %.6g, γ ≤ %.6g", start0.level, start.level)
     try:
+        start0, start = sampled_levels(bounds, region_lo, region_hi, eps, seed=options.seed,
+                                       evaluate=run.points)
+        log.info("refine: sampled caps γ₀ ≤ %.6g, γ ≤ %.6g", start0.level, start.level)
         tree.evaluate(np.arange(tree.size), run, chunk=run.chunk(tree.size))
         if bounds.inner is not None and bounds.inner_lo is None:
             gamma0 = bounds.inner  # {V ≤ inner} ⊂ L: (a) holds with γ₀ = inner, no cells

@@ -148,26 +148,9 @@ class ExactPolynomial:
         return val
 
     @functools.cached_property
-    def _taylor(self) -> tuple[_Plan, tuple[tuple[Monomial, np.ndarray, np.ndarray, np.ndarray],
-                                             ...]]:
-        """The plan of :meth:`centred_range`: the monomials x^γ of every ∂^βP/β! (a plan
-        over them all) and, per β, the rows and coefficients Σ_{α ≥ β} c_α·C(α, β) of its
-        monomials x^{α−β}."""
-        shifted: dict[Monomial, dict[Monomial, Fraction]] = {}
-        for a, c in self.terms:
-            for b in itertools.product(*(range(k + 1) for k in a)):
-                g = tuple(k - j for k, j in zip(a, b, strict=True))
-                w = c * math.prod(math.comb(k, j) for k, j in zip(a, b, strict=True))
-                row = shifted.setdefault(b, {})
-                row[g] = row.get(g, Fraction(0)) + w
-        closure = ExactPolynomial.from_dict(self.vars, {g: Fraction(1) for d in
-                                                        shifted.values() for g in d})
-        plan = closure._plan
-        rows = tuple((b, np.array([plan.index[g] for g in d], dtype=np.int64),
-                      np.array([round_down(w) for w in d.values()]),
-                      np.array([round_up(w) for w in d.values()]))
-                     for b, d in sorted(shifted.items()))
-        return plan, rows
+    def _taylor(self) -> _Taylor | None:
+        """The plan of :meth:`centred_range` (None for the zero polynomial)."""
+        return _Taylor.of(self) if self.terms else None
 
     def centred_range(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of P on the boxes [lo, hi] (N, n), from its Taylor expansion about their
@@ -179,42 +162,31 @@ class ExactPolynomial:
         add Σ|M_ij|rᵢrⱼ). Far from the origin the a_β keep the cancellations between P's
         terms that the interval form of :meth:`enclose` loses (a degree-6 V of four
         states: −231 there where V ≥ 4 on a root cell)."""
-        plan, rows = self._taylor
-        if not rows:
+        t = self._taylor
+        if t is None:
             return np.zeros(len(lo)), np.zeros(len(lo))
-        n = lo.shape[1]
         c = 0.5 * (lo + hi)
         r = up(np.maximum(hi - c, c - lo))
-        mlo, mhi = plan.monomials(c.T.copy(), c.T.copy())
-        top = max(max(b) for b, *_ in rows)
-        rp = [np.ones_like(r)]  # rp[k] ≥ r^k
-        for _ in range(top):
-            rp.append(up(rp[-1] * r))
-        parts: list[list[tuple[np.ndarray, np.ndarray]]] = [[], []]  # other terms, h-quadratic
-        M = np.zeros((2, len(lo), n, n))  # the enclosure of M (lo, hi)
-        for b, idx, clo, chi in rows:
-            alo, ahi = _sum_scaled(idx, clo, chi, mlo, mhi)
-            if not any(b):
-                parts[0].append((alo, ahi))
-                continue
-            R = np.ones(len(r))
-            for i, k in enumerate(b):
-                if k:
-                    R = up(R * rp[k][:, i])
-            tlo = np.zeros_like(R) if all(k % 2 == 0 for k in b) else -R
-            quadratic = sum(b) == 2
-            parts[quadratic].append(imul(alo, ahi, tlo, R))
-            if quadratic:
-                i, j = [k for k in range(n) for _ in range(b[k])]
+        mlo, mhi = t.plan.monomials(c.T.copy(), c.T.copy())  # x^γ at the centres
+        alo, ahi = _matmul_enclosure(mlo.T, mhi.T, t.coef, t.coef_rad)  # a_β (N, B)
+        R = t.plan.monomials(r.T.copy(), r.T.copy())[1][t.beta_rows].T  # ≥ r^β
+        mag = np.maximum(np.abs(alo), np.abs(ahi))
+        tlo = np.where(t.even, dn(np.minimum(alo, 0.0) * R), -up(mag * R))
+        thi = np.where(t.even, up(np.maximum(ahi, 0.0) * R), up(mag * R))
+        tlo[:, t.constant], thi[:, t.constant] = alo[:, t.constant], ahi[:, t.constant]
+        quad = t.quadratic
+        olo, ohi = _row_sum(tlo[:, ~quad], thi[:, ~quad])
+        if quad.any():
+            qlo, qhi = _row_sum(tlo[:, quad], thi[:, quad])
+            n = lo.shape[1]
+            M = np.zeros((2, len(lo), n, n))
+            for k, (i, j) in zip(np.flatnonzero(quad), t.pairs, strict=True):
                 half = 1.0 if i == j else 0.5  # exact: M_ij = a_β/2 off the diagonal
-                M[0, :, i, j] = M[0, :, j, i] = alo * half
-                M[1, :, i, j] = M[1, :, j, i] = ahi * half
-        olo, ohi = _pairwise(parts[0])
-        if parts[1]:
-            qlo, qhi = _pairwise(parts[1])
+                M[0, :, i, j] = M[0, :, j, i] = alo[:, k] * half
+                M[1, :, i, j] = M[1, :, j, i] = ahi[:, k] * half
             psd, nsd = _semidefinite(M[0], M[1])
-            qlo, qhi = np.where(psd, np.maximum(qlo, 0.0), qlo), \
-                np.where(nsd, np.minimum(qhi, 0.0), qhi)
+            qlo = np.where(psd, np.maximum(qlo, 0.0), qlo)
+            qhi = np.where(nsd, np.minimum(qhi, 0.0), qhi)
             olo, ohi = dn(olo + qlo), up(ohi + qhi)
         return olo, ohi
 
@@ -303,16 +275,79 @@ def _power_table(lo: np.ndarray, hi: np.ndarray, k: int) -> tuple[np.ndarray, np
     return np.stack(out_lo, axis=1), np.stack(out_hi, axis=1)
 
 
-def _pairwise(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-    """Σ of intervals (lo, hi) of equal shapes, pairwise, rounded outward."""
-    lo = np.stack([a for a, _ in parts])
-    hi = np.stack([b for _, b in parts])
-    while len(lo) > 1:
-        if len(lo) % 2:
-            lo = np.concatenate([lo, np.zeros_like(lo[:1])])
-            hi = np.concatenate([hi, np.zeros_like(hi[:1])])
-        lo, hi = dn(lo[0::2] + lo[1::2]), up(hi[0::2] + hi[1::2])
-    return lo[0], hi[0]
+@dataclass(frozen=True)
+class _Taylor:
+    """How :meth:`ExactPolynomial.centred_range` expands a polynomial about a point: the
+    monomials x^γ of every ∂^βP/β! (``plan``, over them all), the matrix ``coef`` (γ × β)
+    of Σ_{α = β + γ} c_α·C(α, β) (floats; ``coef_rad`` ≥ their distance to the exact
+    rationals), and per β its row in the plan, whether every βᵢ is even, whether it is
+    the constant or of degree 2 (``pairs``: the (i, j) of those)."""
+
+    plan: _Plan
+    coef: np.ndarray
+    coef_rad: np.ndarray
+    beta_rows: np.ndarray
+    even: np.ndarray
+    constant: int
+    quadratic: np.ndarray
+    pairs: tuple[tuple[int, int], ...]
+
+    @classmethod
+    def of(cls, p: ExactPolynomial) -> _Taylor:
+        shifted: dict[Monomial, dict[Monomial, Fraction]] = {}
+        for a, c in p.terms:
+            for b in itertools.product(*(range(k + 1) for k in a)):
+                g = tuple(k - j for k, j in zip(a, b, strict=True))
+                w = c * math.prod(math.comb(k, j) for k, j in zip(a, b, strict=True))
+                row = shifted.setdefault(b, {})
+                row[g] = row.get(g, Fraction(0)) + w
+        betas = sorted(shifted)
+        plan = ExactPolynomial.from_dict(p.vars, {g: Fraction(1) for g in betas})._plan
+        coef = np.zeros((len(plan.last), len(betas)))
+        rad = np.zeros_like(coef)
+        for k, b in enumerate(betas):
+            for g, w in shifted[b].items():
+                lo_, hi_ = round_down(w), round_up(w)
+                coef[plan.index[g], k] = 0.5 * lo_ + 0.5 * hi_
+                rad[plan.index[g], k] = max(hi_ - coef[plan.index[g], k],
+                                            coef[plan.index[g], k] - lo_)
+        quadratic = np.array([sum(b) == 2 for b in betas])
+        pairs = tuple(tuple(i for i in range(len(b)) for _ in range(b[i]))
+                      for b in betas if sum(b) == 2)
+        zero = (0,) * len(p.vars)
+        return cls(plan, coef, up(rad) * (rad > 0), np.array([plan.index[b] for b in betas]),
+                   np.array([all(k % 2 == 0 for k in b) for b in betas]),
+                   betas.index(zero) if zero in shifted else -1, quadratic, pairs)
+
+
+_U = 2.0 ** -53
+
+
+def _matmul_enclosure(mlo: np.ndarray, mhi: np.ndarray, C: np.ndarray, C_rad: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """[m]·[C] for interval rows m (N, K) and C ± C_rad (K, B), by float matrix products
+    with an a-priori bound of their rounding: |fl(AB) − AB| ≤ γ_K|A||B|, γ_K = Ku/(1 − Ku),
+    for any order of summation, with or without fused multiply-adds (Higham, *Accuracy and
+    Stability of Numerical Algorithms*, §3.5)."""
+    mid = 0.5 * mlo + 0.5 * mhi
+    mrad = up(np.maximum(mhi - mid, mid - mlo))
+    K = C.shape[0] + 2
+    g = K * _U / (1 - K * _U)
+    centre = mid @ C
+    absC = np.abs(C)
+    spread = (mrad + g * np.abs(mid)) @ absC + (np.abs(mid) + mrad) @ C_rad
+    err = up(spread * (1 + 4 * g) + g * np.abs(centre) + 1e-300)
+    return dn(centre - err), up(centre + err)
+
+
+def _row_sum(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Σ over the columns of intervals (N, B), with the a-priori bound of float sums."""
+    K = lo.shape[1] + 2
+    g = K * _U / (1 - K * _U)
+    slo, shi = np.sum(lo, axis=1), np.sum(hi, axis=1)
+    elo = up(g * np.sum(np.abs(lo), axis=1) * (1 + 4 * g) + 1e-300)
+    ehi = up(g * np.sum(np.abs(hi), axis=1) * (1 + 4 * g) + 1e-300)
+    return dn(slo - elo), up(shi + ehi)
 
 
 def _positive_definite(B: np.ndarray) -> np.ndarray:

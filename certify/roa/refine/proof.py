@@ -130,7 +130,8 @@ class RefinementProof:
         bounds = self.bounds(model, plant)
         if bounds.inner is not None and not self.gamma0 <= bounds.inner:
             return False, (f"γ₀ = {self.gamma0} exceeds the level {bounds.inner} whose set of V "
-                           "lies in the local certificate's ellipsoid")
+                           "(within its cube, for a V of higher degree) lies in the local "
+                           "certificate's ellipsoid")
         ok, why = self._local(bounds, exact_equilibrium(model, plant) is None)
         if not ok:
             return False, why
