@@ -113,17 +113,23 @@ def inner_level(V: ExactPolynomial, V_loc: ExactPolynomial | None, gamma_loc: fl
         return gamma_loc
     if not (positive_quadratic(V) and positive_quadratic(V_loc)):
         return None
+    lam_q = _ratio(V, V_loc, Fraction)
+    return None if lam_q is None else float(round_down(Fraction(gamma_loc) / lam_q))
+
+
+def _ratio(V: ExactPolynomial, V_loc: ExactPolynomial, exact) -> Fraction | None:
+    """λ̄ = ``exact``(the largest eigenvalue of P⁻¹Q, a little above) for V = xᵀPx and V_loc =
+    xᵀQx positive definite, when λ̄V − V_loc is positive definite in rationals (V_loc ≤ λ̄V);
+    else None."""
     P, Q = (np.array([[float(v) for v in row] for row in _matrix(U)]) for U in (V, V_loc))
     lam = float(np.max(np.linalg.eigvals(np.linalg.solve(P, Q)).real)) * (1 + 1e-6)
     if not (np.isfinite(lam) and lam > 0):
         return None
-    lam_q = Fraction(lam)
+    lam_q = exact(lam)
     gap = {a: lam_q * c for a, c in V.terms}
     for a, c in V_loc.terms:
         gap[a] = gap.get(a, Fraction(0)) - c
-    if not positive_quadratic(ExactPolynomial.from_dict(V.vars, gap)):
-        return None
-    return float(round_down(Fraction(gamma_loc) / lam_q))
+    return lam_q if positive_quadratic(ExactPolynomial.from_dict(V.vars, gap)) else None
 
 
 def _dyadic_up(x: float, bits: int = 12) -> Fraction:
@@ -153,20 +159,13 @@ def inner_cube(V: ExactPolynomial, V_loc: ExactPolynomial | None, gamma_loc: flo
     V2 = ExactPolynomial.from_dict(V.vars, {a: c for a, c in V.terms if sum(a) == 2})
     if not positive_quadratic(V2):
         return None
-    P = np.array([[float(v) for v in row] for row in _matrix(V2)])
-    Q = np.array([[float(v) for v in row] for row in _matrix(V_loc)])
-    lam = float(np.max(np.linalg.eigvals(np.linalg.solve(P, Q)).real)) * (1 + 1e-6)
-    if not (np.isfinite(lam) and lam > 0):
-        return None
-    lam_q = _dyadic_up(lam)
-    gap = {a: lam_q * c for a, c in V2.terms}
-    for a, c in V_loc.terms:
-        gap[a] = gap.get(a, Fraction(0)) - c
-    if not positive_quadratic(ExactPolynomial.from_dict(V.vars, gap)):
+    lam_q = _ratio(V2, V_loc, _dyadic_up)
+    if lam_q is None:
         return None
     g2 = Fraction(gamma_loc) / lam_q  # {V₂ ≤ g2} ⊂ {V_loc ≤ γ_loc}
-    extent = np.sqrt(float(g2) * np.diag(np.linalg.inv(P)))
     P2 = _matrix(V2)
+    P = np.array([[float(v) for v in row] for row in P2])
+    extent = np.sqrt(float(g2) * np.diag(np.linalg.inv(P)))
     n = len(V.vars)
     for factor in (2.0, 1.5, 1.25):
         rho = [_dyadic_up(factor * e) for e in extent]
