@@ -376,8 +376,9 @@ def _semidefinite(mlo: np.ndarray, mhi: np.ndarray) -> tuple[np.ndarray, np.ndar
     whether every one is negative, semidefinite: M = M_c + E with ‖E‖₂ ≤ ‖E‖_F ≤ s, so
     M_c − sI (−M_c − sI) positive definite suffices."""
     mid = 0.5 * (mlo + mhi)
-    s = up(np.sqrt(up(np.sum(up(np.maximum(mhi - mid, mid - mlo)) ** 2, axis=(1, 2)))))
-    s = up(s * (1 + 8 * 2.0 ** -52))[:, None, None] * np.eye(mlo.shape[-1])
+    n = mlo.shape[-1]
+    s = np.sqrt(np.sum(up(np.maximum(mhi - mid, mid - mlo)) ** 2, axis=(1, 2)))
+    s = up(s * (1 + 4 * (n * n + 2) * _U))[:, None, None] * np.eye(n)  # its float error
     return _positive_definite(mid - s), _positive_definite(-mid - s)
 
 
