@@ -154,9 +154,9 @@ def keep_heap() -> None:
     no mmap for large arrays), once per process; nothing where glibc is absent. A batch of
     cells allocates and frees the same large numpy arrays over and over, and handing them
     back to the kernel costs a page fault per page on reuse: on this project's 2-core VM
-    75 % of a pool worker's time went to the kernel, and one process bounded 1024 cells of
-    four states in 0.74 s instead of 1.2 s with it (bench/refine_cells.py). The process's
-    memory then stays at its peak."""
+    75 % of a pool worker's time went to the kernel, and a 2-worker pool went from 0.55× to
+    1.50× the serial speed (``bench/refine_cells.py --loop lag4``). The process's memory
+    then stays at its peak."""
     if _KEPT:
         return
     _KEPT.append(True)
