@@ -372,31 +372,47 @@ class LoopBounds:
         q_hi = up(e.hi + up(np.sum(up(g * r), axis=-1) * (1 + 4 * _EPS)))
         return up(q_hi + w)
 
+    def _plus_loc(self, lo: np.ndarray, hi: np.ndarray, plus: list[Enclosure],
+                  vloc_hi: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """``plus_ok`` and ``loc_ok`` of :class:`CellBounds` on the cells [lo, hi], with the
+        successors' enclosures ``plus`` and an upper bound of V_loc."""
+        plus_ok = np.ones(len(lo), dtype=bool)
+        if self.time == "discrete":
+            for i, p in enumerate(plus):
+                plus_ok &= (p.lo >= self.region_lo[i]) & (p.hi <= self.region_hi[i])
+        if vloc_hi is None:
+            return plus_ok, np.zeros(len(lo), dtype=bool)
+        if self.inner is not None and self.inner_lo is None:
+            return plus_ok, np.ones(len(lo), dtype=bool)
+        inside = np.all((lo >= self.local_lo) & (hi <= self.local_hi), axis=1)
+        loc_ok = inside & (vloc_hi <= self.gamma_loc)
+        if self.inner_lo is not None:  # a cell in C: its part in {V ≤ inner} lies in L
+            loc_ok |= np.all((lo >= self.inner_lo) & (hi <= self.inner_hi), axis=1)
+        return plus_ok, loc_ok
+
+    def points(self, z: np.ndarray) -> CellBounds:
+        """The bounds at the states ``z`` (N, n), cells of no width: the loop enclosed once,
+        without gradients (the sampled caps of :func:`~certify.roa.refine.annulus.
+        sampled_levels`)."""
+        e = Enclosure.boxes(z, z, gradient=False)
+        v, dv, vloc, h, _ = self._pipeline(e)
+        plus_ok, loc_ok = self._plus_loc(z, z, [e[i] + h[i] for i in range(len(h))],
+                                         None if vloc is None else vloc.hi)
+        return CellBounds(v.lo, v.hi, dv.hi, plus_ok, loc_ok, np.zeros(len(z), dtype=np.int64))
+
     def __call__(self, cells: tuple[np.ndarray, np.ndarray]) -> CellBounds:
         lo, hi = cells
+        if lo is hi or np.array_equal(lo, hi):
+            return self.points(lo)
         c = 0.5 * (lo + hi)
         r = np.nextafter(np.maximum(hi - c, c - lo), np.inf)
         zc = Enclosure.boxes(c, c, gradient=False)
         vc, dvc, vlocc, hc, uc = self._pipeline(zc)
         z = Enclosure.boxes(lo, hi)
         v, dv, vloc, h, _ = self._pipeline(z, (uc, hc), r)
-        plus = [z[i] + h[i] for i in range(len(h))]
         g = np.maximum(np.abs(dv.glo), np.abs(dv.ghi)) * r
-        if self.time == "discrete":
-            plus_ok = np.ones(len(lo), dtype=bool)
-            for i, p in enumerate(plus):
-                plus_ok &= (p.lo >= self.region_lo[i]) & (p.hi <= self.region_hi[i])
-        else:
-            plus_ok = np.ones(len(lo), dtype=bool)
-        if vloc is None:
-            loc_ok = np.zeros(len(lo), dtype=bool)
-        elif self.inner is not None and self.inner_lo is None:
-            loc_ok = np.ones(len(lo), dtype=bool)
-        else:
-            inside = np.all((lo >= self.local_lo) & (hi <= self.local_hi), axis=1)
-            loc_ok = inside & (vloc.upper(vlocc, r) <= self.gamma_loc)
-            if self.inner_lo is not None:  # a cell in C: its part in {V ≤ inner} lies in L
-                loc_ok |= np.all((lo >= self.inner_lo) & (hi <= self.inner_hi), axis=1)
+        plus_ok, loc_ok = self._plus_loc(lo, hi, [z[i] + h[i] for i in range(len(h))],
+                                         None if vloc is None else vloc.upper(vlocc, r))
         v_lo, v_hi = v.lower(vc, r), v.upper(vc, r)
         if self.composed and self.V.degree > 2:  # the Taylor form about the centres
             x = [z[i] - z[i].constant_like(self.z_star[i], self.z_star[i])
