@@ -277,13 +277,18 @@ class LoopBounds:
         return [e[i] - e[i].constant_like(self.z_star[i], self.z_star[i])
                 for i in range(len(self.states))]
 
+    def _jacobian(self) -> np.ndarray:
+        """The midpoint of ∂h (∂F − I in discrete time, ∂f in continuous) at the
+        equilibrium, in floats."""
+        zero = self.z_star[None]
+        _, _, _, h, _ = self._pipeline(Enclosure.boxes(zero, zero))
+        return np.stack([0.5 * (e.glo[0] + e.ghi[0]) for e in h])
+
     def _linear_split(self) -> tuple[np.ndarray, ExactPolynomial] | None:
         """A = I + (the midpoint of ∂h at the equilibrium) in floats and the quadratic
         q = xᵀ(AᵀPA − P)x in exact rationals, when q is negative definite; else None."""
         n = len(self.states)
-        zero = self.z_star[None]
-        _, _, _, h, _ = self._pipeline(Enclosure.boxes(zero, zero))
-        A = np.eye(n) + np.stack([0.5 * (h[i].glo[0] + h[i].ghi[0]) for i in range(n)])
+        A = np.eye(n) + self._jacobian()
         if not np.all(np.isfinite(A)):
             return None
         P = _matrix(self.V)
@@ -300,9 +305,7 @@ class LoopBounds:
         """A = the midpoint of ∂f at the equilibrium (floats) and q = ∇V·Ax in exact
         rationals; None where A is not finite."""
         n = len(self.states)
-        zero = self.z_star[None]
-        _, _, _, h, _ = self._pipeline(Enclosure.boxes(zero, zero))
-        A = np.stack([0.5 * (h[i].glo[0] + h[i].ghi[0]) for i in range(n)])
+        A = self._jacobian()
         if not np.all(np.isfinite(A)):
             return None
         q: dict[tuple[int, ...], Fraction] = {}
@@ -414,9 +417,9 @@ class LoopBounds:
         plus_ok, loc_ok = self._plus_loc(lo, hi, [z[i] + h[i] for i in range(len(h))],
                                          None if vloc is None else vloc.upper(vlocc, r))
         v_lo, v_hi = v.lower(vc, r), v.upper(vc, r)
+        x = [z[i] - z[i].constant_like(self.z_star[i], self.z_star[i])
+             for i in range(len(self.states))]
         if self.composed and self.V.degree > 2:  # the Taylor form about the centres
-            x = [z[i] - z[i].constant_like(self.z_star[i], self.z_star[i])
-                 for i in range(len(self.states))]
             t_lo, t_hi = self.V.centred_range(np.stack([e.lo for e in x], axis=1),
                                               np.stack([e.hi for e in x], axis=1))
             v_lo, v_hi = np.maximum(v_lo, t_lo), np.minimum(v_hi, t_hi)
@@ -431,7 +434,7 @@ class LoopBounds:
         if self.lie_split is not None:
             xc = [zc[i] - zc[i].constant_like(self.z_star[i], self.z_star[i])
                   for i in range(len(self.states))]
-            dv_hi = np.minimum(dv_hi, self._split_lie(self._centred(z), xc, h, hc, r))
+            dv_hi = np.minimum(dv_hi, self._split_lie(x, xc, h, hc, r))
         return CellBounds(v_lo, v_hi, dv_hi, plus_ok, loc_ok, np.argmax(g, axis=1))
 
 
