@@ -261,3 +261,14 @@ def test_newton_lp_skips_midpoints_and_still_drops_outside_points():
     assert not hull._midpoints(outside, pts.astype(float)).any()
     mask = hull.in_hull(np.vstack([inside, outside]), pts.astype(float))
     assert mask.tolist() == [True, True, False]
+
+
+def test_vanish_at_with_a_chosen_multiplier_degree_only_informs(caplog):
+    x, = variables("x")
+    prog = SOSProgram()
+    with caplog.at_level("INFO"):
+        m = prog.add_nonneg(x**2, on={"x": (-1, 1)}, degree=2, vanish_at="origin",
+                            multiplier_degrees={"boxes": 0})
+    assert m.sos == [None]
+    assert "chosen degree left out" in caplog.text
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]

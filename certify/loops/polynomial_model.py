@@ -30,7 +30,8 @@ from certify.poly.polynomial import Polynomial, _var_name
 from certify.poly.rounding import round_down, round_up
 from certify.sets.semialgebraic import SemialgebraicSet
 
-__all__ = ["PolynomialModel", "box_pairs", "polynomial_model"]
+__all__ = ["PolynomialModel", "box_pairs", "polynomial_model", "remainder_sector",
+           "upper_polynomial"]
 
 _ENCLOSABLE = ("sin", "cos", "exp")
 
@@ -285,7 +286,7 @@ def polynomial_model(plant: Any, box: Any = None, recast: bool | None = None,
     cboxes: dict[str, tuple[float, float]] = {}
     for enc in enclosures:
         a, b = enc.sector
-        ineqs.append(_sector(enc, cons_vars))
+        ineqs.append(remainder_sector(enc, cons_vars))
         labels.append(f"{enc.term}: remainder sector {a:.3g} ≤ r/(x − x*) ≤ {b:.3g}")
         cboxes[enc.remainder] = (-enc.bound, enc.bound)
         if enc.state in plant.states:
@@ -352,7 +353,7 @@ def _reciprocal(q: Any, q_model: Any, plant: Any, boxes: dict[str, tuple[float, 
 _Ball = tuple[Fraction, Fraction]  # an exact midpoint and a radius
 
 
-def _sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
+def remainder_sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
     """The remainder sector (r − a d)(b d − r) ≥ 0, d = argument − centre, for the true
     plant: expanded in exact rationals from the argument's exact coefficients (an
     irrational one as a ball around a rational), each inexact term's rounding error
@@ -361,7 +362,6 @@ def _sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
     holds wherever the exact sector does (docs/soundness.md, "Exact plant coefficients in the
     enclosures")."""
     sp = _sympy()
-    n = len(vars_)
     d = sp.expand(enc.argument - enc.exact_center)
     dball = {m: _ball(c) for m, c in (sp.Poly(d, *map(sp.Symbol, vars_)).terms()
                                       if d != 0 else [])}
@@ -375,13 +375,23 @@ def _sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
         for m2, (c2, e2) in p2.items():
             m = tuple(x + y for x, y in zip(m1, m2, strict=True))
             prod = _ball_add(prod, {m: (c1 * c2, abs(c1) * e2 + e1 * abs(c2) + e1 * e2)})
+    return upper_polynomial(prod, vars_, f"the remainder sector of {enc.term}")
+
+
+def upper_polynomial(terms: Mapping[tuple[int, ...], tuple[Fraction, Fraction]],
+                     vars_: tuple[str, ...], what: str) -> Polynomial:
+    """A float polynomial ≥ Σ_α (c_α + t_α) X^α everywhere, for every |t_α| ≤ e_α
+    (``terms``: α ↦ (c_α, e_α), exact): c_α rounded to nearest, its error plus e_α moved
+    onto even monomials by |X^α| ≤ (X^{2β} + X^{2γ})/2 (β + γ = α); the coefficients of
+    even monomials rounded up. ``what`` names the polynomial in an overflow error."""
+    n = len(vars_)
     rows, coeffs = [], []
     even: dict[tuple[int, ...], Fraction] = {}
-    for m, (c, e) in prod.items():
+    for m, (c, e) in terms.items():
         if all(k % 2 == 0 for k in m):
             even[m] = even.get(m, Fraction(0)) + c + e
             continue
-        f = _sector_coefficient(c, enc, m, float)
+        f = _coefficient(c, what, m, float)
         err = abs(c - Fraction(f)) + e
         if f:
             rows.append(m)
@@ -397,15 +407,14 @@ def _sector(enc: Enclosure, vars_: tuple[str, ...]) -> Polynomial:
     for m, c in even.items():
         if c:
             rows.append(m)
-            coeffs.append(_sector_coefficient(c, enc, m, round_up))
+            coeffs.append(_coefficient(c, what, m, round_up))
     exps = np.array(rows, dtype=np.int64).reshape(-1, n)
     return Polynomial.from_terms(vars_, exps, coeffs)
 
 
-def _sector_coefficient(c: Fraction, enc: Enclosure, m: tuple[int, ...],
-                        rounding: Any) -> float:
+def _coefficient(c: Fraction, what: str, m: tuple[int, ...], rounding: Any) -> float:
     """``rounding(c)`` (to nearest or up), or an :class:`InvalidParameterError` naming the
-    term whose sector has a coefficient past the float64 range."""
+    polynomial (``what``) with a coefficient past the float64 range."""
     try:
         f = rounding(c)
     except OverflowError:
@@ -413,8 +422,8 @@ def _sector_coefficient(c: Fraction, enc: Enclosure, m: tuple[int, ...],
     if math.isinf(f):
         size = math.log10(abs(c.numerator)) - math.log10(c.denominator)
         raise InvalidParameterError(
-            f"the remainder sector of {enc.term} has a coefficient of magnitude ≈ "
-            f"10^{size:.0f} at the monomial {m}, past the float64 range; rescale the plant")
+            f"{what} has a coefficient of magnitude ≈ 10^{size:.0f} at the monomial {m}, "
+            "past the float64 range; rescale the plant")
     return f
 
 

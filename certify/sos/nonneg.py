@@ -83,14 +83,22 @@ class PsatzMixin:
         mode, clique_list = self._clique_mode(cliques, data, e, all_vars)
         label = label or f"psatz #{len(self.sos)}"
         plans = []  # (multiplier vars, basis) per inequality, None when left out
-        dropped = 0
-        for g, k in zip(data.inequalities, sos_deg, strict=True):
+        dropped = chosen = 0  # left out: at the default degree, at one the caller chose
+        md = multiplier_degrees or {}
+        for g, k, glabel in zip(data.inequalities, sos_deg, data.inequality_labels,
+                                strict=True):
             mv = self._mult_vars(g, all_vars, clique_list)
             basis = all_monomials(len(mv), k // 2)
             if point is not None and must_vanish(g, point):
                 basis = vanishing_basis(mv, basis, point)
-                dropped += not len(basis)
+                kind = "boxes" if glabel.startswith("box of ") else "inequalities"
+                if not len(basis):
+                    chosen += glabel in md or kind in md
+                    dropped += glabel not in md and kind not in md
             plans.append((mv, basis) if len(basis) else None)
+        if chosen:
+            log.info("%s: %d SOS multipliers of the chosen degree left out by vanish_at", label,
+                     chosen)
         if dropped:
             log.warning("%s: %d of %d SOS multipliers left out: at degree %d they would need "
                         "a constant term, which vanish_at excludes (raise the degree to use "

@@ -38,10 +38,11 @@ from certify.poly.rounding import round_down, round_up
 from certify.roa.refine.expressions import ExactPolynomial, compile_expression, run_tape
 from certify.sos.check.exact import is_positive_definite
 
-__all__ = ["CellBounds", "LoopBounds", "inner_cube", "inner_level", "positive_quadratic"]
+__all__ = ["CellBounds", "LoopBounds", "inner_cube", "inner_level", "positive_quadratic",
+           "quadratic_matrix"]
 
 
-def _matrix(V: ExactPolynomial) -> list[list[Fraction]] | None:
+def quadratic_matrix(V: ExactPolynomial) -> list[list[Fraction]] | None:
     """P with V = xᵀPx (exact), or None unless V is a quadratic form."""
     if not isinstance(V, ExactPolynomial) or any(sum(a) != 2 for a, _ in V.terms):
         return None
@@ -65,7 +66,7 @@ def _form(M: list[list[Fraction]], vars: tuple[str, ...]) -> ExactPolynomial:
 
 def positive_quadratic(V: ExactPolynomial) -> bool:
     """V = xᵀPx with P positive definite, exactly."""
-    P = _matrix(V)
+    P = quadratic_matrix(V)
     return P is not None and is_positive_definite(P)
 
 
@@ -121,7 +122,8 @@ def _ratio(V: ExactPolynomial, V_loc: ExactPolynomial, exact) -> Fraction | None
     """λ̄ = ``exact``(the largest eigenvalue of P⁻¹Q, a little above) for V = xᵀPx and V_loc =
     xᵀQx positive definite, when λ̄V − V_loc is positive definite in rationals (V_loc ≤ λ̄V);
     else None."""
-    P, Q = (np.array([[float(v) for v in row] for row in _matrix(U)]) for U in (V, V_loc))
+    P, Q = (np.array([[float(v) for v in row] for row in quadratic_matrix(U)])
+            for U in (V, V_loc))
     lam = float(np.max(np.linalg.eigvals(np.linalg.solve(P, Q)).real)) * (1 + 1e-6)
     if not (np.isfinite(lam) and lam > 0):
         return None
@@ -163,7 +165,7 @@ def inner_cube(V: ExactPolynomial, V_loc: ExactPolynomial | None, gamma_loc: flo
     if lam_q is None:
         return None
     g2 = Fraction(gamma_loc) / lam_q  # {V₂ ≤ g2} ⊂ {V_loc ≤ γ_loc}
-    P2 = _matrix(V2)
+    P2 = quadratic_matrix(V2)
     P = np.array([[float(v) for v in row] for row in P2])
     extent = np.sqrt(float(g2) * np.diag(np.linalg.inv(P)))
     n = len(V.vars)
@@ -291,7 +293,7 @@ class LoopBounds:
         A = np.eye(n) + self._jacobian()
         if not np.all(np.isfinite(A)):
             return None
-        P = _matrix(self.V)
+        P = quadratic_matrix(self.V)
         Aq = [[Fraction(float(v)) for v in row] for row in A]
         PA = [[sum(P[i][k] * Aq[k][j] for k in range(n)) for j in range(n)] for i in range(n)]
         M = [[sum(Aq[k][i] * PA[k][j] for k in range(n)) - P[i][j] for j in range(n)]

@@ -34,8 +34,8 @@ from certify.roa.equilibrium import EquilibriumUndecided, equilibrium_residual
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.expressions import ExactPolynomial
 
-__all__ = ["LocalCertificate", "local_certificate", "exact_equilibrium", "origin_refusal",
-           "offset_holds"]
+__all__ = ["LocalCertificate", "local_certificate", "exact_equilibrium", "inverse",
+           "origin_refusal", "offset_holds"]
 
 
 def origin_refusal(plant) -> str | None:
@@ -88,12 +88,13 @@ class LocalCertificate:
     """{V_loc ≤ gamma} ⊂ ``box`` (user states) is a region of attraction."""
 
     def __init__(self, V: ExactPolynomial, gamma: float, box: dict[str, tuple[float, float]],
-                 margin: float, drift: float = 0.0):
+                 margin: float, drift: float = 0.0, kind: str = "Lemma L"):
         self.V, self.gamma, self.box, self.margin = V, gamma, box, margin
         self.drift = drift  # ‖z_e‖_P ≤ drift for the equilibrium z_e it holds (0: exact)
+        self.kind = kind  # "Lemma L", or "affine piece" (certify.roa.refine.piece_level)
 
     def __repr__(self) -> str:
-        return f"LocalCertificate(gamma={self.gamma:.4g}, box={self.box})"
+        return f"LocalCertificate({self.kind}, gamma={self.gamma:.4g}, box={self.box})"
 
 
 def _jacobian(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -213,8 +214,14 @@ def local_certificate(bounds: LoopBounds, region_box: dict[str, tuple[float, flo
 
 
 def _inverse_diagonal(P: list[list[Fraction]]) -> list[Fraction] | None:
-    """The diagonal of P⁻¹, exactly (Gauss-Jordan in rationals); None unless P is positive
-    definite (every pivot of the elimination without row exchanges positive)."""
+    """The diagonal of P⁻¹, exactly; None unless P is positive definite (:func:`inverse`)."""
+    inv = inverse(P)
+    return None if inv is None else [inv[i][i] for i in range(len(P))]
+
+
+def inverse(P: list[list[Fraction]]) -> list[list[Fraction]] | None:
+    """P⁻¹, exactly (Gauss-Jordan in rationals); None unless P is positive definite (every
+    pivot of the elimination without row exchanges positive)."""
     n = len(P)
     a = [row[:] + [Fraction(int(i == j)) for j in range(n)] for i, row in enumerate(P)]
     for c in range(n):
@@ -226,4 +233,4 @@ def _inverse_diagonal(P: list[list[Fraction]]) -> list[Fraction] | None:
             if r != c and a[r][c] != 0:
                 f = a[r][c]
                 a[r] = [v - f * w for v, w in zip(a[r], a[c], strict=True)]
-    return [a[i][n + i] for i in range(n)]
+    return [a[i][n:] for i in range(n)]

@@ -30,6 +30,9 @@ from certify.roa.refine.local import (
     exact_equilibrium,
     offset_holds,
 )
+from certify.roa.refine.piece_level import KIND as PIECE
+from certify.roa.refine.piece_level import piece_holds
+from certify.roa.refine.s_procedure import ellipsoid_inside, ellipsoid_volume
 
 __all__ = ["RefinementProof", "cell_sampled_size"]
 
@@ -69,6 +72,7 @@ class RefinementProof:
     edges: list[tuple[float, ...]]
     codes: list[str]
     counts: dict[str, int] = field(default_factory=dict)
+    local_kind: str = "Lemma L"  # how the local certificate is proved (or "affine piece")
 
     def polynomial(self) -> Polynomial:
         """V as the float :class:`Polynomial` a certificate's claim {V ≤ γ} is evaluated with:
@@ -93,7 +97,7 @@ class RefinementProof:
                 "local_box": {k: [a.hex(), b.hex()] for k, (a, b) in self.local_box.items()},
                 "region_box": {k: [a.hex(), b.hex()] for k, (a, b) in self.region_box.items()},
                 "edges": [[v.hex() for v in e] for e in self.edges], "codes": self.codes,
-                "counts": self.counts}
+                "counts": self.counts, "local_kind": self.local_kind}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> RefinementProof:
@@ -103,11 +107,15 @@ class RefinementProof:
                    {k: (h(a), h(b)) for k, (a, b) in d["local_box"].items()},
                    {k: (h(a), h(b)) for k, (a, b) in d["region_box"].items()},
                    [tuple(h(v) for v in e) for e in d["edges"]], list(d["codes"]),
-                   dict(d.get("counts", {})))
+                   dict(d.get("counts", {})), str(d.get("local_kind", "Lemma L")))
 
     def size(self) -> float:
-        """The area (volume) the certificate reports: :func:`cell_sampled_size` over the
-        proof's cells that can meet {V ≤ γ} (every leaf not labelled "o")."""
+        """The area (volume) the certificate reports: that of the ellipsoid {V ≤ γ} when V is
+        a positive definite quadratic form and the ellipsoid lies in the region's box (checked
+        exactly), else :func:`cell_sampled_size` over the proof's cells that can meet
+        {V ≤ γ} (every leaf not labelled "o")."""
+        if ellipsoid_inside(self.V, self.gamma, self.region_box):
+            return ellipsoid_volume(self.V, self.gamma)
         tree, labels = CellTree.decode(self.edges, self.codes)
         rows = np.array(sorted(i for i, t in labels.items() if t != "o"), dtype=np.int64)
         return cell_sampled_size(self.V, self.gamma, tree.lo[rows], tree.hi[rows])
@@ -132,7 +140,13 @@ class RefinementProof:
             return False, (f"γ₀ = {self.gamma0} exceeds the level {bounds.inner} whose set of V "
                            "(within its cube, for a V of higher degree) lies in the local "
                            "certificate's ellipsoid")
-        ok, why = self._local(bounds, exact_equilibrium(model, plant) is None)
+        if self.local_kind == PIECE:
+            ok, why = piece_holds(model, plant, self.V_loc, self.gamma_loc, self.region_box)
+            why = f"the local certificate on the affine piece: {why}"
+        elif self.local_kind == "Lemma L":
+            ok, why = self._local(bounds, exact_equilibrium(model, plant) is None)
+        else:
+            ok, why = False, f"unknown kind of local certificate {self.local_kind!r}"
         if not ok:
             return False, why
         tree, labels = CellTree.decode(self.edges, self.codes)
@@ -150,7 +164,7 @@ class RefinementProof:
                            f"{tree.lo[leaves[k]]}..{tree.hi[leaves[k]]} (V ∈ [{b.v_lo[k]:.6g}, "
                            f"{b.v_hi[k]:.6g}], decrease ≤ {b.dv_hi[k]:.3g})")
         return True, (f"{len(leaves)} cells re-checked (Theorem A), local certificate "
-                      f"re-checked (Lemma L)")
+                      f"re-checked ({self.local_kind})")
 
     def _local(self, bounds: LoopBounds, exact: bool) -> tuple[bool, str]:
         """Lemma L for (V_loc, γ_loc, local box): V_loc quadratic, positive definite, its

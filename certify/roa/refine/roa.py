@@ -21,6 +21,7 @@ from certify.loops.progress import note
 from certify.loops.trajectories import CAP
 from certify.poly.rounding import round_down, round_up
 from certify.roa.certificate import Certificate
+from certify.roa.refine.affine_piece import affine_piece
 from certify.roa.refine.annulus import (
     Refinement,
     RefineOptions,
@@ -30,14 +31,20 @@ from certify.roa.refine.annulus import (
     refine_levels,
 )
 from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_samples
-from certify.roa.refine.cell_bounds import LoopBounds
+from certify.roa.refine.cell_bounds import LoopBounds, positive_quadratic
 from certify.roa.refine.envelope import fit_envelope
 from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominator
-from certify.roa.refine.local import exact_equilibrium, local_certificate, origin_refusal
+from certify.roa.refine.local import (
+    LocalCertificate,
+    exact_equilibrium,
+    local_certificate,
+    origin_refusal,
+)
+from certify.roa.refine.piece_level import piece_certificate
 from certify.roa.refine.proof import SAMPLES as _SAMPLES
 from certify.roa.refine.proof import RefinementProof, cell_sampled_size
 from certify.roa.refine.quadratic import shifted_quadratic
-from certify.roa.refine.s_procedure import LevelSetProof, level_form
+from certify.roa.refine.s_procedure import LevelSetProof, ellipsoid_volume, level_form
 from certify.roa.refine.user_candidate import user_candidate
 from certify.sets.semialgebraic import SemialgebraicSet
 
@@ -107,7 +114,7 @@ def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> R
     for k in ("b", "i", "o"):
         counts[f"leaves_{k}"] = int(np.sum(labels == k))
     return RefinementProof(V, ref.gamma0, ref.gamma, ref.epsilon, loc.V, loc.gamma, loc.box,
-                           box, tree.edges, tree.encode(by_row.__getitem__), counts)
+                           box, tree.edges, tree.encode(by_row.__getitem__), counts, loc.kind)
 
 
 def _equilibrium_box(loc) -> dict[str, float]:
@@ -176,7 +183,7 @@ def shortfall(ref: Refinement, V: ExactPolynomial, loc, lo: np.ndarray, hi: np.n
             parts.append(f"the time limit (time_limit={opt.time_limit} s) was reached with "
                          f"cells open, the lowest at {where}{place}, V ≥ {v:.3g} (raise "
                          "time_limit)")
-    parts.append(f"γ₀ = {ref.gamma0:.3g}, the local certificate (Lemma L) holds on "
+    parts.append(f"γ₀ = {ref.gamma0:.3g}, the local certificate ({_local_name(loc)}) holds on "
                  + "{" + ", ".join(f"{s}: ±{b:.2g}" for s, (_, b) in loc.box.items()) + "}")
     z = np.random.default_rng(1).uniform(lo, hi, (20_000, len(lo)))
     vmin = float(V.evaluate(z).min())
@@ -187,6 +194,31 @@ def shortfall(ref: Refinement, V: ExactPolynomial, loc, lo: np.ndarray, hi: np.n
         parts.append(f"the fitted V's sampled decrease region is {rec['sampled_area']:.3g} "
                      f"of a sampled true region {rec.get('true_area', float('nan')):.3g}")
     return "; ".join(parts)
+
+
+def _local_name(loc: LocalCertificate) -> str:
+    return "Lemma L" if loc.kind == "Lemma L" else f"Lemma L, on the controller's {loc.kind}"
+
+
+def _on_piece(cert: Certificate, model: nn.Module, plant, loc: LocalCertificate,
+              box: dict[str, tuple[float, float]], V_user: Any) -> LocalCertificate:
+    """The local certificate on the controller's affine piece
+    (:mod:`certify.roa.refine.piece_level`) with the user's V when it is a quadratic form,
+    else with Lemma L's V, when the controller has one and it proves a larger ellipsoid;
+    else ``loc``."""
+    piece = affine_piece(model, plant)
+    if isinstance(piece, str):
+        return loc
+    V = V_user if isinstance(V_user, ExactPolynomial) and positive_quadratic(V_user) else loc.V
+    got = piece_certificate(model, plant, V, box)
+    if isinstance(got, str):
+        log.info("refine: no local certificate on the affine piece (%s)", got)
+        cert.details["affine_piece"] = got
+        return loc
+    if ellipsoid_volume(got.V, got.gamma) <= ellipsoid_volume(loc.V, loc.gamma):
+        return loc
+    log.info("refine: local certificate on the affine piece γ_loc = %.4g", got.gamma)
+    return got
 
 
 def _by_level_set(cert: Certificate, model: nn.Module, plant, V: ExactPolynomial,
@@ -288,10 +320,14 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     log.info("refine: local certificate γ_loc = %.4g on %s", loc.gamma, loc.box)
     sims = truth = None
     mode = opt.candidate if isinstance(opt.candidate, str) else "user"
+    V_user = None
     if mode == "user":
         V_user = user_candidate(opt.candidate, states)
         if plant.time == "continuous" and not isinstance(V_user, ExactPolynomial):
             V_user.lie()  # raises: a module V is for discrete time
+    if inexact is None:
+        loc = _on_piece(cert, model, plant, loc, box, V_user)
+        cert.timings["local"] = time.perf_counter() - t_start
     if mode not in ("local", "user"):
         t0 = time.perf_counter()
         note("simulating the true region of attraction", trajectories=opt.samples * 5 // 4)
@@ -406,7 +442,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
     cert.certified = True
     cert.reason = (f"region of attraction {{V ≤ {ref.gamma:.4g}}} ∩ region by refinement "
                    f"(Theorem A): {proof.counts.get('leaves_b', 0)} cells proved by bounds, "
-                   f"γ₀ = {ref.gamma0:.4g} from the local certificate (Lemma L)")
+                   f"γ₀ = {ref.gamma0:.4g} from the local certificate ({_local_name(loc)})")
     if ref.gamma <= ref.gamma0:
         cert.reason += (f"; only the level γ₀ of the local certificate was proved (area "
                         f"≈ {area:.3g} of the box's {np.prod(hi - lo):.3g}): "

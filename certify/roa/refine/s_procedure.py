@@ -28,11 +28,12 @@ from torch import nn
 
 from certify.poly.polynomial import Polynomial
 from certify.poly.rounding import is_float, round_down
+from certify.roa.refine.cell_bounds import quadratic_matrix
 from certify.roa.refine.expressions import ExactPolynomial
 from certify.roa.refine.local import _inverse_diagonal
 from certify.sos import SOSProgram
 
-__all__ = ["LevelSetProof", "closed_loop", "ellipsoid_volume", "level_form"]
+__all__ = ["LevelSetProof", "closed_loop", "ellipsoid_inside", "ellipsoid_volume", "level_form"]
 
 
 def _linear_controller(model: nn.Module) -> list[list[Fraction]] | str:
@@ -105,17 +106,6 @@ def _as_float(p: ExactPolynomial) -> Polynomial | None:
     return Polynomial.from_terms(p.vars, [a for a, _ in p.terms], [float(c) for _, c in p.terms])
 
 
-def _quadratic_form(V: ExactPolynomial) -> list[list[Fraction]] | None:
-    n = len(V.vars)
-    if not V.terms or any(sum(a) != 2 for a, _ in V.terms):
-        return None
-    P = [[Fraction(0)] * n for _ in range(n)]
-    for a, c in V.terms:
-        i, j = [k for k in range(n) for _ in range(a[k])]
-        P[i][j] = P[j][i] = c if i == j else c / 2
-    return P
-
-
 def _decreases_near_origin(V: ExactPolynomial, vdot: ExactPolynomial, rho: float,
                            inv: list[Fraction]) -> bool:
     """V̇ < 0, exactly, at ±t·e₁ inside {V < ρ} (one point per part of {V < ρ} \\ {0})."""
@@ -137,7 +127,7 @@ def level_form(model: nn.Module, plant: Any, V: ExactPolynomial,
     f = closed_loop(model, plant)
     if isinstance(f, str):
         return f
-    P = _quadratic_form(V)
+    P = quadratic_matrix(V)
     inv = None if P is None else _inverse_diagonal(P)
     if inv is None:
         return "V is not a positive definite quadratic form"
@@ -168,10 +158,21 @@ def level_form(model: nn.Module, plant: Any, V: ExactPolynomial,
     return gamma, sol
 
 
+def ellipsoid_inside(V: Any, gamma: float, box: dict[str, tuple[float, float]]) -> bool:
+    """Whether V is a positive definite quadratic form over the box's states with {V ≤ γ}
+    inside the box, exactly (γ ≤ bᵢ²/(P⁻¹)ᵢᵢ, bᵢ the room of state i on either side)."""
+    P = quadratic_matrix(V) if isinstance(V, ExactPolynomial) else None
+    inv = None if P is None else _inverse_diagonal(P)
+    if inv is None:
+        return False
+    room = [min(-Fraction(box[s][0]), Fraction(box[s][1])) for s in V.vars]
+    return all(b > 0 and Fraction(gamma) * q <= b * b for b, q in zip(room, inv, strict=True))
+
+
 def ellipsoid_volume(V: ExactPolynomial, gamma: float) -> float:
     """The volume of {zᵀPz ≤ γ}: that of the unit ball times γ^{n/2}/√det P (the area
     πγ/√det P in two states)."""
-    P = np.array([[float(c) for c in row] for row in _quadratic_form(V)])
+    P = np.array([[float(c) for c in row] for row in quadratic_matrix(V)])
     n = len(P)
     return float(math.pi ** (n / 2) / math.gamma(n / 2 + 1) * gamma ** (n / 2)
                  / math.sqrt(np.linalg.det(P)))

@@ -1,0 +1,133 @@
+"""The local certificate on the controller's affine piece (certify.roa.refine.piece_level):
+levels checked against exact maps written here in numpy (the published PVTOL's Euler step
+from Yang et al.'s equations, a cubic loop with two saddles), refusals, and re-proofs."""
+
+import math
+
+import numpy as np
+import pytest
+import sympy
+import torch
+from torch import nn
+
+from certify.benchmarks import load_published
+from certify.loops.plant import Plant
+from certify.poly.polynomial import variables
+from certify.roa.refine import RefineOptions, refined_roa
+from certify.roa.refine.piece_level import KIND, piece_certificate, piece_holds
+from certify.roa.refine.s_procedure import ellipsoid_volume
+from certify.roa.refine.user_candidate import user_candidate
+
+STATES = ("x", "y", "theta", "x_dot", "y_dot", "theta_dot")
+
+
+def _pvtol_step(z: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """One Euler step (Δt = 0.05) of Yang et al.'s planar quadrotor, u the thrusts' deviation
+    from the hover 19.6 N, clamped (their ``PvtolDynamics``, m = 4, I = 0.0475, arm 0.25)."""
+    x, y, th, xd, yd, thd = z.T
+    t = np.clip(u + 19.6, 0.0, 39.2)
+    c, s = np.cos(th), np.sin(th)
+    f = np.stack([xd * c - yd * s, xd * s + yd * c, thd, yd * thd - 9.8 * s,
+                  -xd * thd - 9.8 * c + (t[:, 0] + t[:, 1]) / 4.0,
+                  (t[:, 0] - t[:, 1]) * 0.25 / 0.0475], axis=1)
+    return z + 0.05 * f
+
+
+def _in_ellipsoid(P: np.ndarray, gamma: float, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    u = rng.standard_normal((n, len(P)))
+    u *= rng.uniform(size=(n, 1)) ** (1 / len(P)) / np.linalg.norm(u, axis=1, keepdims=True)
+    return np.linalg.solve(np.linalg.cholesky(P).T, (math.sqrt(gamma) * u).T).T
+
+
+def test_published_pvtol_their_level_is_proved_and_holds_in_simulation():
+    pub = load_published("yang2024-pvtol")
+    V = user_candidate(pub.lyapunov.polynomial(STATES), STATES)
+    loc = piece_certificate(pub.model, pub.plant, V, pub.box)
+    assert not isinstance(loc, str), loc
+    assert loc.kind == KIND
+    # their level 0.6441 reaches just past θ̇ = 1; ours stops at the box: 99.99 % of theirs
+    assert 0.6440 < loc.gamma <= pub.level
+    assert ellipsoid_volume(V, loc.gamma) > 0.9999 * ellipsoid_volume(V, pub.level)
+    M = pub.lyapunov.M.numpy()
+    z = _in_ellipsoid(M, loc.gamma, 400, 0)
+    v = np.einsum("ni,ij,nj->n", z, M, z)
+    for _ in range(1500):
+        with torch.no_grad():
+            u = pub.model(torch.from_numpy(z)).numpy()
+        z = _pvtol_step(z, u)
+        w = np.einsum("ni,ij,nj->n", z, M, z)
+        assert np.all((w < v) | (v < 1e-12))  # V decreases along every trajectory
+        v = w
+    assert v.max() < 1e-6
+    assert piece_holds(pub.model, pub.plant, V, loc.gamma, pub.box)[0]
+    ok, why = piece_holds(pub.model, pub.plant, V, 0.7, pub.box)
+    assert not ok and "exceeds the level" in why
+
+
+def _cubic_loop(sign: float = 1.0) -> tuple[nn.Sequential, Plant]:
+    """x⁺ = x + 0.1 y, y⁺ = y + 0.1(x + 4x³ + u) with u = relu(a + 1) − relu(1 − a),
+    a = −3x − 2y, i.e. u = 2a/2·… = a on |a| < 1 (a ReLU net with biases): saddles at
+    x = ±1/√2 (y = 0) bound the true region of attraction. ``sign`` −1 makes the loop
+    unstable at the origin."""
+    lin1 = nn.Linear(2, 2, dtype=torch.float64)
+    lin2 = nn.Linear(2, 1, bias=False, dtype=torch.float64)
+    with torch.no_grad():
+        lin1.weight.copy_(sign * torch.tensor([[-3.0, -2.0], [3.0, 2.0]]))
+        lin1.bias.fill_(1.0)
+        lin2.weight.copy_(torch.tensor([[0.5, -0.5]]))
+    x, y, u = sympy.symbols("x y u")
+    h = sympy.Rational(1, 10)
+    plant = Plant((x, y), (u,), [x + h * y, y + h * (x + 4 * x**3 + u)], time="discrete",
+                  region={"x": (-2.0, 2.0), "y": (-2.0, 2.0)})
+    return nn.Sequential(lin1, nn.ReLU(), lin2).eval(), plant
+
+
+def _cubic_step(z: np.ndarray, model: nn.Module) -> np.ndarray:
+    with torch.no_grad():
+        u = model(torch.from_numpy(z)).numpy()[:, 0]
+    x, y = z.T
+    return np.stack([x + 0.1 * y, y + 0.1 * (x + 4 * x**3 + u)], axis=1)
+
+
+def test_cubic_loop_level_excludes_the_saddles_and_its_states_converge():
+    model, plant = _cubic_loop()
+    P = np.array([[2.0, 0.5], [0.5, 1.0]])
+    x, y = variables("x y")
+    V = user_candidate(2.0 * x**2 + x * y + y**2, ("x", "y"))
+    loc = piece_certificate(model, plant, V, plant.region.boxes)
+    assert not isinstance(loc, str), loc
+    saddle = np.array([1 / math.sqrt(2), 0.0])
+    assert saddle @ P @ saddle > loc.gamma > 0.05
+    z = _in_ellipsoid(P, loc.gamma, 2000, 1)
+    for _ in range(600):
+        z = _cubic_step(z, model)
+    assert np.abs(z).max() < 1e-6
+    # beyond the saddles' level no level holds: a certificate there would be false
+    assert not piece_holds(model, plant, V, 1.2 * float(saddle @ P @ saddle),
+                           plant.region.boxes)[0]
+
+
+def test_refusals():
+    model, plant = _cubic_loop(sign=-1.0)
+    x, y = variables("x y")
+    V = user_candidate(x**2 + y**2, ("x", "y"))
+    assert "does not decrease at the linearisation" in piece_certificate(
+        model, plant, V, plant.region.boxes)
+    model, plant = _cubic_loop()
+    cubic = user_candidate(x**4 + y**2, ("x", "y"))
+    assert "not a positive definite quadratic form" in piece_certificate(
+        model, plant, cubic, plant.region.boxes)
+
+
+@pytest.mark.parametrize("tamper", [False, True])
+def test_refinement_rests_on_the_piece_and_verify_re_proves_it(tamper):
+    model, plant = _cubic_loop()
+    cert = refined_roa(model, plant, options=RefineOptions(candidate="local"))
+    assert cert.certified, cert.reason
+    proof = cert.proof
+    assert proof.local_kind == KIND and proof.gamma_loc > 0.05
+    if tamper:  # the local level past the saddles' level: the re-proof must fail
+        proof.gamma_loc *= 4
+    ok, why = proof.verify(model, plant)
+    assert ok is not tamper, why
