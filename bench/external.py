@@ -15,9 +15,9 @@ The 4-state cart-pole of the earlier method's baseline (``load_published("nlc-ca
 same way: the plain call, their volume and the simulated true one by Monte Carlo, each
 loop's Euler map written out here in numpy (their classes' arithmetic, not the library's
 plant), 3000 steps, converged when every state is within 1e-6 of the origin and the box was
-never left; 2000 samples of our set through the same map. The cart-pole's plain call took
-805 s wall at load ≈ 9 (25 Dec 2026); the PVTOL's was not run to its end: at the measured ≈ 1.6 ms
-per cell in six states each candidate's 400 000 cells alone take about 11 minutes
+never left; 2000 samples of our set through the same map. For the PVTOL, their quadratic V
+is also given as ``RefineOptions(candidate=V)`` (the local certificate on the controller's
+affine piece proves its level), re-checked by ``verify()`` and its samples simulated
 (docs/certify.md, "Published controllers").
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/external.py [--loops pendulum,cartpole,pvtol]
@@ -132,7 +132,31 @@ def _box_row(name: str, label: str, step, theirs_label: str, args) -> bool:
           "samples; rounds:", {k: (v.get("candidate"), v.get("gamma"), v.get("area"))
                                for k, v in cert.details.items() if k.startswith("round")},
           "timings:", {k: round(v, 1) for k, v in cert.timings.items()}, ")")
-    return bool(cert.certified and ours >= theirs and ok == args.check)
+    verdict = bool(cert.certified and ours >= theirs and ok == args.check)
+    if name == "yang2024-pvtol":
+        verdict &= _their_quadratic(pub, step, theirs, args)
+    return verdict
+
+
+def _their_quadratic(pub, step, theirs: float, args) -> bool:
+    """Their quadratic V as ``RefineOptions(candidate=V)``: the level the local certificate
+    on the controller's affine piece proves, ``verify()``, and samples through ``step``."""
+    states = tuple(pub.plant.states)
+    t0 = time.perf_counter()
+    cert = refined_roa(pub.model, pub.plant, pub.box,
+                       RefineOptions(candidate=pub.lyapunov.polynomial(states)))
+    wall = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    checked = cert.certified and cert.verify()
+    t_verify = time.perf_counter() - t0
+    ok = int(_settles(step, cert.sample(args.check, seed=4), pub.model).sum()) \
+        if cert.certified else None
+    ours = cert.volume if cert.certified else 0.0
+    print(f"their V through candidate=: certified {cert.certified}, γ = {cert.gamma} (their "
+          f"level {pub.level}), volume {ours:.6g} (their set {theirs:.4g} by samples), "
+          f"{wall:.0f} s, local certificate {cert.details.get('local')}; verify() {checked} "
+          f"in {t_verify:.0f} s; samples converging {ok}/{args.check}")
+    return bool(checked and ok == args.check)
 
 
 def main() -> None:

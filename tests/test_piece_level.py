@@ -2,6 +2,7 @@
 levels checked against exact maps written here in numpy (the published PVTOL's Euler step
 from Yang et al.'s equations, a cubic loop with two saddles), refusals, and re-proofs."""
 
+import json
 import math
 
 import numpy as np
@@ -15,6 +16,7 @@ from certify.loops.plant import Plant
 from certify.poly.polynomial import variables
 from certify.roa.refine import RefineOptions, refined_roa
 from certify.roa.refine.piece_level import KIND, piece_certificate, piece_holds
+from certify.roa.refine.proof import RefinementProof
 from certify.roa.refine.s_procedure import ellipsoid_volume
 from certify.roa.refine.user_candidate import user_candidate
 
@@ -125,7 +127,7 @@ def test_refinement_rests_on_the_piece_and_verify_re_proves_it(tamper):
     model, plant = _cubic_loop()
     cert = refined_roa(model, plant, options=RefineOptions(candidate="local"))
     assert cert.certified, cert.reason
-    proof = cert.proof
+    proof = RefinementProof.from_json(json.loads(json.dumps(cert.proof.to_json())))
     assert proof.local_kind == KIND and proof.gamma_loc > 0.05
     if tamper:  # the local level past the saddles' level: the re-proof must fail
         proof.gamma_loc *= 4

@@ -206,7 +206,7 @@ def _program(plant: Any, setup: tuple, V: ExactPolynomial, rho: Fraction) -> _Pr
 
 def piece_certificate(model: nn.Module, plant: Any, V: ExactPolynomial,
                       region_box: dict[str, tuple[float, float]], solver: str = "auto",
-                      halvings: int = 4, steps: int = 3) -> LocalCertificate | str:
+                      halvings: int = 4, steps: int = 2) -> LocalCertificate | str:
     """The largest level ρ found at which the program of the module docstring holds for V,
     as a :class:`LocalCertificate` of kind ``"affine piece"``, or why there is none. The
     search starts at the largest level the piece and the box allow, or 7/8 of the lowest
