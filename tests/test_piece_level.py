@@ -117,6 +117,12 @@ def test_refusals():
     assert "does not decrease at the linearisation" in piece_certificate(
         model, plant, V, plant.region.boxes)
     model, plant = _cubic_loop()
+    shift = nn.Linear(1, 1, dtype=torch.float64)
+    with torch.no_grad():
+        shift.weight.fill_(1.0)
+        shift.bias.fill_(2.0**-10)  # u(0) = 2⁻¹⁰: the fixed point leaves the origin
+    assert "not exactly the origin" in piece_certificate(nn.Sequential(*model, shift), plant,
+                                                         V, plant.region.boxes)
     cubic = user_candidate(x**4 + y**2, ("x", "y"))
     assert "not a positive definite quadratic form" in piece_certificate(
         model, plant, cubic, plant.region.boxes)

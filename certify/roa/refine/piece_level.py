@@ -78,6 +78,12 @@ def _half_widths(Pinv: list[list[Fraction]], rho: Fraction) -> list[float]:
     return out
 
 
+def _exact(e: Any) -> Any:
+    """``e`` with every float the rational it is exactly (sympy's QQ would round 9.8 to 49/5,
+    a different plant)."""
+    return e.xreplace({f: sp.Rational(f) for f in e.atoms(sp.Float)})
+
+
 class _Program:
     """The decrease on the piece at one level ρ (module docstring)."""
 
@@ -92,7 +98,7 @@ class _Program:
                                 for k, z in zip(row, zs, strict=True) if k),
                                sp.Rational(c.numerator, c.denominator))
              for v, row, c in zip(plant.inputs, piece.K, piece.c, strict=True)}
-        dyn = [sp.sympify(e).xreplace(u) for e in plant.dynamics]
+        dyn = [_exact(sp.sympify(e)).xreplace(u) for e in plant.dynamics]
         self.enclosures = []
         replace: dict[Any, Any] = {}
         for e in dyn:
@@ -119,8 +125,9 @@ class _Program:
         else:
             dv = sum((2 * Pq[i][j] * sp.Poly(zs[j], *gens, domain="QQ") * f[i]
                       for i in range(n) for j in range(n) if Pq[i][j]), zero)
+        origin = (0,) * len(self.names)  # F(0) (continuous f(0)) ≠ 0, exactly
+        self.offset = any(fi.as_dict().get(origin, 0) != 0 for fi in f)
         terms = {m: (Fraction(int(c.p), int(c.q)), Fraction(0)) for m, c in dv.terms()}
-        self.offset = terms.get((0,) * len(self.names), (Fraction(0),))[0]
         self.U = upper_polynomial(terms, self.names, "the decrease on the affine piece")
         quad = np.zeros((n, n))  # −U's quadratic form in z: the linearisation's decrease
         for (a, c) in zip(self.U.exponents.tolist(), self.U.coeffs.tolist(), strict=True):
@@ -178,8 +185,8 @@ class _Program:
 
 def _setup(model: nn.Module, plant: Any, V: ExactPolynomial
            ) -> tuple[AffinePiece, list[list[Fraction]], list[list[Fraction]]] | str:
-    if plant.parameters:
-        return "the plant has parameters"
+    if plant.parameters or plant.disturbances:
+        return "the plant has parameters or disturbances"
     P = quadratic_matrix(V)
     Pinv = None if P is None else inverse(P)
     if Pinv is None:
@@ -197,7 +204,7 @@ def _program(plant: Any, setup: tuple, V: ExactPolynomial, rho: Fraction) -> _Pr
         prog = _Program(plant, setup[0], V, setup[1], setup[2], rho)
     except (sp.PolynomialError, sp.polys.polyerrors.CoercionFailed):
         return "the dynamics on the piece are not polynomial after the Taylor enclosures"
-    if prog.offset != 0:
+    if prog.offset:
         return "the loop's fixed point on the piece is not exactly the origin"
     if not prog.rate > 0:
         return "V does not decrease at the linearisation"
