@@ -266,7 +266,7 @@ def test_newton_lp_skips_midpoints_and_still_drops_outside_points():
 def test_vanish_at_with_a_chosen_multiplier_degree_only_informs(caplog):
     x, = variables("x")
     prog = SOSProgram()
-    with caplog.at_level("INFO"):
+    with caplog.at_level("INFO", logger="certify.sos.nonneg"):
         m = prog.add_nonneg(x**2, on={"x": (-1, 1)}, degree=2, vanish_at="origin",
                             multiplier_degrees={"boxes": 0})
     assert m.sos == [None]

@@ -54,7 +54,9 @@ class RefineOptions:
     Polynomial or a torch module (:mod:`certify.roa.refine.user_candidate`), which is then
     the only candidate; ``level_set``: for a quadratic candidate ("local" or a
     user's) on a polynomial loop, the level-set form (:mod:`certify.roa.refine.s_procedure`)
-    is tried first and cells only if it proves nothing (False: cells only);
+    is tried first and cells only if it proves nothing, and the local certificate on the
+    controller's affine piece (:mod:`certify.roa.refine.piece_level`) is tried after
+    Lemma L (False: neither, Lemma L and cells only);
     ``grid``: root cells per side (None: :func:`root_grid`, at most 32 per side and
     4096 roots, so 32 in two states, 16 in three, 8 in four, 4 in six); ``max_depth``:
     halvings of a root cell (None: 10 per state, so 20 in two states)

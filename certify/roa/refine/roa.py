@@ -325,7 +325,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         V_user = user_candidate(opt.candidate, states)
         if plant.time == "continuous" and not isinstance(V_user, ExactPolynomial):
             V_user.lie()  # raises: a module V is for discrete time
-    if inexact is None:
+    if inexact is None and opt.level_set:
         loc = _on_piece(cert, model, plant, loc, box, V_user)
         cert.timings["local"] = time.perf_counter() - t_start
     if mode not in ("local", "user"):
