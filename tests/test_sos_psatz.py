@@ -272,3 +272,27 @@ def test_vanish_at_with_a_chosen_multiplier_degree_only_informs(caplog):
     assert m.sos == [None]
     assert "chosen degree left out" in caplog.text
     assert not [r for r in caplog.records if r.levelname == "WARNING"]
+
+
+@pytest.mark.parametrize("fallback", [True, False])
+def test_auto_retries_a_failed_qics_solve_with_clarabel_unless_told_not_to(monkeypatch,
+                                                                           fallback):
+    import certify.sos.solve as solve
+    from certify.sos.backends import Raw
+
+    tried = []
+
+    def run(conic, solver, verbose, **options):
+        tried.append(solver)
+        return Raw("failed", "stub", None, 0.0)
+
+    monkeypatch.setattr(solve, "choose", lambda conic: "qics")
+    monkeypatch.setattr(solve, "first_order_first", lambda *a: False)
+    monkeypatch.setattr(solve, "shift_first", lambda *a: False)
+    monkeypatch.setattr(solve, "run", run)
+    x, = variables("x")
+    prog = SOSProgram()
+    prog.add_sos(x**2 + 1)
+    sol = prog.solve(fallback=fallback)
+    assert tried == (["qics", "clarabel"] if fallback else ["qics"])
+    assert not sol.validated

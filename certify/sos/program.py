@@ -221,7 +221,9 @@ class SOSProgram(ParametricMixin, PsatzMixin):
         (see docs/sos.md). Before compiling, the solver's memory is estimated
         (:meth:`size`); above ``max_memory=`` bytes (default 80 % of this machine's memory)
         :class:`~certify.errors.ProgramTooLargeError` is raised instead of an allocation
-        that would abort the process."""
+        that would abort the process. ``fallback=False``: ``solver="auto"`` does not retry a
+        failed qics solve with Clarabel (whose dense KKT system is the one that may not
+        fit)."""
         from certify.sos.solve import solve_program
 
         self.check_size(solver, options.pop("max_memory", None))

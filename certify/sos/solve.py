@@ -27,10 +27,11 @@ RAY_TOL = 1e-7  # relative residual below which a solver's unboundedness ray is 
 
 
 def solve_program(prog, solver: str = "auto", verbose: bool = False,
-                  validate: bool = True, **options: Any) -> Solution:
+                  validate: bool = True, fallback: bool = True, **options: Any) -> Solution:
     """Compile, solve, check (see :meth:`SOSProgram.solve`). ``solver="auto"`` picks the back
     end from the compiled sizes (:func:`certify.sos.backends.choose`); ``sol.solver`` records
-    the one used, which every re-solve uses too."""
+    the one used, which every re-solve uses too; ``fallback``: see
+    :meth:`SOSProgram.solve`."""
     solver = normalize(solver)
     if solver == "mosek":
         return prog.to_cvxpy().solve(solver="MOSEK", verbose=verbose, **options)
@@ -59,7 +60,7 @@ def solve_program(prog, solver: str = "auto", verbose: bool = False,
         log.info("solver='auto': the first-order attempt did not validate; %s", solver)
         t_spent = sum(v for k, v in first.timings.items() if k != "build")
     raw = run(conic, solver, verbose, **options)
-    if auto and solver != "clarabel" and raw.status == "failed":  # auto: fall back once
+    if auto and fallback and solver != "clarabel" and raw.status == "failed":  # once
         log.warning("%s failed (%s); solver='auto' retries with clarabel", solver,
                     raw.solver_status)
         solver, spent = "clarabel", raw.seconds

@@ -173,7 +173,7 @@ class _Program:
         prog.add_nonneg(-self.U, on=on, vanish_at="origin", margin=eps * z2,
                         multiplier_degrees={"boxes": 0}, label="decrease on the piece")
         try:
-            sol = prog.solve(solver=solver)
+            sol = prog.solve(solver=solver, fallback=False)  # Clarabel: ≈ 10 GB in 6 states
         except ProgramTooLargeError as err:
             return False, str(err)
         log.info("affine piece: %s in %.3g s", sol.solver, sum(sol.timings.values()))
