@@ -116,3 +116,24 @@ def test_a_refined_certificate_claims_only_its_proof(refined, tmp_path: Path) ->
     bad.write_text(json.dumps(d))
     back = certify.load(bad, plant=plant, controller=net)
     assert not back.certified and "not the proof's" in back.reason
+
+
+def test_sample_fills_a_set_of_a_millionth_of_the_box(caplog) -> None:
+    """Rejection batches grow with the acceptance seen: a ball of radius 0.25 in [−1, 1]⁶
+    (2·10⁻⁵ of the box) yields all 200 states asked for; a set too small for ``max_draws``
+    yields what it found and says so."""
+    from certify.roa.certificate import Certificate
+
+    class Ball:
+        box = {f"z{i}": (-1.0, 1.0) for i in range(6)}
+        radius = 0.25
+
+        def contains(self, z):
+            return np.linalg.norm(z, axis=1) <= self.radius
+
+    z = Certificate.sample(Ball(), 200, seed=1)
+    assert z.shape == (200, 6) and np.linalg.norm(z, axis=1).max() <= 0.25
+    tiny = Ball()
+    tiny.radius = 0.05
+    z = Certificate.sample(tiny, 10, seed=1, max_draws=1_000_000)
+    assert len(z) < 10 and "of 10 states of the certified set" in caplog.text

@@ -136,20 +136,28 @@ class Certificate:
                                      else np.full(len(z), float(g.coeffs.sum())), float) >= 0
         return inside & (self.lyapunov(z) <= self.gamma)
 
-    def sample(self, n: int, seed: int = 0, max_tries: int = 200) -> np.ndarray:
-        """``n`` states drawn uniformly from the certified set (rejection from the box)."""
+    def sample(self, n: int, seed: int = 0, max_draws: int = 100_000_000) -> np.ndarray:
+        """``n`` states drawn uniformly from the certified set: rejection from the box, in
+        batches sized by the acceptance so far (a set of 10⁻⁵ of a six-state box takes
+        ~10⁸ draws for 1000 states); fewer than ``n`` only when ``max_draws`` runs out
+        (logged as a warning)."""
         rng = np.random.default_rng(seed)
         lo = np.array([self.box[s][0] for s in self.box])
         hi = np.array([self.box[s][1] for s in self.box])
         out: list[np.ndarray] = []
-        got = 0
-        for _ in range(max_tries):
-            z = rng.uniform(lo, hi, (max(4 * n, 1000), len(lo)))
+        got = drawn = 0
+        batch = max(4 * n, 1000)
+        while got < n and drawn < max_draws:
+            size = min(batch, max_draws - drawn, 2_000_000)
+            z = rng.uniform(lo, hi, (size, len(lo)))
+            drawn += size
             z = z[self.contains(z)]
             out.append(z)
             got += len(z)
-            if got >= n:
-                break
+            batch = int(1.25 * (n - got) * drawn / got) + 1000 if got else 10 * batch
+        if got < n:
+            log.warning("sample: %d of %d states of the certified set in %d draws from the box",
+                        got, n, drawn)
         return np.concatenate(out)[:n]
 
     def check(self, n: int = 10_000, steps: int | None = None, seed: int = 0,
