@@ -118,6 +118,9 @@ def _box_row(name: str, label: str, step, theirs_label: str, args) -> bool:
     t0 = time.perf_counter()
     truth = full * float(np.mean(_settles(step, z[:50_000], pub.model)))
     t_truth = time.perf_counter() - t0
+    verdict = True
+    if name == "yang2024-pvtol":  # first: the plain call runs long in six states
+        verdict = _their_quadratic(pub, step, theirs, args)
     cert, wall, cpu = _plain_call(pub)
     print(f"\n{label}: certified {cert.certified}: {cert.reason}")
     ours = cert.volume if cert.certified else 0.0
@@ -132,10 +135,7 @@ def _box_row(name: str, label: str, step, theirs_label: str, args) -> bool:
           "samples; rounds:", {k: (v.get("candidate"), v.get("gamma"), v.get("area"))
                                for k, v in cert.details.items() if k.startswith("round")},
           "timings:", {k: round(v, 1) for k, v in cert.timings.items()}, ")")
-    verdict = bool(cert.certified and ours >= theirs and ok == args.check)
-    if name == "yang2024-pvtol":
-        verdict &= _their_quadratic(pub, step, theirs, args)
-    return verdict
+    return verdict and bool(cert.certified and ours >= theirs and ok == args.check)
 
 
 def _their_quadratic(pub, step, theirs: float, args) -> bool:
