@@ -104,3 +104,11 @@ def test_a_linear_controller_enters_the_loop_exactly(k):
     f = closed_loop(net, plant)
     assert f[0].as_dict() == {(0, 1): 1}
     assert f[1].as_dict() == {(1, 0): -k, (0, 1): -k, (3, 0): -1}
+
+
+def test_a_float_coefficient_is_the_rational_it_is():
+    """9.8 in a plant is the float64 number 9.8 exactly, not sympy's nearby 49/5."""
+    x1, x2, u = sp.symbols("x1 x2 u")
+    plant = certify.Plant((x1, x2), (u,), [x2, -9.8 * x1 - x2 + 0 * u])
+    f = closed_loop(_zero(), plant)
+    assert f[1].as_dict()[(1, 0)] == -Fraction(9.8) != Fraction(-49, 5)

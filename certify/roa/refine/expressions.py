@@ -26,7 +26,8 @@ from certify.bounds.batched import Enclosure, dn, imul, up
 from certify.errors import NotPolynomialError
 from certify.poly.rounding import round_down, round_up
 
-__all__ = ["ExactPolynomial", "compile_expression", "run_tape", "vanishing_denominator"]
+__all__ = ["ExactPolynomial", "compile_expression", "exact_floats", "run_tape",
+           "vanishing_denominator"]
 
 Monomial = tuple[int, ...]
 
@@ -398,6 +399,14 @@ def _sum_scaled(rows: np.ndarray, clo: np.ndarray, chi: np.ndarray, mlo: np.ndar
 
 
 # ---------------------------------------------------------------- plant expressions
+
+
+def exact_floats(e: Any) -> Any:
+    """The sympy expression ``e`` with every float the rational it is exactly (a polynomial
+    over sympy's QQ would turn 9.8 into 49/5: a different plant)."""
+    import sympy as sp
+
+    return e.xreplace({f: sp.Rational(f) for f in e.atoms(sp.Float)})
 
 
 def compile_expression(expr: Any, names: Sequence[str],

@@ -34,7 +34,7 @@ from certify.poly.polynomial import Polynomial
 from certify.poly.rounding import is_float, round_down
 from certify.roa.refine.affine_piece import AffinePiece, affine_piece
 from certify.roa.refine.cell_bounds import quadratic_matrix
-from certify.roa.refine.expressions import ExactPolynomial
+from certify.roa.refine.expressions import ExactPolynomial, exact_floats
 from certify.roa.refine.local import LocalCertificate, inverse
 from certify.sets.semialgebraic import SemialgebraicSet
 from certify.sos import SOSProgram
@@ -78,12 +78,6 @@ def _half_widths(Pinv: list[list[Fraction]], rho: Fraction) -> list[float]:
     return out
 
 
-def _exact(e: Any) -> Any:
-    """``e`` with every float the rational it is exactly (sympy's QQ would round 9.8 to 49/5,
-    a different plant)."""
-    return e.xreplace({f: sp.Rational(f) for f in e.atoms(sp.Float)})
-
-
 class _Program:
     """The decrease on the piece at one level ρ (module docstring)."""
 
@@ -98,7 +92,7 @@ class _Program:
                                 for k, z in zip(row, zs, strict=True) if k),
                                sp.Rational(c.numerator, c.denominator))
              for v, row, c in zip(plant.inputs, piece.K, piece.c, strict=True)}
-        dyn = [_exact(sp.sympify(e)).xreplace(u) for e in plant.dynamics]
+        dyn = [exact_floats(sp.sympify(e)).xreplace(u) for e in plant.dynamics]
         self.enclosures = []
         replace: dict[Any, Any] = {}
         for e in dyn:

@@ -29,7 +29,7 @@ from torch import nn
 from certify.poly.polynomial import Polynomial
 from certify.poly.rounding import is_float, round_down
 from certify.roa.refine.cell_bounds import quadratic_matrix
-from certify.roa.refine.expressions import ExactPolynomial
+from certify.roa.refine.expressions import ExactPolynomial, exact_floats
 from certify.roa.refine.local import _inverse_diagonal
 from certify.sos import SOSProgram
 
@@ -69,7 +69,7 @@ def closed_loop(model: nn.Module, plant: Any) -> list[ExactPolynomial] | str:
     out = []
     for s, e in zip(plant.states, plant.dynamics, strict=True):
         try:
-            p = sp.Poly(sp.expand(sp.sympify(e).subs(u)), *zs, domain="QQ")
+            p = sp.Poly(sp.expand(exact_floats(sp.sympify(e)).subs(u)), *zs, domain="QQ")
         except (sp.PolynomialError, sp.polys.polyerrors.CoercionFailed):
             return f"the dynamics of {s!r} are not a polynomial with rational coefficients"
         out.append(ExactPolynomial.from_dict(plant.states, {
