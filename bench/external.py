@@ -12,7 +12,9 @@ docs/certify.md, "Published controllers".
 The 4-state cart-pole of the earlier method's baseline (``load_published("nlc-cartpole")``,
 [−1, 1]⁴, their set {V_nn ≤ 4.915}) and the 6-state planar quadrotor of Yang et al.
 (``load_published("yang2024-pvtol")``, [−1, 1]⁶, their ellipsoid {V ≤ 0.644104}) go the
-same way: the plain call, their volume and the simulated true one by Monte Carlo, each
+same way: the plain call, their volume (by Monte Carlo; for the PVTOL's quadratic V the
+exact volume of their whole ellipsoid, an upper bound of their set ∩ box) and the simulated
+true one by Monte Carlo, each
 loop's Euler map written out here in numpy (their classes' arithmetic, not the library's
 plant), 3000 steps, converged when every state is within 1e-6 of the origin and the box was
 never left; 2000 samples of our set through the same map. For the PVTOL, their quadratic V
@@ -27,6 +29,7 @@ affine piece proves its level), re-checked by ``verify()`` and its samples simul
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import resource
@@ -36,7 +39,7 @@ import numpy as np
 import torch
 
 import certify
-from certify.benchmarks import load_published
+from certify.benchmarks import Quadratic, load_published
 from certify.roa.refine import RefineOptions, refined_roa
 
 
@@ -115,6 +118,10 @@ def _box_row(name: str, label: str, step, theirs_label: str, args) -> bool:
     with torch.no_grad():
         theirs = full * float(np.mean(pub.lyapunov(torch.from_numpy(z)).numpy()[:, 0]
                                       <= pub.level))
+    if isinstance(pub.lyapunov, Quadratic):  # their whole ellipsoid: ≥ their set ∩ box, exact
+        M = pub.lyapunov.M.numpy()
+        theirs = float(np.pi ** (n / 2) / math.gamma(n / 2 + 1) * pub.level ** (n / 2)
+                       / np.sqrt(np.linalg.det(M)))
     t0 = time.perf_counter()
     truth = full * float(np.mean(_settles(step, z[:50_000], pub.model)))
     t_truth = time.perf_counter() - t0
