@@ -139,3 +139,52 @@ def test_refinement_rests_on_the_piece_and_verify_re_proves_it(tamper):
         proof.gamma_loc *= 4
     ok, why = proof.verify(model, plant)
     assert ok is not tamper, why
+
+
+def test_sampled_level_finds_the_lowest_failure_a_dense_grid_finds():
+    """The level search starts below the lowest failure of the program's requirement that
+    sampling finds; on the cubic loop it matches a dense polar grid of the ellipsoid to 1 %,
+    and it lies below the saddles (where V stops decreasing at all)."""
+    from fractions import Fraction
+
+    from certify.roa.refine.piece_level import _program, _setup
+
+    model, plant = _cubic_loop()
+    x, y = variables("x y")
+    V = user_candidate(2.0 * x**2 + x * y + y**2, ("x", "y"))
+    P = np.array([[2.0, 0.5], [0.5, 1.0]])
+    saddle = float(np.array([1 / math.sqrt(2), 0.0]) @ P @ np.array([1 / math.sqrt(2), 0.0]))
+    setup = _setup(model, plant, V)
+    prog = _program(plant, setup, V, Fraction(1.5 * saddle))
+    found = prog.sampled_level(setup[1])
+    assert found is not None
+    a = np.linspace(0, 2 * np.pi, 4001)
+    d = np.linalg.solve(np.linalg.cholesky(P).T, np.stack([np.cos(a), np.sin(a)])).T
+    t = np.linspace(1e-3, 1.0, 4000) * math.sqrt(1.5 * saddle)
+    z = (d[:, None, :] * t[None, :, None]).reshape(-1, 2)
+    bad = prog._violation(z) > 0
+    grid = float(np.einsum("ni,ij,nj->n", z[bad], P, z[bad]).min())
+    assert grid <= float(found) <= 1.01 * grid
+    assert float(found) < saddle
+
+
+def test_sampled_violation_covers_the_true_remainders():
+    """The worst case over the sector corners is at least the requirement at the true sin
+    and cos remainders (PVTOL, their V, states past their level)."""
+    from fractions import Fraction
+
+    from certify.roa.refine.piece_level import _program, _setup
+
+    pub = load_published("yang2024-pvtol")
+    V = user_candidate(pub.lyapunov.polynomial(STATES), STATES)
+    setup = _setup(pub.model, pub.plant, V)
+    prog = _program(pub.plant, setup, V, Fraction(0.6))
+    z = _in_ellipsoid(pub.lyapunov.M.numpy(), 0.6, 3000, 2)
+    assert prog.enclosures
+    r = []
+    for e in prog.enclosures:
+        f = sympy.lambdify([sympy.Symbol(s) for s in STATES],
+                           getattr(sympy, e.term.split("(")[0])(e.argument) - e.taylor, "numpy")
+        r.append(np.broadcast_to(f(*z.T), (len(z),)))
+    true = prog.U.evaluate(np.hstack([z, np.stack(r, axis=1)])) + prog.eps * np.sum(z * z, 1)
+    assert np.all(prog._violation(z) >= true - 1e-12)

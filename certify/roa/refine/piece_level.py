@@ -17,6 +17,7 @@ allow, halving on failure, then bisected."""
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from fractions import Fraction
@@ -104,9 +105,8 @@ class _Program:
                               affine_box(arg, boxes), 2, f"r{len(self.enclosures)}")
                 self.enclosures.append(enc)
                 replace[atom] = enc.taylor + sp.Symbol(enc.remainder)
-        self._remainders = sp.lambdify(zs, [a - replace[a] + sp.Symbol(e.remainder) for a, e
-                                            in zip(replace, self.enclosures, strict=True)],
-                                       modules="numpy")
+        self._arguments = sp.lambdify(zs, [e.argument - e.exact_center for e in self.enclosures],
+                                      modules="numpy")
         self.names = self.states + tuple(e.remainder for e in self.enclosures)
         gens = [sp.Symbol(v) for v in self.names]
         f = [sp.Poly(sp.expand(e.xreplace(replace)), *gens, domain="QQ") for e in dyn]
@@ -139,21 +139,78 @@ class _Program:
                                        [float(c) for _, c in V.terms])
         self.rho = rho
 
-    def sampled_level(self, P: list[list[Fraction]], n: int = 20_000, seed: int = 0
-                      ) -> Fraction | None:
-        """The lowest V at ``n`` states drawn uniformly in {V ≤ ρ} (seed ``seed``) where the
-        program's requirement −U ≥ ε‖z‖² fails with the true remainders; None if none."""
+    def _violation(self, z: np.ndarray) -> np.ndarray:
+        """max over the remainders in their sectors of U(z, r) + ε‖z‖² at each row of ``z``
+        (> 0: the program's requirement fails there). U is convex (discrete time) or
+        multi-affine (continuous time) in the remainders, so the largest value on their box
+        of sector intervals is at a corner."""
+        m = len(z)
+        sides = []
+        for e, d in zip(self.enclosures, self._arguments(*z.T) if self.enclosures else [],
+                        strict=True):
+            d = np.broadcast_to(np.asarray(d, dtype=np.float64), (m,))
+            a, b = (float(t) for t in e.sector)
+            sides.append((np.maximum(np.minimum(a * d, b * d), -e.bound),
+                          np.minimum(np.maximum(a * d, b * d), e.bound)))
+        worst = np.full(m, -np.inf)
+        for corner in itertools.product(*[(0, 1)] * len(sides)):
+            r = np.stack([side[c] for side, c in zip(sides, corner, strict=True)], axis=1) \
+                if sides else np.zeros((m, 0))
+            worst = np.maximum(worst, self.U.evaluate(np.hstack([z, r])))
+        return worst + self.eps * np.sum(z * z, axis=1)
+
+    def _failure_radius(self, d: np.ndarray, radii: int = 32, bisections: int = 6
+                        ) -> np.ndarray:
+        """Along each row of ``d`` (V(d) = 1), the smallest t ≤ √ρ found with the requirement
+        failing at t·d (``radii`` steps, then bisections); inf where none fails."""
+        k = len(self.states)
+        ts = math.sqrt(float(self.rho)) * np.arange(1, radii + 1) / radii
+        grid = (d[:, None, :] * ts[None, :, None]).reshape(-1, k)
+        bad = (self._violation(grid) > 0).reshape(len(d), radii)
+        first = bad.argmax(axis=1)
+        hi = np.where(bad.any(axis=1), ts[first], np.inf)
+        lo = np.where(first > 0, ts[np.maximum(first - 1, 0)], 0.0)
+        for _ in range(bisections):
+            live = np.isfinite(hi)
+            if not live.any():
+                break
+            mid = (lo[live] + hi[live]) / 2
+            fails = self._violation(d[live] * mid[:, None]) > 0
+            hi[live] = np.where(fails, mid, hi[live])
+            lo[live] = np.where(fails, lo[live], mid)
+        return hi
+
+    def sampled_level(self, P: list[list[Fraction]], directions: int = 2000, keep: int = 16,
+                      tries: int = 32, rounds: int = 12, seed: int = 0) -> Fraction | None:
+        """The lowest level found in {V ≤ ρ} where the program's requirement fails for some
+        remainders in their sectors, or None: along ``directions`` random directions, then
+        a random local search over the direction from the ``keep`` lowest that fail
+        (``tries`` perturbations each, ``rounds`` times, the step shrinking by 0.7). In six states
+        20 000 uniform samples saw the first failure at 2.6× the level this finds."""
         k = len(self.states)
         L = np.linalg.cholesky(np.array([[float(v) for v in row] for row in P]))
         rng = np.random.default_rng(seed)
-        u = rng.standard_normal((n, k))
-        u *= (rng.uniform(size=(n, 1)) ** (1 / k)) / np.linalg.norm(u, axis=1, keepdims=True)
-        z = np.linalg.solve(L.T, (np.sqrt(float(self.rho)) * u).T).T
-        r = np.array(self._remainders(*z.T), dtype=np.float64).reshape(-1, n).T if \
-            self.enclosures else np.zeros((n, 0))
-        bad = self.U.evaluate(np.hstack([z, r])) + self.eps * np.sum(z * z, axis=1) > 0
-        v = self.V.evaluate(np.hstack([z, np.zeros((n, len(self.enclosures)))]))
-        return Fraction(float(v[bad].min())) if bad.any() else None
+
+        def unit(u: np.ndarray) -> np.ndarray:
+            return u / np.linalg.norm(u, axis=-1, keepdims=True)
+
+        u = unit(rng.standard_normal((directions, k)))
+        t = self._failure_radius(np.linalg.solve(L.T, u.T).T)
+        order = np.argsort(t)[:keep]
+        order = order[np.isfinite(t[order])]  # searched from failing directions only
+        best_u, best_t = u[order], t[order]
+        step = 0.3
+        for _ in range(rounds if len(order) else 0):
+            cand = unit(best_u[:, None, :] + step * rng.standard_normal((len(best_u), tries, k)))
+            tc = self._failure_radius(np.linalg.solve(L.T, cand.reshape(-1, k).T).T
+                                      ).reshape(len(best_u), tries)
+            j = tc.argmin(axis=1)
+            rows = np.arange(len(best_u))
+            better = tc[rows, j] < best_t
+            best_u[better] = cand[rows, j][better]
+            best_t[better] = tc[rows, j][better]
+            step *= 0.7
+        return Fraction(float(best_t.min()) ** 2) if len(order) else None
 
     def holds(self, solver: str) -> tuple[bool, str]:
         """Solve and validate the program (module docstring)."""
