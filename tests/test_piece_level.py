@@ -67,11 +67,11 @@ def test_published_pvtol_their_level_is_proved_and_holds_in_simulation():
     assert not ok and "exceeds the level" in why
 
 
-def _cubic_loop(sign: float = 1.0) -> tuple[nn.Sequential, Plant]:
+def _cubic_loop(sign: float = 1.0, cubic: int = 4) -> tuple[nn.Sequential, Plant]:
     """x⁺ = x + 0.1 y, y⁺ = y + 0.1(x + 4x³ + u) with u = relu(a + 1) − relu(1 − a),
     a = −3x − 2y, i.e. u = 2a/2·… = a on |a| < 1 (a ReLU net with biases): saddles at
     x = ±1/√2 (y = 0) bound the true region of attraction. ``sign`` −1 makes the loop
-    unstable at the origin."""
+    unstable at the origin; ``cubic`` replaces the 4 (40: saddles at x = ±1/√20)."""
     lin1 = nn.Linear(2, 2, dtype=torch.float64)
     lin2 = nn.Linear(2, 1, bias=False, dtype=torch.float64)
     with torch.no_grad():
@@ -80,7 +80,7 @@ def _cubic_loop(sign: float = 1.0) -> tuple[nn.Sequential, Plant]:
         lin2.weight.copy_(torch.tensor([[0.5, -0.5]]))
     x, y, u = sympy.symbols("x y u")
     h = sympy.Rational(1, 10)
-    plant = Plant((x, y), (u,), [x + h * y, y + h * (x + 4 * x**3 + u)], time="discrete",
+    plant = Plant((x, y), (u,), [x + h * y, y + h * (x + cubic * x**3 + u)], time="discrete",
                   region={"x": (-2.0, 2.0), "y": (-2.0, 2.0)})
     return nn.Sequential(lin1, nn.ReLU(), lin2).eval(), plant
 
@@ -188,3 +188,16 @@ def test_sampled_violation_covers_the_true_remainders():
         r.append(np.broadcast_to(f(*z.T), (len(z),)))
     true = prog.U.evaluate(np.hstack([z, np.stack(r, axis=1)])) + prog.eps * np.sum(z * z, 1)
     assert np.all(prog._violation(z) >= true - 1e-12)
+
+
+def test_time_limit_keeps_the_first_level_proved():
+    """With time_limit=0 the search stops after its first proved level (no bisection), a
+    level below the full search's; both hold and lie below the saddles (V = 0.1)."""
+    model, plant = _cubic_loop(cubic=40)
+    x, y = variables("x y")
+    V = user_candidate(2.0 * x**2 + x * y + y**2, ("x", "y"))
+    full = piece_certificate(model, plant, V, plant.region.boxes)
+    quick = piece_certificate(model, plant, V, plant.region.boxes, time_limit=0.0)
+    assert not isinstance(full, str) and not isinstance(quick, str)
+    assert 0 < quick.gamma < full.gamma < 0.1
+    assert piece_holds(model, plant, V, quick.gamma, plant.region.boxes)[0]

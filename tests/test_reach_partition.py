@@ -157,7 +157,7 @@ def test_double_integrator_five_steps_hug_the_true_sets(loop):
     with one cell)."""
     net, plant = loop
     r = reach(net, plant, X0, 5, unroll=5, partition=Greedy(5, start=2, per_round=1),
-              executor=2, progress=False)
+              executor="serial", progress=False)
     traj = true_states(net, 5)
     assert len(r.cells) == 5 and r.validated
     assert inside(r, traj)

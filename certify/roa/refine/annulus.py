@@ -66,7 +66,8 @@ class RefineOptions:
     used); ``max_cells``: the
     budget of cells bounded (checked against the root grid before any work);
     ``time_limit``: seconds of cell work per candidate V (None: no limit; like the cell
-    budget, a limit that is reached caps γ below the cells still open); ``max_memory``:
+    budget, a limit that is reached caps γ below the cells still open), and of the level
+    search on the controller's affine piece (no program started after it); ``max_memory``:
     bytes the cell tree and the cell batches may take, estimated before any work
     (:func:`memory_estimate`; more is refused); ``epsilon``: the decrease margin ε;
     ``executor``/``workers``: where cells run (:mod:`certify.loops.executor`); ``batch``:

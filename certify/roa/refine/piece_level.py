@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+import time
 from fractions import Fraction
 from typing import Any
 
@@ -264,12 +265,15 @@ def _program(plant: Any, setup: tuple, V: ExactPolynomial, rho: Fraction) -> _Pr
 
 def piece_certificate(model: nn.Module, plant: Any, V: ExactPolynomial,
                       region_box: dict[str, tuple[float, float]], solver: str = "auto",
-                      halvings: int = 4, steps: int = 2) -> LocalCertificate | str:
+                      halvings: int = 4, steps: int = 2, time_limit: float | None = None
+                      ) -> LocalCertificate | str:
     """The largest level ρ found at which the program of the module docstring holds for V,
     as a :class:`LocalCertificate` of kind ``"affine piece"``, or why there is none. The
     search starts at the largest level the piece and the box allow, or 7/8 of the lowest
     sampled failure of the requirement below it (:meth:`_Program.sampled_level`), halves at
-    most ``halvings`` times on failure, then bisects ``steps`` times."""
+    most ``halvings`` times on failure, then bisects ``steps`` times; no program is started
+    after ``time_limit`` seconds (None: no limit), the best level so far is kept."""
+    start = time.perf_counter()
     setup = _setup(model, plant, V)
     if isinstance(setup, str):
         return setup
@@ -285,6 +289,9 @@ def piece_certificate(model: nn.Module, plant: Any, V: ExactPolynomial,
              "none" if cap is None else f"{float(cap):.6g}")
     why = ""
 
+    def late() -> bool:
+        return time_limit is not None and time.perf_counter() - start > time_limit
+
     def attempt(level: Fraction) -> bool:
         nonlocal why
         note(f"local certificate on the controller's affine piece, level {float(level):.4g}")
@@ -299,9 +306,15 @@ def piece_certificate(model: nn.Module, plant: Any, V: ExactPolynomial,
             good = rho
             break
         bad, rho = rho, Fraction(round_down(rho / 2))
+        if late():
+            why += f"; the time limit (time_limit={time_limit} s) was reached"
+            break
     if good is None:
         return why
     for _ in range(steps if bad is not None else 0):
+        if late():
+            log.info("affine piece: time limit reached, level %.6g kept", float(good))
+            break
         mid = Fraction(round_down((good + bad) / 2))
         if attempt(mid):
             good = mid

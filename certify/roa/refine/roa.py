@@ -201,16 +201,17 @@ def _local_name(loc: LocalCertificate) -> str:
 
 
 def _on_piece(cert: Certificate, model: nn.Module, plant, loc: LocalCertificate,
-              box: dict[str, tuple[float, float]], V_user: Any) -> LocalCertificate:
+              box: dict[str, tuple[float, float]], V_user: Any, time_limit: float | None
+              ) -> LocalCertificate:
     """The local certificate on the controller's affine piece
     (:mod:`certify.roa.refine.piece_level`) with the user's V when it is a quadratic form,
     else with Lemma L's V, when the controller has one and it proves a larger ellipsoid;
-    else ``loc``."""
+    else ``loc``. ``time_limit``: seconds after which its level search starts no program."""
     piece = affine_piece(model, plant)
     if isinstance(piece, str):
         return loc
     V = V_user if isinstance(V_user, ExactPolynomial) and positive_quadratic(V_user) else loc.V
-    got = piece_certificate(model, plant, V, box)
+    got = piece_certificate(model, plant, V, box, time_limit=time_limit)
     if isinstance(got, str):
         log.info("refine: no local certificate on the affine piece (%s)", got)
         cert.details["affine_piece"] = got
@@ -326,7 +327,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         if plant.time == "continuous" and not isinstance(V_user, ExactPolynomial):
             V_user.lie()  # raises: a module V is for discrete time
     if inexact is None and opt.level_set:
-        loc = _on_piece(cert, model, plant, loc, box, V_user)
+        loc = _on_piece(cert, model, plant, loc, box, V_user, opt.time_limit)
         cert.timings["local"] = time.perf_counter() - t_start
     if mode not in ("local", "user"):
         t0 = time.perf_counter()
