@@ -2,12 +2,14 @@
 u = K z + c on the polytope of the phases at z* = 0, checked against torch's forward."""
 
 import numpy as np
+import pytest
 import torch
 from torch import nn
 
 from certify.benchmarks import load_published
+from certify.errors import UnsupportedModuleError
 from certify.loops.plant import Plant
-from certify.roa.refine.affine_piece import affine_piece
+from certify.roa.refine.affine_piece import affine_piece, piece_or_reason
 
 
 def _plant(n: int, m: int, saturation=None) -> Plant:
@@ -79,10 +81,12 @@ def test_a_unit_past_a_clamp_at_the_equilibrium_is_constant():
 def test_refusals_name_the_module():
     model = nn.Sequential(nn.Linear(2, 4, dtype=torch.float64), nn.Tanh(),
                           nn.Linear(4, 1, dtype=torch.float64))
-    assert "model[1] (Tanh) is not linear" in affine_piece(model, _plant(2, 1))
+    with pytest.raises(UnsupportedModuleError, match=r"model\[1\] \(nn.Tanh\) has no affine"):
+        affine_piece(model, _plant(2, 1))
+    assert "model[1] (nn.Tanh) has no affine piece" in piece_or_reason(model, _plant(2, 1))
     kink = nn.Sequential(nn.Linear(2, 2, bias=False, dtype=torch.float64), nn.ReLU(),
                          nn.Linear(2, 1, dtype=torch.float64))
-    assert "model[1] (ReLU) unit 0 is at its kink" in affine_piece(kink, _plant(2, 1))
+    assert "model[1] (nn.ReLU) unit 0 is at its kink" in affine_piece(kink, _plant(2, 1))
     assert "2 outputs for the plant's 1 inputs" in affine_piece(_net(3, nn.ReLU(), (2, 4, 2)),
                                                                _plant(2, 1))
 
@@ -94,3 +98,18 @@ def test_published_pvtol_controller():
     assert piece.c == (0, 0)  # u(0) = net(0) − fl(net(0)) = 0 exactly
     assert len(piece.faces) == 8 + 2 * 2  # eight ReLU units, two thrust clamps
     _check(pub.model, piece, pub.plant.input_saturation)
+
+
+def test_rules_come_from_the_operator_table_by_exact_type():
+    """A subclass that changes forward is never taken for its parent (it has no rule in the
+    table's "piece" mode), and a training-mode Dropout is refused by the table's check."""
+
+    class DoubledReLU(nn.ReLU):
+        def forward(self, x):
+            return 2 * super().forward(x)
+
+    model = _net(4, DoubledReLU(), (2, 4, 1))
+    with pytest.raises(UnsupportedModuleError, match="DoubledReLU\\) has no affine piece"):
+        affine_piece(model, _plant(2, 1))
+    drop = nn.Sequential(*_net(4, nn.ReLU(), (2, 4, 1)), nn.Dropout(0.5)).train()
+    assert "training mode" in piece_or_reason(drop, _plant(2, 1))

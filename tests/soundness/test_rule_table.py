@@ -1,6 +1,7 @@
 """The one operator table (certify.bounds.rules; docs/soundness.md): every module type
 the library knows, in every mode, and every path (export, interval bounds, reach's linear
-bounds, refinement's enclosure, the exact equilibrium evaluation) accepts exactly the
+bounds, refinement's enclosure, the exact equilibrium evaluation, the controller's affine
+piece) accepts exactly the
 types the table gives a rule in its mode — so no path bounds a type another does not
 know. Each rule is checked against the module's own forward pass at dense samples, and
 the exact rule against exact arithmetic."""
@@ -8,6 +9,7 @@ the exact rule against exact arithmetic."""
 from __future__ import annotations
 
 from fractions import Fraction
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -24,6 +26,7 @@ from certify.bounds.linear import linear_bounds
 from certify.bounds.rules import table
 from certify.bounds.rules.exact import NotExact, pi_at
 from certify.errors import InvalidParameterError, UnsupportedModuleError
+from certify.roa.refine.affine_piece import affine_piece
 from torch_ratnn import (
     IReLU,
     PadeActivation,
@@ -75,9 +78,11 @@ PATHS = {
     "enclosure": lambda net: network_enclosure(
         net, Enclosure.boxes(np.array([[a for a, _ in BOX]]), np.array([[b for _, b in BOX]]))),
     "exact": lambda net: pi_at(net, [0, 0]),
+    "piece": lambda net: affine_piece(net, SimpleNamespace(states=("a", "b"), inputs=("u", "v"),
+                                                           input_saturation=None)),
 }
 MODE = {"encoding": "encoding", "interval": "interval", "reach": "interval",
-        "enclosure": "enclosure", "exact": "exact"}
+        "enclosure": "enclosure", "exact": "exact", "piece": "piece"}
 
 
 def _accepts(path: str, net: nn.Module) -> bool:
@@ -108,11 +113,12 @@ def test_each_path_knows_exactly_the_types_the_table_knows(path, module_type):
 def test_the_modes_nest():
     """Export, interval bounds and reach know the same types; refinement's enclosure a
     subset of them; every type refinement bounds has an exact rule (its equilibrium check)
-    and interval bounds."""
+    and interval bounds; the affine piece's types are a subset of refinement's."""
     assert table.known("encoding") == table.known("interval")
     assert table.known("enclosure") <= table.known("interval")
     assert table.known("enclosure") <= table.known("exact")
     assert table.known("relaxation") <= table.known("interval")
+    assert table.known("piece") <= table.known("enclosure")
 
 
 class Square(nn.Module):

@@ -11,7 +11,7 @@ from torch import nn
 from certify.bounds import batched as enc
 from certify.bounds.interval import BUILTIN_BOUNDERS
 from certify.bounds.linear import SHAPES
-from certify.bounds.rules import exact
+from certify.bounds.rules import exact, piece
 from certify.bounds.rules.table import register_rule
 from certify.errors import InvalidParameterError, UnsupportedModuleError
 from torch_ratnn import (
@@ -85,10 +85,19 @@ _EXACT = {
 }
 
 
+_PIECES = {
+    nn.Linear: piece.linear, nn.Identity: piece.identity, nn.Dropout: piece.identity,
+    nn.Flatten: piece.identity,
+    nn.ReLU: piece.relu, nn.LeakyReLU: piece.leaky_relu, nn.Hardtanh: piece.hardtanh,
+    nn.ReLU6: piece.hardtanh,
+}
+
+
 def _register() -> None:
     for t, bounder in BUILTIN_BOUNDERS.items():
         register_rule(t, interval=bounder, enclosure=_ENCLOSURES.get(t),
-                      relaxation=SHAPES.get(t), exact=_EXACT.get(t), check=CHECKS.get(t))
+                      relaxation=SHAPES.get(t), exact=_EXACT.get(t), piece=_PIECES.get(t),
+                      check=CHECKS.get(t))
 
 
 _register()

@@ -1,12 +1,13 @@
 """The one table of operator rules (docs/soundness.md): per module type, every mode the
 library bounds it in, registered together and looked up by every path alike — export's
 interval bounds and encoding, refinement's batched enclosure, reach's linear relaxation
-and the exact evaluation of the equilibrium check.
+the exact evaluation of the equilibrium check and the controller's affine piece.
 
 Modes: ``"interval"`` (bounder, :data:`certify.bounds.model.Bounder`), ``"enclosure"``
 (value-and-gradient enclosure, :mod:`certify.bounds.batched`), ``"relaxation"`` (the
 activation's shape for CROWN-style lines, :mod:`certify.bounds.linear`), ``"exact"`` (the
-module's value at rational inputs, as Fractions) and ``"encoding"`` (filled by
+module's value at rational inputs, as Fractions), ``"piece"`` (its step in the affine piece
+at the equilibrium, :mod:`certify.bounds.rules.piece`) and ``"encoding"`` (filled by
 :func:`certify.encode.register_encoding`). A rule's ``check`` refuses a configuration (a
 Dropout in training mode, a BatchNorm without running statistics) in every mode.
 
@@ -27,12 +28,13 @@ from certify.errors import InvalidParameterError, UnsupportedModuleError
 __all__ = ["MODES", "Rule", "check_configuration", "describe", "known", "register_rule", "rule",
            "rule_for", "unsupported"]
 
-MODES = ("interval", "enclosure", "relaxation", "exact", "encoding")
+MODES = ("interval", "enclosure", "relaxation", "exact", "piece", "encoding")
 
 _WHAT = {"interval": "semi-algebraic encoding (no interval bounds)",
          "enclosure": "batched value-and-gradient enclosure (refinement, method='refine')",
          "relaxation": "linear relaxation",
          "exact": "exact evaluation (the equilibrium check)",
+         "piece": "affine piece (it is not linear or piecewise linear)",
          "encoding": "semi-algebraic encoding"}
 
 
@@ -44,6 +46,7 @@ class Rule:
     enclosure: Callable[..., Any] | None = None
     relaxation: Callable[..., Any] | None = None
     exact: Callable[..., Any] | None = None
+    piece: Callable[..., Any] | None = None
     encoding: Callable[..., Any] | None = None
     check: Callable[[nn.Module], None] | None = None
     """Raises :class:`UnsupportedModuleError`/:class:`InvalidParameterError` for a
@@ -115,6 +118,8 @@ def unsupported(position: str, module: nn.Module, mode: str = "encoding"
             "certify.register_encoding(module_type, encoder, bounder)")
     if mode == "enclosure":
         hint = "Use certify.CertifyOptions(method='single') for the other modules"
+    elif mode == "piece":
+        hint = "Other modules have no local certificate on an affine piece (Lemma L's instead)"
     return UnsupportedModuleError(
         f"{describe(position, module)} has no {_WHAT[mode]}; supported are {have}. {hint}")
 

@@ -34,7 +34,7 @@ from certify.loops.polynomial_model import remainder_sector, upper_polynomial
 from certify.loops.progress import note
 from certify.poly.polynomial import Polynomial
 from certify.poly.rounding import is_float, round_down
-from certify.roa.refine.affine_piece import AffinePiece, affine_piece
+from certify.roa.refine.affine_piece import AffinePiece, piece_or_reason
 from certify.roa.refine.cell_bounds import quadratic_matrix
 from certify.roa.refine.expressions import ExactPolynomial, exact_floats
 from certify.roa.refine.local import LocalCertificate, inverse
@@ -245,7 +245,7 @@ def _setup(model: nn.Module, plant: Any, V: ExactPolynomial
         return "V is not a positive definite quadratic form"
     if not all(is_float(c) for _, c in V.terms):
         return "V's coefficients are not float64 numbers"
-    piece = affine_piece(model, plant)
+    piece = piece_or_reason(model, plant)
     return piece if isinstance(piece, str) else (piece, P, Pinv)
 
 

@@ -21,7 +21,7 @@ from certify.loops.progress import note
 from certify.loops.trajectories import CAP
 from certify.poly.rounding import round_down, round_up
 from certify.roa.certificate import Certificate
-from certify.roa.refine.affine_piece import affine_piece
+from certify.roa.refine.affine_piece import piece_or_reason
 from certify.roa.refine.annulus import (
     Refinement,
     RefineOptions,
@@ -207,7 +207,7 @@ def _on_piece(cert: Certificate, model: nn.Module, plant, loc: LocalCertificate,
     (:mod:`certify.roa.refine.piece_level`) with the user's V when it is a quadratic form,
     else with Lemma L's V, when the controller has one and it proves a larger ellipsoid;
     else ``loc``. ``time_limit``: seconds after which its level search starts no program."""
-    piece = affine_piece(model, plant)
+    piece = piece_or_reason(model, plant)
     if isinstance(piece, str):
         return loc
     V = V_user if isinstance(V_user, ExactPolynomial) and positive_quadratic(V_user) else loc.V

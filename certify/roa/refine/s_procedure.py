@@ -28,6 +28,7 @@ from torch import nn
 
 from certify.poly.polynomial import Polynomial
 from certify.poly.rounding import is_float, round_down
+from certify.roa.refine.affine_piece import piece_or_reason
 from certify.roa.refine.cell_bounds import quadratic_matrix
 from certify.roa.refine.expressions import ExactPolynomial, exact_floats
 from certify.roa.refine.local import _inverse_diagonal
@@ -36,21 +37,18 @@ from certify.sos import SOSProgram
 __all__ = ["LevelSetProof", "closed_loop", "ellipsoid_inside", "ellipsoid_volume", "level_form"]
 
 
-def _linear_controller(model: nn.Module) -> list[list[Fraction]] | str:
-    """The controller u = K z as exact rationals, or why it is not a linear map."""
-    from certify.bounds.interval import flatten
-
-    K: list[list[Fraction]] | None = None
-    for pos, m in flatten(model):
-        if isinstance(m, nn.Linear):
-            if m.bias is not None and bool(m.bias.detach().abs().max() > 0):
-                return f"{pos} (Linear) has a bias"
-            W = [[Fraction(w) for w in row] for row in m.weight.detach().tolist()]
-            K = W if K is None else [[sum((r[k] * K[k][j] for k in range(len(K))), Fraction(0))
-                                      for j in range(len(K[0]))] for r in W]
-        elif not isinstance(m, (nn.Identity, nn.Dropout)):
-            return f"{pos} ({type(m).__name__}) is not linear"
-    return K if K is not None else "the controller has no layers"
+def _linear_controller(model: nn.Module, plant: Any) -> tuple[tuple[Fraction, ...], ...] | str:
+    """The controller u = K z as exact rationals (its affine piece,
+    :func:`certify.roa.refine.affine_piece.affine_piece`, with no face and u(0) = 0), or why
+    it is not a linear map."""
+    piece = piece_or_reason(model, plant)
+    if isinstance(piece, str):
+        return piece
+    if piece.faces:
+        return f"the controller is piecewise linear ({piece.faces[0][2]}), not linear"
+    if any(piece.c):
+        return "the controller's output at the origin is not 0 (its biases)"
+    return piece.K
 
 
 def closed_loop(model: nn.Module, plant: Any) -> list[ExactPolynomial] | str:
@@ -59,7 +57,7 @@ def closed_loop(model: nn.Module, plant: Any) -> list[ExactPolynomial] | str:
         return "the plant is in discrete time"
     if plant.parameters or plant.input_saturation is not None:
         return "the plant has parameters or an input saturation"
-    K = _linear_controller(model)
+    K = _linear_controller(model, plant)
     if isinstance(K, str):
         return K
     zs = [sp.Symbol(s) for s in plant.states]
