@@ -1,6 +1,6 @@
 """The one table of operator rules (docs/soundness.md): per module type, every mode the
 library bounds it in, registered together and looked up by every path alike — export's
-interval bounds and encoding, refinement's batched enclosure, reach's linear relaxation
+interval bounds and encoding, refinement's batched enclosure, reach's linear relaxation,
 the exact evaluation of the equilibrium check and the controller's affine piece.
 
 Modes: ``"interval"`` (bounder, :data:`certify.bounds.model.Bounder`), ``"enclosure"``
