@@ -160,7 +160,7 @@ def _their_quadratic(pub, step, theirs: float, args) -> bool:
         if cert.certified else None
     ours = cert.volume if cert.certified else 0.0
     print(f"their V through candidate=: certified {cert.certified}, γ = {cert.gamma} (their "
-          f"level {pub.level}), volume {ours:.6g} (their set {theirs:.4g} by samples), "
+          f"level {pub.level}), volume {ours:.6g} (their whole ellipsoid {theirs:.6g}), "
           f"{wall:.0f} s, local certificate {cert.details.get('local')}; verify() {checked} "
           f"in {t_verify:.0f} s; samples converging {ok}/{args.check}")
     return bool(checked and ok == args.check)

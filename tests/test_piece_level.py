@@ -156,7 +156,7 @@ def test_sampled_level_finds_the_lowest_failure_a_dense_grid_finds():
     saddle = float(np.array([1 / math.sqrt(2), 0.0]) @ P @ np.array([1 / math.sqrt(2), 0.0]))
     setup = _setup(model, plant, V)
     prog = _program(plant, setup, V, Fraction(1.5 * saddle))
-    found = prog.sampled_level(setup[1])
+    found = prog.sampled_level()
     assert found is not None
     a = np.linspace(0, 2 * np.pi, 4001)
     d = np.linalg.solve(np.linalg.cholesky(P).T, np.stack([np.cos(a), np.sin(a)])).T

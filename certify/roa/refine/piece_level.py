@@ -139,6 +139,7 @@ class _Program:
                                                     for a, _ in V.terms],
                                        [float(c) for _, c in V.terms])
         self.rho = rho
+        self._chol = np.linalg.cholesky(np.array([[float(v) for v in row] for row in P]))
 
     def _violation(self, z: np.ndarray) -> np.ndarray:
         """max over the remainders in their sectors of U(z, r) + ε‖z‖² at each row of ``z``
@@ -181,15 +182,15 @@ class _Program:
             lo[live] = np.where(fails, lo[live], mid)
         return hi
 
-    def sampled_level(self, P: list[list[Fraction]], directions: int = 2000, keep: int = 16,
-                      tries: int = 32, rounds: int = 12, seed: int = 0) -> Fraction | None:
+    def sampled_level(self, directions: int = 2000, keep: int = 16, tries: int = 32,
+                      rounds: int = 12, seed: int = 0) -> Fraction | None:
         """The lowest level found in {V ≤ ρ} where the program's requirement fails for some
         remainders in their sectors, or None: along ``directions`` random directions, then
         a random local search over the direction from the ``keep`` lowest that fail
         (``tries`` perturbations each, ``rounds`` times, the step shrinking by 0.7). In six states
         20 000 uniform samples saw the first failure at 2.6× the level this finds."""
         k = len(self.states)
-        L = np.linalg.cholesky(np.array([[float(v) for v in row] for row in P]))
+        L = self._chol  # V(z) = ‖Lᵀz‖²: z = L⁻ᵀu has V = 1 for a unit u
         rng = np.random.default_rng(seed)
 
         def unit(u: np.ndarray) -> np.ndarray:
@@ -283,7 +284,7 @@ def piece_certificate(model: nn.Module, plant: Any, V: ExactPolynomial,
     prog = _program(plant, setup, V, top)
     if isinstance(prog, str):
         return prog
-    cap = prog.sampled_level(setup[1])
+    cap = prog.sampled_level()
     rho, bad = (top, None) if cap is None else (Fraction(round_down(cap * 7 / 8)), cap)
     log.info("affine piece: largest level %.6g (%s), sampled cap %s", float(top), limit,
              "none" if cap is None else f"{float(cap):.6g}")
