@@ -133,6 +133,9 @@ def _box_row(name: str, label: str, step, theirs_label: str, args) -> bool:
     ours = cert.volume if cert.certified else 0.0
     ok = int(_settles(step, cert.sample(args.check, seed=3), pub.model).sum()) \
         if cert.certified else None
+    t0 = time.perf_counter()
+    checked = bool(cert.certified and cert.verify())
+    print(f"verify() of the plain call's proof: {checked} in {time.perf_counter() - t0:.0f} s")
     print(f"| loop | ours (plain call) | theirs {theirs_label} | simulated true | ours / true "
           "| wall s | CPU s | certified samples converging |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -142,7 +145,7 @@ def _box_row(name: str, label: str, step, theirs_label: str, args) -> bool:
           "samples; rounds:", {k: (v.get("candidate"), v.get("gamma"), v.get("area"))
                                for k, v in cert.details.items() if k.startswith("round")},
           "timings:", {k: round(v, 1) for k, v in cert.timings.items()}, ")")
-    return verdict and bool(cert.certified and ours >= theirs and ok == args.check)
+    return verdict and bool(checked and ours >= theirs and ok == args.check)
 
 
 def _their_quadratic(pub, step, theirs: float, args) -> bool:

@@ -111,6 +111,9 @@ class _Program:
         self.names = self.states + tuple(e.remainder for e in self.enclosures)
         gens = [sp.Symbol(v) for v in self.names]
         f = [sp.Poly(sp.expand(e.xreplace(replace)), *gens, domain="QQ") for e in dyn]
+        self._image = sp.lambdify(gens, [fi.as_expr() for fi in f], modules="numpy")
+        unit = [tuple(int(k == j) for k in range(len(gens))) for j in range(n)]
+        self.linear = np.array([[float(fi.as_dict().get(e, 0)) for e in unit] for fi in f])
         Pq = [[sp.Rational(v.numerator, v.denominator) for v in row] for row in P]
         zero = sp.Poly(0, *gens, domain="QQ")
         if plant.time == "discrete":
@@ -139,13 +142,12 @@ class _Program:
                                                     for a, _ in V.terms],
                                        [float(c) for _, c in V.terms])
         self.rho = rho
+        self.failures = np.zeros((0, n))
         self._chol = np.linalg.cholesky(np.array([[float(v) for v in row] for row in P]))
 
-    def _violation(self, z: np.ndarray) -> np.ndarray:
-        """max over the remainders in their sectors of U(z, r) + ε‖z‖² at each row of ``z``
-        (> 0: the program's requirement fails there). U is convex (discrete time) or
-        multi-affine (continuous time) in the remainders, so the largest value on their box
-        of sector intervals is at a corner."""
+    def corners(self, z: np.ndarray) -> list[np.ndarray]:
+        """The remainders at each corner of their sector intervals at the rows of ``z``,
+        one (rows × remainders) array per corner."""
         m = len(z)
         sides = []
         for e, d in zip(self.enclosures, self._arguments(*z.T) if self.enclosures else [],
@@ -154,26 +156,47 @@ class _Program:
             a, b = (float(t) for t in e.sector)
             sides.append((np.maximum(np.minimum(a * d, b * d), -e.bound),
                           np.minimum(np.maximum(a * d, b * d), e.bound)))
-        worst = np.full(m, -np.inf)
-        for corner in itertools.product(*[(0, 1)] * len(sides)):
-            r = np.stack([side[c] for side, c in zip(sides, corner, strict=True)], axis=1) \
+        return [np.stack([side[c] for side, c in zip(sides, corner, strict=True)], axis=1)
                 if sides else np.zeros((m, 0))
+                for corner in itertools.product(*[(0, 1)] * len(sides))]
+
+    def images(self, z: np.ndarray) -> np.ndarray:
+        """F(z, r) (continuous time: f(z, r)) on the piece at the rows of ``z`` for the
+        remainders at each corner (:meth:`corners`): corners × rows × states."""
+        out = []
+        for r in self.corners(z):
+            cols = self._image(*np.hstack([z, r]).T)
+            out.append(np.stack([np.broadcast_to(np.asarray(c, dtype=np.float64), (len(z),))
+                                 for c in cols], axis=1))
+        return np.stack(out)
+
+    def _violation(self, z: np.ndarray) -> np.ndarray:
+        """max over the remainders in their sectors of U(z, r) + ε‖z‖² at each row of ``z``
+        (> 0: the program's requirement fails there). U is convex (discrete time) or
+        multi-affine (continuous time) in the remainders, so the largest value on their box
+        of sector intervals is at a corner."""
+        worst = np.full(len(z), -np.inf)
+        for r in self.corners(z):
             worst = np.maximum(worst, self.U.evaluate(np.hstack([z, r])))
         return worst + self.eps * np.sum(z * z, axis=1)
 
     def _failure_radius(self, d: np.ndarray, radii: int = 32, bisections: int = 6
                         ) -> np.ndarray:
         """Along each row of ``d`` (V(d) = 1), the smallest t ≤ √ρ found with the requirement
-        failing at t·d (``radii`` steps, then bisections); inf where none fails."""
+        failing at t·d (``radii`` steps, then bisections); where none fails, a number in
+        [2√ρ, 3√ρ) that falls as the ray's largest violation/‖z‖² rises to 0, so that a
+        search over directions that lowers it moves towards failures."""
         k = len(self.states)
         ts = math.sqrt(float(self.rho)) * np.arange(1, radii + 1) / radii
         grid = (d[:, None, :] * ts[None, :, None]).reshape(-1, k)
-        bad = (self._violation(grid) > 0).reshape(len(d), radii)
+        v = self._violation(grid).reshape(len(d), radii)
+        bad = v > 0
+        near = -np.max(v / np.sum(grid * grid, axis=1).reshape(len(d), radii), axis=1)
         first = bad.argmax(axis=1)
-        hi = np.where(bad.any(axis=1), ts[first], np.inf)
+        hi = np.where(bad.any(axis=1), ts[first], ts[-1] * (2 + near / (np.abs(near) + 1)))
         lo = np.where(first > 0, ts[np.maximum(first - 1, 0)], 0.0)
         for _ in range(bisections):
-            live = np.isfinite(hi)
+            live = bad.any(axis=1)
             if not live.any():
                 break
             mid = (lo[live] + hi[live]) / 2
@@ -186,9 +209,10 @@ class _Program:
                       rounds: int = 12, seed: int = 0) -> Fraction | None:
         """The lowest level found in {V ≤ ρ} where the program's requirement fails for some
         remainders in their sectors, or None: along ``directions`` random directions, then
-        a random local search over the direction from the ``keep`` lowest that fail
-        (``tries`` perturbations each, ``rounds`` times, the step shrinking by 0.7). In six states
-        20 000 uniform samples saw the first failure at 2.6× the level this finds."""
+        a random local search over the direction from the ``keep`` lowest that fail, or
+        nearest to failing (``tries`` perturbations each, ``rounds`` times, the step shrinking
+        by 0.7). In six states 20 000 uniform samples saw the first failure at 2.6× the level
+        this finds. The failing states found are kept as ``failures``."""
         k = len(self.states)
         L = self._chol  # V(z) = ‖Lᵀz‖²: z = L⁻ᵀu has V = 1 for a unit u
         rng = np.random.default_rng(seed)
@@ -196,13 +220,13 @@ class _Program:
         def unit(u: np.ndarray) -> np.ndarray:
             return u / np.linalg.norm(u, axis=-1, keepdims=True)
 
+        top = math.sqrt(float(self.rho))
         u = unit(rng.standard_normal((directions, k)))
         t = self._failure_radius(np.linalg.solve(L.T, u.T).T)
-        order = np.argsort(t)[:keep]
-        order = order[np.isfinite(t[order])]  # searched from failing directions only
+        order = np.argsort(t)[:keep]  # failing directions first, then the nearest to failing
         best_u, best_t = u[order], t[order]
         step = 0.3
-        for _ in range(rounds if len(order) else 0):
+        for _ in range(rounds):
             cand = unit(best_u[:, None, :] + step * rng.standard_normal((len(best_u), tries, k)))
             tc = self._failure_radius(np.linalg.solve(L.T, cand.reshape(-1, k).T).T
                                       ).reshape(len(best_u), tries)
@@ -212,7 +236,10 @@ class _Program:
             best_u[better] = cand[rows, j][better]
             best_t[better] = tc[rows, j][better]
             step *= 0.7
-        return Fraction(float(best_t.min()) ** 2) if len(order) else None
+        found = np.vstack([u[t <= top], best_u[best_t <= top]])
+        radius = np.concatenate([t[t <= top], best_t[best_t <= top]])
+        self.failures = np.linalg.solve(L.T, found.T).T * radius[:, None]
+        return Fraction(float(radius.min()) ** 2) if len(radius) else None
 
     def holds(self, solver: str) -> tuple[bool, str]:
         """Solve and validate the program (module docstring)."""

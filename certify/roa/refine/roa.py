@@ -41,6 +41,7 @@ from certify.roa.refine.local import (
     origin_refusal,
 )
 from certify.roa.refine.piece_level import piece_certificate
+from certify.roa.refine.piece_shape import piece_shape
 from certify.roa.refine.proof import SAMPLES as _SAMPLES
 from certify.roa.refine.proof import RefinementProof, cell_sampled_size
 from certify.roa.refine.quadratic import shifted_quadratic
@@ -205,13 +206,27 @@ def _on_piece(cert: Certificate, model: nn.Module, plant, loc: LocalCertificate,
               ) -> LocalCertificate:
     """The local certificate on the controller's affine piece
     (:mod:`certify.roa.refine.piece_level`) with the user's V when it is a quadratic form,
-    else with Lemma L's V, when the controller has one and it proves a larger ellipsoid;
-    else ``loc``. ``time_limit``: seconds after which its level search starts no program."""
+    else (in three states or more) with the quadratic V chosen on the piece from Lemma L's
+    (:mod:`certify.roa.refine.piece_shape`), or Lemma L's V, when the controller has one
+    and it proves a larger ellipsoid; else ``loc``. ``time_limit``: seconds after which no
+    round of the choice and no program of the level search starts."""
     piece = piece_or_reason(model, plant)
     if isinstance(piece, str):
         return loc
-    V = V_user if isinstance(V_user, ExactPolynomial) and positive_quadratic(V_user) else loc.V
-    got = piece_certificate(model, plant, V, box, time_limit=time_limit)
+    t0 = time.perf_counter()
+    user = isinstance(V_user, ExactPolynomial) and positive_quadratic(V_user)
+    V = V_user if user else loc.V
+    if not user and plant.n_states >= 3:
+        note("choosing a quadratic V on the controller's affine piece")
+        shaped = piece_shape(model, plant, loc.V, box, time_limit=time_limit)
+        cert.timings["piece_shape"] = time.perf_counter() - t0
+        V = loc.V if shaped is None else shaped
+    left = None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
+    got = piece_certificate(model, plant, V, box, time_limit=left)
+    if isinstance(got, str) and V is not loc.V and V is not V_user:
+        log.info("refine: the V chosen on the affine piece proves no level (%s); Lemma L's "
+                 "V instead", got)
+        got = piece_certificate(model, plant, loc.V, box, time_limit=left)
     if isinstance(got, str):
         log.info("refine: no local certificate on the affine piece (%s)", got)
         cert.details["affine_piece"] = got
@@ -258,7 +273,8 @@ def fit_plan(n: int, opt: RefineOptions, mode: str, continuous: bool = False
     fits of ``lyapunov_degree`` and their counterexample-guided refits: in continuous time
     and three states or more the envelope fit (:mod:`certify.roa.refine.envelope`), else
     the linear program (:mod:`certify.roa.refine.candidate`; in three states or more a
-    degree-4 fit first)."""
+    degree-4 fit first). :func:`refined_roa` ends the plan at the first fit whose sampled
+    decrease region is not larger than the region already proved."""
     if mode == "user":
         return [("user", 0)]
     plan = [("local", 2)] if mode != "fit" else []
@@ -392,7 +408,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
                      "larger than the proved %.4g; no cells for it", rnd,
                      rec["sampled_area"], best[0])
             cert.details[f"round {rnd}"] = {"area": None, "skipped": True, **rec}
-            if degree == opt.lyapunov_degree:
+            if kind in ("fit", "envelope"):  # a higher degree did no better where measured
                 break
             continue
         t0 = time.perf_counter()
