@@ -4,7 +4,8 @@ allow (docs/certify.md, "Refinement").
 **Theorem A.** Let L be a region of attraction (the local certificate), R the region's box,
 V continuous, ε > 0, γ₀ < γ, and S = {z ∈ R : V(z) ≤ γ}. Suppose (a) every z ∈ R with
 V(z) ≤ γ₀ lies in L; (b) every z ∈ S with V(z) > γ₀ has ΔV(z) ≤ −ε and F(z) ∈ R
-(discrete time), or ∇V·f(z) ≤ −ε (continuous time) with V > γ on the boundary of R. Then S
+(discrete time), or ∇V·f(z) ≤ −ε (continuous time) with V > γ on the boundary of R but its
+closed faces (:mod:`certify.roa.refine.faces`: faces the flow cannot cross outwards). Then S
 is a region of attraction. (Proof in docs/certify.md: V drops by ε per step, or at rate ε,
 while in S ∖ {V ≤ γ₀}, S cannot be left, so {V ≤ γ₀} ∩ R ⊂ L is reached in finite time.)
 With γ ≤ γ₀, (a) alone makes S ⊂ L a region of attraction, so γ is never below γ₀.
@@ -34,6 +35,7 @@ from certify.loops.progress import note
 from certify.roa.refine.cell_bounds import CellBounds, LoopBounds, evaluate_cells
 from certify.roa.refine.cells import CellTree
 from certify.roa.refine.expressions import ExactPolynomial
+from certify.roa.refine.faces import on_open_face
 
 __all__ = ["RefineOptions", "Refinement", "refine_levels", "leaf_labels", "leaf_holds",
            "memory_estimate", "root_grid"]
@@ -178,7 +180,8 @@ def memory_estimate(n: int, width: int, options: RefineOptions, chunk: int = 409
 def leaf_holds(b: CellBounds, gamma0: float, gamma: float, eps: float,
                boundary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Conditions (a) and (b) of Theorem A on cells with bounds ``b`` (``boundary``: cells
-    touching the region's boundary in continuous time, where V > γ is needed)."""
+    touching a face of the region's box where V > γ is needed: continuous time, not a closed
+    face)."""
     a = b.loc_ok | (b.v_lo > gamma0)
     decrease = (b.dv_hi <= -eps) & b.plus_ok & ~boundary
     # γ ≤ γ₀: S ⊂ {V ≤ γ₀} ∩ R ⊂ L by (a), nothing to decrease
@@ -299,7 +302,8 @@ def sampled_levels(bounds: LoopBounds, lo: np.ndarray, hi: np.ndarray, eps: floa
     if fails.any():
         k = int(np.argmin(np.where(fails, b.v_lo, np.inf)))
         cap = _Cap(float(b.v_lo[k]), "sample", -1, z[k])
-    if bounds.time == "continuous":
+    face = face[on_open_face(face, face, lo, hi, bounds.sides)]  # closed faces need nothing
+    if len(face):
         bf = bounds_at((face, face))
         k = int(np.argmin(bf.v_lo))
         if bf.v_lo[k] < cap.level:
@@ -400,13 +404,9 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
     run = _Runner(bounds, options)
     counts: dict[str, int] = {}
     eps = float(options.epsilon)
-    continuous = bounds.time == "continuous"
 
     def boundary(rows_b: CellBounds, rows: np.ndarray | None = None) -> np.ndarray:
-        if not continuous:
-            return np.zeros(len(rows_b.v_lo), dtype=bool)
-        lo, hi = tree.lo[rows], tree.hi[rows]
-        return np.any((lo <= region_lo) | (hi >= region_hi), axis=1)
+        return leaf_boundary(tree, rows, region_lo, region_hi, bounds.sides)
 
     failed: list = []
     try:
@@ -443,7 +443,7 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
 
 
 def leaf_boundary(tree: CellTree, rows: np.ndarray, region_lo: np.ndarray,
-                  region_hi: np.ndarray, continuous: bool) -> np.ndarray:
-    if not continuous:
-        return np.zeros(len(rows), dtype=bool)
-    return np.any((tree.lo[rows] <= region_lo) | (tree.hi[rows] >= region_hi), axis=1)
+                  region_hi: np.ndarray, sides: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """The cells of ``rows`` touching a face where Theorem A needs V > γ (``sides``:
+    :func:`certify.roa.refine.faces.open_sides`)."""
+    return on_open_face(tree.lo[rows], tree.hi[rows], region_lo, region_hi, sides)

@@ -21,7 +21,8 @@ about the equilibrium on a symmetric box (a bias-free network, a symmetric satur
 odd plant) has a symmetric region of attraction, and V gets the even monomials only
 (degrees 2, 4, 6).
 In continuous time the samples on the box's faces are asked for V ≥ 1 + m whether or not
-they converge: Theorem A needs V > γ on the boundary of the box.
+they converge: Theorem A needs V > γ on the boundary of the box (but on its closed faces,
+:mod:`certify.roa.refine.faces`).
 The weight λ of the decrease slacks trades coverage against decrease and its best value
 depends on the loop (Δt, the shape of the true region): the fit is solved for λ = 20, 200,
 2000, 20000 and keeps the V whose sampled decrease region (:class:`_Score`, 50 000 samples)
@@ -45,6 +46,7 @@ from scipy.sparse import eye as speye
 
 from certify.loops.trajectories import STEP, settle
 from certify.roa.refine.expressions import ExactPolynomial
+from certify.roa.refine.faces import on_open_face, open_sides
 
 __all__ = ["fit_lyapunov", "simulate", "simulate_samples"]
 
@@ -194,8 +196,9 @@ def fit_lyapunov(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, n: i
     X = _features((z0 - eq) / scale, mons)
     D, nrm, F = _decrease_rows(model, plant, tr, conv, mons, scale, eq, per_traj, rng, near)
     below = conv.copy()  # the states asked to lie in {V ≤ 1}
-    if plant.time == "continuous":  # Theorem A needs V > γ on the box's faces
-        below[n:len(tr)] = False
+    sides = open_sides(plant, dict(zip(plant.states, zip(lo, hi, strict=True), strict=True)))
+    face = z0[n:len(tr)]  # Theorem A needs V > γ on the box's faces (but the closed ones)
+    below[n:len(tr)] &= ~on_open_face(face, face, lo, hi, sides)
     w = np.ones(len(D))
     if extra is not None and len(extra):
         De, ne, Fe = _decrease_at(model, plant, extra, mons, scale, eq)
@@ -261,7 +264,8 @@ def _step_length(model, plant, eq: np.ndarray) -> float:
 class _Score:
     """The sampled decrease region of a fitted V: the area (volume) of {V ≤ γ} ∩ box for the
     largest γ below which V decreases at every sample (and, in discrete time, the step stays
-    in the box; in continuous time, V > γ on the box's faces) — a float estimate of what the
+    in the box; in continuous time, V > γ on the box's faces but the closed ones,
+    :mod:`certify.roa.refine.faces`) — a float estimate of what the
     cells can prove, used only to choose among fits."""
 
     def __init__(self, model, plant, lo, hi, mons, scale, eq, T, rng, n: int = 50_000):
@@ -276,7 +280,9 @@ class _Score:
         face = rng.uniform(lo, hi, (n // 10, len(lo)))
         side = rng.integers(0, len(lo), n // 10)
         face[np.arange(n // 10), side] = np.where(rng.random(n // 10) < 0.5, lo[side], hi[side])
-        self.Fb = _features((face - eq) / scale, mons) @ T if plant.time != "discrete" else None
+        sides = open_sides(plant, dict(zip(plant.states, zip(lo, hi, strict=True), strict=True)))
+        face = face[on_open_face(face, face, lo, hi, sides)]  # the closed faces need nothing
+        self.Fb = _features((face - eq) / scale, mons) @ T if len(face) else None
         self.volume = float(np.prod(hi - lo))
 
     @staticmethod

@@ -36,6 +36,7 @@ from torch import nn
 from certify.bounds.batched import _EPS, Enclosure, dn, imul, network_enclosure, up
 from certify.poly.rounding import round_down, round_up
 from certify.roa.refine.expressions import ExactPolynomial, compile_expression, run_tape
+from certify.roa.refine.faces import open_sides
 from certify.sos.check.exact import is_positive_definite
 
 __all__ = ["CellBounds", "LoopBounds", "inner_cube", "inner_level", "positive_quadratic",
@@ -201,6 +202,7 @@ class LoopBounds:
         self.model = model
         self.states = tuple(plant.states)
         self.time = plant.time
+        self.sides = open_sides(plant, region_box)  # faces where Theorem A needs V > γ
         self.z_star = np.array([plant.equilibrium[s] for s in self.states])
         self.saturation = plant.input_saturation
         names = self.states + tuple(plant.inputs)

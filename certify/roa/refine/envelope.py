@@ -16,7 +16,9 @@ x̃ = x/s, s a power of two per side) solves one squared-hinge least-squares pro
                                V's quadratic part is a Lyapunov function of the
                                linearisation with room to spare);
     V ≤ 1 at converging initial states, V ≥ 1.05 at the others and on the box's faces
-    (Theorem A needs V > γ there), V ≥ 10⁻³‖x̃‖² on a grid of the box,
+    (Theorem A needs V > γ there; the closed faces of :mod:`certify.roa.refine.faces` are left
+    out: on the 3-state lag loop that takes the sampled decrease region from 97 to 106, where
+    leaving them out of r too gave 1.6), V ≥ 10⁻³‖x̃‖² on a grid of the box,
 
 by a semismooth Newton method with a line search (each step one linear solve in the
 coefficients: seconds, where the linear program of :mod:`certify.roa.refine.candidate`
@@ -33,6 +35,7 @@ import torch
 from certify.loops.trajectories import STEP
 from certify.roa.refine.candidate import _monomials, _Score
 from certify.roa.refine.expressions import ExactPolynomial
+from certify.roa.refine.faces import on_open_face, open_sides
 
 __all__ = ["fit_envelope"]
 
@@ -87,11 +90,13 @@ def _decrease(model, plant, z: np.ndarray, mons, scale: np.ndarray):
     return D, np.sum(x * x, axis=1), F
 
 
-def _faces(rng, lo: np.ndarray, hi: np.ndarray, k: int) -> np.ndarray:
+def _faces(rng, lo: np.ndarray, hi: np.ndarray, k: int, sides: tuple[np.ndarray, np.ndarray]
+           ) -> np.ndarray:
+    """``k`` states on random faces, those of ``sides`` kept (V > γ is needed there)."""
     z = rng.uniform(lo, hi, (k, len(lo)))
     side = rng.integers(0, len(lo), k)
     z[np.arange(k), side] = np.where(rng.random(k) < 0.5, lo[side], hi[side])
-    return z
+    return z[on_open_face(z, z, lo, hi, sides)]
 
 
 def _newton(E: np.ndarray, e: np.ndarray, G: np.ndarray, g: np.ndarray, c: np.ndarray
@@ -141,6 +146,7 @@ def fit_envelope(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, sims
     scale = 2.0 ** np.ceil(np.log2(np.maximum(-lo, hi)))
     mons = _monomials(d, degree)
     good = np.flatnonzero(conv)
+    sides = open_sides(plant, dict(zip(plant.states, zip(lo, hi, strict=True), strict=True)))
     T = _envelope(tr[good], lo, hi, STEP)
     K = tr.shape[1]
     tk = np.minimum(K - 2, np.expm1(rng.uniform(0, np.log(K / 4), (len(good), per_traj)))
@@ -158,7 +164,8 @@ def fit_envelope(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, sims
     wv = np.sqrt(0.1) / (Y + 1e-3)
     E, e = F[:len(Z)] * wv[:, None], Y * wv
     below = conv.copy()
-    below[n:] = False  # the faces' states: V ≥ 1.05 whether or not they converge
+    # the open faces' states: V ≥ 1.05 whether or not they converge
+    below[n:] &= ~on_open_face(z0[n:], z0[n:], lo, hi, sides)
     X0 = _features(z0 / scale, mons)
     X_out = X0[~below]
     if outside is not None and len(outside):
@@ -178,7 +185,7 @@ def fit_envelope(model, plant, lo: np.ndarray, hi: np.ndarray, degree: int, sims
         zq = rng.uniform(lo, hi, (40_000, d)) * 2.0 ** -rng.integers(0, 8, (40_000, 1))
         Dq, nq, Fq = _decrease(model, plant, zq, mons, scale)
         fail = (Dq @ c > -DELTA * nq) & (Fq @ c <= 1.2) & (nq > 1e-10)
-        Ff = _features(_faces(rng, lo, hi, 10_000) / scale, mons)
+        Ff = _features(_faces(rng, lo, hi, 10_000, sides) / scale, mons)
         dip = Ff @ c < 1.05
         if not fail.any() and not dip.any():
             break

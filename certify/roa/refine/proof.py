@@ -23,6 +23,7 @@ from certify.roa.refine.annulus import leaf_boundary, leaf_holds
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.cells import CellTree
 from certify.roa.refine.expressions import ExactPolynomial
+from certify.roa.refine.faces import open_sides
 from certify.roa.refine.local import (
     _decrease_margin,
     _inverse_diagonal,
@@ -155,7 +156,7 @@ class RefinementProof:
                                                                           parts])
         leaves = tree.leaves()
         b = tree.bounds.take(leaves)
-        edge = leaf_boundary(tree, leaves, lo, hi, plant.time == "continuous")
+        edge = leaf_boundary(tree, leaves, lo, hi, open_sides(plant, self.region_box))
         a, cond_b = leaf_holds(b, self.gamma0, self.gamma, self.epsilon, edge)
         bad = ~(a & cond_b)
         if bad.any():

@@ -34,6 +34,7 @@ from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_sample
 from certify.roa.refine.cell_bounds import LoopBounds, positive_quadratic
 from certify.roa.refine.envelope import fit_envelope
 from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominator
+from certify.roa.refine.faces import open_sides
 from certify.roa.refine.local import (
     LocalCertificate,
     exact_equilibrium,
@@ -101,13 +102,13 @@ def refinement_applies(model: nn.Module, plant, region: Any) -> str | None:
     return origin_refusal(plant)
 
 
-def _proof(ref: Refinement, V: ExactPolynomial, loc, box, continuous: bool) -> RefinementProof:
+def _proof(ref: Refinement, V: ExactPolynomial, loc, box, plant) -> RefinementProof:
     tree = ref.tree
     lo = np.array([b[0] for b in box.values()])
     hi = np.array([b[1] for b in box.values()])
     leaves = tree.leaves()
     labels = leaf_labels(tree.bounds.take(leaves), ref.gamma0, ref.gamma, ref.epsilon,
-                         leaf_boundary(tree, leaves, lo, hi, continuous))
+                         leaf_boundary(tree, leaves, lo, hi, open_sides(plant, box)))
     if (labels == "x").any():  # refine_levels guarantees this; a proof never hides a gap
         raise RuntimeError("an unproved cell survived the refinement")
     by_row = dict(zip(leaves.tolist(), labels.tolist(), strict=True))
@@ -445,7 +446,7 @@ def refined_roa(model: nn.Module, plant, region: Any = None,
         cert.details["refused"] = {"gamma": ref.gamma, "gamma0": ref.gamma0, **ref.counts}
         cert.timings["total"] = time.perf_counter() - t_start
         return cert
-    proof = _proof(ref, V, loc, box, plant.time == "continuous")
+    proof = _proof(ref, V, loc, box, plant)
     cert.proof = proof
     area = proof.size()  # the saved proof's own number (:meth:`RefinementProof.size`)
     cert.V = proof.polynomial()
