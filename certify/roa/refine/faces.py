@@ -14,6 +14,7 @@ invariant by Nagumo's theorem (the closed loop is locally Lipschitz, its solutio
 
 from __future__ import annotations
 
+import math
 from fractions import Fraction
 from typing import Any
 
@@ -57,7 +58,8 @@ def closed_faces(plant: Any, region_box: dict[str, tuple[float, float]]
     if plant.time != "continuous" or plant.parameters or plant.disturbances:
         return frozenset()
     states = tuple(plant.states)
-    sat = dict(zip(plant.inputs, plant.input_saturation or (), strict=False))
+    sat = {v: b for v, b in zip(plant.inputs, plant.input_saturation or (), strict=False)
+           if all(math.isfinite(x) for x in b)}  # an unbounded input closes no face
     names = states + tuple(sat)
     gens = [sp.Symbol(v) for v in names]
     out = set()
