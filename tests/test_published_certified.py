@@ -40,7 +40,7 @@ def test_the_cartpole_baseline_is_certified_beyond_their_set() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.exhaustive  # `make soundness` (about 14 CPU-minutes); bench/external.py measures it
+@pytest.mark.exhaustive  # `make soundness` (about 12 minutes); bench/external.py measures it
 def test_the_pvtol_plain_call_proves_more_than_their_ellipsoid() -> None:
     """Their {V ≤ 0.644104} has volume 0.00295 in [−1, 1]⁶; the plain call proves more (the
     quadratic V chosen on the controller's affine piece), every sampled state of the claim

@@ -40,25 +40,12 @@ from torch import nn
 from certify.loops.progress import note
 from certify.roa.refine.cell_bounds import quadratic_matrix
 from certify.roa.refine.expressions import ExactPolynomial
-from certify.roa.refine.local import inverse
+from certify.roa.refine.local import _quadratic, inverse
 from certify.roa.refine.piece_level import _largest_level, _program, _setup
 
 __all__ = ["piece_shape"]
 
 log = logging.getLogger(__name__)
-
-
-def _form(P: np.ndarray, states: tuple[str, ...]) -> ExactPolynomial:
-    """zᵀPz with P's float64 entries as exact coefficients."""
-    n = len(states)
-    terms = {}
-    for i in range(n):
-        for j in range(i, n):
-            a = [0] * n
-            a[i] += 1
-            a[j] += 1
-            terms[tuple(a)] = Fraction(float(P[i, j])) * (1 if i == j else 2)
-    return ExactPolynomial.from_dict(states, terms)
 
 
 def _samples(P: np.ndarray, trust: float, directions: int, rng: np.random.Generator
@@ -80,7 +67,7 @@ def _round(plant: Any, setup: tuple, P: np.ndarray, trust: float, directions: in
 
     n = len(P)
     states = tuple(plant.states)
-    Vk = _form(P, states)
+    Vk = _quadratic(P, states)
     prog = _program(plant, (setup[0], *_matrices(Vk)), Vk, Fraction(trust * trust))
     if isinstance(prog, str):
         return None
@@ -149,7 +136,7 @@ def _check(plant: Any, setup: tuple, P: np.ndarray, level: float
     (:meth:`~certify.roa.refine.piece_level._Program.sampled_level`, a quick search) and
     the failing states found, each also at 1.03 … 1.2 times its radius; None where the
     piece's program does not apply."""
-    V = _form(P, tuple(plant.states))
+    V = _quadratic(P, tuple(plant.states))
     M, Minv = _matrices(V)
     if Minv is None:
         return None
@@ -167,7 +154,7 @@ def _normalised(plant: Any, setup: tuple, P: np.ndarray
     """P scaled so that E = {zᵀPz ≤ 1} lies inside the polytope and the box, below the
     lowest sampled failure at its own level (margin 0.98; the level lowered by at most 0.7
     per search), and the failing states sampled; or None."""
-    V = _form(P, tuple(plant.states))
+    V = _quadratic(P, tuple(plant.states))
     Minv = _matrices(V)[1]
     if Minv is None:
         return None
@@ -235,4 +222,4 @@ def piece_shape(model: nn.Module, plant: Any, V0: ExactPolynomial,
         elif cap is None:
             break
         history.append(logdet)
-    return _form(P, states) if logdet < start - 1e-3 else None
+    return _quadratic(P, states) if logdet < start - 1e-3 else None
