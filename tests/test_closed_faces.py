@@ -1,4 +1,4 @@
-"""Closed faces of the region's box (certify.roa.refine.faces): found exactly, used by
+"""Closed faces of the region's box (certify.loops.faces): found exactly, used by
 Theorem A's cells, re-derived from the plant by ``verify()``, and judged by scipy's
 ``solve_ivp`` on a loop whose true region of attraction is the whole box."""
 
@@ -8,9 +8,9 @@ import torch
 from scipy.integrate import solve_ivp
 from torch import nn
 
+from certify.loops.faces import closed_faces, open_sides
 from certify.loops.plant import Plant
 from certify.roa.refine import RefineOptions, refined_roa
-from certify.roa.refine.faces import closed_faces, open_sides
 from tests.lag_pendulum import lag_loop
 
 BOX = {"x": (-4.0, 4.0), "a": (-1.0, 1.0)}

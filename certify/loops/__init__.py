@@ -1,6 +1,7 @@
 """Closed loops: the plant (:mod:`~certify.loops.plant`, its polynomial model
 :mod:`~certify.loops.polynomial_model` and Taylor enclosures :mod:`~certify.loops.enclosure`,
-shipped plants in :mod:`~certify.loops.plants`) and the centred closed loop the proofs are
+shipped plants in :mod:`~certify.loops.plants`, the faces of a box its flow cannot cross
+:mod:`~certify.loops.faces`) and the centred closed loop the proofs are
 about (:mod:`~certify.loops.loop`, :mod:`~certify.loops.sectors`,
 :mod:`~certify.loops.centring`), with the cell executor and progress reporting that
 :mod:`certify.roa` and :mod:`certify.reachability` share (docs/api.md, "Layers").

@@ -5,7 +5,7 @@ allow (docs/certify.md, "Refinement").
 V continuous, ε > 0, γ₀ < γ, and S = {z ∈ R : V(z) ≤ γ}. Suppose (a) every z ∈ R with
 V(z) ≤ γ₀ lies in L; (b) every z ∈ S with V(z) > γ₀ has ΔV(z) ≤ −ε and F(z) ∈ R
 (discrete time), or ∇V·f(z) ≤ −ε (continuous time) with V > γ on the boundary of R but its
-closed faces (:mod:`certify.roa.refine.faces`: faces the flow cannot cross outwards). Then S
+closed faces (:mod:`certify.loops.faces`: faces the flow cannot cross outwards). Then S
 is a region of attraction. (Proof in docs/certify.md: V drops by ε per step, or at rate ε,
 while in S ∖ {V ≤ γ₀}, S cannot be left, so {V ≤ γ₀} ∩ R ⊂ L is reached in finite time.)
 With γ ≤ γ₀, (a) alone makes S ⊂ L a region of attraction, so γ is never below γ₀.
@@ -31,11 +31,11 @@ import numpy as np
 from certify.bounds.batched import Enclosure
 from certify.errors import InvalidParameterError
 from certify.loops.executor import Cells
+from certify.loops.faces import on_open_face
 from certify.loops.progress import note
 from certify.roa.refine.cell_bounds import CellBounds, LoopBounds, evaluate_cells
 from certify.roa.refine.cells import CellTree
 from certify.roa.refine.expressions import ExactPolynomial
-from certify.roa.refine.faces import on_open_face
 
 __all__ = ["RefineOptions", "Refinement", "refine_levels", "leaf_labels", "leaf_holds",
            "memory_estimate", "root_grid"]
@@ -445,5 +445,5 @@ def refine_levels(bounds: LoopBounds, region_lo: np.ndarray, region_hi: np.ndarr
 def leaf_boundary(tree: CellTree, rows: np.ndarray, region_lo: np.ndarray,
                   region_hi: np.ndarray, sides: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """The cells of ``rows`` touching a face where Theorem A needs V > γ (``sides``:
-    :func:`certify.roa.refine.faces.open_sides`)."""
+    :func:`certify.loops.faces.open_sides`)."""
     return on_open_face(tree.lo[rows], tree.hi[rows], region_lo, region_hi, sides)

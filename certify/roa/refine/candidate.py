@@ -22,7 +22,7 @@ odd plant) has a symmetric region of attraction, and V gets the even monomials o
 (degrees 2, 4, 6).
 In continuous time the samples on the box's faces are asked for V ≥ 1 + m whether or not
 they converge: Theorem A needs V > γ on the boundary of the box (but on its closed faces,
-:mod:`certify.roa.refine.faces`).
+:mod:`certify.loops.faces`).
 The weight λ of the decrease slacks trades coverage against decrease and its best value
 depends on the loop (Δt, the shape of the true region): the fit is solved for λ = 20, 200,
 2000, 20000 and keeps the V whose sampled decrease region (:class:`_Score`, 50 000 samples)
@@ -44,9 +44,9 @@ from scipy.optimize import linprog
 from scipy.sparse import csr_matrix, hstack, vstack
 from scipy.sparse import eye as speye
 
+from certify.loops.faces import on_open_face, open_sides
 from certify.loops.trajectories import STEP, settle
 from certify.roa.refine.expressions import ExactPolynomial
-from certify.roa.refine.faces import on_open_face, open_sides
 
 __all__ = ["fit_lyapunov", "simulate", "simulate_samples"]
 
@@ -265,7 +265,7 @@ class _Score:
     """The sampled decrease region of a fitted V: the area (volume) of {V ≤ γ} ∩ box for the
     largest γ below which V decreases at every sample (and, in discrete time, the step stays
     in the box; in continuous time, V > γ on the box's faces but the closed ones,
-    :mod:`certify.roa.refine.faces`) — a float estimate of what the
+    :mod:`certify.loops.faces`) — a float estimate of what the
     cells can prove, used only to choose among fits."""
 
     def __init__(self, model, plant, lo, hi, mons, scale, eq, T, rng, n: int = 50_000):

@@ -34,9 +34,9 @@ import sympy as sp
 from torch import nn
 
 from certify.bounds.batched import _EPS, Enclosure, dn, imul, network_enclosure, up
+from certify.loops.faces import open_sides
 from certify.poly.rounding import round_down, round_up
 from certify.roa.refine.expressions import ExactPolynomial, compile_expression, run_tape
-from certify.roa.refine.faces import open_sides
 from certify.sos.check.exact import is_positive_definite
 
 __all__ = ["CellBounds", "LoopBounds", "inner_cube", "inner_level", "positive_quadratic",

@@ -16,7 +16,7 @@ x̃ = x/s, s a power of two per side) solves one squared-hinge least-squares pro
                                V's quadratic part is a Lyapunov function of the
                                linearisation with room to spare);
     V ≤ 1 at converging initial states, V ≥ 1.05 at the others and on the box's faces
-    (Theorem A needs V > γ there; the closed faces of :mod:`certify.roa.refine.faces` are left
+    (Theorem A needs V > γ there; the closed faces of :mod:`certify.loops.faces` are left
     out: on the 3-state lag loop that takes the sampled decrease region from 97 to 106, where
     leaving them out of r too gave 1.6), V ≥ 10⁻³‖x̃‖² on a grid of the box,
 
@@ -32,10 +32,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from certify.loops.faces import on_open_face, open_sides
 from certify.loops.trajectories import STEP
 from certify.roa.refine.candidate import _monomials, _Score
 from certify.roa.refine.expressions import ExactPolynomial
-from certify.roa.refine.faces import on_open_face, open_sides
 
 __all__ = ["fit_envelope"]
 

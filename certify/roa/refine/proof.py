@@ -17,13 +17,13 @@ from typing import Any
 
 import numpy as np
 
+from certify.loops.faces import open_sides
 from certify.poly.polynomial import Polynomial
 from certify.poly.rounding import is_float, round_down
 from certify.roa.refine.annulus import leaf_boundary, leaf_holds
 from certify.roa.refine.cell_bounds import LoopBounds
 from certify.roa.refine.cells import CellTree
 from certify.roa.refine.expressions import ExactPolynomial
-from certify.roa.refine.faces import open_sides
 from certify.roa.refine.local import (
     _decrease_margin,
     _inverse_diagonal,

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from certify.errors import InvalidParameterError
+from certify.loops.faces import open_sides
 from certify.loops.polynomial_model import box_pairs
 from certify.loops.progress import note
 from certify.loops.trajectories import CAP
@@ -34,7 +35,6 @@ from certify.roa.refine.candidate import fit_lyapunov, simulate, simulate_sample
 from certify.roa.refine.cell_bounds import LoopBounds, positive_quadratic
 from certify.roa.refine.envelope import fit_envelope
 from certify.roa.refine.expressions import ExactPolynomial, vanishing_denominator
-from certify.roa.refine.faces import open_sides
 from certify.roa.refine.local import (
     LocalCertificate,
     exact_equilibrium,

@@ -21,8 +21,6 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from certify.roa.refine.expressions import exact_floats
-
 __all__ = ["closed_faces", "face_points", "on_open_face", "open_sides"]
 
 Interval = tuple[Fraction, Fraction]
@@ -64,7 +62,8 @@ def closed_faces(plant: Any, region_box: dict[str, tuple[float, float]]
     gens = [sp.Symbol(v) for v in names]
     out = set()
     for s, f in zip(states, plant.dynamics, strict=True):
-        e = exact_floats(sp.sympify(f))
+        e = sp.sympify(f)
+        e = e.xreplace({c: sp.Rational(c) for c in e.atoms(sp.Float)})  # each float exactly
         if not {str(v) for v in e.free_symbols} <= set(names):
             continue
         try:
