@@ -30,8 +30,9 @@ test: $(TSTAMP)
 	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist worksteal --durations=15 -m "not exhaustive"
 
 # The generated loops of tests/soundness beyond make test's fixed subset (pytest's
-# `exhaustive` marker: 520 loops, about 30 CPU-minutes) and the published cart-pole's plain
-# call (about 4), each claim judged by simulation.
+# `exhaustive` marker: 520 loops, about 30 CPU-minutes; a fifth part of the property
+# tests' loops) and the published loops' plain calls (Yang et al.'s pendulum and PVTOL, the
+# NLC cart-pole: about 18 CPU-minutes), each claim judged by simulation.
 soundness: $(TSTAMP)
 	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist worksteal -m exhaustive
 

@@ -115,6 +115,7 @@ def test_their_v_is_reverified_on_their_loop():
 
 
 @pytest.mark.slow
+@pytest.mark.exhaustive  # `make soundness` (about 70 s), as the other published plain calls
 def test_the_plain_call_certifies_more_than_their_set():
     pub = load_published("yang2024-pendulum")
     c = certify.certify(pub.model, pub.plant, task="roa", region=pub.box)

@@ -449,10 +449,10 @@ def test_loops_fast():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("part", range(5))
+@pytest.mark.parametrize("part", [0, 1, 2, 3, pytest.param(4, marks=pytest.mark.exhaustive)])
 def test_loops_slow(part):
     """Over 500 loops in all, in five parts of 102 (distinct seeds; each part starts from
-    the same simplest loop)."""
+    the same simplest loop); the fifth runs in ``make soundness``, not ``make test``."""
     seen = _search(102, part=part)
     assert sum(seen["counts"].values()) >= 102
     assert not seen["false"], _report(seen)
