@@ -37,7 +37,10 @@ def test_closed_faces_are_found_exactly():
     assert closed_faces(plant, {**box, "a": (-1.9, 2.0)}) == {("a", 1)}  # u − a reaches 0.1
     assert closed_faces(_actuator(1.0)[1], BOX) == {("a", -1), ("a", 1)}
     assert closed_faces(_actuator(1.0 + 2**-40)[1], BOX) == frozenset()  # exactly
-    x, u = sympy.symbols("x u")
+    x, a, u = sympy.symbols("x a u")
+    rough = Plant((x, a), (u,), [sympy.sqrt(sympy.Abs(x)) - x + 5 * a, 10 * (u - a)],
+                  time="continuous", input_saturation=(-1.0, 1.0))
+    assert closed_faces(rough, BOX) == frozenset()  # √|x|: solutions need not be unique
     step = Plant((x,), (u,), [x + u / 10], time="discrete", input_saturation=(-1.0, 1.0))
     assert closed_faces(step, {"x": (-1.0, 1.0)}) == frozenset()  # discrete: F(z) ∈ R instead
 

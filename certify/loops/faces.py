@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-__all__ = ["closed_faces", "face_points", "on_open_face", "open_sides"]
+__all__ = ["closed_faces", "on_open_face", "open_sides"]
 
 Interval = tuple[Fraction, Fraction]
 
@@ -48,13 +48,24 @@ def _upper(poly: sp.Poly, boxes: list[Interval]) -> Fraction:
     return total
 
 
+def _smooth(e: Any) -> bool:
+    """Only sin, cos, exp, tanh and integer powers: locally Lipschitz (the network and the
+    saturation are too), so the closed loop's solutions are unique."""
+    if any(not isinstance(a, (sp.sin, sp.cos, sp.exp, sp.tanh)) for a in e.atoms(sp.Function)):
+        return False
+    return all(p.exp.is_integer for p in e.atoms(sp.Pow))
+
+
 def closed_faces(plant: Any, region_box: dict[str, tuple[float, float]]
                  ) -> frozenset[tuple[str, int]]:
     """The closed faces (module docstring) as (state, side), side −1 the lower face and +1
-    the upper; none in discrete time, for a plant with parameters or disturbances, or for a
-    component fᵢ that is not polynomial in the states and saturated inputs."""
+    the upper; none in discrete time, for a plant with parameters or disturbances or with
+    terms other than sin, cos, exp, tanh and integer powers, or for a component fᵢ that is
+    not polynomial in the states and saturated inputs."""
     if plant.time != "continuous" or plant.parameters or plant.disturbances:
         return frozenset()
+    if not all(_smooth(sp.sympify(f)) for f in plant.dynamics):
+        return frozenset()  # Nagumo's argument needs unique solutions: a smooth plant
     states = tuple(plant.states)
     sat = {v: b for v, b in zip(plant.inputs, plant.input_saturation or (), strict=False)
            if all(math.isfinite(x) for x in b)}  # an unbounded input closes no face
@@ -98,22 +109,3 @@ def on_open_face(lo_: np.ndarray, hi_: np.ndarray, region_lo: np.ndarray,
     """Rows of the cells [lo_, hi_] (points: lo_ = hi_) that touch a face of ``sides``."""
     return np.any(((lo_ <= region_lo) & sides[0]) | ((hi_ >= region_hi) & sides[1]), axis=1)
 
-
-def face_points(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, k: int,
-                sides: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """``k`` uniform states of the box, each moved onto a random face of ``sides`` (none
-    when no face is in ``sides``)."""
-    d = len(lo)
-    z = rng.uniform(lo, hi, (k, d))
-    if sides[0].all() and sides[1].all():
-        side = rng.integers(0, d, k)
-        z[np.arange(k), side] = np.where(rng.random(k) < 0.5, lo[side], hi[side])
-        return z
-    faces = [(i, lo[i]) for i in range(d) if sides[0][i]] + \
-        [(i, hi[i]) for i in range(d) if sides[1][i]]
-    if not faces:
-        return np.zeros((0, d))
-    pick = rng.integers(0, len(faces), k)
-    rows = np.arange(k)
-    z[rows, [faces[j][0] for j in pick]] = [faces[j][1] for j in pick]
-    return z
