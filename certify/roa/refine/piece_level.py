@@ -210,10 +210,9 @@ class _Program:
         """The lowest level found in {V ≤ ρ} where the program's requirement fails for some
         remainders in their sectors, or None: along ``directions`` random directions, then
         a random local search over the direction from the ``keep`` lowest that fail, or
-        (at most 8, for at most 6 rounds, where none fails) the nearest to failing
-        (``tries`` perturbations each, ``rounds`` times, the step shrinking by 0.7). In six
-        states 20 000 uniform samples saw the first failure at 2.6× the level this finds.
-        The failing states found are kept as ``failures``."""
+        nearest to failing (``tries`` perturbations each, ``rounds`` times, the step shrinking
+        by 0.7). In six states 20 000 uniform samples saw the first failure at 2.6× the level
+        this finds. The failing states found are kept as ``failures``."""
         k = len(self.states)
         L = self._chol  # V(z) = ‖Lᵀz‖²: z = L⁻ᵀu has V = 1 for a unit u
         rng = np.random.default_rng(seed)
@@ -224,8 +223,6 @@ class _Program:
         top = math.sqrt(float(self.rho))
         u = unit(rng.standard_normal((directions, k)))
         t = self._failure_radius(np.linalg.solve(L.T, u.T).T)
-        if not (t <= top).any():  # none fails: a shorter climb from the nearest to failing
-            keep, rounds = min(keep, 8), min(rounds, 6)
         order = np.argsort(t)[:keep]  # failing directions first, then the nearest to failing
         best_u, best_t = u[order], t[order]
         step = 0.3
